@@ -1,0 +1,42 @@
+# The two set-up commands of the README: `make run` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+DB     ?= data/demo
+HOST   ?= 127.0.0.1
+PORT   ?= 8000
+
+.PHONY: run test venv test-python test-c db clean
+
+$(VENV)/.installed: pyproject.toml clients/python/pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -e clients/python[files]
+	$(PIP) install -q -e .[builder,dev]
+	touch $@
+
+venv: $(VENV)/.installed
+
+# Build the default database if it is absent, then serve it.
+$(DB)/.complete: | $(VENV)/.installed
+	$(VENV)/bin/shapedb build --preset demo --out $(DB)
+	touch $@
+
+db: $(DB)/.complete
+
+run: $(DB)/.complete
+	$(VENV)/bin/shapedb serve --db $(DB) --host $(HOST) --port $(PORT)
+
+test: $(VENV)/.installed
+	$(MAKE) test-python
+	$(MAKE) test-c
+
+test-python: $(VENV)/.installed
+	$(PY) -m pytest -q
+
+test-c: $(VENV)/.installed
+	@if [ -f clients/c/CMakeLists.txt ]; then bash clients/c/run-tests.sh; else echo "no C client yet"; fi
+
+clean:
+	rm -rf $(VENV) clients/c/build*

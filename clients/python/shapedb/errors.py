@@ -1,0 +1,53 @@
+"""Typed errors of the SDK.
+
+Every error has a stable machine-readable ``code``; the service maps codes to
+HTTP status in one place and the C client uses the same names.
+"""
+
+
+class ShapedbError(Exception):
+    """Base of every shapedb error."""
+
+    code = "shapedb_error"
+
+
+class MeshError(ShapedbError, ValueError):
+    """The input mesh cannot be used."""
+
+    code = "invalid_mesh"
+
+
+class MeshShapeError(MeshError):
+    code = "mesh_shape"
+
+
+class EmptyMeshError(MeshError):
+    code = "empty_mesh"
+
+
+class NonFiniteError(MeshError):
+    code = "non_finite"
+
+
+class FaceIndexError(MeshError):
+    code = "face_index"
+
+
+class DegenerateMeshError(MeshError):
+    code = "degenerate_mesh"
+
+
+class NotWatertightError(MeshError):
+    code = "not_watertight"
+
+
+class DescriptorError(ShapedbError, ValueError):
+    """A descriptor (or its wire form) is malformed."""
+
+    code = "invalid_descriptor"
+
+
+class WireError(ShapedbError, ValueError):
+    """An encoded array or message is malformed."""
+
+    code = "invalid_encoding"

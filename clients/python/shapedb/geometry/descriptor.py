@@ -1,0 +1,144 @@
+"""The three descriptors of the paper, computed on a normalized solid."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shapedb.errors import DescriptorError
+from shapedb.geometry.frames import Normalization, invert_transform, normalize
+from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, half_side, occupancy
+from shapedb.geometry.mesh import Solid, prepare_solid
+from shapedb.geometry.sampling import spacing, surface_samples
+from shapedb.geometry.tolerances import DEFAULT_GRID, N_REF
+
+KINDS = ("moment", "voxel", "improved_voxel")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One admissible frame of a descriptor.
+
+    T : (4, 4) float64, query frame -> normalized frame
+    bits : (ceil(n^3/8),) uint8 or None (moment kind)
+    centroids : (a, 3) float64 or None (improved_voxel kind only)
+    """
+
+    T: np.ndarray
+    bits: np.ndarray | None = None
+    centroids: np.ndarray | None = None
+
+    @property
+    def T_inv(self):
+        return invert_transform(self.T)
+
+    @property
+    def count(self):
+        """Occupied cells (int), or 0 for the moment kind."""
+        return 0 if self.bits is None else int(np.unpackbits(self.bits).sum())
+
+
+@dataclass(frozen=True)
+class Descriptor:
+    """A shape descriptor with its admissible frames (canonical first)."""
+
+    kind: str
+    grid: int
+    occupancy: str
+    volume: float
+    center: np.ndarray
+    scale: float
+    moments: np.ndarray
+    frames: tuple
+    flags: dict = field(default_factory=dict)
+
+    def canonical(self):
+        """The same descriptor with only its canonical frame (what entries store)."""
+        return Descriptor(self.kind, self.grid, self.occupancy, self.volume, self.center, self.scale,
+                          self.moments, self.frames[:1], dict(self.flags))
+
+
+def check_kind(kind, occupancy_rule):
+    if kind not in KINDS:
+        raise DescriptorError(f"kind must be one of {KINDS}, got {kind!r}")
+    if occupancy_rule not in OCCUPANCY_RULES:
+        raise DescriptorError(f"occupancy must be one of {OCCUPANCY_RULES}, got {occupancy_rule!r}")
+
+
+def _samples(solid, grid):
+    m = solid.mass
+    s = m.volume ** (-1.0 / 3.0)
+    q_vertices = s * (solid.vertices - m.center)
+    q_faces = solid.faces
+    r_max = float(np.max(np.linalg.norm(q_vertices, axis=1)))
+    pts, w = surface_samples(q_vertices, q_faces, spacing(r_max, grid))
+    return q_vertices, pts, w
+
+
+def describe_solid(solid: Solid, kind="improved_voxel", grid=DEFAULT_GRID, occupancy_rule="surface", norm=None):
+    """Descriptor of a prepared solid.
+
+    Parameters
+    ----------
+    solid : Solid
+    kind : {"moment", "voxel", "improved_voxel"}
+    grid : int, cells per axis
+    occupancy_rule : {"surface", "nodes"}
+    norm : Normalization, optional, reused when given
+
+    Returns
+    -------
+    Descriptor
+    """
+    check_kind(kind, occupancy_rule)
+    grid = check_grid(grid)
+    q_vertices, ref_pts, ref_w = _samples(solid, N_REF)
+    if norm is None:
+        norm = normalize(solid.mass, ref_pts, ref_w)
+    if kind != "moment" and occupancy_rule == "surface" and grid > N_REF:
+        _, pts, w = _samples(solid, grid)
+    else:
+        pts, w = ref_pts, ref_w
+    frames = []
+    for i, rot in enumerate(norm.rotations):
+        T = norm.transform(i)
+        if kind == "moment":
+            frames.append(Frame(T))
+            continue
+        v_frame = q_vertices @ rot.T
+        half = half_side(v_frame)
+        if occupancy_rule == "surface":
+            bits, cent = occupancy(pts @ rot.T, w, half, grid)
+        else:
+            bits, cent = occupancy(v_frame, None, half, grid)
+        frames.append(Frame(T, bits, cent if kind == "improved_voxel" else None))
+    flags = {
+        "closed": solid.closed,
+        "hull_fallback": solid.hull_fallback,
+        "inverted": solid.inverted,
+        "degenerate": norm.degenerate,
+    }
+    return Descriptor(kind, grid, occupancy_rule, solid.mass.volume, solid.mass.center.copy(),
+                      float(1.0 / norm.scale), norm.moments.copy(), tuple(frames), flags)
+
+
+def describe(vertices, faces, kind="improved_voxel", grid=DEFAULT_GRID, occupancy="surface", open_mesh="hull"):
+    """Validate a surface mesh and compute its descriptor.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    kind, grid, occupancy : see :func:`describe_solid`
+    open_mesh : {"hull", "reject"}
+
+    Returns
+    -------
+    Descriptor
+    """
+    return describe_solid(prepare_solid(vertices, faces, open_mesh), kind, grid, occupancy)
+
+
+def normalization_of(solid: Solid) -> Normalization:
+    """The normalization (all admissible frames) of a prepared solid."""
+    _, pts, w = _samples(solid, N_REF)
+    return normalize(solid.mass, pts, w)
