@@ -1,0 +1,168 @@
+"""Wire forms: typed arrays and descriptors, for JSON and msgpack alike.
+
+An array travels as ``{"dtype", "shape", "data"}``: ``data`` is the C-order,
+little-endian raw bytes (msgpack ``bin``) or their base64 text (JSON). Decoding
+checks every field; nothing is ever unpickled.
+"""
+
+import base64
+import binascii
+
+import numpy as np
+
+from shapedb.errors import DescriptorError, WireError
+from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
+from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
+
+DTYPES = {"<f8": np.float64, "<f4": np.float32, "<i8": np.int64, "<i4": np.int32, "<u4": np.uint32, "|u1": np.uint8}
+#: Largest array accepted on decode, in bytes, unless the caller sets another.
+MAX_ARRAY_BYTES = 256 * 1024 * 1024
+PROTOCOL = 1
+
+
+def encode_array(arr, binary=True):
+    """Typed-array form of a numpy array; ``binary=False`` gives base64 text for JSON."""
+    a = np.ascontiguousarray(arr)
+    dt = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
+    a = a.astype(dt, copy=False)
+    code = dt.str if dt.str in DTYPES else None
+    if code is None:
+        raise WireError(f"dtype {a.dtype} has no wire form; use one of {sorted(DTYPES)}")
+    raw = a.tobytes()
+    return {"dtype": code, "shape": list(a.shape), "data": raw if binary else base64.b64encode(raw).decode("ascii")}
+
+
+def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_BYTES):
+    """numpy array from its typed-array form, checked.
+
+    Parameters
+    ----------
+    obj : dict with "dtype", "shape", "data" (bytes or base64 str)
+    name : str, used in error messages
+    dtype : str, optional, required dtype code
+    shape : tuple, optional, required shape (None entries match any size)
+    """
+    if not isinstance(obj, dict) or set(obj) != {"dtype", "shape", "data"}:
+        raise WireError(f"{name} must be an object with exactly dtype, shape and data")
+    code, shp, data = obj["dtype"], obj["shape"], obj["data"]
+    if code not in DTYPES:
+        raise WireError(f"{name}: dtype must be one of {sorted(DTYPES)}, got {code!r}")
+    if dtype is not None and code != dtype:
+        raise WireError(f"{name}: dtype must be {dtype}, got {code}")
+    if (not isinstance(shp, list) or len(shp) > 4
+            or not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d < 2**40 for d in shp)):
+        raise WireError(f"{name}: shape must be a list of at most 4 non-negative integers, got {shp!r}")
+    if shape is not None and (len(shape) != len(shp) or any(e is not None and e != d for e, d in zip(shape, shp))):
+        raise WireError(f"{name}: shape must be {tuple('n' if e is None else e for e in shape)}, got {tuple(shp)}")
+    if isinstance(data, str):
+        try:
+            data = base64.b64decode(data, validate=True)
+        except (binascii.Error, ValueError):
+            raise WireError(f"{name}: data is not valid base64") from None
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise WireError(f"{name}: data must be bytes or base64 text")
+    itemsize = np.dtype(DTYPES[code]).itemsize
+    expected = int(np.prod(shp, dtype=np.int64)) * itemsize if shp else itemsize
+    if expected > max_bytes:
+        raise WireError(f"{name}: {expected} bytes exceed the limit of {max_bytes}")
+    if len(data) != expected:
+        raise WireError(f"{name}: data has {len(data)} bytes, shape {tuple(shp)} of {code} needs {expected}")
+    return np.frombuffer(bytes(data), dtype=np.dtype(code)).reshape(shp).astype(DTYPES[code])
+
+
+def _finite(arr, name):
+    if not np.all(np.isfinite(arr)):
+        raise DescriptorError(f"{name} holds NaN or infinite values")
+    return arr
+
+
+def descriptor_to_wire(desc: Descriptor, binary=True):
+    """The wire dict of a descriptor (docs/descriptors.md, section 5)."""
+    frames = []
+    for f in desc.frames:
+        item = {"T": encode_array(f.T, binary)}
+        if f.bits is not None:
+            item["bits"] = encode_array(f.bits, binary)
+        if f.centroids is not None:
+            item["centroids"] = encode_array(f.centroids, binary)
+        frames.append(item)
+    return {
+        "protocol": PROTOCOL,
+        "kind": desc.kind,
+        "grid": desc.grid,
+        "occupancy": desc.occupancy,
+        "volume": float(desc.volume),
+        "center": [float(x) for x in desc.center],
+        "scale": float(desc.scale),
+        "moments": [float(x) for x in desc.moments],
+        "flags": dict(desc.flags),
+        "frames": frames,
+    }
+
+
+def _number(obj, key, positive=False):
+    v = obj.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or (positive and v <= 0):
+        raise DescriptorError(f"{key} must be a finite{' positive' if positive else ''} number, got {v!r}")
+    return float(v)
+
+
+def _vector3(obj, key):
+    v = obj.get(key)
+    if not isinstance(v, list) or len(v) != 3:
+        raise DescriptorError(f"{key} must be a list of 3 numbers")
+    return np.array([_number({key: x}, key) for x in v])
+
+
+def descriptor_from_wire(obj, max_frames=16):
+    """Descriptor from its wire dict, fully validated.
+
+    Raises
+    ------
+    DescriptorError, WireError
+    """
+    if not isinstance(obj, dict):
+        raise DescriptorError("a descriptor must be an object")
+    if obj.get("protocol") != PROTOCOL:
+        raise DescriptorError(f"protocol must be {PROTOCOL}, got {obj.get('protocol')!r}")
+    kind, occ = obj.get("kind"), obj.get("occupancy", "surface")
+    if kind not in KINDS:
+        raise DescriptorError(f"kind must be one of {KINDS}, got {kind!r}")
+    if occ not in OCCUPANCY_RULES:
+        raise DescriptorError(f"occupancy must be one of {OCCUPANCY_RULES}, got {occ!r}")
+    grid = check_grid(obj.get("grid"))
+    volume, scale = _number(obj, "volume", True), _number(obj, "scale", True)
+    center, moments = _vector3(obj, "center"), _vector3(obj, "moments")
+    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
+        raise DescriptorError("moments must be non-negative and sorted ascending")
+    frames_in = obj.get("frames")
+    if not isinstance(frames_in, list) or not 1 <= len(frames_in) <= max_frames:
+        raise DescriptorError(f"frames must be a list of 1 to {max_frames} frames")
+    frames = []
+    nb = n_bytes(grid)
+    for i, fr in enumerate(frames_in):
+        if not isinstance(fr, dict) or "T" not in fr:
+            raise DescriptorError(f"frames[{i}] must be an object with T")
+        T = _finite(decode_array(fr["T"], f"frames[{i}].T", "<f8", (4, 4)), f"frames[{i}].T")
+        bits = cent = None
+        if kind != "moment":
+            if "bits" not in fr:
+                raise DescriptorError(f"frames[{i}].bits is required for kind {kind}")
+            bits = decode_array(fr["bits"], f"frames[{i}].bits", "|u1", (nb,))
+            count = int(unpack(bits, grid).sum())
+            if count == 0:
+                raise DescriptorError(f"frames[{i}].bits has no occupied cell")
+            if nb * 8 > grid**3 and np.unpackbits(bits, bitorder="little")[grid**3:].any():
+                raise DescriptorError(f"frames[{i}].bits has padding bits set")
+            if kind == "improved_voxel":
+                if "centroids" not in fr:
+                    raise DescriptorError(f"frames[{i}].centroids is required for kind improved_voxel")
+                cent = _finite(decode_array(fr["centroids"], f"frames[{i}].centroids", "<f8", (count, 3)),
+                               f"frames[{i}].centroids")
+                if np.any(cent < 0) or np.any(cent > 1):
+                    raise DescriptorError(f"frames[{i}].centroids must lie in [0, 1]")
+        frames.append(Frame(T, bits, cent))
+    flags = obj.get("flags", {})
+    if not isinstance(flags, dict):
+        raise DescriptorError("flags must be an object")
+    return Descriptor(kind, grid, occ, volume, center, scale, moments, tuple(frames), dict(flags))

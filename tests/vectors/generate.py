@@ -1,0 +1,137 @@
+"""Generate the shared geometry-protocol test vectors (``tests/vectors/*.msgpack``).
+
+Run: ``.venv/bin/python tests/vectors/generate.py``. The Python tests and the
+C tests read the files; ``README.md`` beside this script documents the layout.
+Each vector is checked not to sit on a knife edge (docs/descriptors.md,
+section 6): a 1e-12 relative perturbation of its vertices must not change any
+occupancy bit, frame count or degeneracy class.
+"""
+
+import os
+import sys
+
+import msgpack
+import numpy as np
+import trimesh
+
+from shapedb.geometry import describe, distance
+from shapedb.geometry.mesh import prepare_solid
+from shapedb.wire import descriptor_to_wire, encode_array
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+VARIANTS = [("moment", "surface"), ("voxel", "surface"), ("improved_voxel", "surface"),
+            ("voxel", "nodes"), ("improved_voxel", "nodes")]
+GRID = 10
+
+
+def _rotation(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def extrude(polygon, triangles, height):
+    """Closed prism over a simple CCW polygon (k, 2) with a given triangulation (t, 3)."""
+    poly = np.asarray(polygon, dtype=np.float64)
+    k = len(poly)
+    v = np.vstack([np.c_[poly, np.zeros(k)], np.c_[poly, np.full(k, height)]])
+    tri = np.asarray(triangles, dtype=np.int64)
+    faces = [tri[:, ::-1], tri + k]
+    for i in range(k):
+        j = (i + 1) % k
+        faces.append([[i, j, j + k], [i, j + k, i + k]])
+    return trimesh.Trimesh(v, np.vstack(faces), process=False)
+
+
+def _l_shape():
+    poly = [(0, 0), (2, 0), (2, 0.6), (0.6, 0.6), (0.6, 1.5), (0, 1.5)]
+    return extrude(poly, [(0, 1, 2), (0, 2, 3), (0, 3, 4), (0, 4, 5)], 0.4)
+
+
+def shapes():
+    rng = np.random.default_rng(20261212)
+    box = trimesh.creation.box((2.0, 1.0, 0.5))
+    dup = trimesh.Trimesh(box.vertices[box.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3), process=False)
+    inv = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)
+    cloud = rng.normal(size=(40, 3)) * [1.5, 1.0, 0.6]
+    base = {
+        "box_coarse": box,
+        "box_fine": box.subdivide().subdivide(),
+        "box_duplicated_vertices": dup,
+        "box_inverted": inv,
+        "cube": trimesh.creation.box((1.0, 1.0, 1.0)),
+        "square_beam": trimesh.creation.box((3.0, 0.7, 0.7)),
+        "cylinder_32": trimesh.creation.cylinder(0.4, 2.0, sections=32),
+        "cylinder_7": trimesh.creation.cylinder(0.5, 1.2, sections=7),
+        "icosphere_2": trimesh.creation.icosphere(2),
+        "torus": trimesh.creation.torus(1.0, 0.3, major_sections=24, minor_sections=12),
+        "fragment": trimesh.convex.convex_hull(cloud),
+        "l_shape": _l_shape(),
+        "tetrahedron": trimesh.Trimesh([[0, 0, 0], [1.3, 0, 0], [0.2, 0.9, 0], [0.4, 0.3, 0.8]],
+                                       [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], process=False),
+    }
+    out = []
+    for name, mesh in base.items():
+        R = _rotation(rng)
+        scale = float(rng.uniform(0.3, 3.0))
+        shift = rng.uniform(-5, 5, size=3)
+        v = (np.asarray(mesh.vertices, dtype=np.float64) @ R.T) * scale + shift
+        out.append((name, v, np.asarray(mesh.faces, dtype=np.int64)))
+    return out
+
+
+def _signature(desc):
+    return (desc.flags["degenerate"], len(desc.frames), [None if f.bits is None else f.bits.tobytes() for f in desc.frames])
+
+
+def check_knife_edge(name, v, f, kind, occ):
+    ref = describe(v, f, kind=kind, grid=GRID, occupancy=occ)
+    for seed in (1.0, 2.0, 3.0):
+        # A function of the coordinates, so that equal vertices stay equal.
+        noise = np.sin(v @ np.array([12.9898, 78.233, 37.719]) * 1000.0 * seed)[:, None]
+        pert = v * (1.0 + 1e-12 * noise)
+        if _signature(describe(pert, f, kind=kind, grid=GRID, occupancy=occ)) != _signature(ref):
+            raise SystemExit(f"vector {name} ({kind}/{occ}) sits on a knife edge: choose another transform")
+    return ref
+
+
+def main():
+    vectors = []
+    descs = {}
+    for name, v, f in shapes():
+        solid = prepare_solid(v, f)
+        entry = {
+            "name": name,
+            "vertices": encode_array(v),
+            "faces": encode_array(f),
+            "volume": solid.mass.volume,
+            "center": encode_array(solid.mass.center),
+            "inertia": encode_array(solid.mass.inertia),
+            "descriptors": {},
+        }
+        for kind, occ in VARIANTS:
+            d = check_knife_edge(name, v, f, kind, occ)
+            entry["descriptors"][f"{kind}/{occ}"] = descriptor_to_wire(d)
+            descs[(name, kind, occ)] = d
+        vectors.append(entry)
+        with open(os.path.join(HERE, f"{name}.msgpack"), "wb") as fh:
+            fh.write(msgpack.packb(entry, use_bin_type=True))
+    names = [e["name"] for e in vectors]
+    pairs = {}
+    for kind, occ in VARIANTS:
+        dist = np.zeros((len(names), len(names)))
+        frame = np.zeros((len(names), len(names)), dtype=np.int64)
+        for i, a in enumerate(names):
+            for j, b in enumerate(names):
+                dist[i, j], frame[i, j] = distance(descs[(a, kind, occ)], descs[(b, kind, occ)].canonical())
+        pairs[f"{kind}/{occ}"] = {"distance": encode_array(dist), "frame": encode_array(frame)}
+    with open(os.path.join(HERE, "pairs.msgpack"), "wb") as fh:
+        fh.write(msgpack.packb({"names": names, "grid": GRID, "pairs": pairs}, use_bin_type=True))
+    print(f"wrote {len(names)} vectors and pairs.msgpack to {HERE}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
