@@ -1,0 +1,249 @@
+"""Input validation at the index's API boundary.
+
+Every check raises :class:`~service.index.errors.IndexBuildError` (database
+arrays) or :class:`~service.index.errors.IndexQueryError` (queries) with a
+message naming the expected shape and dtype and what was received.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from numbers import Integral
+
+import numpy as np
+
+from . import bitops
+from .errors import IndexBuildError, IndexQueryError
+
+#: Allowed grid sides (docs/descriptors.md, section 4 "Grid").
+GRID_MIN = 4
+GRID_MAX = 32
+#: A query carries at most this many admissible frames (docs section 3).
+MAX_QUERY_FRAMES = 16
+#: Centroids are cell-local in [0, 1]^3; values this far outside are accepted
+#: as rounding of a boundary point, further ones are rejected.
+CENTROID_RANGE_TOL = 1e-6
+#: Query modes of :meth:`VoxelIndex.search`.
+MODES = ("exact", "paper")
+#: Float dtypes accepted for query centroids and moments.
+_QUERY_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def _describe(x) -> str:
+    if isinstance(x, np.ndarray):
+        return f"{x.shape} {x.dtype}"
+    return type(x).__name__
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, Integral) and not isinstance(x, (bool, np.bool_))
+
+
+def check_grid(grid, error: type[ValueError] = IndexBuildError) -> int:
+    """Validate a grid side; return it as ``int``."""
+    if not _is_int(grid) or not GRID_MIN <= int(grid) <= GRID_MAX:
+        raise error(f"grid must be an integer in {GRID_MIN}..{GRID_MAX}, got {grid!r}")
+    return int(grid)
+
+
+def check_k(k) -> int:
+    """Validate the number of neighbours requested."""
+    if not _is_int(k) or int(k) < 1:
+        raise IndexQueryError(f"k must be an integer >= 1, got {k!r}")
+    return int(k)
+
+
+def check_mode(mode) -> str:
+    """Validate a search mode (one of :data:`MODES`)."""
+    if mode not in MODES:
+        raise IndexQueryError(f"mode must be one of {MODES}, got {mode!r}")
+    return mode
+
+
+def check_radius(radius) -> int:
+    """Validate the paper mode's empty-cell radius ``r >= 0``."""
+    if not _is_int(radius) or int(radius) < 0:
+        raise IndexQueryError(f"radius must be an integer >= 0, got {radius!r}")
+    return int(radius)
+
+
+def _padding_mask(grid: int) -> int:
+    """Bits of the last byte that lie past cell ``n^3 - 1`` (0 if none)."""
+    used = bitops.n_cells(grid) % 8
+    return 0 if used == 0 else (0xFF << used) & 0xFF
+
+
+def check_db_bits(bits, grid: int) -> np.ndarray:
+    """Validate database occupancy ``bits (N, B) uint8``, ``B = ceil(n^3/8)``."""
+    nb = bitops.n_bytes(grid)
+    if not isinstance(bits, np.ndarray) or bits.dtype != np.uint8 or bits.ndim != 2 or bits.shape[1] != nb:
+        raise IndexBuildError(f"bits must be (N, {nb}) uint8 for grid {grid}, got {_describe(bits)}")
+    pad = _padding_mask(grid)
+    if pad and bits.shape[0] and np.any(bits[:, -1] & pad):
+        row = int(np.flatnonzero(bits[:, -1] & pad)[0])
+        raise IndexBuildError(f"bits row {row} sets padding bits past cell {bitops.n_cells(grid) - 1}")
+    return np.ascontiguousarray(bits)
+
+
+def _check_centroid_values(c: np.ndarray, what: str, error: type[ValueError]) -> None:
+    if c.size == 0:
+        return
+    if not np.all(np.isfinite(c)):
+        raise error(f"{what} must be finite")
+    lo, hi = float(c.min()), float(c.max())
+    if lo < -CENTROID_RANGE_TOL or hi > 1.0 + CENTROID_RANGE_TOL:
+        raise error(f"{what} must be cell-local in [0, 1], got values in [{lo}, {hi}]")
+
+
+def check_db_centroids(centroids, offsets, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate improved-voxel CSR data against the entries' cell counts.
+
+    Parameters
+    ----------
+    centroids : (T, 3) float32
+        ``T = counts.sum()``.
+    offsets : (N + 1,) integer
+        Entry ``j`` owns rows ``offsets[j]:offsets[j + 1]``.
+    counts : (N,) int64
+        Popcount of each entry's bits.
+
+    Returns
+    -------
+    centroids : (T, 3) float32, offsets : (N + 1,) int64
+    """
+    n = counts.shape[0]
+    total = int(counts.sum())
+    if not isinstance(centroids, np.ndarray) or centroids.dtype != np.float32 or centroids.shape != (total, 3):
+        raise IndexBuildError(
+            f"centroids must be ({total}, 3) float32 (one row per occupied cell), got {_describe(centroids)}"
+        )
+    if (
+        not isinstance(offsets, np.ndarray)
+        or offsets.dtype.kind not in "iu"
+        or offsets.shape != (n + 1,)
+    ):
+        raise IndexBuildError(f"offsets must be ({n + 1},) int64, got {_describe(offsets)}")
+    offsets = offsets.astype(np.int64)
+    if offsets[0] != 0 or not np.array_equal(np.diff(offsets), counts):
+        bad = np.flatnonzero(np.diff(offsets) != counts)
+        where = f"entry {int(bad[0])}" if bad.size else "offsets[0]"
+        raise IndexBuildError(
+            f"offsets must start at 0 and step by each entry's popcount; mismatch at {where}"
+        )
+    _check_centroid_values(centroids, "centroids", IndexBuildError)
+    return np.ascontiguousarray(centroids), offsets
+
+
+@dataclass(frozen=True)
+class QueryFrame:
+    """One validated query frame.
+
+    Attributes
+    ----------
+    words : (W,) uint64
+        Packed occupancy.
+    count : int
+        Occupied cells ``a``.
+    cells : (a,) int64
+        Occupied cell indices, increasing.
+    centroids : (a, 3) float64 or None
+        Improved kind only.
+    """
+
+    words: np.ndarray
+    count: int
+    cells: np.ndarray
+    centroids: np.ndarray | None
+
+
+def check_query_frames(frames, grid: int, improved: bool) -> list[QueryFrame]:
+    """Validate a query's frames.
+
+    Parameters
+    ----------
+    frames : sequence of (bits, centroids) pairs, or of bare ``bits`` arrays
+        ``bits (B,) uint8``; ``centroids (a, 3)`` float32/float64 with ``a`` the
+        popcount of ``bits`` for the improved kind, ``None`` for the voxel kind.
+    grid : int
+    improved : bool
+
+    Returns
+    -------
+    list of QueryFrame
+    """
+    if isinstance(frames, np.ndarray) or not isinstance(frames, Sequence):
+        raise IndexQueryError(
+            f"query_frames must be a list of (bits, centroids) pairs, got {type(frames).__name__}"
+        )
+    if not 1 <= len(frames) <= MAX_QUERY_FRAMES:
+        raise IndexQueryError(f"a query must carry 1..{MAX_QUERY_FRAMES} frames, got {len(frames)}")
+    nb = bitops.n_bytes(grid)
+    pad = _padding_mask(grid)
+    cells_total = bitops.n_cells(grid)
+    out = []
+    for f, frame in enumerate(frames):
+        if isinstance(frame, np.ndarray):
+            bits, cents = frame, None
+        elif isinstance(frame, Sequence) and len(frame) == 2:
+            bits, cents = frame
+        else:
+            raise IndexQueryError(f"frame {f} must be a (bits, centroids) pair, got {type(frame).__name__}")
+        if not isinstance(bits, np.ndarray) or bits.dtype != np.uint8 or bits.shape != (nb,):
+            raise IndexQueryError(f"frame {f}: bits must be ({nb},) uint8 for grid {grid}, got {_describe(bits)}")
+        if pad and bits[-1] & pad:
+            raise IndexQueryError(f"frame {f}: bits set padding bits past cell {cells_total - 1}")
+        cells = bitops.unpack_cells(bits, cells_total)
+        a = int(cells.size)
+        if improved:
+            if (
+                not isinstance(cents, np.ndarray)
+                or cents.dtype not in _QUERY_FLOATS
+                or cents.shape != (a, 3)
+            ):
+                raise IndexQueryError(
+                    f"frame {f}: centroids must be ({a}, 3) float64 (one row per occupied cell), "
+                    f"got {_describe(cents)}"
+                )
+            cents = cents.astype(np.float64)
+            _check_centroid_values(cents, f"frame {f}: centroids", IndexQueryError)
+        elif cents is not None:
+            raise IndexQueryError(f"frame {f}: a voxel index takes no centroids (pass None)")
+        out.append(QueryFrame(bitops.pack_words(bits), a, cells, cents))
+    return out
+
+
+def check_db_moments(triples) -> np.ndarray:
+    """Validate database moment descriptors ``(N, 3) float64``, finite, rows ascending."""
+    if not isinstance(triples, np.ndarray) or triples.dtype != np.float64 or triples.ndim != 2 or triples.shape[1] != 3:
+        raise IndexBuildError(f"moments must be (N, 3) float64, got {_describe(triples)}")
+    if not np.all(np.isfinite(triples)):
+        raise IndexBuildError("moments must be finite")
+    unsorted = np.flatnonzero(np.any(np.diff(triples, axis=1) < 0, axis=1))
+    if unsorted.size:
+        raise IndexBuildError(f"moments must be sorted ascending per row; row {int(unsorted[0])} is not")
+    return np.ascontiguousarray(triples)
+
+
+def check_query_moments(query) -> np.ndarray:
+    """Validate a moment query: ``(3,)`` or ``(F, 3)`` float, finite, rows ascending.
+
+    Returns
+    -------
+    (F, 3) float64
+    """
+    if (
+        not isinstance(query, np.ndarray)
+        or query.dtype not in _QUERY_FLOATS
+        or query.ndim not in (1, 2)
+        or query.shape[-1] != 3
+    ):
+        raise IndexQueryError(f"a moment query must be (3,) or (F, 3) float64, got {_describe(query)}")
+    q = query.reshape(-1, 3).astype(np.float64)
+    if not 1 <= q.shape[0] <= MAX_QUERY_FRAMES:
+        raise IndexQueryError(f"a query must carry 1..{MAX_QUERY_FRAMES} frames, got {q.shape[0]}")
+    if not np.all(np.isfinite(q)):
+        raise IndexQueryError("moment query must be finite")
+    if np.any(np.diff(q, axis=1) < 0):
+        raise IndexQueryError("moment query must be sorted ascending")
+    return q
