@@ -1,0 +1,1 @@
+"""shapedb offline builder: tetrahedral meshes, modal analysis and collision shapes."""
