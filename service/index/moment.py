@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .distance import BOUND_SLACK
+from .errors import IndexBuildError
 from .result import SearchResult, SearchStats
 from .topk import TopK, select, to_hits
 from .validate import check_db_moments, check_k, check_query_moments
@@ -32,6 +33,8 @@ class MomentIndex:
     moments : (N, 3) float64
         Principal moments of each entry, ascending within a row (the
         protocol's ``l1 <= l2 <= l3``); entry ids are row numbers.
+    block_start : int
+        Entries per direction in the first block of the outward scan.
 
     Raises
     ------
@@ -39,8 +42,11 @@ class MomentIndex:
         On a wrong shape / dtype, non-finite or unsorted rows.
     """
 
-    def __init__(self, moments: np.ndarray) -> None:
+    def __init__(self, moments: np.ndarray, block_start: int = BLOCK_START) -> None:
         moments = check_db_moments(moments)
+        if not isinstance(block_start, int) or not 1 <= block_start <= BLOCK_MAX:
+            raise IndexBuildError(f"block_start must be an integer in 1..{BLOCK_MAX}, got {block_start!r}")
+        self._block_start = block_start
         order = np.argsort(moments[:, 0], kind="stable").astype(np.int64)
         self._ids = order
         self._m = np.ascontiguousarray(moments[order])
@@ -101,7 +107,7 @@ class MomentIndex:
         qx = float(q[0])
         lo = hi = int(np.searchsorted(self._x, qx))  # x[:lo] < qx <= x[hi:]
         top = TopK(k)
-        block = BLOCK_START
+        block = self._block_start
         blocks = scanned = 0
         while True:
             thr = top.threshold + BOUND_SLACK
