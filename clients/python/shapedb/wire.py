@@ -7,6 +7,7 @@ checks every field; nothing is ever unpickled.
 
 import base64
 import binascii
+import math
 
 import numpy as np
 
@@ -62,9 +63,9 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise WireError(f"{name}: data must be bytes or base64 text")
     itemsize = np.dtype(DTYPES[code]).itemsize
-    expected = int(np.prod(shp, dtype=np.int64)) * itemsize if shp else itemsize
+    expected = math.prod(shp) * itemsize
     if expected > max_bytes:
-        raise WireError(f"{name}: {expected} bytes exceed the limit of {max_bytes}")
+        raise WireError(f"{name}: shape {tuple(shp)} needs {expected} bytes, over the limit of {max_bytes}")
     if len(data) != expected:
         raise WireError(f"{name}: data has {len(data)} bytes, shape {tuple(shp)} of {code} needs {expected}")
     return np.frombuffer(bytes(data), dtype=np.dtype(code)).reshape(shp).astype(DTYPES[code])

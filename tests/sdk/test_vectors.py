@@ -1,0 +1,64 @@
+"""The SDK reproduces the shared vectors (which the C client reproduces too)."""
+
+import glob
+import os
+
+import msgpack
+import numpy as np
+import pytest
+
+from shapedb.geometry import describe, distance, prepare_solid
+from shapedb.wire import decode_array, descriptor_from_wire
+
+HERE = os.path.join(os.path.dirname(__file__), "..", "vectors")
+FILES = sorted(f for f in glob.glob(os.path.join(HERE, "*.msgpack")) if not f.endswith("pairs.msgpack"))
+
+
+def _load(path):
+    with open(path, "rb") as fh:
+        return msgpack.unpackb(fh.read())
+
+
+def test_vectors_exist():
+    assert len(FILES) >= 12
+
+
+@pytest.mark.parametrize("path", FILES, ids=[os.path.basename(f) for f in FILES])
+def test_vector(path):
+    vec = _load(path)
+    v, f = decode_array(vec["vertices"]), decode_array(vec["faces"])
+    solid = prepare_solid(v, f)
+    assert solid.mass.volume == pytest.approx(vec["volume"], rel=1e-9)
+    assert np.allclose(solid.mass.center, decode_array(vec["center"]), atol=1e-9 * solid.mass.volume ** (1 / 3))
+    inertia = decode_array(vec["inertia"])
+    assert np.max(np.abs(solid.mass.inertia - inertia)) <= 1e-9 * np.max(np.abs(inertia))
+    for key, wire in vec["descriptors"].items():
+        kind, occ = key.split("/")
+        expected = descriptor_from_wire(wire)
+        got = describe(v, f, kind=kind, occupancy=occ, grid=expected.grid)
+        assert len(got.frames) == len(expected.frames), key
+        assert got.flags == expected.flags
+        assert np.allclose(got.moments, expected.moments, atol=1e-9)
+        for a, b in zip(got.frames, expected.frames):
+            assert np.allclose(a.T, b.T, atol=1e-9), key
+            if b.bits is not None:
+                assert np.array_equal(a.bits, b.bits), key
+            if b.centroids is not None:
+                assert np.allclose(a.centroids, b.centroids, atol=1e-9), key
+
+
+def test_pairwise_distances():
+    pairs = _load(os.path.join(HERE, "pairs.msgpack"))
+    names = pairs["names"]
+    descs = {}
+    for n in names:
+        vec = _load(os.path.join(HERE, f"{n}.msgpack"))
+        descs[n] = {k: descriptor_from_wire(w) for k, w in vec["descriptors"].items()}
+    for key, table in pairs["pairs"].items():
+        dist, frame = decode_array(table["distance"]), decode_array(table["frame"])
+        for i, a in enumerate(names):
+            for j, b in enumerate(names):
+                d, fi = distance(descs[a][key], descs[b][key].canonical())
+                assert d == pytest.approx(dist[i, j], abs=1e-9)
+                assert fi == frame[i, j]
+        assert np.allclose(np.diag(dist), 0.0, atol=1e-9)  # each vector matches itself
