@@ -1,0 +1,186 @@
+"""The physics payload of a database entry (docs/database.md), decoded and adapted.
+
+Decoding turns the msgpack blob into numpy arrays; :meth:`Physics.in_query_frame`
+applies the paper's section 5: positions by T^-1, mass and inertia for a
+density, frequencies by 1/L, mode shapes rotated and rescaled.
+"""
+
+from dataclasses import dataclass, replace
+
+import msgpack
+import numpy as np
+
+from shapedb.errors import WireError
+from shapedb.wire import decode_array, encode_array
+
+
+@dataclass(frozen=True)
+class Physics:
+    """Physical data of one entry.
+
+    surface_vertices (n, 3) float64, surface_faces (m, 3) int32
+    tet_vertices (p, 3) float64, tets (q, 4) int32
+    volume float, center (3,) float64, inertia (3, 3) float64 (unit density)
+    frequencies_hz (k,) float64, eigenvalues (k,) float64, mode_shapes (k, p, 3) float32
+    material dict (name, young, poisson, density)
+    pieces list of ((v, 3) float64, (f, 3) int32) convex collision pieces
+    primitives list of dict (sphere / box / capsule)
+    collision_method str
+    frame str, "normalized" or "query"
+    density float, the density mass and inertia are given for (1.0 = unit density)
+    """
+
+    entry_id: int
+    surface_vertices: np.ndarray
+    surface_faces: np.ndarray
+    tet_vertices: np.ndarray
+    tets: np.ndarray
+    volume: float
+    center: np.ndarray
+    inertia: np.ndarray
+    frequencies_hz: np.ndarray
+    eigenvalues: np.ndarray
+    mode_shapes: np.ndarray
+    material: dict
+    pieces: list
+    primitives: list
+    collision_method: str
+    frame: str = "normalized"
+    density: float = 1.0
+
+    @property
+    def mass(self):
+        return self.density * self.volume
+
+    def in_query_frame(self, T, density=None):
+        """The same physics expressed in the query's frame.
+
+        Parameters
+        ----------
+        T : (4, 4) float64, the query's normalization (query frame -> normalized frame)
+        density : float, optional; mass and inertia are for this density
+            (default: the entry's material density). Frequencies and mode shapes are
+            rescaled for it too (same stiffness, other density).
+
+        Returns
+        -------
+        Physics with frame "query".
+        """
+        if self.frame != "normalized":
+            raise ValueError("in_query_frame applies to normalized physics")
+        T = np.asarray(T, dtype=np.float64)
+        sr = T[:3, :3]
+        s = float(np.cbrt(np.linalg.det(sr)))
+        if not np.all(np.isfinite(T)) or not s > 0:
+            raise ValueError("T must be a finite similarity with positive scale")
+        R = sr / s
+        L = 1.0 / s
+        Tinv = np.eye(4)
+        Tinv[:3, :3] = R.T * L
+        Tinv[:3, 3] = -(R.T @ T[:3, 3]) * L
+        rho_db = float(self.material.get("density", 1.0))
+        rho = rho_db if density is None else float(density)
+        if not rho > 0:
+            raise ValueError(f"density must be positive, got {density}")
+
+        def pos(p):
+            return p @ Tinv[:3, :3].T + Tinv[:3, 3]
+
+        ratio = rho / rho_db
+        freq = self.frequencies_hz / L / np.sqrt(ratio)
+        # Mass-normalized shapes: phi^T M phi = 1 with M scaling as rho L^3.
+        shapes = (self.mode_shapes.astype(np.float64) @ R) / np.sqrt(ratio * L**3)
+        primitives = []
+        for prim in self.primitives:
+            q = dict(prim)
+            q["center"] = pos(np.asarray(prim["center"], dtype=np.float64))
+            for key in ("radius", "half_height"):
+                if key in q:
+                    q[key] = float(q[key]) * L
+            if "half_extents" in q:
+                q["half_extents"] = np.asarray(q["half_extents"], dtype=np.float64) * L
+            if "rotation" in q:
+                q["rotation"] = R.T @ np.asarray(q["rotation"], dtype=np.float64)
+            primitives.append(q)
+        return replace(
+            self,
+            surface_vertices=pos(self.surface_vertices),
+            tet_vertices=pos(self.tet_vertices),
+            volume=self.volume * L**3,
+            center=pos(self.center),
+            inertia=(R.T @ self.inertia @ R) * L**5 * (rho / self.density),
+            frequencies_hz=freq,
+            eigenvalues=(2 * np.pi * freq) ** 2,
+            mode_shapes=shapes.astype(np.float32),
+            pieces=[(pos(v), f) for v, f in self.pieces],
+            primitives=primitives,
+            frame="query",
+            density=rho,
+        )
+
+
+def _arr(obj, name, dtype=None, shape=None):
+    return decode_array(obj, name, dtype, shape)
+
+
+def decode_physics(blob):
+    """Physics from a payload blob (bytes) or an already unpacked dict.
+
+    Raises
+    ------
+    WireError if the blob is not a payload of format 1.
+    """
+    if isinstance(blob, (bytes, bytearray, memoryview)):
+        try:
+            p = msgpack.unpackb(bytes(blob), raw=False, strict_map_key=False)
+        except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError) as exc:
+            raise WireError(f"the physics blob does not decode: {exc}") from None
+    else:
+        p = blob
+    try:
+        if p.get("format") != 1:
+            raise WireError(f"unknown payload format {p.get('format')!r}")
+        mass, modes, coll = p["mass"], p["modes"], p["collision"]
+        return Physics(
+            entry_id=int(p["id"]),
+            surface_vertices=_arr(p["surface"]["vertices"], "surface.vertices", "<f8", (None, 3)),
+            surface_faces=_arr(p["surface"]["faces"], "surface.faces", "<i4", (None, 3)),
+            tet_vertices=_arr(p["tets"]["vertices"], "tets.vertices", "<f8", (None, 3)),
+            tets=_arr(p["tets"]["tets"], "tets.tets", "<i4", (None, 4)),
+            volume=float(mass["volume"]),
+            center=_arr(mass["center"], "mass.center", "<f8", (3,)),
+            inertia=_arr(mass["inertia"], "mass.inertia", "<f8", (3, 3)),
+            frequencies_hz=_arr(modes["frequencies_hz"], "modes.frequencies_hz", "<f8", (None,)),
+            eigenvalues=_arr(modes["eigenvalues"], "modes.eigenvalues", "<f8", (None,)),
+            mode_shapes=_arr(modes["shapes"], "modes.shapes", "<f4", (None, None, 3)),
+            material=dict(modes["material"]),
+            pieces=[(_arr(pc["vertices"], "piece.vertices", "<f8", (None, 3)),
+                     _arr(pc["faces"], "piece.faces", "<i4", (None, 3))) for pc in coll["pieces"]],
+            primitives=[{k: (_arr(v, k) if isinstance(v, dict) else v) for k, v in prim.items()}
+                        for prim in coll["primitives"]],
+            collision_method=str(coll["method"]),
+        )
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise WireError(f"the physics blob lacks a field or has a wrong type: {exc!r}") from None
+
+
+def encode_physics(ph: Physics, binary=True):
+    """Wire dict of a Physics (normalized or query frame), same layout as the payload."""
+    def a(x, dt=None):
+        return encode_array(np.asarray(x, dtype=dt) if dt else np.asarray(x), binary)
+
+    def prim(p):
+        return {k: (a(v, np.float64) if isinstance(v, np.ndarray) else v) for k, v in p.items()}
+
+    return {
+        "format": 1, "id": ph.entry_id, "frame": ph.frame, "density": ph.density,
+        "surface": {"vertices": a(ph.surface_vertices, np.float64), "faces": a(ph.surface_faces, np.int32)},
+        "tets": {"vertices": a(ph.tet_vertices, np.float64), "tets": a(ph.tets, np.int32)},
+        "mass": {"volume": ph.volume, "mass": ph.mass, "center": a(ph.center, np.float64),
+                 "inertia": a(ph.inertia, np.float64)},
+        "modes": {"material": ph.material, "eigenvalues": a(ph.eigenvalues, np.float64),
+                  "frequencies_hz": a(ph.frequencies_hz, np.float64), "shapes": a(ph.mode_shapes, np.float32)},
+        "collision": {"method": ph.collision_method,
+                      "pieces": [{"vertices": a(v, np.float64), "faces": a(f, np.int32)} for v, f in ph.pieces],
+                      "primitives": [prim(p) for p in ph.primitives]},
+    }

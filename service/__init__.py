@@ -1,0 +1,1 @@
+"""shapedb service: the lookup server (index in RAM, payloads in LMDB, HTTP)."""

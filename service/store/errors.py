@@ -1,0 +1,22 @@
+"""Typed errors of the storage layer."""
+
+from shapedb.errors import ShapedbError
+
+
+class DatabaseError(ShapedbError):
+    code = "database_error"
+
+
+class CorruptDatabaseError(DatabaseError):
+    code = "database_corrupt"
+
+
+class IncompleteDatabaseError(DatabaseError):
+    code = "database_incomplete"
+
+
+class EntryNotFoundError(DatabaseError, KeyError):
+    code = "entry_not_found"
+
+    def __str__(self):  # KeyError would quote the message
+        return str(self.args[0]) if self.args else "entry not found"

@@ -1,0 +1,53 @@
+"""Layout of a database (docs/database.md): sub-database names, keys, checksum."""
+
+import hashlib
+import struct
+
+FORMAT_VERSION = 1
+MANIFEST_KEY = b"manifest"
+DB_MANIFEST = b"manifest"
+DB_META = b"meta"
+DB_DESCRIPTORS = b"descriptors"
+DB_PAYLOADS = b"payloads"
+DB_FAILURES = b"failures"
+ALL_DBS = (DB_MANIFEST, DB_META, DB_DESCRIPTORS, DB_PAYLOADS, DB_FAILURES)
+CHECKSUMMED = (DB_META, DB_DESCRIPTORS, DB_PAYLOADS)
+MAX_DBS = 8
+#: Virtual map size; LMDB files are sparse, so this reserves address space, not disk.
+MAP_SIZE = 1 << 40
+
+_ID = struct.Struct(">Q")
+
+
+def encode_id(entry_id):
+    """8-byte big-endian key of an entry id (int >= 0)."""
+    return _ID.pack(entry_id)
+
+
+def decode_id(key):
+    """Entry id (int) of an 8-byte key."""
+    if len(key) != 8:
+        raise ValueError(f"an entry key has 8 bytes, got {len(key)}")
+    return _ID.unpack(bytes(key))[0]
+
+
+def checksum_update(h, key, value):
+    """Feed one record into a running SHA-256 (key, 8-byte length, value)."""
+    h.update(bytes(key))
+    h.update(_ID.pack(len(value)))
+    h.update(bytes(value))
+
+
+def content_checksum(txn, handles):
+    """``sha256:<hex>`` over the checksummed sub-databases, in key order.
+
+    Parameters
+    ----------
+    txn : lmdb.Transaction
+    handles : dict name -> lmdb database handle
+    """
+    h = hashlib.sha256()
+    for name in CHECKSUMMED:
+        for key, value in txn.cursor(db=handles[name]):
+            checksum_update(h, key, value)
+    return "sha256:" + h.hexdigest()
