@@ -31,6 +31,7 @@ from .distance import (
     improved_count_bound,
     improved_distance,
     improved_occupancy_bound,
+    improved_upper_bound,
     voxel_count_bound,
     voxel_distance,
 )
@@ -50,6 +51,12 @@ from .validate import (
 
 #: The paper's empty-cell radius (``r = 6`` "led to get always the best entry").
 PAPER_RADIUS = 6
+#: Exact and paper modes scan buckets in batches of at least this many
+#: entries (one vectorized pass per contiguous run of buckets), doubling up to
+#: the maximum: fewer Python round trips, at the price of scanning a few more
+#: entries than a bucket-by-bucket scan would.
+BATCH_START = 512
+BATCH_MAX = 1 << 16
 #: Dtype of stored cell indices (``n^3 - 1 <= 32767``).
 _CELL_DTYPE = np.dtype(np.uint16)
 
@@ -92,6 +99,9 @@ class VoxelIndex:
     offsets : (N + 1,) int64, optional
         Improved kind: entry ``j`` owns ``centroids[offsets[j]:offsets[j+1]]``,
         in increasing cell order. Given together with ``centroids``.
+    batch_start : int
+        Entries in the first scan batch (see :data:`BATCH_START`); 1 scans
+        bucket by bucket at first. Affects speed and statistics, not results.
 
     Raises
     ------
@@ -111,8 +121,11 @@ class VoxelIndex:
     """
 
     def __init__(self, bits: np.ndarray, grid: int = 10, centroids: np.ndarray | None = None,
-                 offsets: np.ndarray | None = None) -> None:
+                 offsets: np.ndarray | None = None, batch_start: int = BATCH_START) -> None:
         self.grid = check_grid(grid)
+        if not isinstance(batch_start, int) or not 1 <= batch_start <= BATCH_MAX:
+            raise IndexBuildError(f"batch_start must be an integer in 1..{BATCH_MAX}, got {batch_start!r}")
+        self._batch_start = batch_start
         bits = check_db_bits(bits, self.grid)
         if (centroids is None) != (offsets is None):
             raise IndexBuildError("centroids and offsets must be given together (improved kind) or not at all")
@@ -130,7 +143,9 @@ class VoxelIndex:
         bucket_counts, starts = np.unique(sorted_counts, return_index=True)
         self._bucket_counts = bucket_counts.astype(np.int64)
         self._bucket_starts = np.append(starts, counts.size).astype(np.int64)
+        self._bucket_sizes = np.diff(self._bucket_starts)
         self._ids = order
+        self._entry_counts = sorted_counts.astype(np.int32)
         self._words_t = bitops.to_wordmajor(words[order])
         self._cells: list[np.ndarray] = []
         self._cents: list[np.ndarray] = []
@@ -169,13 +184,14 @@ class VoxelIndex:
 
     @property
     def bucket_sizes(self) -> np.ndarray:
-        """Entries per bucket: ``(K,) int64``."""
-        return np.diff(self._bucket_starts)
+        """Entries per bucket: ``(K,) int64`` (a copy)."""
+        return self._bucket_sizes.copy()
 
     @property
     def nbytes(self) -> int:
         """Bytes of the arrays this index holds (descriptors, ids, bucket tables)."""
-        held = [self._words_t, self._ids, self._bucket_counts, self._bucket_starts, *self._cells, *self._cents]
+        held = [self._words_t, self._ids, self._entry_counts, self._bucket_counts, self._bucket_starts,
+                self._bucket_sizes, *self._cells, *self._cents]
         return int(sum(x.nbytes for x in held))
 
     # ---------------------------------------------------------------- search
@@ -220,60 +236,102 @@ class VoxelIndex:
         if exact:
             bounds = frame_bounds.min(axis=0)
             visit = np.argsort(bounds, kind="stable")
+            visit_bounds = bounds[visit]  # non-decreasing
         else:
             in_window = np.abs(self._bucket_counts[None, :] - qa[:, None]) <= radius
             visit = np.flatnonzero(in_window.any(axis=0))
+        sizes = self._bucket_sizes[visit]
+        visit_end = np.cumsum(sizes)  # entries before the end of each visited bucket
+        visit_begin = visit_end - sizes
 
         dense = [_DenseFrame(f, self._cells_total) for f in frames] if self.improved else None
         top = TopK(k)
         visited = scanned = terms = 0
-        for b in visit:
+        pos, budget = 0, self._batch_start
+        while pos < visit.size:
             thr = top.threshold + BOUND_SLACK
-            if exact and top.full and bounds[b] > thr:
-                break
-            # Frames whose count bound already exceeds the k-th best cannot
-            # improve it in this bucket (only possible once the top is full).
-            active = np.flatnonzero(frame_bounds[:, b] <= thr) if top.full else np.arange(len(frames))
-            if active.size == 0:
-                continue
-            s, e = int(self._bucket_starts[b]), int(self._bucket_starts[b + 1])
-            dist, n_terms = self._scan_bucket(b, s, e, frames, qa, active, dense, thr)
-            best, frame = best_over_frames(dist)
-            keep = np.isfinite(best)
-            top.offer(best[keep], self._ids[s:e][keep], frame[keep])
-            visited += 1
-            scanned += e - s
-            terms += n_terms
+            # The next buckets in visiting order, as many as the entry budget
+            # allows (at least one); in exact mode only those whose bound does
+            # not exceed the current k-th best: the visited buckets are always
+            # a prefix of the bound order, and the search stops at the first
+            # bucket whose bound exceeds the k-th best.
+            end = int(np.searchsorted(visit_end, visit_begin[pos] + budget, "right"))
+            end = max(end, pos + 1)
+            if exact and top.full:
+                stop = int(np.searchsorted(visit_bounds, thr, "right"))
+                if stop <= pos:
+                    break
+                end = min(end, stop)
+            batch = np.sort(visit[pos:end])
+            for run in np.split(batch, np.flatnonzero(np.diff(batch) != 1) + 1):
+                terms += self._scan_run(int(run[0]), int(run[-1]) + 1, frames, qa, frame_bounds, dense, top)
+            visited += end - pos
+            scanned += int(visit_end[end - 1] - visit_begin[pos])
+            pos = end
+            budget = min(2 * budget, BATCH_MAX)
         stats = SearchStats(visited, self.n_buckets, scanned, terms)
         return SearchResult(top.hits(), stats)
 
-    def _scan_bucket(self, b: int, s: int, e: int, frames: list[QueryFrame], qa: np.ndarray,
-                     active: np.ndarray, dense: list[_DenseFrame] | None, thr: float) -> tuple[np.ndarray, int]:
-        """Distances ``(F, m) float64`` of the query frames to bucket ``b``.
+    def _scan_run(self, b0: int, b1: int, frames: list[QueryFrame], qa: np.ndarray, frame_bounds: np.ndarray,
+                  dense: list[_DenseFrame] | None, top: TopK) -> int:
+        """Scan the contiguous buckets ``b0:b1`` and offer their entries to ``top``.
 
-        Frames not in ``active``, and for the improved kind (entry, frame) pairs
-        whose occupancy bound exceeds ``thr``, are left at ``inf``. Also
-        returns the number of centroid terms evaluated.
+        Returns the number of (entry, frame) centroid terms evaluated.
         """
-        m = e - s
-        bcount = int(self._bucket_counts[b])
+        s, e = int(self._bucket_starts[b0]), int(self._bucket_starts[b1])
+        thr = top.threshold + BOUND_SLACK
+        # Frames whose count bound exceeds the k-th best in every bucket of
+        # the run cannot improve it here (possible only once the top is full).
+        active = np.flatnonzero(frame_bounds[:, b0:b1].min(axis=1) <= thr)
         words_t = self._words_t[:, s:e]
-        dist = np.full((len(frames), m), np.inf)
-        n_terms = 0
+        counts = self._entry_counts[s:e]
+        n_frames, m = len(frames), e - s
+        common = np.zeros((n_frames, m), dtype=np.int64)
         for f in active:
-            common = bitops.and_count_wordmajor(words_t, frames[f].words)
-            if not self.improved:
-                dist[f] = voxel_distance(qa[f], bcount, common)
-                continue
-            need = np.flatnonzero(improved_occupancy_bound(qa[f], bcount, common) <= thr)
-            if need.size == 0:
-                continue
-            cols = None if need.size == m else need
-            sums = self._centroid_sums(b, dense[f], cols)
-            dist[f, need] = improved_distance(qa[f], bcount, common[need], sums)
-            n_terms += need.size
-        return dist, n_terms
+            common[f] = bitops.and_count_wordmajor(words_t, frames[f].words)
+        dist = np.full((n_frames, m), np.inf)
+        if not self.improved:
+            dist[active] = voxel_distance(qa[active, None], counts[None, :], common[active])
+            n_terms = 0
+        else:
+            n_terms = self._improved_distances(b0, b1, s, qa, active, common, dense, top, dist)
+        best, frame = best_over_frames(dist)
+        keep = np.isfinite(best)
+        top.offer(best[keep], self._ids[s:e][keep], frame[keep])
+        return n_terms
 
+    def _improved_distances(self, b0: int, b1: int, s: int, qa: np.ndarray, active: np.ndarray,
+                            common: np.ndarray, dense: list[_DenseFrame], top: TopK, dist: np.ndarray) -> int:
+        """Fill ``dist (F, m)`` for the run ``b0:b1`` (first entry ``s``) where needed.
+
+        The centroid term is evaluated only for (frame, entry) pairs whose
+        occupancy bound ``|A xor B| / (a + b)`` does not exceed a threshold:
+        the k-th smallest of the current top's distances and of this run's
+        upper bounds (each an upper bound of a distinct entry's distance).
+        Returns the number of pairs evaluated.
+        """
+        counts = self._entry_counts[s:s + dist.shape[1]]
+        lower = np.full(dist.shape, np.inf)
+        upper = np.full(dist.shape, np.inf)
+        lower[active] = improved_occupancy_bound(qa[active, None], counts[None, :], common[active])
+        upper[active] = improved_upper_bound(qa[active, None], counts[None, :], common[active])
+        candidates = np.concatenate((top.dist, upper.min(axis=0)))
+        thr = top.threshold
+        if candidates.size >= top.k:
+            thr = min(thr, float(np.partition(candidates, top.k - 1)[top.k - 1]))
+        need = lower <= thr + BOUND_SLACK  # (F, m)
+        local = self._bucket_starts[b0:b1 + 1] - s
+        n_terms = 0
+        for b in range(b0, b1):
+            lo, hi = int(local[b - b0]), int(local[b - b0 + 1])
+            for f in active:
+                cols = np.flatnonzero(need[f, lo:hi])
+                if cols.size == 0:
+                    continue
+                sums = self._centroid_sums(b, dense[f], None if cols.size == hi - lo else cols)
+                dist[f, lo + cols] = improved_distance(qa[f], counts[lo + cols], common[f, lo + cols], sums)
+                n_terms += cols.size
+        return n_terms
     def _centroid_sums(self, b: int, frame: _DenseFrame, cols: np.ndarray | None) -> np.ndarray:
         """``S`` of eq. 6 for the entries ``cols`` of bucket ``b`` (all if None): ``(m',) float64``.
 

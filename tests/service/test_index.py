@@ -31,6 +31,7 @@ from service.index import bitops
 from service.index.distance import (
     improved_count_bound,
     improved_occupancy_bound,
+    improved_upper_bound,
     voxel_count_bound,
 )
 
@@ -215,12 +216,16 @@ def voxel_cases(draw, improved: bool):
 
 # --------------------------------------------------------------- voxel search
 
+#: Scan batch sizes tried: bucket by bucket, small batches, the default.
+BATCHES = st.sampled_from([1, 3, 512])
+
+
 @pytest.mark.parametrize("improved", [False, True], ids=["voxel", "improved"])
 @SETTINGS
-@given(data=st.data())
-def test_exact_mode_equals_reference(improved, data):
+@given(data=st.data(), batch=BATCHES)
+def test_exact_mode_equals_reference(improved, data, batch):
     db, frames, k = data.draw(voxel_cases(improved))
-    index = VoxelIndex(**db)
+    index = VoxelIndex(**db, batch_start=batch)
     brute = BruteForceVoxel(**db)
     entries = ref_entries(db["bits"], db["grid"], db.get("centroids"), db.get("offsets"))
     want = ref_search(entries, frames, db["grid"], k)
@@ -237,10 +242,10 @@ def test_exact_mode_equals_reference(improved, data):
 
 @pytest.mark.parametrize("improved", [False, True], ids=["voxel", "improved"])
 @SETTINGS
-@given(data=st.data(), radius=st.integers(0, 8))
-def test_paper_mode_scans_the_window(improved, data, radius):
+@given(data=st.data(), radius=st.integers(0, 8), batch=BATCHES)
+def test_paper_mode_scans_the_window(improved, data, radius, batch):
     db, frames, k = data.draw(voxel_cases(improved))
-    index = VoxelIndex(**db)
+    index = VoxelIndex(**db, batch_start=batch)
     entries = ref_entries(db["bits"], db["grid"], db.get("centroids"), db.get("offsets"))
     paper = index.search(frames, k=k, mode="paper", radius=radius)
     exact = index.search(frames, k=k)
@@ -261,11 +266,14 @@ def test_exact_prunes_on_separated_counts():
     flags = np.zeros((200, n ** 3), dtype=bool)
     for j in range(200):
         flags[j, rng.choice(n ** 3, size=20 + 4 * j, replace=False)] = True
-    index = VoxelIndex(pack(flags), n)
+    index = VoxelIndex(pack(flags), n, batch_start=1)
     res = index.search([pack(flags[100])], k=1)
     assert res[0] == Hit(100, 0.0, 0)
     assert res.stats.buckets_visited == 1
     assert res.stats.entries_scanned == 1
+    batched = VoxelIndex(pack(flags), n, batch_start=16).search([pack(flags[100])], k=1)
+    assert list(batched) == list(res)
+    assert batched.stats.buckets_visited == 16 < index.n_buckets
 
 
 def test_duplicates_tie_to_lowest_id_and_frame():
@@ -315,6 +323,23 @@ def test_bounds_are_lower_bounds(n, p, q, coarse, seed):
     assert 0.0 <= v <= 1.0 and 0.0 <= w <= 1.0 + 1e-15
     assert float(voxel_count_bound(a, b)) <= v
     assert float(improved_count_bound(a, b)) <= float(improved_occupancy_bound(a, b, c)) <= w
+    assert w <= float(improved_upper_bound(a, b, c))
+
+
+def test_improved_pruning_survives_extreme_centroids():
+    """Centroid terms of exactly 1 (opposite cell corners) sit at the upper bound."""
+    n = 4
+    flags = np.zeros((2, n ** 3), dtype=bool)
+    flags[0, :20] = True                     # same cells as the query, far centroids
+    flags[1, list(range(16)) + [20, 21, 22, 23]] = True  # 8 cells differ, equal centroids
+    offsets = np.array([0, 20, 40], dtype=np.int64)
+    cents = np.concatenate((np.ones((20, 3)), np.zeros((20, 3)))).astype(np.float32)
+    index = VoxelIndex(pack(flags), n, cents, offsets)
+    q = (pack(flags[0]), np.zeros((20, 3)))
+    assert list(index.search([q], k=1)) == [(1, 8 / 40, 0)]
+    two = index.search([q], k=2)
+    assert [h.entry_id for h in two] == [1, 0]
+    assert two[1].distance == pytest.approx(0.5, abs=DIST_TOL)
 
 
 # --------------------------------------------------------------- moments
@@ -434,6 +459,8 @@ BITS, CENTS, OFFS, FLAGS = _good10()
     (lambda: VoxelIndex(BITS, 3), r"grid must be an integer in 4..32"),
     (lambda: VoxelIndex(BITS, 33), r"grid"),
     (lambda: VoxelIndex(BITS, True), r"grid"),
+    (lambda: VoxelIndex(BITS, 10, batch_start=0), r"batch_start"),
+    (lambda: MomentIndex(np.ones((2, 3)), block_start=0), r"block_start"),
     (lambda: VoxelIndex(np.full((1, 16), 255, np.uint8), 5), r"padding bits"),
     (lambda: VoxelIndex(BITS, 10, CENTS), r"together"),
     (lambda: VoxelIndex(BITS, 10, CENTS.astype(np.float64), OFFS), r"float32"),
