@@ -51,3 +51,33 @@ class WireError(ShapedbError, ValueError):
     """An encoded array or message is malformed."""
 
     code = "invalid_encoding"
+
+
+class ServerError(ShapedbError):
+    """An error answered by the service: carries its status, code and message."""
+
+    code = "server_error"
+
+    def __init__(self, status, code, message):
+        super().__init__(f"[{status} {code}] {message}")
+        self.status = status
+        self.code = code
+        self.message = message
+
+
+class NotFoundError(ServerError):
+    """404: unknown entry or route."""
+
+
+class RequestRejectedError(ServerError):
+    """4xx other than 404: the request was malformed or over a limit."""
+
+
+class ServiceUnavailableError(ServerError):
+    """503: no database loaded yet, or the service is shutting down."""
+
+
+class TransportError(ShapedbError):
+    """The service could not be reached (after retries)."""
+
+    code = "transport_error"

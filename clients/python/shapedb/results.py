@@ -1,0 +1,48 @@
+"""Typed results of the HTTP client."""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shapedb.payload import Physics, decode_physics
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """One match.
+
+    entry_id : int
+    distance : float
+    kind, occupancy : str
+    frame : int, index of the query's admissible frame that won
+    T, T_inv : (4, 4) float64 (query frame -> normalized frame, and back)
+    scale : float, the query's length scale L = V^(1/3)
+    database : dict, {name, version}
+    physics_blob : bytes or None, the raw msgpack payload (normalized frame)
+    physics_ref : str or None, where to fetch it when not inlined
+    """
+
+    entry_id: int
+    distance: float
+    kind: str
+    occupancy: str
+    frame: int
+    T: np.ndarray
+    T_inv: np.ndarray
+    scale: float
+    database: dict
+    physics_blob: bytes | None = None
+    physics_ref: str | None = None
+    search: dict = field(default_factory=dict)
+
+    @property
+    def physics(self) -> Physics | None:
+        """The payload decoded to numpy arrays, in the normalized frame (or None)."""
+        return None if self.physics_blob is None else decode_physics(self.physics_blob)
+
+    def physics_in_query_frame(self, density=None) -> Physics:
+        """The payload expressed in the query's frame (T^-1, scale, density)."""
+        ph = self.physics
+        if ph is None:
+            raise ValueError("this result carries no physics; fetch it with Client.physics(entry_id)")
+        return ph.in_query_frame(self.T, density)
