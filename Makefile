@@ -18,14 +18,12 @@ $(VENV)/.installed: pyproject.toml clients/python/pyproject.toml
 
 venv: $(VENV)/.installed
 
-# Build the default database if it is absent, then serve it.
-$(DB)/.complete: | $(VENV)/.installed
-	$(VENV)/bin/shapedb build --preset demo --out $(DB)
-	touch $@
+# Build the default database if it is absent or unfinished (the build resumes), then serve it.
+db: $(VENV)/.installed
+	@$(PY) -c "from service.store import DatabaseReader; DatabaseReader('$(DB)').close()" 2>/dev/null \
+	  || $(VENV)/bin/shapedb build --preset demo --out $(DB)
 
-db: $(DB)/.complete
-
-run: $(DB)/.complete
+run: db
 	$(VENV)/bin/shapedb serve --db $(DB) --host $(HOST) --port $(PORT)
 
 test: $(VENV)/.installed
