@@ -1,0 +1,212 @@
+/* The descriptors of the paper, computed on a normalized solid
+ * (docs/descriptors.md section 4; shapedb/geometry/descriptor.py). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "tolerances.h"
+
+static const char *const KIND_NAMES[] = {"moment", "voxel", "improved_voxel"};
+static const char *const OCC_NAMES[] = {"surface", "nodes"};
+static const char *const DEGEN_NAMES[] = {"none", "xy", "yz", "xyz"};
+
+const char *shapedb_kind_name(int kind)
+{
+    return kind >= 0 && kind < 3 ? KIND_NAMES[kind] : NULL;
+}
+
+const char *shapedb_occupancy_name(int occ)
+{
+    return occ >= 0 && occ < 2 ? OCC_NAMES[occ] : NULL;
+}
+
+const char *shapedb_degenerate_name(int d)
+{
+    return d >= 0 && d < 4 ? DEGEN_NAMES[d] : NULL;
+}
+
+int shapedb_kind_from_name(const char *name)
+{
+    int i;
+    for (i = 0; name && i < 3; i++)
+        if (strcmp(name, KIND_NAMES[i]) == 0)
+            return i;
+    return -1;
+}
+
+int shapedb_occupancy_from_name(const char *name)
+{
+    int i;
+    for (i = 0; name && i < 2; i++)
+        if (strcmp(name, OCC_NAMES[i]) == 0)
+            return i;
+    return -1;
+}
+
+void shapedb_options_default(shapedb_options *opt)
+{
+    if (opt) {
+        opt->kind = SHAPEDB_IMPROVED_VOXEL;
+        opt->grid = DEFAULT_GRID;
+        opt->occupancy = SHAPEDB_OCC_SURFACE;
+    }
+}
+
+void shapedb_descriptor_free(shapedb_descriptor *d)
+{
+    size_t i;
+    if (!d)
+        return;
+    for (i = 0; d->frames && i < d->n_frames; i++) {
+        free(d->frames[i].bits);
+        free(d->frames[i].centroids);
+    }
+    free(d->frames);
+    free(d);
+}
+
+/* Samples of the solid mapped to q = s (p - c), for grid `grid`. */
+static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, sdb_samples *out)
+{
+    double r2max = 0.0;
+    size_t i;
+    for (i = 0; i < solid->n; i++) {
+        const double *p = qv + 3 * i;
+        double r2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
+        if (r2 > r2max)
+            r2max = r2;
+    }
+    return sdb_surface_samples(ctx, qv, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), out);
+}
+
+int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
+                     const int64_t *faces, size_t n_faces, const shapedb_options *opt_in,
+                     shapedb_descriptor **out)
+{
+    shapedb_options opt;
+    sdb_solid solid;
+    sdb_samples ref = {NULL, NULL, 0}, fine = {NULL, NULL, 0};
+    const sdb_samples *pts;
+    sdb_norm norm;
+    shapedb_descriptor *d = NULL;
+    double *qv = NULL, *scratch = NULL, *cent = NULL, s;
+    size_t i, fi, ncell;
+    int rc;
+
+    if (!out)
+        return sdb_error(ctx, SHAPEDB_ERR_ARG, "shapedb_describe: out is NULL");
+    *out = NULL;
+    if (opt_in)
+        opt = *opt_in;
+    else
+        shapedb_options_default(&opt);
+    if (!shapedb_kind_name((int)opt.kind) || !shapedb_occupancy_name((int)opt.occupancy))
+        return sdb_error(ctx, SHAPEDB_ERR_ARG, "unknown kind %d or occupancy %d", (int)opt.kind, (int)opt.occupancy);
+    if (opt.grid < GRID_MIN || opt.grid > GRID_MAX)
+        return sdb_error(ctx, SHAPEDB_ERR_ARG, "grid must be an integer in [%d, %d], got %d", GRID_MIN, GRID_MAX,
+                         opt.grid);
+    rc = sdb_prepare_solid(ctx, vertices, n_vertices, faces, n_faces, &solid);
+    if (rc != SHAPEDB_OK)
+        return rc;
+
+    s = pow(solid.mass.volume, -1.0 / 3.0);
+    qv = malloc(3 * solid.n * sizeof *qv);
+    if (!qv) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+        goto done;
+    }
+    for (i = 0; i < solid.n; i++) {
+        int r;
+        for (r = 0; r < 3; r++)
+            qv[3 * i + r] = s * (solid.v[3 * i + r] - solid.mass.center[r]);
+    }
+    rc = samples_of(ctx, qv, &solid, N_REF, &ref);
+    if (rc != SHAPEDB_OK)
+        goto done;
+    sdb_normalize(&solid.mass, &ref, &norm);
+    pts = &ref;
+    if (opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid > N_REF) {
+        rc = samples_of(ctx, qv, &solid, opt.grid, &fine);
+        if (rc != SHAPEDB_OK)
+            goto done;
+        pts = &fine;
+    }
+
+    d = calloc(1, sizeof *d);
+    if (!d || !(d->frames = calloc(norm.n_frames, sizeof *d->frames))) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+        goto done;
+    }
+    d->kind = opt.kind;
+    d->grid = opt.grid;
+    d->occupancy = opt.occupancy;
+    d->volume = solid.mass.volume;
+    memcpy(d->center, solid.mass.center, sizeof d->center);
+    d->scale = 1.0 / norm.scale;
+    memcpy(d->moments, norm.moments, sizeof d->moments);
+    d->closed = solid.closed;
+    d->hull_fallback = solid.hull_fallback;
+    d->inverted = solid.inverted;
+    d->degenerate = norm.degenerate;
+    d->n_frames = norm.n_frames;
+
+    ncell = (size_t)opt.grid * opt.grid * opt.grid;
+    if (opt.kind != SHAPEDB_MOMENT) {
+        scratch = malloc(4 * ncell * sizeof *scratch);
+        cent = malloc(3 * ncell * sizeof *cent);
+        if (!scratch || !cent) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+            goto done;
+        }
+    }
+    for (fi = 0; fi < norm.n_frames; fi++) {
+        shapedb_frame *fr = &d->frames[fi];
+        const double *R = norm.rot[fi];
+        double half = 0.0;
+        size_t count;
+        sdb_make_transform(R, norm.scale, norm.center, fr->T);
+        if (opt.kind == SHAPEDB_MOMENT)
+            continue;
+        for (i = 0; i < solid.n; i++) {
+            const double *q = qv + 3 * i;
+            int a;
+            for (a = 0; a < 3; a++) {
+                double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
+                if (x > half)
+                    half = x;
+            }
+        }
+        fr->bits = malloc(shapedb_grid_bytes(opt.grid));
+        if (!fr->bits) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+            goto done;
+        }
+        if (opt.occupancy == SHAPEDB_OCC_SURFACE)
+            sdb_occupancy(pts->p, R, pts->w, pts->s, half, opt.grid, fr->bits, cent, &count, scratch);
+        else
+            sdb_occupancy(qv, R, NULL, solid.n, half, opt.grid, fr->bits, cent, &count, scratch);
+        fr->n_occupied = count;
+        if (opt.kind == SHAPEDB_IMPROVED_VOXEL) {
+            fr->centroids = malloc(3 * count * sizeof *fr->centroids);
+            if (!fr->centroids) {
+                rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+                goto done;
+            }
+            memcpy(fr->centroids, cent, 3 * count * sizeof *cent);
+        }
+    }
+    *out = d;
+    d = NULL;
+    sdb_ok(ctx);
+    rc = SHAPEDB_OK;
+done:
+    shapedb_descriptor_free(d);
+    sdb_samples_free(&ref);
+    sdb_samples_free(&fine);
+    free(qv);
+    free(scratch);
+    free(cent);
+    sdb_solid_free(&solid);
+    return rc;
+}

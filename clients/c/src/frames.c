@@ -1,0 +1,297 @@
+/* Normalization: scale, centre, principal axes and admissible frames
+ * (docs/descriptors.md section 3, incl. the axis-sign rule 3a and the
+ * equal-moment rule 3b; shapedb/geometry/frames.py). */
+#include <math.h>
+#include <string.h>
+
+#include "internal.h"
+#include "tolerances.h"
+
+static const double FLIPS[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
+static const double G1[3] = {G1_X, G1_Y, G1_Z};
+static const double G2[3] = {G2_X, G2_Y, G2_Z};
+
+static double dot3(const double *a, const double *b)
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+static void cross3(const double *a, const double *b, double *out)
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void signed_to(double *v, const double *g)
+{
+    if (dot3(v, g) < 0) {
+        v[0] = -v[0];
+        v[1] = -v[1];
+        v[2] = -v[2];
+    }
+}
+
+static double skew_value(double m2, double m3)
+{
+    double d = m2 > 1e-300 ? m2 : 1e-300;
+    return m3 / pow(d, 1.5);
+}
+
+/* Skewness of q . axis for each of the na axes (rows of axes). */
+static void skews(const sdb_samples *q, const double *axes, int na, double *k)
+{
+    double m2[3] = {0, 0, 0}, m3[3] = {0, 0, 0};
+    size_t i;
+    int a;
+    for (i = 0; i < q->s; i++) {
+        const double *p = q->p + 3 * i;
+        double w = q->w[i];
+        for (a = 0; a < na; a++) {
+            double x = dot3(p, axes + 3 * a), wx2 = w * x * x;
+            m2[a] += wx2;
+            m3[a] += wx2 * x;
+        }
+    }
+    for (a = 0; a < na; a++)
+        k[a] = skew_value(m2[a], m3[a]);
+}
+
+static void flip_frames(const double axes[9], const sdb_samples *q, sdb_norm *out)
+{
+    double k[3], kt[3], score[4], best;
+    int canonical = 0, order[4], i, j, a, n = 0;
+    skews(q, axes, 3, k);
+    for (a = 0; a < 3; a++)
+        kt[a] = fabs(k[a]) >= SKEW_TIE ? k[a] : 0.0;
+    for (i = 0; i < 4; i++)
+        score[i] = FLIPS[i][0] * kt[0] + FLIPS[i][1] * kt[1] + FLIPS[i][2] * kt[2];
+    best = score[0];
+    for (i = 1; i < 4; i++)
+        if (score[i] > best) {
+            best = score[i];
+            canonical = i;
+        }
+    /* Others by descending score, stable in list order. */
+    for (i = 0; i < 4; i++)
+        order[i] = i;
+    for (i = 1; i < 4; i++)
+        for (j = i; j > 0 && score[order[j - 1]] < score[order[j]]; j--) {
+            int t = order[j];
+            order[j] = order[j - 1];
+            order[j - 1] = t;
+        }
+    for (i = -1; i < 4; i++) {
+        int f = i < 0 ? canonical : order[i];
+        if (i >= 0 && (f == canonical || !(score[f] >= best - 2.0 * SKEW_AMBIGUOUS)))
+            continue;
+        for (a = 0; a < 3; a++)
+            for (j = 0; j < 3; j++)
+                out->rot[n][3 * a + j] = FLIPS[f][a] * axes[3 * a + j];
+        n++;
+    }
+    out->n_frames = (size_t)n;
+}
+
+static void plane_basis(const double *u, double *a0, double *b0)
+{
+    const double *g = G1;
+    double gu, nrm;
+    int r;
+    if (fabs(dot3(g, u)) > G_PARALLEL)
+        g = G2;
+    gu = dot3(g, u);
+    for (r = 0; r < 3; r++)
+        a0[r] = g[r] - gu * u[r];
+    nrm = sqrt(dot3(a0, a0));
+    for (r = 0; r < 3; r++)
+        a0[r] = a0[r] / nrm;
+    cross3(u, a0, b0);
+}
+
+#define SDB_PI 3.14159265358979323846
+
+#if HARMONIC_ORDER_MIN != 3
+#error "plane_rotations starts its powers at z^3"
+#endif
+
+/* In-plane bases fixed by the lowest strong harmonic; returns the count and
+ * writes (a_j, b_j) to ab[j][0..5]. */
+static int plane_rotations(const double *a, const double *b, const sdb_samples *q, double ab[][6])
+{
+    double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1];
+    double rs[HARMONIC_ORDER_MAX + 1];
+    int h, order = 1, j, r;
+    double theta0 = 0.0;
+    size_t i;
+    for (h = 0; h <= HARMONIC_ORDER_MAX; h++) {
+        mr[h] = mi[h] = 0.0;
+        rs[h] = 0.0;
+    }
+    for (i = 0; i < q->s; i++) {
+        const double *p = q->p + 3 * i;
+        double w = q->w[i], x = dot3(p, a), y = dot3(p, b);
+        double rad = hypot(x, y), rh, zr, zi, t;
+        /* z^3 = z (z z) and r^3 as numpy forms them, then one factor per order
+         * (equal to numpy's binary powering within rounding). */
+        zr = x * x - y * y;
+        zi = x * y + y * x;
+        t = x * zr - y * zi;
+        zi = x * zi + y * zr;
+        zr = t;
+        rh = rad * rad * rad;
+        for (h = HARMONIC_ORDER_MIN;; h++) {
+            mr[h] += w * zr;
+            mi[h] += w * zi;
+            rs[h] += w * rh;
+            if (h == HARMONIC_ORDER_MAX)
+                break;
+            t = zr * x - zi * y;
+            zi = zr * y + zi * x;
+            zr = t;
+            rh = rh * rad;
+        }
+    }
+    for (h = HARMONIC_ORDER_MIN; h <= HARMONIC_ORDER_MAX; h++) {
+        double strength = hypot(mr[h], mi[h]) / (rs[h] > 1e-300 ? rs[h] : 1e-300);
+        if (strength >= HARMONIC_MIN) {
+            order = h;
+            theta0 = atan2(mi[h], mr[h]) / (double)h;
+            break;
+        }
+    }
+    for (j = 0; j < order; j++) {
+        double th = theta0 + 2.0 * SDB_PI * (double)j / (double)order, c = cos(th), s = sin(th);
+        for (r = 0; r < 3; r++) {
+            ab[j][r] = c * a[r] + s * b[r];
+            ab[j][3 + r] = -s * a[r] + c * b[r];
+        }
+    }
+    return order;
+}
+
+/* Frames for a degenerate plane with unique axis u; yz: rows (u, a, b),
+ * else (xy) rows (a, b, u). */
+static void degenerate_frames(const double *u, int yz, const sdb_samples *q, int both_signs, sdb_norm *out)
+{
+    double a0[3], b0[3], k_u, sigmas[2];
+    int ns = 1, si, r;
+    size_t n = 0;
+    plane_basis(u, a0, b0);
+    skews(q, u, 1, &k_u);
+    sigmas[0] = (k_u >= 0 || fabs(k_u) < SKEW_TIE) ? 1.0 : -1.0;
+    if (both_signs && fabs(k_u) < SKEW_AMBIGUOUS)
+        sigmas[ns++] = -sigmas[0];
+    for (si = 0; si < ns; si++) {
+        double us[3], bs[3], ab[HARMONIC_ORDER_MAX][6];
+        int j, nr;
+        for (r = 0; r < 3; r++) {
+            us[r] = sigmas[si] * u[r];
+            bs[r] = sigmas[si] * b0[r];
+        }
+        nr = plane_rotations(a0, bs, q, ab);
+        for (j = 0; j < nr && n < SHAPEDB_MAX_FRAMES; j++, n++) {
+            double *R = out->rot[n];
+            const double *rows[3];
+            if (yz) {
+                rows[0] = us; rows[1] = ab[j]; rows[2] = ab[j] + 3;
+            } else {
+                rows[0] = ab[j]; rows[1] = ab[j] + 3; rows[2] = us;
+            }
+            for (r = 0; r < 3; r++)
+                memcpy(R + 3 * r, rows[r], 3 * sizeof(double));
+        }
+    }
+    out->n_frames = n;
+}
+
+void sdb_make_transform(const double rot[9], double scale, const double center[3], double T[16])
+{
+    int r, c;
+    for (r = 0; r < 3; r++) {
+        double rc = rot[3 * r] * center[0] + rot[3 * r + 1] * center[1] + rot[3 * r + 2] * center[2];
+        for (c = 0; c < 3; c++)
+            T[4 * r + c] = scale * rot[3 * r + c];
+        T[4 * r + 3] = -scale * rc;
+    }
+    T[12] = T[13] = T[14] = 0.0;
+    T[15] = 1.0;
+}
+
+void shapedb_invert_transform(const double T[16], double inv[16])
+{
+    double s2 = T[0] * T[0] + T[1] * T[1] + T[2] * T[2];
+    int r, c;
+    if (!T || !inv)
+        return;
+    for (r = 0; r < 3; r++) {
+        double acc = 0.0;
+        for (c = 0; c < 3; c++) {
+            inv[4 * r + c] = T[4 * c + r] / s2;
+            acc += T[4 * c + r] * T[4 * c + 3];
+        }
+        inv[4 * r + 3] = -acc / s2;
+    }
+    inv[12] = inv[13] = inv[14] = 0.0;
+    inv[15] = 1.0;
+}
+
+void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out)
+{
+    double scale = pow(mass->volume, -1.0 / 3.0), s5 = pow(scale, 5.0), jn[9], w[3], vecs[9];
+    double e1[3], e2[3], e3[3], g12, g23;
+    int i;
+    memset(out, 0, sizeof *out);
+    for (i = 0; i < 9; i++)
+        jn[i] = mass->inertia[i] * s5;
+    sdb_eigh3(jn, w, vecs);
+    for (i = 0; i < 3; i++) {
+        e1[i] = vecs[3 * i];
+        e2[i] = vecs[3 * i + 1];
+        e3[i] = vecs[3 * i + 2];
+    }
+    signed_to(e1, G1);
+    signed_to(e2, G1);
+    g12 = (w[1] - w[0]) / w[2];
+    g23 = (w[2] - w[1]) / w[2];
+    out->scale = scale;
+    memcpy(out->center, mass->center, sizeof out->center);
+    memcpy(out->moments, w, sizeof out->moments);
+    if (g12 < DEGENERATE_GAP && g23 < DEGENERATE_GAP) {
+        double rmax = 0.0, u[3], thr;
+        size_t k, far = 0;
+        for (k = 0; k < q->s; k++) {
+            double r = sqrt(dot3(q->p + 3 * k, q->p + 3 * k));
+            if (r > rmax)
+                rmax = r;
+        }
+        thr = rmax * (1.0 - RADIUS_TIE);
+        for (k = 0; k < q->s; k++)
+            if (sqrt(dot3(q->p + 3 * k, q->p + 3 * k)) >= thr) {
+                far = k;
+                break;
+            }
+        {
+            double r = sqrt(dot3(q->p + 3 * far, q->p + 3 * far));
+            for (i = 0; i < 3; i++)
+                u[i] = q->p[3 * far + i] / r;
+        }
+        degenerate_frames(u, 1, q, 0, out);
+        out->degenerate = SHAPEDB_DEGEN_XYZ;
+    } else if (g23 < DEGENERATE_GAP) {
+        degenerate_frames(e1, 1, q, 1, out);
+        out->degenerate = SHAPEDB_DEGEN_YZ;
+    } else if (g12 < DEGENERATE_GAP) {
+        signed_to(e3, G1); /* the unique axis: the third eigenvector itself */
+        degenerate_frames(e3, 0, q, 1, out);
+        out->degenerate = SHAPEDB_DEGEN_XY;
+    } else {
+        double axes[9];
+        cross3(e1, e2, e3);
+        memcpy(axes, e1, sizeof e1);
+        memcpy(axes + 3, e2, sizeof e2);
+        memcpy(axes + 6, e3, sizeof e3);
+        flip_frames(axes, q, out);
+        out->degenerate = SHAPEDB_DEGEN_NONE;
+    }
+}

@@ -1,0 +1,155 @@
+/* Internal declarations shared by the library's translation units. */
+#ifndef SHAPEDB_INTERNAL_H
+#define SHAPEDB_INTERNAL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "shapedb.h"
+
+#define SHAPEDB_ERRSTR_LEN 256
+
+struct shapedb_ctx {
+    int err;
+    char errstr[SHAPEDB_ERRSTR_LEN];
+    long http_status;
+    char server_code[64];
+    shapedb_limits limits;
+    char *base_url;
+    void *curl; /* CURL *, created on first request */
+};
+
+#if defined(__GNUC__)
+#define SHAPEDB_PRINTF(a, b) __attribute__((format(printf, a, b)))
+#else
+#define SHAPEDB_PRINTF(a, b)
+#endif
+
+/* Record an error in ctx (may be NULL) and return code. */
+int sdb_error(shapedb_ctx *ctx, int code, const char *fmt, ...) SHAPEDB_PRINTF(3, 4);
+/* The context's limits, or the defaults when ctx is NULL. */
+const shapedb_limits *sdb_limits(const shapedb_ctx *ctx);
+void sdb_ok(shapedb_ctx *ctx);
+
+/* ---- mesh.c ---- */
+/* A cleaned, closed, outward-oriented solid. */
+typedef struct sdb_solid {
+    double *v;     /* n x 3 */
+    size_t n;
+    int64_t *f;    /* m x 3 */
+    size_t m;
+    shapedb_mass mass;
+    int closed, hull_fallback, inverted;
+} sdb_solid;
+
+int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
+                      const int64_t *faces, size_t nf, sdb_solid *out);
+void sdb_solid_free(sdb_solid *s);
+/* Mass properties; volume signed. */
+void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass *out);
+
+/* ---- eig.c ---- */
+/* Symmetric 3x3 eigen-decomposition, eigenvalues ascending, eigenvectors as
+ * columns of vecs (row-major: vecs[3*i + j] = component i of vector j). */
+void sdb_eigh3(const double a[9], double w[3], double vecs[9]);
+
+/* ---- sampling.c ---- */
+typedef struct sdb_samples {
+    double *p;  /* s x 3 */
+    double *w;  /* s */
+    size_t s;
+} sdb_samples;
+
+double sdb_spacing(double r_max, int grid);
+int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
+                        size_t m, double delta, sdb_samples *out);
+void sdb_samples_free(sdb_samples *s);
+
+/* ---- frames.c ---- */
+typedef struct sdb_norm {
+    double scale;
+    double center[3];
+    double moments[3];
+    double rot[SHAPEDB_MAX_FRAMES][9];
+    size_t n_frames;
+    shapedb_degenerate degenerate;
+} sdb_norm;
+
+/* q: samples of grid N_REF mapped to s (p - c). */
+void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out);
+void sdb_make_transform(const double rot[9], double scale, const double center[3],
+                        double T[16]);
+
+/* ---- grid.c ---- */
+/* Occupancy of points (s x 3, rotated by rot, rows = axes, into the frame)
+ * with weights (NULL: plain mean).
+ * bits: shapedb_grid_bytes(grid) bytes, zeroed by the call; centroids (may be
+ * NULL): grid^3 x 3 scratch receiving the compacted centroids; *count set.
+ * scratch: grid^3 x 4 doubles. */
+void sdb_occupancy(const double *pts, const double *rot, const double *w, size_t s, double half,
+                   int grid, uint8_t *bits, double *centroids, size_t *count,
+                   double *scratch);
+size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
+
+/* ---- mpk.c: bounded msgpack decoding on top of msgpack-c ---- */
+#include <msgpack.h>
+
+/* Parse exactly one object filling buf[0..len) (no trailing bytes), after a
+ * bounds check of every declared length. The object references buf (str and
+ * bin are not copied). Free with msgpack_unpacked_destroy. */
+int sdb_unpack(shapedb_ctx *ctx, const uint8_t *buf, size_t len,
+               msgpack_unpacked *out);
+/* Value under a string key of a map object; NULL when absent. *dup set to 1
+ * when the key occurs more than once (the caller rejects it). */
+const msgpack_object *sdb_map_get(const msgpack_object *map, const char *key, int *dup);
+int sdb_str_eq(const msgpack_object *o, const char *s);
+/* Number (int or float) to double; 0 on success. */
+int sdb_as_double(const msgpack_object *o, double *out);
+int sdb_as_int64(const msgpack_object *o, int64_t *out);
+
+/* A decoded typed array. */
+int sdb_decode_array(shapedb_ctx *ctx, int errcode, const msgpack_object *o,
+                     const char *name, int want_dtype, int want_ndim,
+                     const int64_t *want_shape, shapedb_array_view *out);
+int sdb_dtype_from_name(const char *s, size_t n);
+
+/* Packing into a growing buffer; allocation failures are remembered. */
+typedef struct sdb_out {
+    msgpack_sbuffer sb;
+    int failed;
+} sdb_out;
+int sdb_out_write(void *data, const char *buf, size_t len);
+void sdb_out_init(sdb_out *o, msgpack_packer *pk);
+/* Hand the bytes to the caller (free with free()) or report NOMEM. */
+int sdb_out_finish(shapedb_ctx *ctx, sdb_out *o, uint8_t **buf, size_t *len);
+
+/* Packing helpers. */
+void sdb_pack_str(msgpack_packer *pk, const char *s);
+void sdb_pack_array_f64(msgpack_packer *pk, const double *x, size_t count,
+                        const uint64_t *shape, int ndim);
+void sdb_pack_array_i64(msgpack_packer *pk, const int64_t *x, size_t count,
+                        const uint64_t *shape, int ndim);
+void sdb_pack_array_u8(msgpack_packer *pk, const uint8_t *x, size_t count);
+void sdb_pack_descriptor(msgpack_packer *pk, const shapedb_descriptor *d);
+int sdb_descriptor_from_object(shapedb_ctx *ctx, const msgpack_object *o, shapedb_descriptor **out);
+
+/* Little-endian loads and stores. */
+double sdb_load_f64(const uint8_t *p);
+void sdb_store_f64(uint8_t *p, double x);
+int64_t sdb_load_i64(const uint8_t *p);
+
+/* ---- http.c: the transport ---- */
+typedef struct sdb_buf {
+    uint8_t *data;
+    size_t len, cap, max;
+    int overflow;
+} sdb_buf;
+
+/* method "GET" or "POST"; body may be NULL. On return *status is the HTTP
+ * status; resp owns the body (free resp->data). Non-2xx is not an error here. */
+int sdb_http(shapedb_ctx *ctx, const char *method, const char *path,
+             const uint8_t *body, size_t len, long *status, sdb_buf *resp);
+/* Map an HTTP error answer (status, body) to a status code and message. */
+int sdb_http_error(shapedb_ctx *ctx, long status, const uint8_t *body, size_t len);
+
+#endif

@@ -1,0 +1,380 @@
+/* Mesh validation, cleaning, closedness and mass properties
+ * (docs/descriptors.md sections 1 and 2; shapedb/geometry/mesh.py, mass.py). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "internal.h"
+#include "tolerances.h"
+
+static uint64_t mix64(uint64_t x)
+{
+    x ^= x >> 33;
+    x *= 0xff51afd7ed558ccdULL;
+    x ^= x >> 33;
+    x *= 0xc4ceb9fe1a85ec53ULL;
+    x ^= x >> 33;
+    return x;
+}
+
+static uint64_t bits_of(double x)
+{
+    uint64_t u;
+    x = x + 0.0; /* -0.0 -> +0.0: equal under == must hash equally */
+    memcpy(&u, &x, sizeof u);
+    return u;
+}
+
+static size_t pow2_at_least(size_t n)
+{
+    size_t c = 16;
+    while (c < n)
+        c <<= 1;
+    return c;
+}
+
+/* rep[i] = the lowest index whose coordinates equal vertex i's (==). */
+static int merge_vertices(const double *v, size_t n, uint32_t *rep)
+{
+    size_t cap = pow2_at_least(n + n / 2 + 1), mask = cap - 1, i;
+    uint32_t *table = malloc(cap * sizeof *table); /* index + 1, 0 = empty */
+    if (!table)
+        return SHAPEDB_ERR_NOMEM;
+    memset(table, 0, cap * sizeof *table);
+    for (i = 0; i < n; i++) {
+        const double *p = v + 3 * i;
+        uint64_t h = mix64(bits_of(p[0]) ^ mix64(bits_of(p[1]) ^ mix64(bits_of(p[2]))));
+        size_t slot = (size_t)h & mask;
+        for (;;) {
+            uint32_t e = table[slot];
+            if (e == 0) {
+                table[slot] = (uint32_t)(i + 1);
+                rep[i] = (uint32_t)i;
+                break;
+            }
+            {
+                const double *q = v + 3 * (size_t)(e - 1);
+                if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2]) {
+                    rep[i] = e - 1;
+                    break;
+                }
+            }
+            slot = (slot + 1) & mask;
+        }
+    }
+    free(table);
+    return SHAPEDB_OK;
+}
+
+static int cmp_u32(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return (x > y) - (x < y);
+}
+
+static void sort_u32(uint32_t *x, size_t n)
+{
+    size_t i, j;
+    if (n > 16) {
+        qsort(x, n, sizeof *x, cmp_u32);
+        return;
+    }
+    for (i = 1; i < n; i++) {
+        uint32_t t = x[i];
+        for (j = i; j > 0 && x[j - 1] > t; j--)
+            x[j] = x[j - 1];
+        x[j] = t;
+    }
+}
+
+static int contains_u32(const uint32_t *x, size_t n, uint32_t key)
+{
+    size_t lo = 0, hi = n;
+    while (lo < hi) {
+        size_t mid = lo + (hi - lo) / 2;
+        if (x[mid] < key)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo < n && x[lo] == key;
+}
+
+/* Closed: every directed edge occurs once and its reverse occurs once.
+ * Returns 1 closed, 0 open, -1 out of memory. */
+static int is_closed(const int64_t *f, size_t m, size_t n)
+{
+    size_t *start = calloc(n + 1, sizeof *start);
+    uint32_t *to = malloc(3 * m * sizeof *to);
+    size_t *fill = NULL;
+    size_t i, e;
+    int closed = 1;
+    if (!start || !to) {
+        free(start);
+        free(to);
+        return -1;
+    }
+    for (i = 0; i < 3 * m; i++)
+        start[f[i] + 1]++;
+    for (i = 0; i < n; i++)
+        start[i + 1] += start[i];
+    fill = malloc(n * sizeof *fill);
+    if (!fill) {
+        free(start);
+        free(to);
+        return -1;
+    }
+    memcpy(fill, start, n * sizeof *fill);
+    for (i = 0; i < m; i++)
+        for (e = 0; e < 3; e++) {
+            size_t a = (size_t)f[3 * i + e], b = (size_t)f[3 * i + (e + 1) % 3];
+            to[fill[a]++] = (uint32_t)b;
+        }
+    free(fill);
+    for (i = 0; i < n && closed; i++) {
+        size_t k, d = start[i + 1] - start[i];
+        uint32_t *out = to + start[i];
+        sort_u32(out, d);
+        for (k = 1; k < d; k++)
+            if (out[k] == out[k - 1]) {
+                closed = 0; /* a directed edge occurs twice */
+                break;
+            }
+    }
+    for (i = 0; i < n && closed; i++) {
+        size_t k;
+        for (k = start[i]; k < start[i + 1]; k++) {
+            uint32_t b = to[k];
+            if (!contains_u32(to + start[b], start[b + 1] - start[b], (uint32_t)i)) {
+                closed = 0;
+                break;
+            }
+        }
+    }
+    free(start);
+    free(to);
+    return closed;
+}
+
+void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass *out)
+{
+    const double *o = v;
+    double vol = 0.0, first[3] = {0, 0, 0}, second[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+    size_t i, r, c;
+    for (i = 0; i < m; i++) {
+        const double *pa = v + 3 * f[3 * i], *pb = v + 3 * f[3 * i + 1], *pc = v + 3 * f[3 * i + 2];
+        double a[3], b[3], cc[3], s[3], cr[3], vf;
+        for (r = 0; r < 3; r++) {
+            a[r] = pa[r] - o[r];
+            b[r] = pb[r] - o[r];
+            cc[r] = pc[r] - o[r];
+        }
+        cr[0] = b[1] * cc[2] - b[2] * cc[1];
+        cr[1] = b[2] * cc[0] - b[0] * cc[2];
+        cr[2] = b[0] * cc[1] - b[1] * cc[0];
+        vf = (a[0] * cr[0] + a[1] * cr[1] + a[2] * cr[2]) / 6.0;
+        vol += vf;
+        for (r = 0; r < 3; r++) {
+            s[r] = a[r] + b[r] + cc[r];
+            first[r] += vf * s[r];
+        }
+        for (r = 0; r < 3; r++)
+            for (c = r; c < 3; c++)
+                second[3 * r + c] += vf * (a[r] * a[c] + b[r] * b[c] + cc[r] * cc[c] + s[r] * s[c]);
+    }
+    for (r = 0; r < 3; r++)
+        first[r] /= 4.0;
+    for (r = 0; r < 3; r++)
+        for (c = r; c < 3; c++) {
+            second[3 * r + c] /= 20.0;
+            second[3 * c + r] = second[3 * r + c];
+        }
+    if (vol == 0.0) {
+        out->volume = 0.0;
+        memcpy(out->center, o, sizeof out->center);
+        memset(out->inertia, 0, sizeof out->inertia);
+        return;
+    }
+    {
+        double mm[3], sc[9], tr;
+        for (r = 0; r < 3; r++)
+            mm[r] = first[r] / vol;
+        for (r = 0; r < 3; r++)
+            for (c = 0; c < 3; c++)
+                sc[3 * r + c] = second[3 * r + c] - vol * (mm[r] * mm[c]);
+        tr = sc[0] + sc[4] + sc[8];
+        for (r = 0; r < 3; r++)
+            for (c = 0; c < 3; c++)
+                out->inertia[3 * r + c] = (r == c ? tr : 0.0) - sc[3 * r + c];
+        for (r = 0; r < 3; r++)
+            for (c = r + 1; c < 3; c++) {
+                double x = 0.5 * (out->inertia[3 * r + c] + out->inertia[3 * c + r]);
+                out->inertia[3 * r + c] = out->inertia[3 * c + r] = x;
+            }
+        out->volume = vol;
+        for (r = 0; r < 3; r++)
+            out->center[r] = o[r] + mm[r];
+    }
+}
+
+void sdb_solid_free(sdb_solid *s)
+{
+    if (s) {
+        free(s->v);
+        free(s->f);
+        s->v = NULL;
+        s->f = NULL;
+    }
+}
+
+int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
+                      const int64_t *faces, size_t nf, sdb_solid *out)
+{
+    const shapedb_limits *lim = sdb_limits(ctx);
+    uint32_t *rep = NULL;
+    int64_t *f = NULL, *newidx = NULL;
+    double *v = NULL;
+    size_t i, m = 0, n = 0, r;
+    int rc, closed;
+
+    memset(out, 0, sizeof *out);
+    if (nv == 0 || nf == 0)
+        return sdb_error(ctx, SHAPEDB_ERR_EMPTY, "the mesh is empty: %zu vertices, %zu faces", nv, nf);
+    if (!vertices || !faces)
+        return sdb_error(ctx, SHAPEDB_ERR_SHAPE, "vertices and faces must not be NULL");
+    if (nv > lim->max_vertices || nv >= UINT32_MAX)
+        return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "%zu vertices exceed the limit of %zu", nv, lim->max_vertices);
+    if (nf > lim->max_faces || nf > SIZE_MAX / (3 * sizeof(int64_t)))
+        return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "%zu faces exceed the limit of %zu", nf, lim->max_faces);
+    for (i = 0; i < 3 * nv; i++)
+        if (!isfinite(vertices[i]))
+            return sdb_error(ctx, SHAPEDB_ERR_NONFINITE, "vertex %zu has a NaN or infinite coordinate", i / 3);
+    {
+        int64_t lo = faces[0], hi = faces[0];
+        for (i = 1; i < 3 * nf; i++) {
+            if (faces[i] < lo) lo = faces[i];
+            if (faces[i] > hi) hi = faces[i];
+        }
+        if (lo < 0 || hi >= (int64_t)nv)
+            return sdb_error(ctx, SHAPEDB_ERR_INDEX, "face indices must lie in [0, %zu], got [%lld, %lld]",
+                             nv - 1, (long long)lo, (long long)hi);
+    }
+
+    /* Cleaning: merge equal vertices, drop faces repeating a vertex, drop
+     * unreferenced vertices (order of first appearance). */
+    rep = malloc(nv * sizeof *rep);
+    f = malloc(3 * nf * sizeof *f);
+    newidx = malloc(nv * sizeof *newidx);
+    if (!rep || !f || !newidx) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
+        goto fail;
+    }
+    if (merge_vertices(vertices, nv, rep) != SHAPEDB_OK) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
+        goto fail;
+    }
+    for (i = 0; i < nf; i++) {
+        int64_t a = rep[faces[3 * i]], b = rep[faces[3 * i + 1]], c = rep[faces[3 * i + 2]];
+        if (a != b && b != c && a != c) {
+            f[3 * m] = a;
+            f[3 * m + 1] = b;
+            f[3 * m + 2] = c;
+            m++;
+        }
+    }
+    for (i = 0; i < nv; i++)
+        newidx[i] = -1;
+    for (i = 0; i < 3 * m; i++)
+        newidx[f[i]] = 0;
+    for (i = 0; i < nv; i++)
+        if (newidx[i] == 0)
+            newidx[i] = (int64_t)n++;
+    for (i = 0; i < 3 * m; i++)
+        f[i] = newidx[f[i]];
+    if (m < 4) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_DEGENERATE,
+                       "only %zu non-degenerate faces; a closed surface needs at least 4", m);
+        goto fail;
+    }
+    v = malloc(3 * n * sizeof *v);
+    if (!v) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", n);
+        goto fail;
+    }
+    for (i = 0; i < nv; i++)
+        if (newidx[i] >= 0)
+            memcpy(v + 3 * newidx[i], vertices + 3 * i, 3 * sizeof *v);
+    free(rep);
+    free(newidx);
+    rep = NULL;
+    newidx = NULL;
+
+    closed = is_closed(f, m, n);
+    if (closed < 0) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
+        goto fail;
+    }
+    if (!closed) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOT_WATERTIGHT,
+                       "the mesh is not closed: some edge is not shared by exactly two opposite faces");
+        goto fail;
+    }
+    out->closed = 1;
+    {
+        double lo[3], hi[3], d2 = 0.0, diag;
+        for (r = 0; r < 3; r++)
+            lo[r] = hi[r] = v[r];
+        for (i = 1; i < n; i++)
+            for (r = 0; r < 3; r++) {
+                if (v[3 * i + r] < lo[r]) lo[r] = v[3 * i + r];
+                if (v[3 * i + r] > hi[r]) hi[r] = v[3 * i + r];
+            }
+        for (r = 0; r < 3; r++)
+            d2 += (hi[r] - lo[r]) * (hi[r] - lo[r]);
+        diag = sqrt(d2);
+        sdb_surface_mass(v, f, m, &out->mass);
+        if (out->mass.volume < 0) {
+            for (i = 0; i < m; i++) {
+                int64_t t = f[3 * i];
+                f[3 * i] = f[3 * i + 2];
+                f[3 * i + 2] = t;
+            }
+            out->inverted = 1;
+            sdb_surface_mass(v, f, m, &out->mass);
+        }
+        if (!(out->mass.volume > VOLUME_MIN_REL * diag * diag * diag)) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_DEGENERATE, "the mesh encloses no volume (volume %.3g, extent %.3g)",
+                           out->mass.volume, diag);
+            goto fail;
+        }
+    }
+    out->v = v;
+    out->n = n;
+    out->f = f;
+    out->m = m;
+    return SHAPEDB_OK;
+
+fail:
+    free(rep);
+    free(newidx);
+    free(f);
+    free(v);
+    memset(out, 0, sizeof *out);
+    return rc;
+}
+
+int shapedb_mass_properties(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
+                            const int64_t *faces, size_t n_faces, shapedb_mass *out)
+{
+    sdb_solid s;
+    int rc;
+    if (!out)
+        return sdb_error(ctx, SHAPEDB_ERR_ARG, "shapedb_mass_properties: out is NULL");
+    rc = sdb_prepare_solid(ctx, vertices, n_vertices, faces, n_faces, &s);
+    if (rc != SHAPEDB_OK)
+        return rc;
+    *out = s.mass;
+    sdb_solid_free(&s);
+    sdb_ok(ctx);
+    return SHAPEDB_OK;
+}
