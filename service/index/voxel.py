@@ -51,12 +51,17 @@ from .validate import (
 
 #: The paper's empty-cell radius (``r = 6`` "led to get always the best entry").
 PAPER_RADIUS = 6
-#: Exact and paper modes scan buckets in batches of at least this many
-#: entries (one vectorized pass per contiguous run of buckets), doubling up to
-#: the maximum: fewer Python round trips, at the price of scanning a few more
-#: entries than a bucket-by-bucket scan would.
-BATCH_START = 512
+#: Both modes take the next buckets in visiting order in batches of up to this
+#: many entries (at least one bucket), one vectorized pass per contiguous run
+#: of buckets; the budget doubles per batch up to the maximum. A Python round
+#: trip costs about as much as scanning the bits of a thousand entries, so
+#: batching wins even though it scans a few more entries than a strict
+#: bucket-by-bucket visit would.
+BATCH_START = 4096
 BATCH_MAX = 1 << 16
+#: Improved kind: entries of a run whose centroid term is evaluated first
+#: (smallest occupancy bounds), to tighten the threshold for the others.
+CENTROID_PROBE = 16
 #: Dtype of stored cell indices (``n^3 - 1 <= 32767``).
 _CELL_DTYPE = np.dtype(np.uint16)
 
@@ -304,34 +309,56 @@ class VoxelIndex:
                             common: np.ndarray, dense: list[_DenseFrame], top: TopK, dist: np.ndarray) -> int:
         """Fill ``dist (F, m)`` for the run ``b0:b1`` (first entry ``s``) where needed.
 
-        The centroid term is evaluated only for (frame, entry) pairs whose
-        occupancy bound ``|A xor B| / (a + b)`` does not exceed a threshold:
-        the k-th smallest of the current top's distances and of this run's
-        upper bounds (each an upper bound of a distinct entry's distance).
-        Returns the number of pairs evaluated.
+        The centroid term of a (frame, entry) pair is evaluated only if its
+        occupancy bound ``|A xor B| / (a + b)`` does not exceed a threshold
+        ``t``, the k-th smallest among the current top's distances and upper
+        bounds of this run's entries (each bounds a distinct entry's distance
+        from above). First the ``CENTROID_PROBE`` entries with the smallest
+        occupancy bounds are evaluated, which tightens ``t`` with their exact
+        distances; then the remaining pairs still under ``t``. Returns the
+        number of pairs evaluated.
         """
-        counts = self._entry_counts[s:s + dist.shape[1]]
+        m = dist.shape[1]
+        counts = self._entry_counts[s:s + m]
         lower = np.full(dist.shape, np.inf)
         upper = np.full(dist.shape, np.inf)
         lower[active] = improved_occupancy_bound(qa[active, None], counts[None, :], common[active])
         upper[active] = improved_upper_bound(qa[active, None], counts[None, :], common[active])
-        candidates = np.concatenate((top.dist, upper.min(axis=0)))
-        thr = top.threshold
-        if candidates.size >= top.k:
-            thr = min(thr, float(np.partition(candidates, top.k - 1)[top.k - 1]))
-        need = lower <= thr + BOUND_SLACK  # (F, m)
-        local = self._bucket_starts[b0:b1 + 1] - s
+        need = lower <= _kth(np.concatenate((top.dist, upper.min(axis=0))), top.k) + BOUND_SLACK
         n_terms = 0
-        for b in range(b0, b1):
-            lo, hi = int(local[b - b0]), int(local[b - b0 + 1])
-            for f in active:
+        if m > CENTROID_PROBE:
+            entry_lower = np.where(need, lower, np.inf).min(axis=0)
+            probe = np.argpartition(entry_lower, CENTROID_PROBE - 1)[:CENTROID_PROBE]
+            first = np.zeros_like(need)
+            first[:, probe] = need[:, probe]
+            n_terms += self._fill_centroid_terms(b0, s, qa, common, dense, first, dist)
+            need &= ~first
+            # Exact distances of the probed entries, upper bounds of the others.
+            bound = np.where(first.any(axis=0), dist.min(axis=0), upper.min(axis=0))
+            need &= lower <= _kth(np.concatenate((top.dist, bound)), top.k) + BOUND_SLACK
+        n_terms += self._fill_centroid_terms(b0, s, qa, common, dense, need, dist)
+        return n_terms
+
+    def _fill_centroid_terms(self, b0: int, s: int, qa: np.ndarray, common: np.ndarray,
+                             dense: list[_DenseFrame], need: np.ndarray, dist: np.ndarray) -> int:
+        """Set ``dist[f, p]`` to eq. 6 for every ``need[f, p]`` of the run starting at bucket ``b0``."""
+        cols_any = np.flatnonzero(need.any(axis=0))
+        if cols_any.size == 0:
+            return 0
+        counts = self._entry_counts[s:s + dist.shape[1]]
+        local = self._bucket_starts[b0:] - s
+        buckets = np.unique(np.searchsorted(local, cols_any, "right") - 1)
+        n_terms = 0
+        for lb in buckets:
+            lo, hi = int(local[lb]), int(local[lb + 1])
+            for f in np.flatnonzero(need[:, lo:hi].any(axis=1)):
                 cols = np.flatnonzero(need[f, lo:hi])
-                if cols.size == 0:
-                    continue
-                sums = self._centroid_sums(b, dense[f], None if cols.size == hi - lo else cols)
-                dist[f, lo + cols] = improved_distance(qa[f], counts[lo + cols], common[f, lo + cols], sums)
+                sums = self._centroid_sums(b0 + int(lb), dense[f], None if cols.size == hi - lo else cols)
+                at = lo + cols
+                dist[f, at] = improved_distance(qa[f], counts[at], common[f, at], sums)
                 n_terms += cols.size
         return n_terms
+
     def _centroid_sums(self, b: int, frame: _DenseFrame, cols: np.ndarray | None) -> np.ndarray:
         """``S`` of eq. 6 for the entries ``cols`` of bucket ``b`` (all if None): ``(m',) float64``.
 
@@ -356,3 +383,10 @@ class VoxelIndex:
         if term.shape[0] == 0:
             return np.zeros(term.shape[1], dtype=np.float64)
         return np.add.accumulate(term, axis=0)[-1]
+
+
+def _kth(values: np.ndarray, k: int) -> float:
+    """The k-th smallest of ``values (M,)``, ``inf`` if ``M < k``."""
+    if values.size < k:
+        return float("inf")
+    return float(np.partition(values, k - 1)[k - 1])
