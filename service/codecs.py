@@ -1,0 +1,155 @@
+"""Request and response bodies: JSON or msgpack, by Content-Type and Accept.
+
+One response tree serves both encodings: typed arrays are built with raw
+``bytes`` in ``data`` (the SDK's ``encode_array(..., binary=True)``) and raw
+blobs are ``bytes``; msgpack writes them as ``bin``, JSON as base64 text,
+which is exactly the SDK's JSON typed-array form (``binary=False``).
+
+Bodies are read with the size limit enforced while reading: the read stops
+with a 413 as soon as the limit is passed, whatever Content-Length claims.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+
+import msgpack
+import numpy as np
+from fastapi import Request
+from fastapi.responses import Response
+
+from service.errors import BodyTooLarge, MalformedBody, UnsupportedMediaType
+
+JSON = "application/json"
+MSGPACK = "application/msgpack"
+MSGPACK_TYPES = ("application/msgpack", "application/x-msgpack", "application/vnd.msgpack")
+#: Mesh file bodies of POST /v1/match: media type -> SDK file type.
+MESH_FILE_TYPES = {
+    "model/obj": "obj",
+    "text/plain+obj": "obj",
+    "model/stl": "stl",
+    "application/sla": "stl",
+    "model/x-ply": "ply",
+    "application/ply": "ply",
+    "model/gltf-binary": "glb",
+    "model/off": "off",
+}
+#: ``application/octet-stream`` bodies need ``?format=`` (one of these).
+OCTET_FORMATS = ("obj", "stl", "ply", "off", "glb")
+
+
+def media_type(header: str | None) -> str:
+    """The bare media type of a Content-Type header, lower case ('' if absent)."""
+    return (header or "").split(";", 1)[0].strip().lower()
+
+
+def is_msgpack(mt: str) -> bool:
+    return mt in MSGPACK_TYPES
+
+
+def wants_msgpack(request: Request) -> bool:
+    """Response encoding: msgpack when Accept asks for it, or, with no usable
+    Accept, when the request body was msgpack."""
+    accept = request.headers.get("accept", "")
+    for part in accept.split(","):
+        mt = media_type(part)
+        if is_msgpack(mt):
+            return True
+        if mt in (JSON, "application/*+json"):
+            return False
+    return is_msgpack(media_type(request.headers.get("content-type")))
+
+
+async def read_body(request: Request, limit: int) -> bytes:
+    """The request body, at most ``limit`` bytes (413 beyond, without reading the rest)."""
+    declared = request.headers.get("content-length")
+    if declared is not None:
+        try:
+            n = int(declared)
+        except ValueError:
+            raise MalformedBody("Content-Length is not an integer") from None
+        if n > limit:
+            raise BodyTooLarge(f"body of {n} bytes is over the limit of {limit}")
+    chunks, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise BodyTooLarge(f"body is over the limit of {limit} bytes")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _no_constants(name):
+    raise ValueError(f"{name} is not a number in JSON")
+
+
+def decode_body(raw: bytes, mt: str):
+    """The object of a JSON or msgpack body (400 when malformed, 415 for other types)."""
+    if not raw:
+        raise MalformedBody("the request body is empty")
+    if mt in ("", JSON) or mt.endswith("+json"):
+        try:
+            return json.loads(raw, parse_constant=_no_constants)
+        except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError are ValueErrors
+            raise MalformedBody(f"malformed JSON: {exc}"[:300]) from None
+    if is_msgpack(mt):
+        try:
+            return msgpack.unpackb(raw, raw=False, strict_map_key=True, use_list=True)
+        except (ValueError, TypeError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError,
+                RecursionError) as exc:
+            raise MalformedBody(f"malformed msgpack: {exc}"[:300]) from None
+    raise UnsupportedMediaType(f"unsupported Content-Type {mt!r}: use {JSON} or {MSGPACK}")
+
+
+def _json_default(o):
+    if isinstance(o, (bytes, bytearray, memoryview)):
+        return base64.b64encode(bytes(o)).decode("ascii")
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    raise TypeError(f"cannot encode {type(o).__name__} in JSON")
+
+
+def _msgpack_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, memoryview):
+        return bytes(o)
+    raise TypeError(f"cannot encode {type(o).__name__} in msgpack")
+
+
+def _finite_floats(tree):
+    """Replace non-finite floats by None (JSON has no NaN; keep both encodings equal)."""
+    if isinstance(tree, float):
+        return tree if math.isfinite(tree) else None
+    if isinstance(tree, dict):
+        return {k: _finite_floats(v) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return [_finite_floats(v) for v in tree]
+    return tree
+
+
+def dumps(tree, binary: bool) -> bytes:
+    """Encode a response tree as msgpack (``binary``) or JSON."""
+    if binary:
+        return msgpack.packb(tree, use_bin_type=True, default=_msgpack_default)
+    try:
+        return json.dumps(tree, default=_json_default, allow_nan=False, separators=(",", ":")).encode()
+    except ValueError:
+        return json.dumps(_finite_floats(tree), default=_json_default, allow_nan=False,
+                          separators=(",", ":")).encode()
+
+
+def encode_response(request: Request, tree, status: int = 200, headers: dict | None = None) -> Response:
+    binary = wants_msgpack(request)
+    return Response(dumps(tree, binary), status_code=status, headers=headers,
+                    media_type=MSGPACK if binary else JSON)

@@ -1,0 +1,66 @@
+"""FastAPI dependencies, as ``Annotated`` aliases, all in this module."""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import Depends, Path, Request
+
+from service.errors import AdminDisabled, Forbidden, NotReady, Unauthorized
+from service.metrics import Metrics
+from service.settings import Settings
+from service.state import DatabaseState, LoadedDatabase
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_state(request: Request) -> DatabaseState:
+    return request.app.state.db
+
+
+def get_metrics(request: Request) -> Metrics:
+    return request.app.state.metrics
+
+
+async def lease_db(request: Request) -> AsyncIterator[LoadedDatabase]:
+    """The current database, leased for the whole request (503 if none is loaded).
+
+    An async generator, so the lease is taken and released on the event loop
+    (no threadpool hop); the reference count keeps the LMDB environment open
+    until the handler has finished, even if a swap happens meanwhile.
+    """
+    with request.app.state.db.lease() as db:
+        if db is None:
+            raise NotReady("no database is loaded yet")
+        yield db
+
+
+async def require_admin(request: Request) -> None:
+    """Bearer-token check of the admin routes.
+
+    No token configured: the routes do not exist (404). Missing or malformed
+    header: 401. Wrong token: 403. Compared with ``hmac.compare_digest``.
+    """
+    settings: Settings = request.app.state.settings
+    if settings.admin_token is None:
+        raise AdminDisabled("not found")
+    header = request.headers.get("authorization", "")
+    scheme, _, token = header.partition(" ")
+    if scheme.lower() != "bearer" or not token.strip():
+        raise Unauthorized("admin routes need 'Authorization: Bearer <token>'")
+    given = token.strip().encode("latin-1")
+    expected = settings.admin_token.get_secret_value().encode("utf-8")
+    if not hmac.compare_digest(given, expected):
+        raise Forbidden("wrong admin token")
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StateDep = Annotated[DatabaseState, Depends(get_state)]
+MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+DbDep = Annotated[LoadedDatabase, Depends(lease_db)]
+AdminDep = Annotated[None, Depends(require_admin)]
+EntryId = Annotated[int, Path(ge=0, le=2**63 - 1, description="entry id of the database")]

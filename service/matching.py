@@ -1,0 +1,176 @@
+"""A query -> its descriptor (SDK) -> search (index) -> the match result.
+
+Everything geometric is the SDK's: :func:`shapedb.geometry.describe` for mesh
+queries, :func:`shapedb.wire.descriptor_from_wire` for precomputed ones,
+:meth:`shapedb.payload.Physics.in_query_frame` for ``frame=query`` and
+:func:`shapedb.link.link_points` for the barycentric link (paper eq. 7).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.errors import GridMismatch, InvalidRequest, MeshTooLarge, NoMatch, VariantUnavailable
+from service.schemas import (
+    DatabaseRef,
+    HitOut,
+    LinkOut,
+    MatchOptions,
+    MatchRequest,
+    MatchResponse,
+    SearchInfo,
+    TypedArray,
+)
+from service.settings import Settings
+from service.state import LoadedDatabase, VariantIndex
+from shapedb.errors import MeshShapeError, WireError
+from shapedb.geometry import describe, invert_transform
+from shapedb.link import link_points
+from shapedb.payload import decode_physics, encode_physics
+from shapedb.wire import decode_array, descriptor_from_wire, encode_array
+
+VERTEX_DTYPES = ("<f8", "<f4")
+FACE_DTYPES = ("<i4", "<i8", "<u4")
+
+
+@dataclass
+class Query:
+    """A validated query: options, its descriptor, and the mesh vertices for the link."""
+
+    options: MatchOptions
+    descriptor: object  # shapedb.geometry.Descriptor
+    vertices: np.ndarray | None = None
+
+
+def _mesh_array(obj, name: str, codes: tuple, kinds: str, limit: int, max_bytes: int) -> np.ndarray:
+    """A mesh array from a typed array or nested lists, with the size limit checked first."""
+    if isinstance(obj, dict):
+        shape = obj.get("shape")
+        if isinstance(shape, list) and shape and isinstance(shape[0], int) and shape[0] > limit:
+            raise MeshTooLarge(f"{name} has {shape[0]} rows, over the limit of {limit}")
+        arr = decode_array(obj, name, shape=(None, 3), max_bytes=max_bytes)
+        if obj["dtype"] not in codes:
+            raise WireError(f"{name}: dtype must be one of {codes}, got {obj['dtype']}")
+        return arr
+    if isinstance(obj, list):
+        if len(obj) > limit:
+            raise MeshTooLarge(f"{name} has {len(obj)} rows, over the limit of {limit}")
+        try:
+            arr = np.asarray(obj)
+        except (ValueError, TypeError, OverflowError):
+            raise MeshShapeError(f"{name} must be an (n, 3) array of numbers") from None
+        if arr.dtype.kind not in kinds or arr.ndim != 2 or arr.shape[1] != 3:
+            raise MeshShapeError(f"{name} must be an (n, 3) array of numbers, got shape {arr.shape} "
+                                 f"of {arr.dtype}")
+        return arr
+    raise MeshShapeError(f"{name} must be a typed array {{dtype, shape, data}} or a list of triples")
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, settings: Settings) -> None:
+    if len(vertices) > settings.max_vertices:
+        raise MeshTooLarge(f"the mesh has {len(vertices)} vertices, over the limit of {settings.max_vertices}")
+    if len(faces) > settings.max_faces:
+        raise MeshTooLarge(f"the mesh has {len(faces)} faces, over the limit of {settings.max_faces}")
+
+
+def mesh_query(vertices, faces, options: MatchOptions, db: LoadedDatabase, settings: Settings) -> Query:
+    """Validate a mesh query and compute its descriptor on the database's grid."""
+    check_mesh(vertices, faces, settings)
+    kind = options.kind or settings.default_kind
+    occ = options.occupancy or settings.default_occupancy
+    desc = describe(vertices, faces, kind=kind, grid=db.grid, occupancy=occ, open_mesh=options.open_mesh)
+    return Query(options, desc, np.asarray(vertices, dtype=np.float64))
+
+
+def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
+    """A validated :class:`Query` from a decoded JSON/msgpack body."""
+    req = MatchRequest.model_validate(obj)
+    if req.mesh is not None:
+        v = _mesh_array(req.mesh.vertices, "mesh.vertices", VERTEX_DTYPES, "iuf", settings.max_vertices,
+                        settings.max_body_bytes)
+        f = _mesh_array(req.mesh.faces, "mesh.faces", FACE_DTYPES, "iu", settings.max_faces,
+                        settings.max_body_bytes)
+        return mesh_query(v, f, req, db, settings)
+    desc = descriptor_from_wire(req.descriptor)
+    if desc.grid != db.grid:
+        raise GridMismatch(f"the descriptor's grid is {desc.grid}, the database's is {db.grid}")
+    if req.kind is not None and req.kind != desc.kind:
+        raise InvalidRequest(f"kind {req.kind} differs from the descriptor's kind {desc.kind}")
+    if req.occupancy is not None and req.occupancy != desc.occupancy:
+        raise InvalidRequest(f"occupancy {req.occupancy} differs from the descriptor's {desc.occupancy}")
+    return Query(req, desc, None)
+
+
+def variant_of(db: LoadedDatabase, kind: str, occupancy: str) -> VariantIndex:
+    v = db.indexes.get(f"{kind}/{occupancy}")
+    if v is None and kind == "moment":  # moments do not depend on the occupancy rule
+        v = next((x for x in db.indexes.values() if x.kind == "moment"), None)
+    if v is None:
+        raise VariantUnavailable(f"the database has no {kind}/{occupancy} index; it has {sorted(db.indexes)}")
+    return v
+
+
+def search(db: LoadedDatabase, q: Query, settings: Settings):
+    """Run the index search. Returns (VariantIndex, SearchResult, mode, micros)."""
+    o, d = q.options, q.descriptor
+    if o.k > settings.max_k:
+        raise InvalidRequest(f"k must be at most {settings.max_k}")
+    vi = variant_of(db, d.kind, d.occupancy)
+    t0 = time.perf_counter()
+    if vi.kind == "moment":
+        res, mode = vi.index.search(np.asarray(d.moments, dtype=np.float64)[None, :], k=o.k), "exact"
+    else:
+        frames = [(f.bits, f.centroids if vi.kind == "improved_voxel" else None) for f in d.frames]
+        radius = settings.search_radius if o.radius is None else o.radius
+        res, mode = vi.index.search(frames, k=o.k, mode=o.mode, radius=radius), o.mode
+    micros = int((time.perf_counter() - t0) * 1e6)
+    return vi, res, mode, micros
+
+
+def _arr(x, dtype=None) -> TypedArray:
+    return TypedArray(**encode_array(np.asarray(x, dtype=dtype), binary=True))
+
+
+def physics_ref(entry_id: int) -> str:
+    return f"/v1/entries/{entry_id}/physics"
+
+
+def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
+    """The response tree of one validated query (see docs/api.md, POST /v1/match)."""
+    o, d = q.options, q.descriptor
+    vi, res, mode, micros = search(db, q, settings)
+    if observe is not None:
+        observe(vi.variant, mode, micros)
+    hits = [HitOut(entry_id=int(vi.row_ids[h.entry_id]), distance=float(h.distance), frame=int(h.frame_index),
+                   physics_ref=physics_ref(int(vi.row_ids[h.entry_id]))) for h in res]
+    if not hits:  # paper mode with an empty window
+        raise NoMatch("no entry within the search window; widen radius or use mode=exact")
+    best = hits[0]
+    T = np.asarray(d.frames[best.frame].T, dtype=np.float64)
+    out = MatchResponse(
+        entry_id=best.entry_id, distance=best.distance, kind=vi.kind, occupancy=d.occupancy,
+        frame=best.frame, T=_arr(T), T_inv=_arr(invert_transform(T)), scale=float(d.scale),
+        flags=dict(d.flags), database=DatabaseRef(name=db.name, version=db.version),
+        search=SearchInfo(mode=mode, buckets_visited=res.stats.buckets_visited,
+                          entries_scanned=res.stats.entries_scanned, micros=micros),
+        hits=hits, physics_frame=o.frame,
+    )
+    want_link = q.vertices is not None and o.frame == "query"
+    if o.include_physics or want_link:
+        blob = db.reader.payload_bytes(best.entry_id)
+        if o.frame == "normalized":
+            out.physics = blob if o.include_physics else None
+        else:
+            ph = decode_physics(blob).in_query_frame(T, density=o.density)
+            if o.include_physics:
+                out.physics = encode_physics(ph, binary=True)
+            if want_link:
+                idx, w, inside = link_points(q.vertices, ph.tet_vertices, ph.tets)
+                out.link = LinkOut(tet_index=_arr(idx, np.int64), weights=_arr(w, np.float64),
+                                   inside=_arr(inside.astype(np.uint8)))
+    if not o.include_physics:
+        out.physics_ref = physics_ref(best.entry_id)
+    return out.model_dump(exclude_none=True)

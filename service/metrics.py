@@ -1,0 +1,87 @@
+"""Prometheus metrics of one app instance (one registry per app, none at import time).
+
+With ``--workers N`` every worker has its own registry: ``/metrics`` reports
+the worker that answered (label ``pid`` on ``shapedb_worker_info``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client.exposition import CONTENT_TYPE_LATEST
+
+LATENCY_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+SEARCH_BUCKETS = (1e-5, 2.5e-5, 5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 0.01, 0.025, 0.05, 0.1, 0.5, 1.0)
+
+
+class Metrics:
+    """The service's metrics; :class:`MetricsMiddleware` feeds the HTTP ones."""
+
+    content_type = CONTENT_TYPE_LATEST
+
+    def __init__(self) -> None:
+        r = self.registry = CollectorRegistry(auto_describe=True)
+        self.requests = Counter("shapedb_http_requests_total", "HTTP requests by route template and status",
+                                ["method", "route", "status"], registry=r)
+        self.latency = Histogram("shapedb_http_request_duration_seconds", "HTTP request latency by route template",
+                                 ["method", "route"], buckets=LATENCY_BUCKETS, registry=r)
+        self.in_flight = Gauge("shapedb_http_requests_in_flight", "Requests being served", registry=r)
+        self.search = Histogram("shapedb_search_seconds", "Index search time per query",
+                                ["variant", "mode"], buckets=SEARCH_BUCKETS, registry=r)
+        self.database = Gauge("shapedb_database_info", "The database served (value 1): name and version",
+                              ["name", "version"], registry=r)
+        self.entries = Gauge("shapedb_database_entries", "Entries of the database served", registry=r)
+        self.descriptor_bytes = Gauge("shapedb_descriptor_ram_bytes", "RAM held by the descriptor indexes",
+                                      registry=r)
+        self.swaps = Counter("shapedb_database_swaps_total", "Databases swapped in (start-up included)",
+                             registry=r)
+        self.load_failures = Counter("shapedb_database_load_failures_total", "Databases refused", registry=r)
+        Gauge("shapedb_worker_info", "This worker process (value 1)", ["pid"], registry=r).labels(
+            str(os.getpid())).set(1)
+
+    def observe_search(self, variant: str, mode: str, micros: int) -> None:
+        self.search.labels(variant, mode).observe(micros * 1e-6)
+
+    def set_database(self, db) -> None:
+        self.database.clear()
+        self.database.labels(db.name, db.version).set(1)
+        self.entries.set(db.entries)
+        self.descriptor_bytes.set(db.descriptor_ram_bytes)
+        self.swaps.inc()
+
+    def render(self) -> bytes:
+        return generate_latest(self.registry)
+
+
+class MetricsMiddleware:
+    """Pure ASGI middleware: request count and latency per route template."""
+
+    def __init__(self, app, metrics: Metrics) -> None:
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        status = [500]
+
+        async def send_wrapper(message):
+            if message["type"] == "http.response.start":
+                status[0] = message["status"]
+            await send(message)
+
+        m = self.metrics
+        m.in_flight.inc()
+        t0 = time.perf_counter()
+        try:
+            await self.app(scope, receive, send_wrapper)
+        finally:
+            route = scope.get("route")
+            template = getattr(route, "path", None) or "unmatched"
+            method = scope.get("method", "")
+            m.latency.labels(method, template).observe(time.perf_counter() - t0)
+            m.requests.labels(method, template, str(status[0])).inc()
+            m.in_flight.dec()

@@ -1,0 +1,85 @@
+"""Admin routes (bearer token): load a database, see the load status.
+
+``POST /v1/admin/databases/load {"path", "wait"}`` opens the database (under
+``db_root``), verifies it (``DatabaseReader.verify``), builds its indexes and
+swaps it in; then it writes the pointer file ``db_root/.shapedb-current`` that
+the other workers poll. ``wait=false`` (default) answers 202 at once and the
+outcome is at ``GET /v1/admin/databases/status``; ``wait=true`` answers when
+done: 200, or the refusal (422) with the reason.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from fastapi import APIRouter, Request
+from starlette.concurrency import run_in_threadpool
+
+from service.codecs import decode_body, encode_response, media_type, read_body
+from service.deps import AdminDep, MetricsDep, SettingsDep, StateDep
+from service.errors import DatabaseRefused, LoadConflict, PathForbidden, log
+from service.schemas import LoadRequest
+from service.state import LoadStatus, load_database, write_pointer
+
+router = APIRouter(prefix="/v1/admin", tags=["admin"])
+
+
+def _status(state) -> dict:
+    cur = state.current
+    return {"load": state.status.as_dict(),
+            "current": None if cur is None else {"path": cur.path, "name": cur.name, "version": cur.version,
+                                                 "entries": cur.entries}}
+
+
+def _load(state, settings, metrics, path):
+    """Load (lock already held), publish to the other workers, update metrics."""
+    try:
+        db = load_database(state, path, settings.max_readers, source="admin", verify=True, lock_held=True)
+    except DatabaseRefused:
+        metrics.load_failures.inc()
+        raise
+    metrics.set_database(db)
+    if settings.pointer_path is not None:
+        try:
+            write_pointer(settings.pointer_path, db.path, db.version)
+        except OSError as exc:
+            log.error("cannot write the pointer file %s: %s", settings.pointer_path, exc)
+            state.status.error = {"code": "pointer_write_failed", "message": str(exc)}
+    return db
+
+
+@router.post("/databases/load")
+async def load(request: Request, _: AdminDep, settings: SettingsDep, state: StateDep, metrics: MetricsDep):
+    raw = await read_body(request, 64 * 1024)
+    req = LoadRequest.model_validate(decode_body(raw, media_type(request.headers.get("content-type"))))
+    try:
+        path = settings.under_root(req.path)
+    except ValueError:
+        raise PathForbidden(f"{req.path!r} does not resolve to a directory under the database root") from None
+    if not state.load_lock.acquire(blocking=False):
+        raise LoadConflict("another database load is in progress")
+    if req.wait:
+        await run_in_threadpool(_load, state, settings, metrics, path)
+        return encode_response(request, _status(state))
+
+    def background():
+        try:
+            _load(state, settings, metrics, path)
+        except Exception:  # noqa: BLE001 - the outcome is in the status
+            log.exception("background load of %s failed", path)
+
+    state.status = LoadStatus("loading", str(path), None, time.time(), None, None, "admin")
+    try:
+        threading.Thread(target=background, name="shapedb-load", daemon=True).start()
+    except BaseException:
+        state.load_lock.release()
+        raise
+    out = _status(state)
+    out["status_url"] = "/v1/admin/databases/status"
+    return encode_response(request, out, status=202)
+
+
+@router.get("/databases/status")
+async def status(request: Request, _: AdminDep, state: StateDep):
+    return encode_response(request, _status(state))

@@ -1,0 +1,50 @@
+"""GET /v1/entries/{id} (metadata) and GET /v1/entries/{id}/physics (raw payload, ETag)."""
+
+from __future__ import annotations
+
+import hashlib
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from service.codecs import MSGPACK, encode_response
+from service.deps import DbDep, EntryId
+
+router = APIRouter(prefix="/v1/entries", tags=["entries"])
+
+
+def _etag_matches(header: str | None, etag: str) -> bool:
+    """If-None-Match (weak comparison, RFC 9110 13.1.2): ``*`` or any listed tag."""
+    if not header:
+        return False
+    if header.strip() == "*":
+        return True
+    want = etag.removeprefix("W/")
+    return any(t.strip().removeprefix("W/") == want for t in header.split(","))
+
+
+# Sync handlers: FastAPI runs them in the threadpool, so LMDB page faults do
+# not stall the event loop.
+@router.get("/{entry_id}")
+def entry(entry_id: EntryId, db: DbDep, request: Request):
+    meta = db.reader.meta(entry_id)
+    return encode_response(request, {"entry_id": entry_id, "database": {"name": db.name, "version": db.version},
+                                     "meta": meta, "physics_ref": f"/v1/entries/{entry_id}/physics"})
+
+
+@router.get("/{entry_id}/physics", response_class=Response,
+            responses={200: {"content": {MSGPACK: {}}}, 304: {"description": "not modified"}})
+def physics(entry_id: EntryId, db: DbDep, request: Request):
+    meta = db.reader.meta(entry_id)
+    sha = meta.get("payload_sha256") if isinstance(meta, dict) else None
+    blob = None
+    if not isinstance(sha, str):
+        blob = db.reader.payload_bytes(entry_id)
+        sha = hashlib.sha256(blob).hexdigest()
+    etag = f'"{db.etag_prefix}-{sha}"'
+    headers = {"ETag": etag, "Cache-Control": "no-cache"}
+    if _etag_matches(request.headers.get("if-none-match"), etag):
+        return Response(status_code=304, headers=headers)
+    if blob is None:
+        blob = db.reader.payload_bytes(entry_id)
+    return Response(blob, media_type=MSGPACK, headers=headers)

@@ -1,0 +1,33 @@
+"""GET /healthz (the process answers), GET /readyz (a database is loaded), bench-only GET /v1/_empty."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from service.codecs import MSGPACK, encode_response
+from service.deps import SettingsDep, StateDep
+from service.errors import NotFound, NotReady
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz")
+async def healthz(request: Request):
+    return encode_response(request, {"status": "ok"})
+
+
+@router.get("/readyz")
+async def readyz(request: Request, state: StateDep):
+    db = state.current
+    if db is None:
+        raise NotReady("no database is loaded yet")
+    return encode_response(request, {"status": "ready", "database": {"name": db.name, "version": db.version}})
+
+
+@router.get("/v1/_empty", include_in_schema=False)
+async def empty(settings: SettingsDep):
+    """The benchmark's baseline: same app, same middleware, no work (SHAPEDB_BENCH_ROUTES=1)."""
+    if not settings.bench_routes:
+        raise NotFound("not found")
+    return Response(b"\x80", media_type=MSGPACK)

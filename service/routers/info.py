@@ -1,0 +1,31 @@
+"""GET /v1/info: the database served, RAM held by descriptors, payload bytes on disk, manifest."""
+
+from __future__ import annotations
+
+import os
+
+from fastapi import APIRouter, Request
+
+from service.codecs import encode_response
+from service.deps import DbDep, SettingsDep, StateDep
+from service.schemas import DatabaseRef, InfoResponse, VariantInfo
+
+router = APIRouter(prefix="/v1", tags=["info"])
+
+
+@router.get("/info", response_model=InfoResponse)
+async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateDep):
+    root = settings.db_root
+    path = os.path.relpath(db.path, root) if root is not None and db.path.startswith(str(root) + os.sep) else db.path
+    out = InfoResponse(
+        database=DatabaseRef(name=db.name, version=db.version), path=path, entries=db.entries, grid=db.grid,
+        variants={v: VariantInfo(entries=len(vi.row_ids), ram_bytes=vi.index.nbytes) for v, vi in db.indexes.items()},
+        descriptor_ram_bytes=db.descriptor_ram_bytes, payload_disk_bytes=db.payload_disk_bytes,
+        load_seconds=db.load_seconds, loaded_at=db.loaded_at, swaps=state.swaps, pid=os.getpid(),
+        manifest=db.manifest,
+        limits={"max_body_bytes": settings.max_body_bytes, "max_vertices": settings.max_vertices,
+                "max_faces": settings.max_faces, "max_batch": settings.max_batch, "max_k": settings.max_k,
+                "search_radius": settings.search_radius, "default_kind": settings.default_kind,
+                "default_occupancy": settings.default_occupancy},
+    )
+    return encode_response(request, out.model_dump())

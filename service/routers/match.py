@@ -1,0 +1,77 @@
+"""POST /v1/match (mesh, mesh file or descriptor) and POST /v1/match/batch."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+from starlette.concurrency import run_in_threadpool
+
+from service import matching
+from service.codecs import MESH_FILE_TYPES, MSGPACK, JSON, decode_body, dumps, media_type, read_body, wants_msgpack
+from service.deps import DbDep, MetricsDep, SettingsDep
+from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, error_body, log
+from service.schemas import BatchRequest, FileQuery, MatchResponse
+from shapedb.meshfile import load_mesh_bytes
+
+router = APIRouter(prefix="/v1", tags=["match"])
+
+OCTET = "application/octet-stream"
+
+
+async def _respond(request: Request, work) -> Response:
+    """Run ``work`` (query -> tree) and its encoding in the threadpool."""
+    binary = wants_msgpack(request)
+    body = await run_in_threadpool(lambda: dumps(work(), binary))
+    return Response(body, media_type=MSGPACK if binary else JSON)
+
+
+@router.post("/match", response_model=MatchResponse,
+             openapi_extra={"requestBody": {"content": {JSON: {}, MSGPACK: {}, **{t: {} for t in MESH_FILE_TYPES},
+                                                        OCTET: {}}}})
+async def match(request: Request, db: DbDep, settings: SettingsDep, metrics: MetricsDep):
+    mt = media_type(request.headers.get("content-type"))
+    raw = await read_body(request, settings.max_body_bytes)
+    if mt in MESH_FILE_TYPES or mt == OCTET:
+        opts = FileQuery.model_validate(dict(request.query_params))
+        ftype = MESH_FILE_TYPES.get(mt) or opts.format
+        if ftype is None:
+            raise InvalidRequest("an application/octet-stream body needs ?format=obj|stl|ply|off|glb")
+
+        def work():
+            v, f = load_mesh_bytes(raw, ftype)
+            matching.check_mesh(v, f, settings)
+            return matching.run(db, matching.mesh_query(v, f, opts, db, settings), settings, metrics.observe_search)
+    else:
+        if request.query_params:
+            raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
+        obj = decode_body(raw, mt)
+
+        def work():
+            return matching.run(db, matching.parse_request(obj, db, settings), settings, metrics.observe_search)
+    return await _respond(request, work)
+
+
+@router.post("/match/batch")
+async def match_batch(request: Request, db: DbDep, settings: SettingsDep, metrics: MetricsDep):
+    """Queries in order; a bad query gives ``{"error": {...}, "status": int}`` in its slot."""
+    mt = media_type(request.headers.get("content-type"))
+    if mt in MESH_FILE_TYPES or mt == OCTET:
+        raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
+    raw = await read_body(request, settings.max_body_bytes)
+    req = BatchRequest.model_validate(decode_body(raw, mt))
+    if len(req.queries) > settings.max_batch:
+        raise BatchTooLarge(f"{len(req.queries)} queries, over the limit of {settings.max_batch}")
+
+    def one(item):
+        try:
+            return matching.run(db, matching.parse_request(item, db, settings), settings, metrics.observe_search)
+        except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
+            status, body = error_body(exc)
+            if status >= 500:
+                log.error("batch item failed", exc_info=exc)
+            body["status"] = status
+            return body
+
+    def work():
+        return {"database": {"name": db.name, "version": db.version}, "results": [one(q) for q in req.queries]}
+    return await _respond(request, work)

@@ -1,0 +1,166 @@
+"""Request and response models of the HTTP API (docs/api.md).
+
+Requests are validated with these models after the body has been decoded
+(JSON or msgpack, :mod:`service.codecs`); typed arrays inside them are
+decoded by the SDK (:mod:`shapedb.wire`), not here. Responses are built from
+the response models and dumped to a plain tree (``bytes`` kept as bytes) that
+the codecs encode.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Kind = Literal["moment", "voxel", "improved_voxel"]
+Occupancy = Literal["surface", "nodes"]
+
+#: Largest density accepted (kg/m^3); osmium is 22 590.
+MAX_DENSITY = 1e6
+
+
+# ------------------------------------------------------------------ requests
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class MeshIn(_Strict):
+    """A surface mesh: typed arrays ``(n, 3) <f8|<f4`` and ``(m, 3) <i4|<i8|<u4``, or nested lists."""
+
+    vertices: Any
+    faces: Any
+
+
+class MatchOptions(_Strict):
+    """Options of a match, from the body (JSON/msgpack) or the query string (mesh files)."""
+
+    kind: Kind | None = None
+    occupancy: Occupancy | None = None
+    mode: Literal["exact", "paper"] = "exact"
+    radius: int | None = Field(None, ge=0, le=32768)
+    k: int = Field(1, ge=1)
+    include_physics: bool = True
+    frame: Literal["normalized", "query"] = "normalized"
+    density: float | None = Field(None, gt=0.0, le=MAX_DENSITY, allow_inf_nan=False)
+    open_mesh: Literal["hull", "reject"] = "hull"
+
+
+class MatchRequest(MatchOptions):
+    """``POST /v1/match`` with a JSON or msgpack body: exactly one of ``mesh`` and ``descriptor``."""
+
+    mesh: MeshIn | None = None
+    descriptor: dict | None = None
+
+    @model_validator(mode="after")
+    def _one_query(self):
+        if (self.mesh is None) == (self.descriptor is None):
+            raise ValueError("give exactly one of mesh and descriptor")
+        return self
+
+
+class FileQuery(MatchOptions):
+    """Query-string options of a mesh-file body (strings coerced: ``k=3``, ``include_physics=false``)."""
+
+    model_config = ConfigDict(extra="forbid", strict=False)
+    format: Literal["obj", "stl", "ply", "off", "glb"] | None = None
+
+
+class BatchRequest(_Strict):
+    """``POST /v1/match/batch``: each query is validated on its own (errors go in its slot)."""
+
+    queries: list[Any]
+
+
+class LoadRequest(_Strict):
+    """``POST /v1/admin/databases/load``: a directory under ``db_root`` (relative to it, or absolute)."""
+
+    path: str = Field(min_length=1, max_length=4096)
+    wait: bool = False
+
+
+# ----------------------------------------------------------------- responses
+
+class TypedArray(BaseModel):
+    """``{dtype, shape, data}``: raw bytes in msgpack, base64 text in JSON."""
+
+    dtype: str
+    shape: list[int]
+    data: bytes
+
+
+class DatabaseRef(BaseModel):
+    name: str
+    version: str
+
+
+class SearchInfo(BaseModel):
+    mode: str
+    buckets_visited: int
+    entries_scanned: int
+    micros: int
+
+
+class HitOut(BaseModel):
+    entry_id: int
+    distance: float
+    frame: int
+    physics_ref: str
+
+
+class LinkOut(BaseModel):
+    """Barycentric link of every query vertex (input order) to the retrieved tet mesh."""
+
+    tet_index: TypedArray
+    weights: TypedArray
+    inside: TypedArray
+
+
+class MatchResponse(BaseModel):
+    entry_id: int
+    distance: float
+    kind: str
+    occupancy: str
+    frame: int
+    T: TypedArray
+    T_inv: TypedArray
+    scale: float
+    flags: dict
+    database: DatabaseRef
+    search: SearchInfo
+    hits: list[HitOut]
+    physics_frame: str
+    physics: bytes | dict | None = None
+    physics_ref: str | None = None
+    link: LinkOut | None = None
+
+
+class ErrorDetail(BaseModel):
+    code: str
+    message: str
+
+
+class ErrorResponse(BaseModel):
+    error: ErrorDetail
+
+
+class VariantInfo(BaseModel):
+    entries: int
+    ram_bytes: int
+
+
+class InfoResponse(BaseModel):
+    database: DatabaseRef
+    path: str
+    entries: int
+    grid: int
+    variants: dict[str, VariantInfo]
+    descriptor_ram_bytes: int
+    payload_disk_bytes: int
+    load_seconds: float
+    loaded_at: float
+    swaps: int
+    pid: int
+    manifest: dict
+    limits: dict

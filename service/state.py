@@ -1,0 +1,330 @@
+"""The loaded database: reader + in-RAM indexes per descriptor variant, and its hot swap.
+
+A :class:`LoadedDatabase` holds one read-only :class:`DatabaseReader` (one LMDB
+environment, opened in the worker process, never across fork) and the search
+indexes of every variant of the manifest. Requests take a *lease* on the
+current database (:meth:`DatabaseState.lease`): a reference count. A swap
+replaces the current database atomically under a lock; the old one is
+*retired* and its LMDB environment is closed when its last lease is released,
+so requests in flight finish on the old database and new ones see the new.
+
+Index rows are ``0..N-1`` in id order; ``row_ids`` maps them back to the
+database's entry ids, which may have gaps (failed shapes).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.index import MomentIndex, VoxelIndex
+from service.store import DatabaseReader
+from service.store import layout
+from service.store.errors import CorruptDatabaseError
+from shapedb.wire import decode_array
+
+log = logging.getLogger("shapedb.service")
+
+
+@dataclass
+class VariantIndex:
+    """The index of one descriptor variant (``kind/occupancy``)."""
+
+    variant: str
+    kind: str
+    occupancy: str
+    index: object  # VoxelIndex | MomentIndex
+    row_ids: np.ndarray  # (N,) int64: index row -> entry id
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.index.nbytes + self.row_ids.nbytes)
+
+
+def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
+    """Read every descriptor record once and build one index per variant."""
+    m = reader.manifest
+    grid = m.get("grid")
+    variants = list(m.get("variants") or [])
+    if not variants:
+        raise CorruptDatabaseError(f"{reader.path}: the manifest lists no descriptor variant")
+    ids: list[int] = []
+    cols: dict[str, list] = {v: [] for v in variants}
+    for entry_id, rec in reader.iter_descriptors():
+        ids.append(entry_id)
+        for v in variants:
+            try:
+                cols[v].append(rec[v])
+            except (KeyError, TypeError):
+                raise CorruptDatabaseError(f"descriptors {entry_id}: no variant {v}") from None
+    row_ids = np.asarray(ids, dtype=np.int64)
+    out = {}
+    for v in variants:
+        kind, _, occ = v.partition("/")
+        recs = cols[v]
+        try:
+            if kind == "moment":
+                arr = np.array([decode_array(r["moments"], f"{v}.moments", "<f8", (3,)) for r in recs],
+                               dtype=np.float64).reshape(-1, 3)
+                index = MomentIndex(arr)
+            elif kind in ("voxel", "improved_voxel"):
+                bits = [decode_array(r["bits"], f"{v}.bits", "|u1", (None,)) for r in recs]
+                nb = (grid ** 3 + 7) // 8
+                bits_arr = np.array(bits, dtype=np.uint8).reshape(-1, nb)
+                if kind == "voxel":
+                    index = VoxelIndex(bits_arr, grid)
+                else:
+                    cents = [decode_array(r["centroids"], f"{v}.centroids", "<f8", (None, 3)) for r in recs]
+                    offsets = np.zeros(len(cents) + 1, dtype=np.int64)
+                    offsets[1:] = np.cumsum([len(c) for c in cents])
+                    allc = (np.concatenate(cents) if cents else np.zeros((0, 3))).astype(np.float32)
+                    index = VoxelIndex(bits_arr, grid, allc, offsets)
+            else:
+                raise CorruptDatabaseError(f"unknown descriptor variant {v!r}")
+        except (KeyError, TypeError, ValueError) as exc:
+            if isinstance(exc, CorruptDatabaseError):
+                raise
+            raise CorruptDatabaseError(f"{reader.path}: variant {v}: {exc}") from None
+        out[v] = VariantIndex(v, kind, occ, index, row_ids)
+    return out
+
+
+class LoadedDatabase:
+    """One open database and its indexes, reference-counted by leases."""
+
+    def __init__(self, path, max_readers: int, verify: bool = False, expect_version: str | None = None):
+        t0 = time.perf_counter()
+        self.path = os.path.realpath(path)
+        self.reader = DatabaseReader(self.path, max_readers=max_readers)
+        try:
+            m = self.reader.manifest
+            if expect_version is not None and m.get("checksum") != expect_version:
+                raise CorruptDatabaseError(
+                    f"{self.path}: manifest checksum {m.get('checksum')} is not the expected {expect_version}")
+            if verify:
+                problems = self.reader.verify()
+                if problems:
+                    raise CorruptDatabaseError(f"{self.path} failed verification: " + "; ".join(problems[:5]))
+            self.indexes = build_indexes(self.reader)
+            self.payload_disk_bytes = self.reader.db_bytes(layout.DB_PAYLOADS)
+        except BaseException:
+            self.reader.close()
+            raise
+        self.manifest = m
+        self.name = str(m.get("name"))
+        self.version = str(m.get("checksum"))
+        self.grid = int(m.get("grid"))
+        self.entries = int(len(next(iter(self.indexes.values())).row_ids))
+        self.load_seconds = time.perf_counter() - t0
+        self.loaded_at = time.time()
+        self._refs = 0
+        self._retired = False
+        self._closed = False
+        self._lock = threading.Lock()
+
+    @property
+    def descriptor_ram_bytes(self) -> int:
+        """Bytes held in RAM by the indexes (shared row-id arrays counted once)."""
+        seen, total = set(), 0
+        for vi in self.indexes.values():
+            total += vi.index.nbytes
+            if id(vi.row_ids) not in seen:
+                seen.add(id(vi.row_ids))
+                total += vi.row_ids.nbytes
+        return int(total)
+
+    @property
+    def etag_prefix(self) -> str:
+        return self.version.split(":", 1)[-1][:16]
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _acquire(self) -> bool:
+        with self._lock:
+            if self._retired:
+                return False
+            self._refs += 1
+            return True
+
+    def _release(self) -> None:
+        with self._lock:
+            self._refs -= 1
+            close = self._retired and self._refs == 0 and not self._closed
+            if close:
+                self._closed = True
+        if close:
+            self._close()
+
+    def retire(self) -> None:
+        """No new lease; close the environment once the last one is released."""
+        with self._lock:
+            self._retired = True
+            close = self._refs == 0 and not self._closed
+            if close:
+                self._closed = True
+        if close:
+            self._close()
+
+    def _close(self) -> None:
+        log.info("closing database %s (%s)", self.path, self.version)
+        self.reader.close()
+
+
+@dataclass
+class LoadStatus:
+    """The last load of this worker (admin route or pointer file)."""
+
+    state: str = "idle"  # idle | loading | done | failed
+    path: str | None = None
+    version: str | None = None
+    started: float | None = None
+    finished: float | None = None
+    error: dict | None = None
+    source: str | None = None  # "startup" | "admin" | "pointer"
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass
+class DatabaseState:
+    """The current database of this worker and the swap protocol."""
+
+    current: LoadedDatabase | None = None
+    swaps: int = 0
+    status: LoadStatus = field(default_factory=LoadStatus)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _open: dict = field(default_factory=dict)  # realpath -> LoadedDatabase not yet closed
+    load_lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def _get(self) -> LoadedDatabase | None:
+        while True:
+            with self._lock:
+                db = self.current
+            if db is None or db._acquire():
+                return db
+            # Retired between the read and the acquire: the swap has already
+            # published the new one; read again.
+
+    @contextlib.contextmanager
+    def lease(self):
+        """The current database, held until the block exits (``None`` if none is loaded)."""
+        db = self._get()
+        try:
+            yield db
+        finally:
+            if db is not None:
+                db._release()
+
+    def swap(self, new: LoadedDatabase) -> LoadedDatabase | None:
+        """Make ``new`` current; the old one closes after its last lease."""
+        with self._lock:
+            old, self.current = self.current, new
+            self._open[new.path] = new
+            self.swaps += 1
+        if old is not None and old is not new:
+            old.retire()
+        self._forget_closed()
+        return old
+
+    def is_open(self, path: str) -> bool:
+        """Whether this process still has an environment open on ``path``."""
+        self._forget_closed()
+        with self._lock:
+            return path in self._open
+
+    def _forget_closed(self) -> None:
+        with self._lock:
+            for p in [p for p, db in self._open.items() if db.closed]:
+                del self._open[p]
+
+    def close(self) -> None:
+        with self._lock:
+            db, self.current = self.current, None
+        if db is not None:
+            db.retire()
+
+
+# ------------------------------------------------------------------ loading
+
+def load_database(state: DatabaseState, path, max_readers: int, *, source: str, verify: bool,
+                  expect_version: str | None = None, lock_held: bool = False) -> LoadedDatabase:
+    """Open, (verify,) index and swap in the database at ``path``; one load at a time.
+
+    Raises
+    ------
+    service.errors.LoadConflict when another load runs or ``path`` is still open here,
+    service.errors.DatabaseRefused when the database does not open, verify or index.
+    """
+    from service.errors import DatabaseRefused, LoadConflict
+    from service.store.errors import DatabaseError
+
+    if not lock_held and not state.load_lock.acquire(blocking=False):
+        raise LoadConflict("another database load is in progress")
+    try:
+        path = os.path.realpath(path)
+        cur = state.current
+        if cur is not None and cur.path == path and (expect_version is None or cur.version == expect_version):
+            state.status = LoadStatus("done", path, cur.version, time.time(), time.time(), None, source)
+            return cur
+        if state.is_open(path):
+            raise LoadConflict(f"{path} is still open for requests in flight; retry shortly")
+        state.status = LoadStatus("loading", path, None, time.time(), None, None, source)
+        try:
+            db = LoadedDatabase(path, max_readers, verify=verify, expect_version=expect_version)
+        except (DatabaseError, OSError, ValueError) as exc:
+            code = getattr(exc, "code", "database_error")
+            state.status = LoadStatus("failed", path, None, state.status.started, time.time(),
+                                      {"code": code, "message": str(exc)}, source)
+            log.warning("database %s refused: %s", path, exc)
+            raise DatabaseRefused(f"{code}: {exc}") from None
+        state.swap(db)
+        state.status = LoadStatus("done", path, db.version, state.status.started, time.time(), None, source)
+        log.info("serving %s (%s, %d entries, loaded in %.2f s)", path, db.version, db.entries, db.load_seconds)
+        return db
+    finally:
+        state.load_lock.release()
+
+
+def pointer_signature(pointer) -> tuple | None:
+    """What changes when the pointer file is replaced (None if absent)."""
+    try:
+        st = os.stat(pointer)
+    except OSError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+def read_pointer(pointer) -> dict | None:
+    import json
+
+    try:
+        with open(pointer, "rb") as fh:
+            obj = json.loads(fh.read())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(obj, dict) or not isinstance(obj.get("path"), str):
+        return None
+    return obj
+
+
+def write_pointer(pointer, path: str, version: str | None) -> None:
+    """Atomically point every worker at ``path`` (write a temporary file, then os.replace)."""
+    import json
+
+    pointer = os.fspath(pointer)
+    tmp = f"{pointer}.tmp-{os.getpid()}-{threading.get_ident()}"
+    body = json.dumps({"path": os.path.realpath(path), "version": version, "written": time.time()}).encode()
+    with open(tmp, "wb") as fh:
+        fh.write(body)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, pointer)
