@@ -1,0 +1,120 @@
+/* (4) Against a running service: skipped (exit 77) unless SHAPEDB_TEST_URL is
+ * set. For every vector mesh it matches the local descriptor and the raw mesh,
+ * fetches the physics blob, checks the answer's consistency, and prints one
+ * JSON line per query (stdout) for the project's runner to compare with the
+ * Python client. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "testutil.h"
+
+static void print_result(const char *name, const char *how, const shapedb_result *r)
+{
+    int k;
+    printf("{\"vector\": \"%s\", \"query\": \"%s\", \"entry_id\": %lld, \"distance\": %.17g, \"frame\": %lld, "
+           "\"kind\": \"%s\", \"scale\": %.17g, \"physics_bytes\": %zu, \"T\": [",
+           name, how, (long long)r->entry_id, r->distance, (long long)r->frame, r->kind, r->scale, r->physics_len);
+    for (k = 0; k < 16; k++)
+        printf("%s%.17g", k ? ", " : "", r->T[k]);
+    printf("]}\n");
+}
+
+static void check_result(const char *name, const shapedb_result *r)
+{
+    double prod[16];
+    int i, j, k;
+    CHECK(r->entry_id >= 0, "%s: entry id %lld", name, (long long)r->entry_id);
+    CHECK(isfinite(r->distance) && r->distance >= 0, "%s: distance %g", name, r->distance);
+    for (i = 0; i < 4; i++)
+        for (j = 0; j < 4; j++) {
+            prod[4 * i + j] = 0;
+            for (k = 0; k < 4; k++)
+                prod[4 * i + j] += r->T[4 * i + k] * r->T_inv[4 * k + j];
+        }
+    for (i = 0; i < 16; i++)
+        CHECK(fabs(prod[i] - (i % 5 == 0 ? 1.0 : 0.0)) < 1e-9, "%s: T T_inv is not the identity", name);
+}
+
+int main(int argc, char **argv)
+{
+    const char *url = getenv("SHAPEDB_TEST_URL"), *dir = argc > 1 ? argv[1] : "../../tests/vectors";
+    char **files;
+    size_t n, i;
+    shapedb_ctx *ctx;
+    if (!url || !*url) {
+        fprintf(stderr, "SHAPEDB_TEST_URL is not set: skipped\n");
+        return 77;
+    }
+    ctx = shapedb_ctx_new(url);
+    n = tu_list_vectors(dir, &files);
+    CHECK(n > 0, "no vectors in %s", dir);
+    for (i = 0; i < n; i++) {
+        size_t len, nv, nf;
+        uint8_t *buf = tu_read_file(files[i], &len);
+        msgpack_unpacked u;
+        double *v;
+        int64_t *f;
+        char name[64];
+        const msgpack_object *nm;
+        shapedb_descriptor *d = NULL;
+        shapedb_result *r1 = NULL, *r2 = NULL;
+        shapedb_blob *blob = NULL;
+        int rc;
+        if (!buf || sdb_unpack(ctx, buf, len, &u) != SHAPEDB_OK) {
+            CHECK(0, "cannot read %s", files[i]);
+            free(buf);
+            continue;
+        }
+        nm = sdb_map_get(&u.data, "name", NULL);
+        snprintf(name, sizeof name, "%.*s", nm ? (int)nm->via.str.size : 1, nm ? nm->via.str.ptr : "?");
+        v = tu_f64(&u.data, "vertices", &nv);
+        f = tu_i64(&u.data, "faces", &nf);
+        rc = shapedb_describe(ctx, v, nv / 3, f, nf / 3, NULL, &d);
+        CHECK(rc == SHAPEDB_OK, "%s: describe: %s", name, shapedb_errstr(ctx));
+        if (d) {
+            rc = shapedb_match_descriptor(ctx, d, NULL, &r1);
+            CHECK(rc == SHAPEDB_OK, "%s: match_descriptor: %s", name, shapedb_errstr(ctx));
+            if (r1) {
+                check_result(name, r1);
+                print_result(name, "descriptor", r1);
+                CHECK(fabs(r1->scale - d->scale) <= 1e-9 * d->scale, "%s: scale %g vs %g", name, r1->scale, d->scale);
+                rc = shapedb_get_physics(ctx, r1->entry_id, &blob);
+                CHECK(rc == SHAPEDB_OK, "%s: get_physics: %s", name, shapedb_errstr(ctx));
+                if (blob && r1->physics)
+                    CHECK(blob->len == r1->physics_len && memcmp(blob->data, r1->physics, blob->len) == 0,
+                          "%s: the physics blobs of match and GET differ", name);
+            }
+        }
+        rc = shapedb_match_mesh(ctx, v, nv / 3, f, nf / 3, NULL, &r2);
+        CHECK(rc == SHAPEDB_OK, "%s: match_mesh: %s", name, shapedb_errstr(ctx));
+        if (r2) {
+            check_result(name, r2);
+            print_result(name, "mesh", r2);
+            if (r1)
+                CHECK(r1->entry_id == r2->entry_id && fabs(r1->distance - r2->distance) <= 1e-9,
+                      "%s: mesh and descriptor queries disagree (%lld/%g vs %lld/%g)", name,
+                      (long long)r1->entry_id, r1->distance, (long long)r2->entry_id, r2->distance);
+        }
+        shapedb_blob_free(blob);
+        shapedb_result_free(r1);
+        shapedb_result_free(r2);
+        shapedb_descriptor_free(d);
+        free(v);
+        free(f);
+        msgpack_unpacked_destroy(&u);
+        free(buf);
+    }
+    {
+        /* A service-side rejection arrives as its code. */
+        static const double V[] = {0, 0, 0, 1, 0, 0, 0, 1, 0};
+        static const int64_t F[] = {0, 1, 2};
+        shapedb_result *r = NULL;
+        int rc = shapedb_match_mesh(ctx, V, 3, F, 1, NULL, &r);
+        CHECK(rc != SHAPEDB_OK && !r && shapedb_http_status(ctx) >= 400, "a one-triangle mesh was accepted (%d)", rc);
+        fprintf(stderr, "service rejection: %s (%s)\n", shapedb_status_name(rc), shapedb_errstr(ctx));
+    }
+    tu_free_list(files, n);
+    shapedb_ctx_free(ctx);
+    return tu_finish("test_live");
+}

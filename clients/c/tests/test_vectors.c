@@ -1,0 +1,276 @@
+/* (1) The shared protocol vectors: recompute every descriptor variant from the
+ * mesh and compare with the Python reference; then the pairwise distances. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "testutil.h"
+
+#define TOL 1e-9
+#define MAXV 64
+
+typedef struct vec {
+    char name[64];
+    shapedb_descriptor *mine[5];
+} vec;
+
+static const char *const KEYS[5] = {"moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes",
+                                    "improved_voxel/nodes"};
+
+static double maxabs(const double *a, size_t n)
+{
+    double m = 0;
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (fabs(a[i]) > m)
+            m = fabs(a[i]);
+    return m;
+}
+
+static double maxdiff(const double *a, const double *b, size_t n)
+{
+    double m = 0;
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (fabs(a[i] - b[i]) > m)
+            m = fabs(a[i] - b[i]);
+    return m;
+}
+
+/* Occurs `needle` verbatim in `hay`? (the C encoding is byte-identical to Python's) */
+static int contains(const uint8_t *hay, size_t hn, const uint8_t *needle, size_t nn)
+{
+    size_t i;
+    for (i = 0; i + nn <= hn; i++)
+        if (hay[i] == needle[0] && memcmp(hay + i, needle, nn) == 0)
+            return 1;
+    return 0;
+}
+
+static void compare(const char *name, const char *key, const shapedb_descriptor *c, const shapedb_descriptor *p)
+{
+    size_t i, nb = shapedb_grid_bytes(p->grid);
+    CHECK(c->kind == p->kind && c->grid == p->grid && c->occupancy == p->occupancy, "%s %s: kind/grid/occupancy",
+          name, key);
+    CHECK(c->degenerate == p->degenerate, "%s %s: degenerate %s vs %s", name, key,
+          shapedb_degenerate_name(c->degenerate), shapedb_degenerate_name(p->degenerate));
+    CHECK(c->closed == p->closed && c->hull_fallback == p->hull_fallback && c->inverted == p->inverted,
+          "%s %s: flags", name, key);
+    CHECK(fabs(c->volume - p->volume) <= TOL * p->volume, "%s %s: volume %.17g vs %.17g", name, key, c->volume,
+          p->volume);
+    CHECK(fabs(c->scale - p->scale) <= TOL * p->scale, "%s %s: scale", name, key);
+    CHECK(maxdiff(c->center, p->center, 3) <= TOL, "%s %s: center off by %g", name, key,
+          maxdiff(c->center, p->center, 3));
+    CHECK(maxdiff(c->moments, p->moments, 3) <= TOL, "%s %s: moments off by %g", name, key,
+          maxdiff(c->moments, p->moments, 3));
+    CHECK(c->n_frames == p->n_frames, "%s %s: %zu frames vs %zu", name, key, c->n_frames, p->n_frames);
+    for (i = 0; i < c->n_frames && i < p->n_frames; i++) {
+        const shapedb_frame *a = &c->frames[i], *b = &p->frames[i];
+        CHECK(maxdiff(a->T, b->T, 16) <= TOL, "%s %s frame %zu: T off by %g", name, key, i, maxdiff(a->T, b->T, 16));
+        if (p->kind == SHAPEDB_MOMENT)
+            continue;
+        CHECK(a->bits && memcmp(a->bits, b->bits, nb) == 0, "%s %s frame %zu: occupancy bits differ", name, key, i);
+        CHECK(a->n_occupied == b->n_occupied, "%s %s frame %zu: %zu vs %zu occupied", name, key, i, a->n_occupied,
+              b->n_occupied);
+        if (p->kind == SHAPEDB_IMPROVED_VOXEL && a->n_occupied == b->n_occupied)
+            CHECK(maxdiff(a->centroids, b->centroids, 3 * a->n_occupied) <= TOL,
+                  "%s %s frame %zu: centroids off by %g", name, key, i,
+                  maxdiff(a->centroids, b->centroids, 3 * a->n_occupied));
+    }
+}
+
+static int one_vector(const char *path, vec *out, double *worst)
+{
+    size_t len, nv, nf, n3, k;
+    uint8_t *buf = tu_read_file(path, &len);
+    msgpack_unpacked u;
+    const msgpack_object *root, *descs, *nm;
+    double *v = NULL, *center = NULL, *inertia = NULL, volume;
+    int64_t *f = NULL;
+    shapedb_ctx *ctx = shapedb_ctx_new(NULL);
+    shapedb_mass mass;
+    int rc;
+
+    CHECK(buf != NULL, "cannot read %s", path);
+    if (!buf)
+        return -1;
+    rc = sdb_unpack(ctx, buf, len, &u);
+    CHECK(rc == SHAPEDB_OK, "%s: %s", path, shapedb_errstr(ctx));
+    root = &u.data;
+    nm = sdb_map_get(root, "name", NULL);
+    snprintf(out->name, sizeof out->name, "%.*s", nm ? (int)nm->via.str.size : 1, nm ? nm->via.str.ptr : "?");
+    v = tu_f64(root, "vertices", &nv);
+    f = tu_i64(root, "faces", &nf);
+    center = tu_f64(root, "center", &n3);
+    inertia = tu_f64(root, "inertia", &n3);
+    CHECK(v && f && center && inertia && sdb_as_double(sdb_map_get(root, "volume", NULL), &volume) == 0,
+          "%s: missing fields", path);
+    nv /= 3;
+    nf /= 3;
+
+    rc = shapedb_mass_properties(ctx, v, nv, f, nf, &mass);
+    CHECK(rc == SHAPEDB_OK, "%s: mass: %s", out->name, shapedb_errstr(ctx));
+    if (rc == SHAPEDB_OK) {
+        double jmax = maxabs(inertia, 9);
+        CHECK(fabs(mass.volume - volume) <= TOL * volume, "%s: volume %.17g vs %.17g", out->name, mass.volume, volume);
+        CHECK(maxdiff(mass.center, center, 3) <= TOL, "%s: center off by %g", out->name,
+              maxdiff(mass.center, center, 3));
+        CHECK(maxdiff(mass.inertia, inertia, 9) <= TOL * jmax, "%s: inertia off by %g (rel)", out->name,
+              maxdiff(mass.inertia, inertia, 9) / jmax);
+    }
+
+    descs = sdb_map_get(root, "descriptors", NULL);
+    for (k = 0; k < 5; k++) {
+        const msgpack_object *wire = descs ? sdb_map_get(descs, KEYS[k], NULL) : NULL;
+        shapedb_descriptor *ref = NULL;
+        shapedb_options opt;
+        uint8_t *enc = NULL;
+        size_t enc_len = 0, i;
+        CHECK(wire != NULL, "%s: no descriptor %s", out->name, KEYS[k]);
+        if (!wire)
+            continue;
+        rc = sdb_descriptor_from_object(ctx, wire, &ref);
+        CHECK(rc == SHAPEDB_OK, "%s %s: decode: %s", out->name, KEYS[k], shapedb_errstr(ctx));
+        if (rc != SHAPEDB_OK)
+            continue;
+        /* Re-encoding Python's descriptor gives Python's bytes. */
+        rc = shapedb_descriptor_encode(ctx, ref, &enc, &enc_len);
+        CHECK(rc == SHAPEDB_OK && contains(buf, len, enc, enc_len), "%s %s: encoding not byte-identical",
+              out->name, KEYS[k]);
+        shapedb_free(enc);
+
+        shapedb_options_default(&opt);
+        opt.kind = ref->kind;
+        opt.occupancy = ref->occupancy;
+        opt.grid = ref->grid;
+        rc = shapedb_describe(ctx, v, nv, f, nf, &opt, &out->mine[k]);
+        CHECK(rc == SHAPEDB_OK, "%s %s: describe: %s", out->name, KEYS[k], shapedb_errstr(ctx));
+        if (rc == SHAPEDB_OK) {
+            const shapedb_descriptor *c = out->mine[k];
+            compare(out->name, KEYS[k], c, ref);
+            for (i = 0; i < c->n_frames && i < ref->n_frames; i++) {
+                double e = maxdiff(c->frames[i].T, ref->frames[i].T, 16);
+                if (e > worst[0]) worst[0] = e;
+                if (c->kind == SHAPEDB_IMPROVED_VOXEL && c->frames[i].n_occupied == ref->frames[i].n_occupied) {
+                    e = maxdiff(c->frames[i].centroids, ref->frames[i].centroids, 3 * c->frames[i].n_occupied);
+                    if (e > worst[1]) worst[1] = e;
+                }
+            }
+        }
+        shapedb_descriptor_free(ref);
+    }
+    msgpack_unpacked_destroy(&u);
+    free(v);
+    free(f);
+    free(center);
+    free(inertia);
+    free(buf);
+    shapedb_ctx_free(ctx);
+    return 0;
+}
+
+/* Distance of one frame of a to b's canonical frame. */
+static int frame_distance(const shapedb_descriptor *a, const shapedb_descriptor *b, size_t i, double *d)
+{
+    shapedb_descriptor one = *a;
+    size_t f;
+    one.frames = a->frames + i;
+    one.n_frames = 1;
+    return shapedb_distance(NULL, &one, b, d, &f);
+}
+
+static void pairs(const char *dir, vec *vs, size_t nvec)
+{
+    char path[4096];
+    size_t len, k, i, j, n = 0, nd, nfr;
+    uint8_t *buf;
+    msgpack_unpacked u;
+    const msgpack_object *names, *prs;
+    size_t idx[MAXV];
+    double worst = 0, worst_tie = 0;
+    size_t ties = 0;
+    shapedb_ctx *ctx = shapedb_ctx_new(NULL);
+    snprintf(path, sizeof path, "%s/pairs.msgpack", dir);
+    buf = tu_read_file(path, &len);
+    CHECK(buf != NULL, "cannot read %s", path);
+    if (!buf || sdb_unpack(ctx, buf, len, &u) != SHAPEDB_OK) {
+        free(buf);
+        shapedb_ctx_free(ctx);
+        return;
+    }
+    names = sdb_map_get(&u.data, "names", NULL);
+    prs = sdb_map_get(&u.data, "pairs", NULL);
+    CHECK(names && prs && names->type == MSGPACK_OBJECT_ARRAY, "pairs.msgpack layout");
+    n = names ? names->via.array.size : 0;
+    for (i = 0; i < n && i < MAXV; i++) {
+        idx[i] = (size_t)-1;
+        for (j = 0; j < nvec; j++)
+            if (sdb_str_eq(&names->via.array.ptr[i], vs[j].name))
+                idx[i] = j;
+        CHECK(idx[i] != (size_t)-1, "pairs: vector %u has no file", (unsigned)i);
+    }
+    for (k = 0; k < 5 && prs; k++) {
+        const msgpack_object *p = sdb_map_get(prs, KEYS[k], NULL);
+        double *dist = p ? tu_f64(p, "distance", &nd) : NULL;
+        int64_t *fr = p ? tu_i64(p, "frame", &nfr) : NULL;
+        CHECK(dist && fr && nd == n * n && nfr == n * n, "pairs %s: bad arrays", KEYS[k]);
+        for (i = 0; dist && fr && i < n; i++)
+            for (j = 0; j < n; j++) {
+                const shapedb_descriptor *a, *b;
+                double d = -1;
+                size_t f = 0;
+                if (idx[i] == (size_t)-1 || idx[j] == (size_t)-1)
+                    continue;
+                a = vs[idx[i]].mine[k];
+                b = vs[idx[j]].mine[k];
+                if (!a || !b)
+                    continue;
+                CHECK(shapedb_distance(ctx, a, b, &d, &f) == SHAPEDB_OK, "distance: %s", shapedb_errstr(ctx));
+                CHECK(fabs(d - dist[i * n + j]) <= TOL, "pairs %s [%s, %s]: %.17g vs %.17g", KEYS[k], vs[idx[i]].name,
+                      vs[idx[j]].name, d, dist[i * n + j]);
+                if ((int64_t)f != fr[i * n + j]) {
+                    /* Symmetric frames tie in exact arithmetic; rounding then
+                     * picks one (docs/descriptors.md section 6 does not cover
+                     * this knife edge). Python's frame must tie with ours. */
+                    double dp = -1;
+                    int64_t pf = fr[i * n + j];
+                    CHECK(pf >= 0 && (size_t)pf < a->n_frames && frame_distance(a, b, (size_t)pf, &dp) == 0
+                              && fabs(dp - d) <= TOL,
+                          "pairs %s [%s, %s]: frame %zu vs %lld (not a tie: %.17g vs %.17g)", KEYS[k],
+                          vs[idx[i]].name, vs[idx[j]].name, f, (long long)pf, d, dp);
+                    ties++;
+                    if (fabs(dp - d) > worst_tie)
+                        worst_tie = fabs(dp - d);
+                }
+                if (fabs(d - dist[i * n + j]) > worst)
+                    worst = fabs(d - dist[i * n + j]);
+            }
+        free(dist);
+        free(fr);
+    }
+    fprintf(stderr, "pairs: %zu x %zu x 5 distances, worst difference %.3g; %zu frame indices differ on ties "
+            "(largest tie gap %.3g)\n", n, n, worst, ties, worst_tie);
+    msgpack_unpacked_destroy(&u);
+    free(buf);
+    shapedb_ctx_free(ctx);
+}
+
+int main(int argc, char **argv)
+{
+    const char *dir = argc > 1 ? argv[1] : "../../tests/vectors";
+    char **files;
+    size_t n = tu_list_vectors(dir, &files), i, k;
+    vec *vs = calloc(n ? n : 1, sizeof *vs);
+    double worst[2] = {0, 0};
+    CHECK(n >= 10, "expected the shared vectors in %s, found %zu", dir, n);
+    for (i = 0; i < n && i < MAXV; i++)
+        one_vector(files[i], &vs[i], worst);
+    fprintf(stderr, "vectors: %zu files, worst |dT| %.3g, worst |dcentroid| %.3g\n", n, worst[0], worst[1]);
+    pairs(dir, vs, n < MAXV ? n : MAXV);
+    for (i = 0; i < n; i++)
+        for (k = 0; k < 5; k++)
+            shapedb_descriptor_free(vs[i].mine[k]);
+    free(vs);
+    tu_free_list(files, n);
+    return tu_finish("test_vectors");
+}
