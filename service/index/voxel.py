@@ -267,13 +267,23 @@ class VoxelIndex:
                 if stop <= pos:
                     break
                 end = min(end, stop)
-            batch = np.sort(visit[pos:end])
-            for run in np.split(batch, np.flatnonzero(np.diff(batch) != 1) + 1):
-                terms += self._scan_run(int(run[0]), int(run[-1]) + 1, frames, qa, frame_bounds, dense, top)
-            visited += end - pos
-            scanned += int(visit_end[end - 1] - visit_begin[pos])
+            batch = visit[pos:end]
             pos = end
             budget = min(2 * budget, BATCH_MAX)
+            # Runs of adjacent buckets, most promising first; in exact mode
+            # each is trimmed to the buckets still under the k-th best, which
+            # the runs scanned before it may have tightened.
+            runs = _runs(np.sort(batch))
+            if exact:
+                runs.sort(key=lambda r: float(bounds[r].min()))
+            for run in runs:
+                if exact and top.full:
+                    run = run[bounds[run] <= top.threshold + BOUND_SLACK]
+                for sub in _runs(run):
+                    b0, b1 = int(sub[0]), int(sub[-1]) + 1
+                    terms += self._scan_run(b0, b1, frames, qa, frame_bounds, dense, top)
+                    visited += b1 - b0
+                    scanned += int(self._bucket_starts[b1] - self._bucket_starts[b0])
         stats = SearchStats(visited, self.n_buckets, scanned, terms)
         return SearchResult(top.hits(), stats)
 
@@ -390,3 +400,10 @@ def _kth(values: np.ndarray, k: int) -> float:
     if values.size < k:
         return float("inf")
     return float(np.partition(values, k - 1)[k - 1])
+
+
+def _runs(buckets: np.ndarray) -> list[np.ndarray]:
+    """Split increasing bucket indices ``(n,)`` into runs of consecutive ones."""
+    if buckets.size == 0:
+        return []
+    return np.split(buckets, np.flatnonzero(np.diff(buckets) != 1) + 1)
