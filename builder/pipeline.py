@@ -1,0 +1,271 @@
+"""One task -> one database entry (docs/database.md), as a pure function.
+
+:func:`run_task` takes a picklable :class:`~builder.shapes.Task` and
+:class:`BuildOptions` and returns a picklable :class:`TaskResult` holding
+either the three msgpack records (meta, descriptors, payload) or a failure
+record, plus per-stage timings. It runs unchanged in a process pool or on a
+Dask worker.
+
+Stages (names used in timings and failure records)::
+
+    load          a user mesh file could not be read
+    prepare       shapedb.geometry.prepare_solid, open meshes rejected
+    normalize     canonical T = normalization_of(solid).transform(0); the normalized surface
+    tetrahedralize  fTetWild on the normalized surface
+    mass_check    tet mass properties vs surface integrals (builder.masscheck)
+    describe      the five descriptor variants of the normalized surface, canonical frame
+    modal         free-free modal analysis (builder.modal)
+    collision     convex pieces + primitives (sectors for ring families, else hull/CoACD)
+    encode        msgpack records
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import msgpack
+import numpy as np
+
+from builder.collision import collision_shape
+from builder.errors import BuilderError
+from builder.masscheck import check_mass, envelope_bounds
+from builder.materials import STEEL, Material
+from builder.modal import modal_analysis
+from builder.sectors import sector_collision_shape
+from builder.tetra import tetrahedralize
+from shapedb.errors import ShapedbError
+from shapedb.geometry import describe_solid, normalization_of, prepare_solid, tet_mass_properties
+from shapedb.wire import encode_array
+
+PAYLOAD_FORMAT = 1
+VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
+STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
+
+#: Families whose collision shape comes from angular sectors: family -> name of the y-scale parameter.
+SECTOR_FAMILIES = {"torus": "b", "tube": None}
+
+#: Errors that make one shape fail without stopping the build. ValueError is included because
+#: the stage functions raise it for data they cannot handle (e.g. too few DOFs for the modes).
+STAGE_ERRORS = (BuilderError, ShapedbError, ValueError)
+
+
+@dataclass(frozen=True)
+class BuildOptions:
+    """Everything besides the task list that determines the content of a database.
+
+    edge_length_fac, epsilon : fTetWild target edge and envelope, relative to the bbox diagonal
+    n_modes : elastic modes per entry
+    material : Material of the modal analysis
+    grid : descriptor grid
+    max_pieces : CoACD's piece limit (user meshes that are not convex)
+    sectors : angular sectors of the torus and tube families
+    """
+
+    edge_length_fac: float = 0.1
+    epsilon: float = 2e-3
+    n_modes: int = 16
+    material: Material = STEEL
+    grid: int = 10
+    max_pieces: int = 16
+    sectors: int = 16
+
+    def to_dict(self):
+        """Plain dict (msgpack/JSON friendly)."""
+        return asdict(self)
+
+
+@dataclass
+class TaskResult:
+    """What a worker sends back to the writer.
+
+    id, family, name : of the task
+    ok : bool
+    records : (meta, descriptors, payload) msgpack bytes, when ok
+    failure : msgpack bytes of the failure record, when not ok
+    stage, reason : of the failure ("" when ok)
+    timings : dict stage -> seconds
+    """
+
+    id: int
+    family: str
+    name: str
+    ok: bool
+    records: tuple | None = None
+    failure: bytes | None = None
+    stage: str = ""
+    reason: str = ""
+    timings: dict = field(default_factory=dict)
+
+
+def _pack(obj):
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def apply_transform(T, points):
+    """Points (n, 3) float64 mapped by the (4, 4) float64 transform T."""
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def _mass_dict(tet_mass, surface_mass, source_T, source_volume):
+    return {
+        "volume": float(tet_mass.volume),
+        "center": encode_array(np.asarray(tet_mass.center, dtype=np.float64)),
+        "inertia": encode_array(np.asarray(tet_mass.inertia, dtype=np.float64)),
+        "surface_volume": float(surface_mass.volume),
+        "surface_inertia": encode_array(np.asarray(surface_mass.inertia, dtype=np.float64)),
+        "source_T": encode_array(np.asarray(source_T, dtype=np.float64)),
+        "source_volume": float(source_volume),
+    }
+
+
+def descriptor_record(solid, grid):
+    """The descriptor record of docs/database.md: every variant, canonical frame only.
+
+    The canonical frame of an entry is its normalized frame itself: the
+    normalization of the normalized solid (its scale ~1, centre ~0, moments,
+    degeneracy) is used with the identity rotation, so every variant's ``T``
+    is the identity up to rounding and the descriptors are those of the
+    payload's surface as stored. (Re-normalizing instead is not idempotent for
+    shapes with equal principal moments: the in-plane axes would turn, and
+    the payload would no longer be in the descriptor's frame.)
+
+    Parameters
+    ----------
+    solid : Solid, the normalized surface
+    grid : int
+
+    Returns
+    -------
+    dict variant -> dict of typed arrays
+    """
+    norm = replace(normalization_of(solid), rotations=np.eye(3)[None])
+    out = {}
+    for variant in VARIANTS:
+        kind, _, occupancy = variant.partition("/")
+        frame = describe_solid(solid, kind, grid, occupancy, norm=norm).frames[0]
+        rec = {"T": encode_array(np.asarray(frame.T, dtype=np.float64))}
+        if kind == "moment":
+            rec["moments"] = encode_array(np.asarray(norm.moments, dtype=np.float64))
+        else:
+            rec["bits"] = encode_array(np.asarray(frame.bits, dtype=np.uint8))
+        if kind == "improved_voxel":
+            rec["centroids"] = encode_array(np.asarray(frame.centroids, dtype=np.float64))
+        out[variant] = rec
+    return out
+
+
+def _primitive_dict(prim):
+    return {k: (encode_array(np.asarray(v, dtype=np.float64)) if isinstance(v, np.ndarray) else
+                (float(v) if isinstance(v, (float, np.floating)) else v)) for k, v in prim.items()}
+
+
+def collision_dict(shape):
+    """The payload's ``collision`` map of a CollisionShape."""
+    return {
+        "method": shape.method,
+        "pieces": [{"vertices": encode_array(np.asarray(v, dtype=np.float64)),
+                    "faces": encode_array(np.asarray(f, dtype=np.int32))} for v, f in shape.pieces],
+        "primitives": [_primitive_dict(p) for p in shape.primitives],
+    }
+
+
+def _collision(task, normalized, source_T, options):
+    y_param = SECTOR_FAMILIES.get(task.family, False)
+    if y_param is not False:
+        y_scale = 1.0 if y_param is None else float(task.params[y_param])
+        return sector_collision_shape(task.vertices, source_T, y_scale, options.sectors)
+    return collision_shape(normalized.vertices, normalized.faces, max_pieces=options.max_pieces)
+
+
+def failure_record(task, stage, reason, timings):
+    """The ``failures`` record (msgpack bytes) of docs/database.md."""
+    return _pack({"task": task.id, "family": task.family, "params": dict(task.params), "name": task.name,
+                  "source": task.source, "stage": stage, "reason": reason, "timings": dict(timings)})
+
+
+def run_task(task, options=BuildOptions()):
+    """Build one entry.
+
+    Parameters
+    ----------
+    task : builder.shapes.Task
+    options : BuildOptions
+
+    Returns
+    -------
+    TaskResult; a failing stage gives ``ok=False`` with its stage and reason.
+    """
+    timings = {}
+    stage = "load"
+
+    def fail(reason):
+        return TaskResult(task.id, task.family, task.name, False, failure=failure_record(task, stage, reason, timings),
+                          stage=stage, reason=reason, timings=timings)
+
+    if task.load_error:
+        return fail(task.load_error)
+    try:
+        t = time.perf_counter()
+        stage = "prepare"
+        solid = prepare_solid(task.vertices, task.faces, open_mesh="reject")
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "normalize"
+        source_T = normalization_of(solid).transform(0)
+        normalized = prepare_solid(apply_transform(source_T, solid.vertices), solid.faces, open_mesh="reject")
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "tetrahedralize"
+        tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces,
+                                     edge_length_fac=options.edge_length_fac, epsilon=options.epsilon)
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "mass_check"
+        tet_mass = tet_mass_properties(tet_v, tets)
+        check_mass(tet_mass, normalized.mass,
+                   envelope_bounds(normalized.vertices, normalized.faces, normalized.mass, options.epsilon))
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "describe"
+        descriptors = descriptor_record(normalized, options.grid)
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "modal"
+        modes = modal_analysis(tet_v, tets, options.material, options.n_modes)
+        timings[stage] = time.perf_counter() - t
+
+        t, stage = time.perf_counter(), "collision"
+        shape = _collision(task, normalized, source_T, options)
+        timings[stage] = time.perf_counter() - t
+    except STAGE_ERRORS as exc:
+        return fail(f"{type(exc).__name__}: {exc}")
+
+    t, stage = time.perf_counter(), "encode"
+    payload = _pack({
+        "format": PAYLOAD_FORMAT, "id": task.id,
+        "surface": {"vertices": encode_array(normalized.vertices.astype(np.float64)),
+                    "faces": encode_array(normalized.faces.astype(np.int32))},
+        "tets": {"vertices": encode_array(tet_v.astype(np.float64)), "tets": encode_array(tets.astype(np.int32))},
+        "mass": _mass_dict(tet_mass, normalized.mass, source_T, solid.mass.volume),
+        "modes": {"material": asdict(options.material),
+                  "eigenvalues": encode_array(modes.eigenvalues.astype(np.float64)),
+                  "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
+                  "shapes": encode_array(modes.modes.astype(np.float32)),
+                  "rigid_removed": int(modes.n_rigid_removed)},
+        "collision": collision_dict(shape),
+    })
+    meta = {
+        "id": task.id, "family": task.family, "params": {k: float(v) for k, v in task.params.items()},
+        "name": task.name, "source": {"volume": float(solid.mass.volume), "T": encode_array(source_T),
+                                      "file": task.source},
+        "counts": {"surface_vertices": int(len(normalized.vertices)), "surface_faces": int(len(normalized.faces)),
+                   "tet_vertices": int(len(tet_v)), "tets": int(len(tets)), "pieces": int(len(shape.pieces))},
+        "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
+        "payload_bytes": len(payload), "payload_sha256": hashlib.sha256(payload).hexdigest(),
+    }
+    timings[stage] = time.perf_counter() - t
+    meta = _pack(dict(meta, timings=dict(timings)))
+    records = (meta, _pack(descriptors), payload)
+    return TaskResult(task.id, task.family, task.name, True, records=records, timings=timings)

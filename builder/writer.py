@@ -1,0 +1,142 @@
+"""The single LMDB writer of a build (docs/database.md).
+
+* Every entry's three records (meta, descriptors, payloads), or its failure
+  record, go in ONE write transaction: after ``kill -9`` at any moment the
+  database holds whole entries only (LMDB commits are atomic and, with the
+  default ``sync=True``, durable).
+* The manifest is written with ``complete: false`` when the build starts and
+  rewritten with ``complete: true``, the counts, the content checksum and the
+  report when it ends.
+* Resuming: the manifest holds the build key (``builder.manifest.build_key``).
+  Reopening with the same key skips the ids already present in ``meta`` or
+  ``failures``; another key is refused with a message saying what to do.
+"""
+
+from __future__ import annotations
+
+import os
+
+import lmdb
+import msgpack
+
+from service.store import layout
+from shapedb.errors import ShapedbError
+
+
+class BuildMismatchError(ShapedbError):
+    """The output directory holds a database built by another command or builder version."""
+
+    code = "build_mismatch"
+
+
+class WriterError(ShapedbError):
+    """The output database cannot be opened or written."""
+
+    code = "database_write"
+
+
+def _pack(obj):
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def _unpack(raw):
+    return msgpack.unpackb(bytes(raw), raw=False, strict_map_key=False)
+
+
+class DatabaseWriter:
+    """Open (create or resume) a database for writing.
+
+    Parameters
+    ----------
+    path : str, the database directory (created if missing)
+    manifest : dict, the initial manifest (``builder.manifest.initial_manifest``)
+
+    Raises
+    ------
+    BuildMismatchError if ``path`` holds a database with another build key.
+    WriterError if the environment cannot be opened.
+    """
+
+    def __init__(self, path, manifest):
+        self.path = os.path.abspath(path)
+        os.makedirs(self.path, exist_ok=True)
+        try:
+            self.env = lmdb.open(self.path, map_size=layout.MAP_SIZE, max_dbs=layout.MAX_DBS, subdir=True,
+                                 sync=True, metasync=True, readahead=False)
+        except lmdb.Error as exc:
+            raise WriterError(f"cannot open {self.path} for writing: {exc}") from None
+        self.dbs = {name: self.env.open_db(name, create=True) for name in layout.ALL_DBS}
+        with self.env.begin(db=self.dbs[layout.DB_MANIFEST]) as txn:
+            raw = txn.get(layout.MANIFEST_KEY)
+        old = _unpack(raw) if raw is not None else None
+        if old is not None and old.get("build_key") != manifest["build_key"]:
+            self.env.close()
+            raise BuildMismatchError(
+                f"{self.path} holds the database {old.get('name')!r} built with other options or another builder "
+                f"version (builder {old.get('builder_version')}, preset {old.get('preset')!r}); "
+                "rerun the same command to resume it, or choose another --out (or delete the directory)")
+        self.resumed = old is not None
+        self.was_complete = bool(old and old.get("complete"))
+        if old is not None:
+            manifest = dict(manifest, created=old.get("created", manifest["created"]))
+        self.manifest = manifest
+        if not self.was_complete:
+            self._put_manifest(dict(manifest, complete=False))
+
+    def _put_manifest(self, manifest):
+        with self.env.begin(write=True) as txn:
+            txn.put(layout.MANIFEST_KEY, _pack(manifest), db=self.dbs[layout.DB_MANIFEST])
+
+    def done_ids(self):
+        """Set of ids (int) already written to ``meta`` or ``failures``."""
+        out = set()
+        with self.env.begin() as txn:
+            for name in (layout.DB_META, layout.DB_FAILURES):
+                for key in txn.cursor(db=self.dbs[name]).iternext(keys=True, values=False):
+                    out.add(layout.decode_id(key))
+        return out
+
+    def write(self, result):
+        """Commit one TaskResult (entry or failure) in one transaction."""
+        key = layout.encode_id(result.id)
+        with self.env.begin(write=True) as txn:
+            if result.ok:
+                meta, descriptors, payload = result.records
+                txn.put(key, meta, db=self.dbs[layout.DB_META])
+                txn.put(key, descriptors, db=self.dbs[layout.DB_DESCRIPTORS])
+                txn.put(key, payload, db=self.dbs[layout.DB_PAYLOADS])
+                txn.delete(key, db=self.dbs[layout.DB_FAILURES])
+            else:
+                txn.put(key, result.failure, db=self.dbs[layout.DB_FAILURES])
+
+    def iter_records(self, name):
+        """Yield (id, decoded record) of a sub-database in id order."""
+        with self.env.begin() as txn:
+            for key, value in txn.cursor(db=self.dbs[name]):
+                yield layout.decode_id(key), _unpack(value)
+
+    def counts(self):
+        """Entries in meta and failures (ints)."""
+        with self.env.begin() as txn:
+            return (txn.stat(self.dbs[layout.DB_META])["entries"], txn.stat(self.dbs[layout.DB_FAILURES])["entries"])
+
+    def data_bytes(self):
+        """Size of data.mdb on disk (bytes)."""
+        return os.path.getsize(os.path.join(self.path, "data.mdb"))
+
+    def finish(self, report):
+        """Write the final manifest (complete, counts, checksum, report) and return it."""
+        from builder.manifest import utc_now
+
+        entries, failures = self.counts()
+        with self.env.begin() as txn:
+            checksum = layout.content_checksum(txn, self.dbs)
+        manifest = dict(self.manifest, complete=True, completed=utc_now(), entries=entries, failures=failures,
+                        checksum=checksum, report=report)
+        self._put_manifest(manifest)
+        self.env.sync(True)
+        self.manifest = manifest
+        return manifest
+
+    def close(self):
+        self.env.close()
