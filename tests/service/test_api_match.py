@@ -1,0 +1,368 @@
+"""POST /v1/match and /v1/match/batch, GET /v1/entries, /v1/info, health and metrics, on a real uvicorn server.
+
+Tolerances:
+- exact mode vs the index's brute-force reference: same ids and frames, distances within 1e-12;
+- frame=query inertia vs the SDK's surface mass properties of the query mesh (the query is a rotated,
+  scaled, moved copy of an entry's surface): relative error (Frobenius) within
+  ``FRAME_QUERY_TOL`` plus the entry's own tet-vs-surface inertia discrepancy (the tet mesh only
+  approximates the surface); centre of mass within 1e-6 x L.
+"""
+
+from __future__ import annotations
+
+import base64
+
+import httpx
+import msgpack
+import numpy as np
+import pytest
+import trimesh
+
+from service.index import BruteForceMoment, BruteForceVoxel
+from service.store import DatabaseReader
+from shapedb.geometry import describe, surface_mass_properties
+from shapedb.payload import decode_physics
+from shapedb.wire import decode_array, descriptor_to_wire, encode_array
+from test_api_support import Server, descriptors, make_root, payload_sha
+from tests.conftest import reference_shapes, rotation_from_quaternion
+
+FRAME_QUERY_TOL = 0.01
+MSGPACK = "application/msgpack"
+VARIANTS = ["improved_voxel/surface", "voxel/surface", "improved_voxel/nodes", "voxel/nodes", "moment/surface"]
+
+
+@pytest.fixture(scope="module")
+def db_root(tmp_path_factory):
+    return make_root(tmp_path_factory.mktemp("match"))
+
+
+@pytest.fixture(scope="module")
+def server(db_root):
+    root, db = db_root
+    with Server(db, root) as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def http(server):
+    with server.client() as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def reader(db_root):
+    r = DatabaseReader(str(db_root[1]))
+    yield r
+    r.close()
+
+
+def post_json(http, body, path="/v1/match"):
+    return http.post(path, json=body, headers={"Accept": "application/json"})
+
+
+def post_msgpack(http, body, path="/v1/match"):
+    return http.post(path, content=msgpack.packb(body, use_bin_type=True),
+                     headers={"Content-Type": MSGPACK, "Accept": MSGPACK})
+
+
+def unjson(tree, key=None):
+    """A JSON response tree with base64 data turned back into bytes (the msgpack form)."""
+    if isinstance(tree, dict):
+        if set(tree) == {"dtype", "shape", "data"} and isinstance(tree["data"], str):
+            return {**tree, "data": base64.b64decode(tree["data"])}
+        return {k: unjson(v, k) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [unjson(v) for v in tree]
+    if key == "physics" and isinstance(tree, str):
+        return base64.b64decode(tree)
+    return tree
+
+
+def strip_timing(tree):
+    if isinstance(tree, dict):
+        return {k: strip_timing(v) for k, v in tree.items() if k != "micros"}
+    if isinstance(tree, list):
+        return [strip_timing(v) for v in tree]
+    return tree
+
+
+def queries():
+    """Reference meshes and rotated, scaled, moved copies (the SDK's slow-to-describe
+    cylinder and disc left out to keep the module quick)."""
+    out = []
+    shapes = {k: m for k, m in reference_shapes().items() if k not in ("cylinder", "disc")}
+    for i, (name, (v, f)) in enumerate(sorted(shapes.items())):
+        R = rotation_from_quaternion([1.0, 0.3 * i, -0.2, 0.1 * i])
+        out.append((name, v, f))
+        out.append((name + "-moved", (v * (0.5 + 0.3 * i)) @ R.T + [i, -2.0, 0.5], f))
+    return out
+
+
+def entry_surface(reader, entry_id):
+    ph = decode_physics(reader.payload_bytes(entry_id))
+    return ph, ph.surface_vertices, ph.surface_faces.astype(np.int64)
+
+
+# ------------------------------------------------------------------ basics
+
+def test_health_ready_info(http, reader):
+    assert http.get("/healthz").json() == {"status": "ok"}
+    ready = http.get("/readyz").json()
+    assert ready["database"]["version"] == reader.manifest["checksum"]
+    info = http.get("/v1/info").json()
+    assert info["entries"] == reader.manifest["entries"]
+    assert info["manifest"]["checksum"] == reader.manifest["checksum"]
+    assert info["descriptor_ram_bytes"] > 0 and info["payload_disk_bytes"] > 0
+    assert set(info["variants"]) == set(reader.manifest["variants"])
+    assert msgpack.unpackb(http.get("/v1/info", headers={"Accept": MSGPACK}).content)["entries"] == info["entries"]
+
+
+def test_metrics_exposes_routes_and_version(http, reader):
+    http.get("/v1/entries/0")
+    text = http.get("/metrics").text
+    assert 'shapedb_http_requests_total{method="GET",route="/v1/entries/{entry_id}"' in text
+    assert "shapedb_http_request_duration_seconds_bucket" in text
+    assert f'version="{reader.manifest["checksum"]}"' in text
+    assert "shapedb_search_seconds" in text
+
+
+# --------------------------------------------------------- json == msgpack
+
+@pytest.mark.parametrize("frame", ["normalized", "query"])
+def test_json_and_msgpack_identical(http, frame):
+    for name, v, f in queries()[:6]:
+        d = describe(v, f)
+        for body_of in (lambda b: {"descriptor": descriptor_to_wire(d, b)},
+                        lambda b: {"mesh": {"vertices": encode_array(v, b), "faces": encode_array(f, b)}}):
+            opts = {"frame": frame, "k": 3}
+            rj = post_json(http, {**body_of(False), **opts})
+            rm = post_msgpack(http, {**body_of(True), **opts})
+            assert rj.status_code == rm.status_code == 200, (rj.text, name)
+            assert rj.headers["content-type"].startswith("application/json")
+            assert rm.headers["content-type"].startswith(MSGPACK)
+            assert strip_timing(unjson(rj.json())) == strip_timing(msgpack.unpackb(rm.content)), name
+
+
+def test_nested_lists_equal_typed_arrays(http):
+    v, f = reference_shapes()["l_shape"]
+    a = post_json(http, {"mesh": {"vertices": v.tolist(), "faces": f.tolist()}, "include_physics": False}).json()
+    b = post_json(http, {"mesh": {"vertices": encode_array(v, False), "faces": encode_array(f, False)},
+                         "include_physics": False}).json()
+    assert strip_timing(a) == strip_timing(b)
+
+
+# ------------------------------------------------------- exact == brute force
+
+def brute_force(reader, variant, desc, k):
+    ids, recs = descriptors(reader, variant)
+    kind = variant.split("/")[0]
+    if kind == "moment":
+        bf = BruteForceMoment(np.array([decode_array(r["moments"]) for r in recs]))
+        res = bf.search(np.asarray(desc.moments)[None, :], k=k)
+    else:
+        bits = np.array([decode_array(r["bits"]) for r in recs], dtype=np.uint8)
+        if kind == "voxel":
+            bf = BruteForceVoxel(bits, desc.grid)
+            frames = [(fr.bits, None) for fr in desc.frames]
+        else:
+            cents = [decode_array(r["centroids"]) for r in recs]
+            offsets = np.r_[0, np.cumsum([len(c) for c in cents])].astype(np.int64)
+            bf = BruteForceVoxel(bits, desc.grid, np.concatenate(cents).astype(np.float32), offsets)
+            frames = [(fr.bits, fr.centroids) for fr in desc.frames]
+        res = bf.search(frames, k=k)
+    return [(ids[h.entry_id], h.distance, h.frame_index) for h in res]
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_exact_mode_equals_brute_force(http, reader, variant):
+    kind, occ = variant.split("/")
+    k = min(5, reader.manifest["entries"])
+    for name, v, f in queries():
+        d = describe(v, f, kind=kind, grid=reader.manifest["grid"], occupancy=occ)
+        r = post_msgpack(http, {"descriptor": descriptor_to_wire(d, True), "k": k, "include_physics": False})
+        assert r.status_code == 200, r.content
+        got = [(h["entry_id"], h["distance"], h["frame"]) for h in msgpack.unpackb(r.content)["hits"]]
+        want = brute_force(reader, variant, d, k)
+        assert [g[0] for g in got] == [w[0] for w in want], (name, got, want)
+        assert [g[2] for g in got] == [w[2] for w in want], name
+        assert np.allclose([g[1] for g in got], [w[1] for w in want], rtol=0, atol=1e-12), name
+
+
+def test_paper_mode_never_beats_exact(http, reader):
+    for name, v, f in queries():
+        d = descriptor_to_wire(describe(v, f, grid=reader.manifest["grid"]), True)
+        exact = msgpack.unpackb(post_msgpack(http, {"descriptor": d, "include_physics": False}).content)
+        r = post_msgpack(http, {"descriptor": d, "include_physics": False, "mode": "paper", "radius": 6})
+        if r.status_code == 404:  # empty window
+            assert msgpack.unpackb(r.content)["error"]["code"] == "no_match"
+            continue
+        paper = msgpack.unpackb(r.content)
+        assert paper["search"]["mode"] == "paper"
+        assert paper["distance"] >= exact["distance"] - 1e-15, name
+
+
+def test_entry_ids_map_rows_with_gaps(http, reader):
+    """Every entry's own surface finds that entry (ids, not index rows)."""
+    ids = [i for i, _ in reader.iter_descriptors()]
+    for entry_id in ids:
+        _, v, f = entry_surface(reader, entry_id)
+        r = post_msgpack(http, {"mesh": {"vertices": encode_array(v), "faces": encode_array(f)},
+                                "include_physics": False})
+        out = msgpack.unpackb(r.content)
+        assert out["distance"] <= 1e-9 or out["entry_id"] == entry_id, (entry_id, out["entry_id"])
+        assert out["entry_id"] in ids
+
+
+# ------------------------------------------------------------------- batch
+
+def test_batch_equals_singles_and_reports_bad_items(http):
+    items = [{"descriptor": descriptor_to_wire(describe(v, f), True), "k": 2} for _, v, f in queries()[:5]]
+    items.insert(2, {"mesh": {"vertices": [[0, 0, 0]], "faces": [[0, 0, 0]]}})
+    items.insert(4, {"descriptor": {"protocol": 1}})
+    r = post_msgpack(http, {"queries": items}, "/v1/match/batch")
+    assert r.status_code == 200
+    results = msgpack.unpackb(r.content)["results"]
+    assert len(results) == len(items)
+    for item, res in zip(items, results):
+        single = post_msgpack(http, item)
+        if single.status_code == 200:
+            assert strip_timing(res) == strip_timing(msgpack.unpackb(single.content))
+        else:
+            assert res["status"] == single.status_code
+            assert res["error"] == msgpack.unpackb(single.content)["error"]
+    assert results[2]["error"]["code"] in ("empty_mesh", "degenerate_mesh")
+    assert results[4]["error"]["code"] == "invalid_descriptor"
+
+
+# -------------------------------------------------------------- mesh files
+
+@pytest.mark.parametrize("ctype,ftype,params", [
+    ("model/obj", "obj", {}), ("model/stl", "stl", {}), ("application/sla", "stl", {}),
+    ("model/x-ply", "ply", {}), ("application/ply", "ply", {}), ("model/gltf-binary", "glb", {}),
+    ("application/octet-stream", "off", {"format": "off"}),
+])
+def test_mesh_file_bodies(http, ctype, ftype, params):
+    v, f = reference_shapes()["fragment"]
+    data = trimesh.Trimesh(v, f, process=False).export(file_type=ftype)
+    data = data.encode() if isinstance(data, str) else data
+    want = post_json(http, {"mesh": {"vertices": v.tolist(), "faces": f.tolist()}, "include_physics": False}).json()
+    r = http.post("/v1/match", content=data, params={"include_physics": "false", "k": 2, **params},
+                  headers={"Content-Type": ctype})
+    assert r.status_code == 200, r.text
+    got = r.json()
+    assert got["entry_id"] == want["entry_id"]
+    assert abs(got["distance"] - want["distance"]) < 1e-6
+    assert len(got["hits"]) == 2 and got["physics_ref"] == f"/v1/entries/{got['entry_id']}/physics"
+
+
+# ---------------------------------------------------------------- physics
+
+def test_physics_normalized_is_the_raw_blob(http, reader):
+    v, f = reference_shapes()["box"]
+    out = msgpack.unpackb(post_msgpack(http, {"mesh": {"vertices": encode_array(v), "faces": encode_array(f)}}).content)
+    assert out["physics"] == reader.payload_bytes(out["entry_id"])
+    assert out["physics_frame"] == "normalized"
+    assert "physics_ref" not in out
+
+
+def test_frame_query_physics_and_link(http, reader):
+    density = 2700.0
+    ids = [i for i, _ in reader.iter_descriptors()]
+    rng = np.random.default_rng(3)
+    for entry_id in ids[:: max(1, len(ids) // 4)]:
+        ph_n, v_n, f = entry_surface(reader, entry_id)
+        R = rotation_from_quaternion(rng.normal(size=4))
+        L = float(rng.uniform(0.3, 3.0))
+        shift = rng.normal(size=3) * 5
+        v = (v_n * L) @ R.T + shift  # the entry's surface, rotated, scaled, moved
+        r = post_msgpack(http, {"mesh": {"vertices": encode_array(v), "faces": encode_array(f)},
+                                "frame": "query", "density": density})
+        assert r.status_code == 200, r.content
+        out = msgpack.unpackb(r.content)
+        ph = out["physics"]
+        assert out["physics_frame"] == "query" and ph["frame"] == "query" and ph["density"] == density
+        T = decode_array(out["T"])
+        assert np.isclose(out["scale"], L, rtol=1e-9)
+        Rq = T[:3, :3] / np.cbrt(np.linalg.det(T[:3, :3]))
+        hit = decode_physics(reader.payload_bytes(out["entry_id"]))
+        inertia = decode_array(ph["mass"]["inertia"])
+        assert np.allclose(inertia, density * L**5 * Rq.T @ hit.inertia @ Rq, rtol=1e-9, atol=1e-12 * L**5)
+        ref = surface_mass_properties(v, f)
+        mass = reader.payload(out["entry_id"])["mass"]
+        own = 0.0  # the entry's own tet-vs-surface inertia discrepancy
+        if "surface_inertia" in mass:
+            own = np.linalg.norm(hit.inertia - decode_array(mass["surface_inertia"])) / np.linalg.norm(hit.inertia)
+        rel = np.linalg.norm(inertia - density * ref.inertia) / np.linalg.norm(density * ref.inertia)
+        if out["entry_id"] == entry_id:  # the query is that entry's surface, moved
+            assert rel <= FRAME_QUERY_TOL + own, (entry_id, rel, own)
+            assert np.allclose(decode_array(ph["mass"]["center"]), ref.center, atol=1e-6 * L)
+        assert np.isclose(ph["mass"]["mass"], density * L**3 * hit.volume, rtol=1e-9)
+        rho_db = hit.material["density"]
+        assert np.allclose(decode_array(ph["modes"]["frequencies_hz"]),
+                           hit.frequencies_hz / L / np.sqrt(density / rho_db), rtol=1e-9)
+        link = out["link"]
+        idx, w = decode_array(link["tet_index"]), decode_array(link["weights"])
+        assert idx.shape == (len(v),) and w.shape == (len(v), 4)
+        assert np.all(w >= 0) and np.allclose(w.sum(axis=1), 1.0)
+        tv, tets = decode_array(ph["tets"]["vertices"]), decode_array(ph["tets"]["tets"])
+        inside = decode_array(link["inside"]).astype(bool)
+        recon = np.einsum("sk,skd->sd", w, tv[tets[idx]])
+        assert np.allclose(recon[inside], v[inside], atol=1e-6 * L)
+
+
+def test_include_physics_false_gives_a_ref_that_works(http, reader):
+    v, f = reference_shapes()["square_beam"]
+    out = post_json(http, {"mesh": {"vertices": v.tolist(), "faces": f.tolist()}, "include_physics": False}).json()
+    assert "physics" not in out
+    blob = http.get(out["physics_ref"])
+    assert blob.status_code == 200 and blob.content == reader.payload_bytes(out["entry_id"])
+
+
+# ----------------------------------------------------------------- entries
+
+def test_entry_metadata_json_and_msgpack(http, reader):
+    entry_id = next(reader.iter_descriptors())[0]
+    j = http.get(f"/v1/entries/{entry_id}").json()
+    m = msgpack.unpackb(http.get(f"/v1/entries/{entry_id}", headers={"Accept": MSGPACK}).content)
+    assert unjson(j) == m
+    assert m["meta"]["payload_sha256"] == reader.meta(entry_id)["payload_sha256"]
+
+
+def test_physics_etag_and_304(http, reader):
+    entry_id = next(reader.iter_descriptors())[0]
+    r = http.get(f"/v1/entries/{entry_id}/physics")
+    assert r.status_code == 200 and r.headers["content-type"] == MSGPACK
+    etag = r.headers["etag"]
+    sha = payload_sha(r.content)
+    assert etag.startswith('"') and not etag.startswith('W/') and etag.endswith(f"-{sha}\"")
+    assert etag[1:].startswith(reader.manifest["checksum"].split(":")[1][:16])
+    for inm in (etag, f'"other", {etag}', f"W/{etag}", "*"):
+        r2 = http.get(f"/v1/entries/{entry_id}/physics", headers={"If-None-Match": inm})
+        assert r2.status_code == 304 and r2.headers["etag"] == etag and r2.content == b""
+    assert http.get(f"/v1/entries/{entry_id}/physics", headers={"If-None-Match": '"nope"'}).status_code == 200
+
+
+def test_unknown_entries(http, reader):
+    ids = {i for i, _ in reader.iter_descriptors()}
+    missing = next(i for i in range(10**6) if i not in ids)
+    for path in (f"/v1/entries/{missing}", f"/v1/entries/{missing}/physics", "/v1/entries/99999999999"):
+        r = http.get(path)
+        assert r.status_code == 404 and r.json()["error"]["code"] == "entry_not_found"
+    for bad in ("-1", "abc", str(2**64), "1.5"):
+        r = http.get(f"/v1/entries/{bad}")
+        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
+
+
+def test_python_client_round_trip(server):
+    """The SDK's HTTP client against the real server (its contract is this API)."""
+    from shapedb.client import Client
+
+    v, f = reference_shapes()["torus"]
+    with Client(server.url) as c:
+        res = c.match(v, f)
+        assert res.physics is not None and res.physics.entry_id == res.entry_id
+        assert c.physics(res.entry_id) == res.physics_blob
+        assert c.physics(res.entry_id) == res.physics_blob  # the 304 path
+        assert [r.entry_id for r in c.match_batch([(v, f), (v, f)], include_physics=False)] == [res.entry_id] * 2
+    with httpx.Client(base_url=server.url) as h:
+        assert h.get("/readyz").status_code == 200
