@@ -17,7 +17,7 @@ def _build(args):
 
     options = BuildOptions(n_modes=args.modes) if args.modes is not None else None
     manifest = build(args.preset, args.out, workers=args.workers, dask_address=args.dask,
-                     from_meshes=args.from_meshes, name=args.name, options=options,
+                     from_meshes=args.from_meshes, name=args.name, options=options, limit=args.limit,
                      progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
     print(format_report(manifest))
     return 0
@@ -123,6 +123,8 @@ def register(sub):
     p.add_argument("--from-meshes", default=None, metavar="DIR", help="append the mesh files of DIR")
     p.add_argument("--name", default=None, help="database name (default: the preset)")
     p.add_argument("--modes", type=int, default=None, help="elastic modes per entry (default 16)")
+    p.add_argument("--limit", type=int, default=None, metavar="N",
+                   help="only the first N shapes of the preset (tests, benchmarks)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_build)
 

@@ -16,7 +16,7 @@ import signal
 import lmdb
 
 from service.store import DatabaseReader
-from service.store.errors import DatabaseError
+from service.store.errors import CorruptDatabaseError, DatabaseError
 
 
 def truncation_problem(path):
@@ -46,6 +46,8 @@ def verify_in_process(path):
         return [problem]
     try:
         reader = DatabaseReader(path, require_complete=False)
+    except CorruptDatabaseError as exc:
+        return [f"the database is corrupt: {exc}"]
     except DatabaseError as exc:
         return [str(exc)]
     try:

@@ -1,0 +1,62 @@
+"""``shapedb verify`` on damaged files: non-zero exit and a clear message, never a traceback."""
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from builder.runner import build
+
+SHAPEDB = [sys.executable, "-m", "shapedb.cli"]
+
+
+@pytest.fixture(scope="module")
+def small_db(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("small") / "db")
+    build("tiny", out, workers=2, limit=3, progress=False)
+    return out
+
+
+def _damaged(src, dst, how):
+    shutil.copytree(src, dst)
+    path = os.path.join(dst, "data.mdb")
+    size = os.path.getsize(path)
+    if how.startswith("truncate"):
+        os.truncate(path, {"truncate_half": size // 2, "truncate_tiny": 100, "truncate_empty": 0}[how])
+        return
+    offset = {"flip_meta": 16, "flip_first_data_page": 2 * 4096 + 16, "flip_middle": size // 2,
+              "flip_end": size - 3 * 4096}[how]
+    with open(path, "r+b") as fh:
+        fh.seek(offset)
+        chunk = fh.read(256)
+        fh.seek(offset)
+        fh.write(bytes(b ^ 0xA5 for b in chunk))
+
+
+def _verify(path):
+    return subprocess.run(SHAPEDB + ["verify", path], capture_output=True, text=True, timeout=300)
+
+
+def test_sound_copy_passes(small_db, tmp_path):
+    shutil.copytree(small_db, tmp_path / "copy")
+    proc = _verify(str(tmp_path / "copy"))
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize("how", ["flip_meta", "flip_first_data_page", "flip_middle", "flip_end",
+                                 "truncate_half", "truncate_tiny", "truncate_empty"])
+def test_damage_is_reported(small_db, tmp_path, how):
+    dst = str(tmp_path / how)
+    _damaged(small_db, dst, how)
+    proc = _verify(dst)
+    assert proc.returncode != 0
+    assert "shapedb verify" in proc.stderr and "Traceback" not in proc.stderr
+    assert any(w in proc.stderr for w in ("corrupt", "truncated", "checksum", "does not", "differ", "cannot")), \
+        proc.stderr
+
+
+def test_missing_database(tmp_path):
+    proc = _verify(str(tmp_path / "nothing"))
+    assert proc.returncode != 0 and "no data.mdb" in proc.stderr and "Traceback" not in proc.stderr
