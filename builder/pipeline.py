@@ -185,13 +185,15 @@ def failure_record(task, stage, reason, timings):
                   "source": task.source, "stage": stage, "reason": reason, "timings": dict(timings)})
 
 
-def run_task(task, options=BuildOptions()):
+def run_task(task, options=BuildOptions(), clock=None):
     """Build one entry.
 
     Parameters
     ----------
     task : builder.shapes.Task
     options : BuildOptions
+    clock : callable() -> float seconds, default ``time.perf_counter`` (wall);
+        ``time.process_time`` gives CPU seconds per stage (benchmarks)
 
     Returns
     -------
@@ -199,6 +201,7 @@ def run_task(task, options=BuildOptions()):
     """
     timings = {}
     stage = "load"
+    now = clock or time.perf_counter
 
     def fail(reason):
         return TaskResult(task.id, task.family, task.name, False, failure=failure_record(task, stage, reason, timings),
@@ -207,42 +210,42 @@ def run_task(task, options=BuildOptions()):
     if task.load_error:
         return fail(task.load_error)
     try:
-        t = time.perf_counter()
+        t = now()
         stage = "prepare"
         solid = prepare_solid(task.vertices, task.faces, open_mesh="reject")
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "normalize"
+        t, stage = now(), "normalize"
         source_T = normalization_of(solid).transform(0)
         normalized = prepare_solid(apply_transform(source_T, solid.vertices), solid.faces, open_mesh="reject")
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "tetrahedralize"
+        t, stage = now(), "tetrahedralize"
         tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces,
                                      edge_length_fac=options.edge_length_fac, epsilon=options.epsilon)
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "mass_check"
+        t, stage = now(), "mass_check"
         tet_mass = tet_mass_properties(tet_v, tets)
         check_mass(tet_mass, normalized.mass,
                    envelope_bounds(normalized.vertices, normalized.faces, normalized.mass, options.epsilon))
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "describe"
+        t, stage = now(), "describe"
         descriptors = descriptor_record(normalized, options.grid)
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "modal"
+        t, stage = now(), "modal"
         modes = modal_analysis(tet_v, tets, options.material, options.n_modes)
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
 
-        t, stage = time.perf_counter(), "collision"
+        t, stage = now(), "collision"
         shape = _collision(task, normalized, source_T, options)
-        timings[stage] = time.perf_counter() - t
+        timings[stage] = now() - t
     except STAGE_ERRORS as exc:
         return fail(f"{type(exc).__name__}: {exc}")
 
-    t, stage = time.perf_counter(), "encode"
+    t, stage = now(), "encode"
     payload = _pack({
         "format": PAYLOAD_FORMAT, "id": task.id,
         "surface": {"vertices": encode_array(normalized.vertices.astype(np.float64)),
@@ -265,7 +268,7 @@ def run_task(task, options=BuildOptions()):
         "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
         "payload_bytes": len(payload), "payload_sha256": hashlib.sha256(payload).hexdigest(),
     }
-    timings[stage] = time.perf_counter() - t
+    timings[stage] = now() - t
     meta = _pack(dict(meta, timings=dict(timings)))
     records = (meta, _pack(descriptors), payload)
     return TaskResult(task.id, task.family, task.name, True, records=records, timings=timings)
