@@ -1,0 +1,160 @@
+"""HTTP throughput and latency of descriptor queries vs an empty endpoint of the same app.
+
+Starts ``shapedb serve`` (uvicorn) on 127.0.0.1 with the bench-only route
+``GET /v1/_empty`` enabled (``SHAPEDB_BENCH_ROUTES=1``: same app, same
+middleware, no work), then drives both endpoints with the same closed-loop
+load: ``--concurrency`` keep-alive connections from a small asyncio HTTP/1.1
+client (raw sockets, much cheaper per request than httpx, so that the client
+is not what is measured), each for ``--seconds`` after a one-second warm-up.
+The query is a precomputed msgpack descriptor (``include_physics=false`` by
+default: the search path; ``--physics`` adds the payload blob).
+
+Prints requests/s, p50 and p99 latency of each, and the ratio
+match/empty (target >= 0.8). Bounded: at most ``--seconds`` per phase and
+``--max-requests`` per phase. Not a test.
+
+    .venv/bin/python bench/bench_http.py --db data/tiny
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import msgpack
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def request_bytes(method: str, path: str, body: bytes = b"", ctype: str = "application/msgpack") -> bytes:
+    head = f"{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: application/msgpack\r\n"
+    if body:
+        head += f"Content-Type: {ctype}\r\nContent-Length: {len(body)}\r\n"
+    return head.encode() + b"\r\n" + body
+
+
+async def read_response(reader: asyncio.StreamReader) -> int:
+    head = await reader.readuntil(b"\r\n\r\n")
+    lines = head.split(b"\r\n")
+    status = int(lines[0].split()[1])
+    length = 0
+    for line in lines[1:]:
+        if line[:15].lower() == b"content-length:":
+            length = int(line[15:])
+    if length:
+        await reader.readexactly(length)
+    return status
+
+
+async def drive(port: int, raw: bytes, seconds: float, concurrency: int, max_requests: int):
+    """Closed loop: each connection sends one request, waits for the answer, repeats."""
+    lat: list[float] = []
+    errors = 0
+    stop_at = time.perf_counter() + seconds
+
+    async def conn():
+        nonlocal errors
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        try:
+            while time.perf_counter() < stop_at and len(lat) < max_requests:
+                t0 = time.perf_counter()
+                writer.write(raw)
+                status = await read_response(reader)
+                lat.append(time.perf_counter() - t0)
+                if status != 200:
+                    errors += 1
+        finally:
+            writer.close()
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(conn() for _ in range(concurrency)))
+    wall = time.perf_counter() - t0
+    a = np.array(lat)
+    return {"requests": len(lat), "rps": len(lat) / wall, "p50_ms": 1e3 * float(np.percentile(a, 50)),
+            "p99_ms": 1e3 * float(np.percentile(a, 99)), "errors": errors}
+
+
+def query_body(grid: int, physics: bool) -> bytes:
+    import trimesh
+
+    from shapedb.geometry import describe
+    from shapedb.wire import descriptor_to_wire
+
+    m = trimesh.creation.box((2.0, 1.1, 0.6))
+    d = describe(np.asarray(m.vertices), np.asarray(m.faces), grid=grid)
+    return msgpack.packb({"descriptor": descriptor_to_wire(d, True), "include_physics": physics},
+                         use_bin_type=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--db", default=None, help="database directory (default: the tests' tiny database)")
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--concurrency", type=int, default=16)
+    ap.add_argument("--max-requests", type=int, default=500_000)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--physics", action="store_true", help="include the physics blob in match responses")
+    args = ap.parse_args(argv)
+    if args.db is None:
+        sys.path.insert(0, str(REPO))
+        from tests.tinydb import tiny_db_path
+
+        args.db = tiny_db_path()
+
+    port = free_port()
+    env = dict(os.environ, SHAPEDB_BENCH_ROUTES="1", SHAPEDB_LOG_LEVEL="WARNING")
+    env.pop("SHAPEDB_DB_ROOT", None)
+    env.pop("SHAPEDB_ADMIN_TOKEN", None)
+    proc = subprocess.Popen([sys.executable, "-m", "shapedb.cli", "serve", "--db", args.db, "--port", str(port),
+                             "--workers", str(args.workers), "--log-level", "warning"], env=env, cwd=REPO)
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(url + "/readyz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            if proc.poll() is not None:
+                raise SystemExit(f"server exited with {proc.returncode}")
+            time.sleep(0.2)
+        info = httpx.get(url + "/v1/info").json()
+        body = query_body(info["grid"], args.physics)
+        check = httpx.post(url + "/v1/match", content=body, headers={"Content-Type": "application/msgpack"})
+        assert check.status_code == 200, check.text
+        phases = {"empty": request_bytes("GET", "/v1/_empty"), "match": request_bytes("POST", "/v1/match", body)}
+        print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
+              f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}, "
+              f"physics {'on' if args.physics else 'off'}, query body {len(body)} B")
+        results = {}
+        for name, raw in phases.items():
+            asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))  # warm-up
+            results[name] = r = asyncio.run(drive(port, raw, args.seconds, args.concurrency, args.max_requests))
+            print(f"{name:>6}: {r['rps']:8.0f} req/s  p50 {r['p50_ms']:6.2f} ms  p99 {r['p99_ms']:6.2f} ms  "
+                  f"({r['requests']} requests, {r['errors']} errors)")
+        ratio = results["match"]["rps"] / results["empty"]["rps"]
+        print(f" ratio: match/empty throughput = {ratio:.2f} (target >= 0.80)")
+    finally:
+        proc.terminate()
+        proc.wait(30)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
