@@ -82,7 +82,9 @@ endif()
 if(SHAPEDB_BUILD_BENCH)
   add_executable(shapedb_bench bench/bench_describe.c)
   target_compile_options(shapedb_bench PRIVATE ${SHAPEDB_C_FLAGS})
-  target_link_libraries(shapedb_bench PRIVATE shapedb_static shapedb_obj_reader)
+  # The bench reports a per-phase breakdown, so it reaches internal functions.
+  target_include_directories(shapedb_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  target_link_libraries(shapedb_bench PRIVATE shapedb_static shapedb_obj_reader CURL::libcurl ${SHAPEDB_MSGPACK} m)
 endif()
 
 if(SHAPEDB_BUILD_TESTS)

@@ -1,1 +1,170 @@
-int main(void) { return 0; }
+/* Benchmark of shapedb_describe (not a test).
+ *
+ *   shapedb_bench MESH [kind occupancy grid [min_seconds]]
+ *
+ * MESH is an OBJ file, or a raw file (extension .mesh): int64 n, int64 m,
+ * n x 3 float64 vertices, m x 3 int64 faces, little-endian. Prints one line:
+ *   faces=<m> kind=<k> occupancy=<o> grid=<g> frames=<f> runs=<r>
+ *   median_ms=<t> min_ms=<t>
+ * (process CPU time) followed by a per-phase breakdown of one run (validation+cleaning+mass,
+ * samples, normalization, occupancy of all frames). */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "internal.h"
+#include "obj_reader.h"
+
+/* Process CPU time: robust to the machine being shared (descheduled time is
+ * not counted); the library is single-threaded, so it equals thread time. */
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static int cmp_d(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static int read_raw(const char *path, obj_mesh *m)
+{
+    FILE *fp = fopen(path, "rb");
+    int64_t hdr[2];
+    int ok = 0;
+    memset(m, 0, sizeof *m);
+    if (!fp)
+        return -1;
+    if (fread(hdr, 8, 2, fp) == 2 && hdr[0] > 0 && hdr[1] > 0) {
+        m->n_vertices = (size_t)hdr[0];
+        m->n_faces = (size_t)hdr[1];
+        m->vertices = malloc(24 * m->n_vertices);
+        m->faces = malloc(24 * m->n_faces);
+        ok = m->vertices && m->faces && fread(m->vertices, 24, m->n_vertices, fp) == m->n_vertices
+             && fread(m->faces, 24, m->n_faces, fp) == m->n_faces;
+    }
+    fclose(fp);
+    if (!ok) {
+        obj_free(m);
+        return -1;
+    }
+    return 0;
+}
+
+/* One run split in phases, with the library's internal steps. */
+static void phases_once(const obj_mesh *m, const shapedb_options *opt, double best[4], size_t *ns, size_t *nf)
+{
+    sdb_solid solid;
+    sdb_samples ref;
+    sdb_norm norm;
+    double t0, t1, t2, t3, t4, s, *qv, r2 = 0, *scratch, *cent, half[SHAPEDB_MAX_FRAMES];
+    double *pcent[SHAPEDB_MAX_FRAMES];
+    uint8_t bits[SHAPEDB_MAX_FRAMES][4096], *pbits[SHAPEDB_MAX_FRAMES];
+    size_t i, count[SHAPEDB_MAX_FRAMES];
+    t0 = now();
+    if (sdb_prepare_solid(NULL, m->vertices, m->n_vertices, m->faces, m->n_faces, &solid) != SHAPEDB_OK)
+        return;
+    t1 = now();
+    s = pow(solid.mass.volume, -1.0 / 3.0);
+    qv = malloc(24 * solid.n);
+    for (i = 0; i < 3 * solid.n; i++)
+        qv[i] = s * (solid.v[i] - solid.mass.center[i % 3]);
+    for (i = 0; i < solid.n; i++) {
+        double q = qv[3 * i] * qv[3 * i] + qv[3 * i + 1] * qv[3 * i + 1] + qv[3 * i + 2] * qv[3 * i + 2];
+        if (q > r2)
+            r2 = q;
+    }
+    sdb_surface_samples(NULL, qv, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), &ref);
+    t2 = now();
+    sdb_normalize(&solid.mass, &ref, &norm);
+    t3 = now();
+    scratch = malloc(SDB_GROUP * 4 * 32768 * sizeof *scratch);
+    cent = malloc(SHAPEDB_MAX_FRAMES * 3 * 32768 * sizeof *cent);
+    for (i = 0; i < norm.n_frames; i++) {
+        half[i] = sqrt(r2); /* the real half side is per frame; the cost is the same */
+        pbits[i] = bits[i];
+        pcent[i] = cent + 3 * 32768 * i;
+    }
+    sdb_occupancy_frames(ref.p, ref.w, ref.s, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
+                         pcent, count, scratch);
+    t4 = now();
+    if (t1 - t0 < best[0]) best[0] = t1 - t0;
+    if (t2 - t1 < best[1]) best[1] = t2 - t1;
+    if (t3 - t2 < best[2]) best[2] = t3 - t2;
+    if (t4 - t3 < best[3]) best[3] = t4 - t3;
+    *ns = ref.s;
+    *nf = norm.n_frames;
+    free(scratch);
+    free(cent);
+    free(qv);
+    sdb_samples_free(&ref);
+    sdb_solid_free(&solid);
+}
+
+static void phases(const obj_mesh *m, const shapedb_options *opt, size_t runs)
+{
+    double best[4] = {1e30, 1e30, 1e30, 1e30};
+    size_t i, ns = 0, nf = 0;
+    for (i = 0; i < runs; i++)
+        phases_once(m, opt, best, &ns, &nf);
+    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | samples (%zu) %.3f | normalize %.3f | "
+           "occupancy x%zu frames %.3f\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3]);
+}
+
+int main(int argc, char **argv)
+{
+    obj_mesh m;
+    char err[256];
+    shapedb_options opt;
+    double min_seconds = 0.5, *times, start;
+    size_t runs = 0, cap = 1024, frames = 0;
+    const char *path;
+    size_t plen;
+    if (argc < 2) {
+        fprintf(stderr, "usage: shapedb_bench MESH [kind occupancy grid [min_seconds]]\n");
+        return 2;
+    }
+    path = argv[1];
+    plen = strlen(path);
+    shapedb_options_default(&opt);
+    if (argc >= 5) {
+        opt.kind = (shapedb_kind)shapedb_kind_from_name(argv[2]);
+        opt.occupancy = (shapedb_occupancy)shapedb_occupancy_from_name(argv[3]);
+        opt.grid = atoi(argv[4]);
+    }
+    if (argc >= 6)
+        min_seconds = atof(argv[5]);
+    if (plen > 5 && strcmp(path + plen - 5, ".mesh") == 0 ? read_raw(path, &m) != 0
+                                                           : obj_read_file(path, &m, err, sizeof err) != 0) {
+        fprintf(stderr, "%s: cannot read\n", path);
+        return 1;
+    }
+    times = malloc(cap * sizeof *times);
+    start = now();
+    while (runs < 3 || (now() - start < min_seconds && runs < cap)) {
+        shapedb_descriptor *d = NULL;
+        double t = now();
+        int rc = shapedb_describe(NULL, m.vertices, m.n_vertices, m.faces, m.n_faces, &opt, &d);
+        times[runs++] = now() - t;
+        if (rc != SHAPEDB_OK) {
+            fprintf(stderr, "describe failed: %s\n", shapedb_status_name(rc));
+            return 1;
+        }
+        frames = d->n_frames;
+        shapedb_descriptor_free(d);
+    }
+    qsort(times, runs, sizeof *times, cmp_d);
+    printf("faces=%zu kind=%s occupancy=%s grid=%d frames=%zu runs=%zu median_ms=%.4f min_ms=%.4f\n", m.n_faces,
+           shapedb_kind_name(opt.kind), shapedb_occupancy_name(opt.occupancy), opt.grid, frames, runs,
+           1e3 * times[runs / 2], 1e3 * times[0]);
+    phases(&m, &opt, runs < 5 ? 5 : runs);
+    free(times);
+    obj_free(&m);
+    return 0;
+}

@@ -152,48 +152,54 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
     d->n_frames = norm.n_frames;
 
     ncell = (size_t)opt.grid * opt.grid * opt.grid;
+    for (fi = 0; fi < norm.n_frames; fi++)
+        sdb_make_transform(norm.rot[fi], norm.scale, norm.center, d->frames[fi].T);
     if (opt.kind != SHAPEDB_MOMENT) {
-        scratch = malloc(4 * ncell * sizeof *scratch);
-        cent = malloc(3 * ncell * sizeof *cent);
+        double half[SHAPEDB_MAX_FRAMES];
+        uint8_t *bits[SHAPEDB_MAX_FRAMES];
+        double *cents[SHAPEDB_MAX_FRAMES];
+        size_t count[SHAPEDB_MAX_FRAMES];
+        scratch = malloc(SDB_GROUP * 4 * ncell * sizeof *scratch);
+        cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
         if (!scratch || !cent) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
             goto done;
         }
-    }
-    for (fi = 0; fi < norm.n_frames; fi++) {
-        shapedb_frame *fr = &d->frames[fi];
-        const double *R = norm.rot[fi];
-        double half = 0.0;
-        size_t count;
-        sdb_make_transform(R, norm.scale, norm.center, fr->T);
-        if (opt.kind == SHAPEDB_MOMENT)
-            continue;
-        for (i = 0; i < solid.n; i++) {
-            const double *q = qv + 3 * i;
-            int a;
-            for (a = 0; a < 3; a++) {
-                double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
-                if (x > half)
-                    half = x;
+        for (fi = 0; fi < norm.n_frames; fi++) {
+            const double *R = norm.rot[fi];
+            half[fi] = 0.0; /* grid half side: the largest |coordinate| of a vertex */
+            for (i = 0; i < solid.n; i++) {
+                const double *q = qv + 3 * i;
+                int a;
+                for (a = 0; a < 3; a++) {
+                    double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
+                    if (x > half[fi])
+                        half[fi] = x;
+                }
             }
-        }
-        fr->bits = malloc(shapedb_grid_bytes(opt.grid));
-        if (!fr->bits) {
-            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
-            goto done;
-        }
-        if (opt.occupancy == SHAPEDB_OCC_SURFACE)
-            sdb_occupancy(pts->p, R, pts->w, pts->s, half, opt.grid, fr->bits, cent, &count, scratch);
-        else
-            sdb_occupancy(qv, R, NULL, solid.n, half, opt.grid, fr->bits, cent, &count, scratch);
-        fr->n_occupied = count;
-        if (opt.kind == SHAPEDB_IMPROVED_VOXEL) {
-            fr->centroids = malloc(3 * count * sizeof *fr->centroids);
-            if (!fr->centroids) {
+            if (!(bits[fi] = d->frames[fi].bits = malloc(shapedb_grid_bytes(opt.grid)))) {
                 rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
                 goto done;
             }
-            memcpy(fr->centroids, cent, 3 * count * sizeof *cent);
+            cents[fi] = cent + 3 * ncell * fi;
+        }
+        if (opt.occupancy == SHAPEDB_OCC_SURFACE)
+            sdb_occupancy_frames(pts->p, pts->w, pts->s, (const double(*)[9])norm.rot, half, norm.n_frames,
+                                 opt.grid, bits, cents, count, scratch);
+        else
+            sdb_occupancy_frames(qv, NULL, solid.n, (const double(*)[9])norm.rot, half, norm.n_frames, opt.grid,
+                                 bits, cents, count, scratch);
+        for (fi = 0; fi < norm.n_frames; fi++) {
+            shapedb_frame *fr = &d->frames[fi];
+            fr->n_occupied = count[fi];
+            if (opt.kind == SHAPEDB_IMPROVED_VOXEL) {
+                fr->centroids = malloc(3 * count[fi] * sizeof *fr->centroids);
+                if (!fr->centroids) {
+                    rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+                    goto done;
+                }
+                memcpy(fr->centroids, cents[fi], 3 * count[fi] * sizeof *cent);
+            }
         }
     }
     *out = d;

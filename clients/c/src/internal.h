@@ -81,14 +81,15 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
                         double T[16]);
 
 /* ---- grid.c ---- */
-/* Occupancy of points (s x 3, rotated by rot, rows = axes, into the frame)
- * with weights (NULL: plain mean).
- * bits: shapedb_grid_bytes(grid) bytes, zeroed by the call; centroids (may be
- * NULL): grid^3 x 3 scratch receiving the compacted centroids; *count set.
- * scratch: grid^3 x 4 doubles. */
-void sdb_occupancy(const double *pts, const double *rot, const double *w, size_t s, double half,
-                   int grid, uint8_t *bits, double *centroids, size_t *count,
-                   double *scratch);
+/* Occupancy of points (s x 3) with weights (NULL: plain mean) in nf frames:
+ * frame f rotates by rot[f] (rows = axes) and has half side half[f]. For each
+ * frame, bits[f] (shapedb_grid_bytes) and, when centroids is not NULL,
+ * centroids[f] (grid^3 x 3 capacity) receive the result, count[f] the number
+ * of occupied cells. scratch: SDB_GROUP x grid^3 x 4 doubles. */
+#define SDB_GROUP 4
+void sdb_occupancy_frames(const double *pts, const double *w, size_t s, const double (*rot)[9],
+                          const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
+                          size_t *count, double *scratch);
 size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
 
 /* ---- mpk.c: bounded msgpack decoding on top of msgpack-c ---- */

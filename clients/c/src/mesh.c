@@ -66,93 +66,65 @@ static int merge_vertices(const double *v, size_t n, uint32_t *rep)
     return SHAPEDB_OK;
 }
 
-static int cmp_u32(const void *a, const void *b)
-{
-    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
-    return (x > y) - (x < y);
-}
-
-static void sort_u32(uint32_t *x, size_t n)
-{
-    size_t i, j;
-    if (n > 16) {
-        qsort(x, n, sizeof *x, cmp_u32);
-        return;
-    }
-    for (i = 1; i < n; i++) {
-        uint32_t t = x[i];
-        for (j = i; j > 0 && x[j - 1] > t; j--)
-            x[j] = x[j - 1];
-        x[j] = t;
-    }
-}
-
-static int contains_u32(const uint32_t *x, size_t n, uint32_t key)
-{
-    size_t lo = 0, hi = n;
-    while (lo < hi) {
-        size_t mid = lo + (hi - lo) / 2;
-        if (x[mid] < key)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    return lo < n && x[lo] == key;
-}
-
 /* Closed: every directed edge occurs once and its reverse occurs once.
+ * Equivalently: no directed edge repeats, and for every vertex v the set of
+ * targets of edges leaving v equals the set of sources of edges entering v
+ * (then (v, b) is an edge exactly when (b, v) is). O(edges), no sorting.
  * Returns 1 closed, 0 open, -1 out of memory. */
 static int is_closed(const int64_t *f, size_t m, size_t n)
 {
     size_t *start = calloc(n + 1, sizeof *start);
-    uint32_t *to = malloc(3 * m * sizeof *to);
-    size_t *fill = NULL;
+    size_t *fill = calloc(n + 1, sizeof *fill);
+    uint32_t *out = malloc(3 * m * sizeof *out), *in = malloc(3 * m * sizeof *in);
     size_t i, e;
     int closed = 1;
-    if (!start || !to) {
-        free(start);
-        free(to);
-        return -1;
+    if (!start || !fill || !out || !in) {
+        closed = -1;
+        goto done;
     }
-    for (i = 0; i < 3 * m; i++)
-        start[f[i] + 1]++;
-    for (i = 0; i < n; i++)
-        start[i + 1] += start[i];
-    fill = malloc(n * sizeof *fill);
-    if (!fill) {
-        free(start);
-        free(to);
-        return -1;
-    }
-    memcpy(fill, start, n * sizeof *fill);
     for (i = 0; i < m; i++)
         for (e = 0; e < 3; e++) {
-            size_t a = (size_t)f[3 * i + e], b = (size_t)f[3 * i + (e + 1) % 3];
-            to[fill[a]++] = (uint32_t)b;
+            start[f[3 * i + e] + 1]++;           /* out-degree */
+            fill[f[3 * i + (e + 1) % 3] + 1]++;  /* in-degree */
         }
-    free(fill);
-    for (i = 0; i < n && closed; i++) {
-        size_t k, d = start[i + 1] - start[i];
-        uint32_t *out = to + start[i];
-        sort_u32(out, d);
-        for (k = 1; k < d; k++)
-            if (out[k] == out[k - 1]) {
-                closed = 0; /* a directed edge occurs twice */
-                break;
-            }
-    }
+    for (i = 1; i <= n; i++)
+        if (start[i] != fill[i]) {
+            closed = 0; /* a vertex with in-degree != out-degree */
+            goto done;
+        }
+    for (i = 0; i < n; i++)
+        start[i + 1] += start[i];
+    memcpy(fill, start, n * sizeof *fill);
+    for (i = 0; i < m; i++)
+        for (e = 0; e < 3; e++)
+            out[fill[f[3 * i + e]]++] = (uint32_t)f[3 * i + (e + 1) % 3];
+    memcpy(fill, start, n * sizeof *fill);
+    for (i = 0; i < m; i++)
+        for (e = 0; e < 3; e++)
+            in[fill[f[3 * i + (e + 1) % 3]]++] = (uint32_t)f[3 * i + e];
+    /* mark[b] = v + 1 for every b that v points to: a repeat is a repeated
+     * directed edge; then every source pointing to v must be marked. As the
+     * in- and out-degrees are equal and no directed edge repeats, the two
+     * sets are then equal. (fill is reused as the mark array.) */
+    memset(fill, 0, (n + 1) * sizeof *fill);
     for (i = 0; i < n && closed; i++) {
         size_t k;
         for (k = start[i]; k < start[i + 1]; k++) {
-            uint32_t b = to[k];
-            if (!contains_u32(to + start[b], start[b + 1] - start[b], (uint32_t)i)) {
+            if (fill[out[k]] == i + 1) {
                 closed = 0;
                 break;
             }
+            fill[out[k]] = i + 1;
         }
+        for (k = start[i]; closed && k < start[i + 1]; k++)
+            if (fill[in[k]] != i + 1)
+                closed = 0;
     }
+done:
     free(start);
-    free(to);
+    free(fill);
+    free(out);
+    free(in);
     return closed;
 }
 

@@ -48,53 +48,81 @@ int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
                         size_t m, double delta, sdb_samples *out)
 {
     const size_t max = sdb_limits(ctx)->max_samples;
-    size_t i, total = 0, o = 0;
+    size_t i, total = 0, o = 0, kmax = 0, kcur = 0;
+    uint32_t *ks = NULL;
+    double *up = NULL, *dn = NULL;
     out->p = out->w = NULL;
     out->s = 0;
+    if (!(ks = malloc((m ? m : 1) * sizeof *ks)))
+        return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
     for (i = 0; i < m; i++) {
         size_t k = face_k(v, f + 3 * i, delta);
-        if (k > 65536 || (total += k * k) > max)
+        if (k > 65536 || (total += k * k) > max) {
+            free(ks);
             return sdb_error(ctx, SHAPEDB_ERR_LIMIT,
                              "the surface needs more than %zu samples (max_samples)", max);
+        }
+        ks[i] = (uint32_t)k;
+        if (k > kmax)
+            kmax = k;
     }
     out->p = malloc(3 * total * sizeof *out->p);
     out->w = malloc(total * sizeof *out->w);
-    if (!out->p || !out->w) {
+    up = malloc(2 * kmax * sizeof *up);
+    if (!out->p || !out->w || !up) {
+        free(ks);
+        free(up);
         sdb_samples_free(out);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu samples)", total);
     }
+    dn = up + kmax;
     for (i = 0; i < m; i++) {
         const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
-        size_t k = face_k(v, f + 3 * i, delta), ii, jj;
-        double e1[3], e2[3], cr[3], area, wk, dk = (double)k;
-        int r;
-        for (r = 0; r < 3; r++) {
-            e1[r] = b[r] - a[r];
-            e2[r] = c[r] - a[r];
+        size_t k = ks[i], ii, jj;
+        double e1[3], e2[3], cr[3], area, wk;
+        if (k != kcur) {
+            /* The lattice coefficients of sampling.py: (m + 1/3) / k, (m + 2/3) / k. */
+            const double dk = (double)k;
+            for (ii = 0; ii < k; ii++) {
+                up[ii] = ((double)ii + 1.0 / 3.0) / dk;
+                dn[ii] = ((double)ii + 2.0 / 3.0) / dk;
+            }
+            kcur = k;
         }
+        e1[0] = b[0] - a[0]; e1[1] = b[1] - a[1]; e1[2] = b[2] - a[2];
+        e2[0] = c[0] - a[0]; e2[1] = c[1] - a[1]; e2[2] = c[2] - a[2];
         cr[0] = e1[1] * e2[2] - e1[2] * e2[1];
         cr[1] = e1[2] * e2[0] - e1[0] * e2[2];
         cr[2] = e1[0] * e2[1] - e1[1] * e2[0];
         area = 0.5 * sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]);
         wk = area / (double)(k * k);
         for (ii = 0; ii < k; ii++) {
-            double al_up = ((double)ii + 1.0 / 3.0) / dk, al_dn = ((double)ii + 2.0 / 3.0) / dk;
+            /* Row i: A + alpha (B - A), then + beta (C - A), as numpy adds them. */
+            const double au = up[ii], ad = dn[ii];
+            const double pu0 = a[0] + au * e1[0], pu1 = a[1] + au * e1[1], pu2 = a[2] + au * e1[2];
+            const double pd0 = a[0] + ad * e1[0], pd1 = a[1] + ad * e1[1], pd2 = a[2] + ad * e1[2];
+            double *p = out->p + 3 * o, *w = out->w + o;
             for (jj = 0; jj < k - ii; jj++) {
-                double be = ((double)jj + 1.0 / 3.0) / dk;
-                double *p = out->p + 3 * o;
-                for (r = 0; r < 3; r++)
-                    p[r] = (a[r] + al_up * e1[r]) + be * e2[r];
-                out->w[o++] = wk;
+                const double bu = up[jj];
+                p[0] = pu0 + bu * e2[0];
+                p[1] = pu1 + bu * e2[1];
+                p[2] = pu2 + bu * e2[2];
+                *w++ = wk;
+                p += 3;
                 if (ii + jj + 2 <= k) {
-                    be = ((double)jj + 2.0 / 3.0) / dk;
-                    p = out->p + 3 * o;
-                    for (r = 0; r < 3; r++)
-                        p[r] = (a[r] + al_dn * e1[r]) + be * e2[r];
-                    out->w[o++] = wk;
+                    const double bd = dn[jj];
+                    p[0] = pd0 + bd * e2[0];
+                    p[1] = pd1 + bd * e2[1];
+                    p[2] = pd2 + bd * e2[2];
+                    *w++ = wk;
+                    p += 3;
                 }
             }
+            o = (size_t)(w - out->w);
         }
     }
+    free(ks);
+    free(up);
     out->s = o;
     return SHAPEDB_OK;
 }
