@@ -1,0 +1,277 @@
+"""Evaluation of a shapedb database: geometry, physics, search quality, exactness, timing.
+
+Usage::
+
+    python bench/evaluate.py --db DIR [--queries N] [--quick] [--out docs/evaluation] [--url URL]
+
+For each query of the seeded sets of ``bench/queries.py`` and each descriptor
+variant (``bench/eval_descriptors.py``):
+
+- geometry: volumetric IoU between the normalized query (in the frame that
+  won) and the retrieved entry's normalized surface (``bench/eval_iou.py``);
+- physics: relative errors of the lookup's principal moments, first 6
+  frequencies and volume against the ground truth computed on the query by
+  the builder's pipeline (``bench/eval_physics.py``);
+- search quality: the oracle is the entry (and query frame) of largest IoU
+  over ALL entries; regret = oracle IoU - retrieved IoU;
+- exactness: ``VoxelIndex`` exact mode and paper mode (r = 6) against brute force;
+- timing: online computation vs lookup, in process and over HTTP; search
+  time vs database size (``bench/eval_timing.py``).
+
+Writes ``report.md``, ``results.json`` and PNG plots into ``--out``
+(``bench/eval_report.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from bench import eval_report  # noqa: E402
+from bench.eval_descriptors import DEFAULT, EntryTable, Variant, all_variants, describe_query, entry_solid, query_frames  # noqa: E402
+from bench.eval_iou import StackedSurfaces, analytic_check, iou_against  # noqa: E402
+from bench.eval_physics import build_options, errors, ground_truths, lookup_summary  # noqa: E402
+from bench.eval_timing import (  # noqa: E402
+    LocalServer,
+    lookup_http,
+    lookup_in_process,
+    search_time_vs_size,
+)
+from bench.queries import db_families, query_sets  # noqa: E402
+from service.index import PAPER_RADIUS, VoxelIndex  # noqa: E402
+from service.store.reader import DatabaseReader  # noqa: E402
+from shapedb.geometry import prepare_solid  # noqa: E402
+from shapedb.payload import decode_physics  # noqa: E402
+
+WITHIN = 0.01
+"""A retrieved entry is 'within 1 %' of the oracle when IoU >= (1 - WITHIN) x oracle IoU."""
+ORACLE_CANDIDATES = 8
+"""(entry, frame) pairs refined at the fine IoU grid after the coarse pass over all entries."""
+
+
+def _transform(T, v):
+    return v @ T[:3, :3].T + T[:3, 3]
+
+
+class Entries:
+    """Every entry of a database: ids, payload blobs' normalized surfaces, descriptor records."""
+
+    def __init__(self, reader):
+        self.ids, self.records, self.solids = [], [], []
+        for entry_id, rec in reader.iter_descriptors():
+            self.ids.append(int(entry_id))
+            self.records.append(rec)
+            self.solids.append(entry_solid(decode_physics(reader.payload_bytes(entry_id))))
+        self.ids = np.asarray(self.ids, dtype=np.int64)
+        self.volumes = np.array([s.mass.volume for s in self.solids])
+        self.stacked = StackedSurfaces([(s.vertices, s.faces) for s in self.solids], self.volumes)
+
+
+def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coarse_n):
+    """All per-variant figures of one query: dict."""
+    solid = prepare_solid(q.vertices, q.faces)
+    descs = describe_query(solid, variants)
+    Ts = [np.asarray(f.T) for f in descs[Variant(*DEFAULT).label].frames]
+    normalized = [(_transform(T, solid.vertices), solid.faces, solid.mass.volume * float(np.linalg.det(T[:3, :3])))
+                  for T in Ts]
+    # Oracle: coarse IoU over all entries and frames, then the best candidates refined.
+    coarse = np.array([iou_against(v, f, vol, entries.stacked, n=coarse_n) for v, f, vol in normalized])
+    order = np.argsort(-coarse, axis=None, kind="stable")[:ORACLE_CANDIDATES]
+    pairs = {(int(r), int(fr)) for fr, r in zip(*np.unravel_index(order, coarse.shape))}
+    hits = {}
+    for var in variants:
+        row, dist, fr = table.search(var, descs[var.label])
+        hits[var.label] = (row, dist, fr)
+        pairs.add((row, fr))
+    fine = {}
+    for fr in sorted({p[1] for p in pairs}):
+        rows = sorted(p[0] for p in pairs if p[1] == fr)
+        v, f, vol = normalized[fr]
+        for r, x in zip(rows, iou_against(v, f, vol, entries.stacked, ids=rows, n=iou_n)):
+            fine[(r, fr)] = float(x)
+    (o_row, o_fr), o_iou = max(fine.items(), key=lambda kv: (kv[1], -kv[0][0], -kv[0][1]))
+    out = {"qid": q.qid, "set": q.set, "kind": q.kind, "n_frames": len(Ts), "faces": int(len(q.faces)),
+           "oracle": {"entry_id": int(entries.ids[o_row]), "frame": o_fr, "iou": o_iou,
+                      "coarse_best": float(coarse.max())},
+           "gt_ok": gt.ok, "gt_reason": gt.reason, "variants": {}}
+    for var in variants:
+        row, dist, fr = hits[var.label]
+        iou = fine[(row, fr)]
+        rec = {"entry_id": int(entries.ids[row]), "distance": dist, "frame": fr, "iou": iou,
+               "regret": o_iou - iou, "is_oracle": row == o_row, "within": iou >= (1 - WITHIN) * o_iou}
+        if gt.ok:
+            rec["errors"] = errors(lookup_summary(reader.payload_bytes(int(entries.ids[row])), Ts[fr]), gt.summary)
+        if var.label in indexes:
+            frames = query_frames(descs[var.label])
+            ex = indexes[var.label].search(frames, k=1, mode="exact")[0]
+            pa = indexes[var.label].search(frames, k=1, mode="paper", radius=PAPER_RADIUS)
+            rec["exact_agrees"] = bool(int(ex.entry_id) == row and ex.distance == dist)
+            rec["paper_hit"] = bool(len(pa) > 0 and int(pa[0].entry_id) == row)
+            rec["paper_distance_excess"] = float(pa[0].distance - dist) if len(pa) else float("inf")
+        out["variants"][var.label] = rec
+    return out
+
+
+def run(args):
+    t_start = time.time()
+    os.makedirs(args.out, exist_ok=True)
+    reader = DatabaseReader(args.db)
+    manifest = reader.manifest
+    n_per_set = args.queries if args.queries is not None else (3 if args.quick else 20)
+    iou_n, coarse_n = (32, 16) if args.quick else (64, 32)
+    variants = all_variants()
+    log = print if not args.silent else (lambda *a, **k: None)
+
+    log(f"loading {manifest.get('entries')} entries of {args.db}")
+    entries = Entries(reader)
+    table = EntryTable(entries.ids, entries.solids, entries.records, variants,
+                       check_sample=20 if args.quick else 100, seed=args.seed)
+    indexes = {}
+    for var in variants:
+        if var.kind == "moment":
+            continue
+        a = table.arrays[var.label]
+        indexes[var.label] = VoxelIndex(a["bits"], var.grid, a["centroids"], a["offsets"])
+
+    families, k = db_families(manifest)
+    sets = query_sets(families, k, n_per_set, args.seed)
+    queries = [q for qs in sets.values() for q in qs]
+    log(f"{len(queries)} queries; ground truth with the builder's pipeline ({args.workers} workers)")
+    options = build_options(manifest)
+    t = time.time()
+    gts = ground_truths(queries, options, workers=args.workers)
+    gt_wall = time.time() - t
+
+    log("per-query evaluation")
+    per_query = []
+    for i, (q, gt) in enumerate(zip(queries, gts)):
+        per_query.append(evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coarse_n))
+        log(f"  {i + 1}/{len(queries)} {q.qid} {q.kind}: oracle IoU {per_query[-1]['oracle']['iou']:.3f}, "
+            f"default IoU {per_query[-1]['variants'][Variant(*DEFAULT).label]['iou']:.3f}")
+
+    load_before = os.getloadavg()
+    log("timing the lookup in process")
+    from service.state import build_indexes
+
+    svc = build_indexes(reader)["improved_voxel/surface"]
+    repeats = 2 if args.quick else 3
+    for q, rec in zip(queries, per_query):
+        rec["lookup"] = lookup_in_process(q.vertices, q.faces, svc.index, svc.row_ids, reader,
+                                          int(manifest.get("grid", 10)), repeats)
+    c_describe = time_c_describe(queries, per_query, repeats)
+    http = {"available": False, "reason": ""}
+    if args.url or not args.no_http:
+        http = time_http(args, queries, per_query, repeats)
+
+    log("search time vs database size")
+    frag = [q for q in queries if q.set == "fragment"]
+    frag_frames = [query_frames(describe_query(prepare_solid(q.vertices, q.faces), [Variant(*DEFAULT)])[
+        Variant(*DEFAULT).label]) for q in frag]
+    a = table.arrays[Variant(*DEFAULT).label]
+    n = len(entries.ids)
+    sizes = sorted({s for s in ([10, n // 4, n // 2, n, 4 * n] if args.quick else
+                                [50, 100, n // 4, n // 2, n, 2000, 4500, 10000, 30000]) if s >= 1})
+    scaling = search_time_vs_size(a["bits"], a["centroids"], a["offsets"], 10, frag_frames, sizes,
+                                  seed=args.seed, repeats=repeats)
+    lk = [r["lookup"] for r in per_query if r["set"] == "fragment"]
+    const = {"describe": float(np.median([x["describe"] for x in lk])) if lk else float("nan"),
+             "payload": float(np.median([x["payload"] for x in lk])) if lk else float("nan")}
+
+    results = {
+        "db": os.path.abspath(args.db), "db_name": manifest.get("name"), "entries": int(n),
+        "families": families, "preset_k": k, "queries_per_set": n_per_set, "seed": args.seed,
+        "quick": bool(args.quick), "iou_grid": iou_n, "iou_coarse_grid": coarse_n,
+        "iou_check": analytic_check(n=iou_n, seed=args.seed),
+        "stored_mismatch": table.stored_mismatch, "stored_checked": table.stored_checked,
+        "variants": [v.label for v in variants], "default": Variant(*DEFAULT).label,
+        "ground_truth_wall_s": gt_wall, "workers": args.workers,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "queries": per_query,
+        "ground_truth": [{"qid": g.qid, "ok": g.ok, "reason": g.reason, "timings": g.timings,
+                          "online_s": g.online_seconds, "tets": g.n_tets, "pieces": g.n_pieces,
+                          "collision": g.collision_method} for g in gts],
+        "load_average_at_timing": list(load_before),
+        "c_describe": c_describe,
+        "http": http, "scaling": scaling, "scaling_constant_s": const,
+        "runtime_s": None,
+    }
+    results["runtime_s"] = time.time() - t_start
+    paths = eval_report.write_all(results, args.out)
+    reader.close()
+    log("wrote " + ", ".join(paths))
+    return results
+
+
+def time_c_describe(queries, per_query, repeats):
+    """Time the C client's describe on every query when its library is built (``bench/eval_cdescribe.py``)."""
+    from bench.eval_cdescribe import CDescribe, library_path
+
+    path = library_path()
+    if path is None:
+        return {"available": False, "reason": "no built clients/c library (set SHAPEDB_C_LIB)"}
+    try:
+        c = CDescribe(path)
+    except OSError as exc:
+        return {"available": False, "reason": f"{path}: {exc}"}
+    agree = 0
+    for q, rec in zip(queries, per_query):
+        t, (status, bits, _) = c.time(q.vertices, q.faces, repeats)
+        from shapedb.geometry import describe
+
+        py = describe(q.vertices, q.faces).frames[0].bits
+        same = status == 0 and bits is not None and np.array_equal(bits, py)
+        agree += same
+        rec["lookup"]["c_describe"] = t
+        rec["lookup"]["c_total"] = t + rec["lookup"]["search"] + rec["lookup"]["payload"]
+    c.close()
+    return {"available": True, "library": path, "bits_agree": agree, "queries": len(queries)}
+
+
+def time_http(args, queries, per_query, repeats):
+    """Time Client.match on every query against --url or a local ``shapedb serve``."""
+    from shapedb.client import Client
+
+    def measure(url):
+        with Client(url) as client:
+            for q, rec in zip(queries, per_query):
+                rec["http"] = lookup_http(client, q.vertices, q.faces, repeats)
+        return {"available": True, "url": url, "reason": ""}
+
+    if args.url:
+        return measure(args.url)
+    log_path = os.path.join(tempfile.gettempdir(), f"shapedb-eval-serve-{os.getpid()}.log")
+    with LocalServer(args.db, log_path) as srv:
+        if srv.url is None:
+            return {"available": False, "reason": srv.error}
+        return measure(srv.url)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", required=True, help="database directory")
+    ap.add_argument("--queries", type=int, default=None, help="queries per set (default 20, 3 with --quick)")
+    ap.add_argument("--quick", action="store_true", help="small grids and sizes (CI smoke test)")
+    ap.add_argument("--out", default="docs/evaluation")
+    ap.add_argument("--url", help="time HTTP against this running service instead of starting one")
+    ap.add_argument("--no-http", action="store_true", help="skip the HTTP timing (unless --url)")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="ground-truth processes")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--silent", action="store_true")
+    return ap.parse_args(argv)
+
+
+def main(argv=None):
+    run(parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
