@@ -1,13 +1,14 @@
 /* Benchmark of shapedb_describe (not a test).
  *
- *   shapedb_bench MESH [kind occupancy grid [min_seconds]]
+ *   shapedb_bench MESH [kind occupancy grid [min_seconds [OUT]]]
  *
  * MESH is an OBJ file, or a raw file (extension .mesh): int64 n, int64 m,
  * n x 3 float64 vertices, m x 3 int64 faces, little-endian. Prints one line:
  *   faces=<m> kind=<k> occupancy=<o> grid=<g> frames=<f> runs=<r>
  *   median_ms=<t> min_ms=<t>
  * (process CPU time) followed by a per-phase breakdown of one run (validation+cleaning+mass,
- * samples, normalization, occupancy of all frames). */
+ * samples, normalization, occupancy of all frames). With OUT, the
+ * descriptor's msgpack wire form is written there (to compare with Python). */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
 #include <stdio.h>
@@ -127,7 +128,7 @@ int main(int argc, char **argv)
     const char *path;
     size_t plen;
     if (argc < 2) {
-        fprintf(stderr, "usage: shapedb_bench MESH [kind occupancy grid [min_seconds]]\n");
+        fprintf(stderr, "usage: shapedb_bench MESH [kind occupancy grid [min_seconds [OUT]]]\n");
         return 2;
     }
     path = argv[1];
@@ -157,6 +158,18 @@ int main(int argc, char **argv)
             return 1;
         }
         frames = d->n_frames;
+        if (runs == 1 && argc >= 7) {
+            uint8_t *buf;
+            size_t len;
+            FILE *fp = fopen(argv[6], "wb");
+            if (!fp || shapedb_descriptor_encode(NULL, d, &buf, &len) != SHAPEDB_OK
+                || fwrite(buf, 1, len, fp) != len) {
+                fprintf(stderr, "cannot write %s\n", argv[6]);
+                return 1;
+            }
+            fclose(fp);
+            shapedb_free(buf);
+        }
         shapedb_descriptor_free(d);
     }
     qsort(times, runs, sizeof *times, cmp_d);

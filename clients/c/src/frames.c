@@ -115,14 +115,15 @@ static void plane_basis(const double *u, double *a0, double *b0)
 #error "plane_rotations starts its powers at z^3"
 #endif
 
-/* In-plane bases fixed by the lowest strong harmonic; returns the count and
- * writes (a_j, b_j) to ab[j][0..5]. */
-static int plane_rotations(const double *a, const double *b, const sdb_samples *q, double ab[][6])
+typedef struct harmonics {
+    double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1], rs[HARMONIC_ORDER_MAX + 1];
+} harmonics;
+
+/* m_h = sum w z^h and sum w |z|^h for z = q.a + i q.b, h = 3..8. */
+static void harmonic_sums(const double *a, const double *b, const sdb_samples *q, harmonics *hs)
 {
-    double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1];
-    double rs[HARMONIC_ORDER_MAX + 1];
-    int h, order = 1, j, r;
-    double theta0 = 0.0;
+    double *mr = hs->mr, *mi = hs->mi, *rs = hs->rs;
+    int h;
     size_t i;
     for (h = 0; h <= HARMONIC_ORDER_MAX; h++) {
         mr[h] = mi[h] = 0.0;
@@ -131,7 +132,7 @@ static int plane_rotations(const double *a, const double *b, const sdb_samples *
     for (i = 0; i < q->s; i++) {
         const double *p = q->p + 3 * i;
         double w = q->w[i], x = dot3(p, a), y = dot3(p, b);
-        double rad = hypot(x, y), rh, zr, zi, t;
+        double rad = sqrt(x * x + y * y), rh, zr, zi, t; /* np.abs(z), within an ulp */
         /* z^3 = z (z z) and r^3 as numpy forms them, then one factor per order
          * (equal to numpy's binary powering within rounding). */
         zr = x * x - y * y;
@@ -152,11 +153,22 @@ static int plane_rotations(const double *a, const double *b, const sdb_samples *
             rh = rh * rad;
         }
     }
+}
+
+/* In-plane bases (a, b) fixed by the lowest strong harmonic; returns the
+ * count and writes (a_j, b_j) to ab[j][0..5]. The sums hs are those of
+ * (a, b) when conj == 0, of (a, -b) when conj == 1: z becomes its conjugate,
+ * and conj(z)^h is bitwise conj(z^h), so m_h -> conj(m_h) exactly. */
+static int plane_rotations(const double *a, const double *b, const harmonics *hs, int conj, double ab[][6])
+{
+    const double *mr = hs->mr, *mi = hs->mi, *rs = hs->rs;
+    int h, order = 1, j, r;
+    double theta0 = 0.0;
     for (h = HARMONIC_ORDER_MIN; h <= HARMONIC_ORDER_MAX; h++) {
         double strength = hypot(mr[h], mi[h]) / (rs[h] > 1e-300 ? rs[h] : 1e-300);
         if (strength >= HARMONIC_MIN) {
             order = h;
-            theta0 = atan2(mi[h], mr[h]) / (double)h;
+            theta0 = atan2(conj ? -mi[h] : mi[h], mr[h]) / (double)h;
             break;
         }
     }
@@ -177,7 +189,9 @@ static void degenerate_frames(const double *u, int yz, const sdb_samples *q, int
     double a0[3], b0[3], k_u, sigmas[2];
     int ns = 1, si, r;
     size_t n = 0;
+    harmonics hs;
     plane_basis(u, a0, b0);
+    harmonic_sums(a0, b0, q, &hs);
     skews(q, u, 1, &k_u);
     sigmas[0] = (k_u >= 0 || fabs(k_u) < SKEW_TIE) ? 1.0 : -1.0;
     if (both_signs && fabs(k_u) < SKEW_AMBIGUOUS)
@@ -189,7 +203,7 @@ static void degenerate_frames(const double *u, int yz, const sdb_samples *q, int
             us[r] = sigmas[si] * u[r];
             bs[r] = sigmas[si] * b0[r];
         }
-        nr = plane_rotations(a0, bs, q, ab);
+        nr = plane_rotations(a0, bs, &hs, sigmas[si] < 0, ab);
         for (j = 0; j < nr && n < SHAPEDB_MAX_FRAMES; j++, n++) {
             double *R = out->rot[n];
             const double *rows[3];
