@@ -2,10 +2,12 @@
 
 Tolerances:
 - exact mode vs the index's brute-force reference: same ids and frames, distances within 1e-12;
+- reported distances vs the SDK's float64 distance to the reported entry's stored descriptor: ``F32_TOL``;
 - frame=query inertia vs the SDK's surface mass properties of the query mesh (the query is a rotated,
   scaled, moved copy of an entry's surface): relative error (Frobenius) within
   ``FRAME_QUERY_TOL`` plus the entry's own tet-vs-surface inertia discrepancy (the tet mesh only
-  approximates the surface); centre of mass within 1e-6 x L.
+  approximates the surface); centre of mass within (the entry's own tet-vs-surface centre offset
+  + 1e-6) x L.
 """
 
 from __future__ import annotations
@@ -20,20 +22,28 @@ import trimesh
 
 from service.index import BruteForceMoment, BruteForceVoxel
 from service.store import DatabaseReader
-from shapedb.geometry import describe, surface_mass_properties
+from shapedb.geometry import describe, improved_voxel_distance, surface_mass_properties
 from shapedb.payload import decode_physics
 from shapedb.wire import decode_array, descriptor_to_wire, encode_array
-from test_api_support import Server, descriptors, make_root, payload_sha
+from test_api_support import Server, derive_db, descriptors, make_root, payload_sha
 from tests.conftest import reference_shapes, rotation_from_quaternion
 
 FRAME_QUERY_TOL = 0.01
+#: The index keeps database centroids as float32: its distances differ from the SDK's float64 ones by this.
+F32_TOL = 1e-6
 MSGPACK = "application/msgpack"
 VARIANTS = ["improved_voxel/surface", "voxel/surface", "improved_voxel/nodes", "voxel/nodes", "moment/surface"]
 
 
 @pytest.fixture(scope="module")
 def db_root(tmp_path_factory):
-    return make_root(tmp_path_factory.mktemp("match"))
+    """The tiny database with two entries removed: entry ids with gaps (index rows are not ids)."""
+    root, db = make_root(tmp_path_factory.mktemp("match"))
+    r = DatabaseReader(str(db))
+    ids = [i for i, _ in r.iter_descriptors()]
+    r.close()
+    derive_db(db, root / "gappy", drop_ids=[ids[1], ids[len(ids) // 2]], name="gappy")
+    return root, root / "gappy"
 
 
 @pytest.fixture(scope="module")
@@ -202,15 +212,26 @@ def test_paper_mode_never_beats_exact(http, reader):
 
 
 def test_entry_ids_map_rows_with_gaps(http, reader):
-    """Every entry's own surface finds that entry (ids, not index rows)."""
+    """Reported ids are entry ids, not index rows: the distance of the query to the stored
+    descriptor of the reported entry (SDK distance) is the reported distance."""
     ids = [i for i, _ in reader.iter_descriptors()]
-    for entry_id in ids:
+    assert ids[-1] > len(ids) - 1  # the fixture's database has gaps
+    records = dict(reader.iter_descriptors())
+    grid = reader.manifest["grid"]
+    for entry_id in ids[::3]:
         _, v, f = entry_surface(reader, entry_id)
-        r = post_msgpack(http, {"mesh": {"vertices": encode_array(v), "faces": encode_array(f)},
-                                "include_physics": False})
+        d = describe(v, f, grid=grid)
+        r = post_msgpack(http, {"descriptor": descriptor_to_wire(d, True), "include_physics": False, "k": 3})
         out = msgpack.unpackb(r.content)
-        assert out["distance"] <= 1e-9 or out["entry_id"] == entry_id, (entry_id, out["entry_id"])
-        assert out["entry_id"] in ids
+        def dist(i, frame):
+            rec = records[i]["improved_voxel/surface"]
+            fr = d.frames[frame]
+            return improved_voxel_distance(fr.bits, fr.centroids, decode_array(rec["bits"]),
+                                           decode_array(rec["centroids"]), grid)
+        for hit in out["hits"]:
+            assert abs(hit["distance"] - dist(hit["entry_id"], hit["frame"])) < F32_TOL, (entry_id, hit)
+        own = min(dist(entry_id, i) for i in range(len(d.frames)))
+        assert out["distance"] <= own + F32_TOL
 
 
 # ------------------------------------------------------------------- batch
@@ -295,7 +316,9 @@ def test_frame_query_physics_and_link(http, reader):
         rel = np.linalg.norm(inertia - density * ref.inertia) / np.linalg.norm(density * ref.inertia)
         if out["entry_id"] == entry_id:  # the query is that entry's surface, moved
             assert rel <= FRAME_QUERY_TOL + own, (entry_id, rel, own)
-            assert np.allclose(decode_array(ph["mass"]["center"]), ref.center, atol=1e-6 * L)
+            # the tet mesh's centre of mass is off the surface's by the entry's own discrepancy
+            own_c = np.linalg.norm(hit.center - surface_mass_properties(v_n, f).center)
+            assert np.linalg.norm(decode_array(ph["mass"]["center"]) - ref.center) <= (own_c + 1e-6) * L
         assert np.isclose(ph["mass"]["mass"], density * L**3 * hit.volume, rtol=1e-9)
         rho_db = hit.material["density"]
         assert np.allclose(decode_array(ph["modes"]["frequencies_hz"]),
