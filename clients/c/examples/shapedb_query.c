@@ -62,10 +62,12 @@ int main(int argc, char **argv)
                 return 2;
             }
             opt.kind = (shapedb_kind)k;
+            mopt.kind = argv[i]; /* for -m: the service describes the mesh */
         } else if (strcmp(argv[i], "-g") == 0 && i + 1 < argc) {
             opt.grid = atoi(argv[++i]);
         } else if (strcmp(argv[i], "-n") == 0) {
             opt.occupancy = SHAPEDB_OCC_NODES;
+            mopt.occupancy = "nodes";
         } else if (strcmp(argv[i], "-m") == 0) {
             send_mesh = 1;
         } else if (strcmp(argv[i], "-p") == 0) {

@@ -278,7 +278,9 @@ typedef struct shapedb_array_view {
 } shapedb_array_view;
 
 /* Look up the typed array stored under `path` in a msgpack map blob. A path
- * is a key, or keys separated by '.' for nested maps ("modal.frequencies").
+ * is a key, or keys separated by '.' for nested maps, with decimal indices
+ * for lists: "modes.frequencies_hz", "mass.inertia",
+ * "collision.pieces.0.vertices" (the payload layout of docs/api.md).
  * SHAPEDB_ERR_NOT_FOUND when absent, SHAPEDB_ERR_ENCODING when the blob or
  * the array is malformed. */
 SHAPEDB_API int shapedb_blob_array(shapedb_ctx *ctx, const uint8_t *blob, size_t len,
@@ -303,7 +305,8 @@ SHAPEDB_API int shapedb_array_to_i64(const shapedb_array_view *v, int64_t *dst, 
 typedef struct shapedb_match_options {
     const char *kind;    /* NULL: the service's default (or the
                             descriptor's kind for match_descriptor)      */
-    const char *mode;    /* NULL: not sent                                */
+    const char *occupancy; /* "surface" | "nodes"; NULL: not sent          */
+    const char *mode;    /* "exact" | "paper"; NULL: not sent             */
     int include_physics; /* default 1                                     */
 } shapedb_match_options;
 

@@ -1,6 +1,6 @@
 /* The service's HTTP API, message side: request bodies and response parsing.
  *
- * Field names of the planned contract live here and only here:
+ * Field names of docs/api.md (version 1) live here and only here:
  *   POST /v1/match  {"descriptor": <wire>} | {"mesh": {"vertices", "faces"}}
  *                   + optional "kind", "mode", "include_physics"
  *   -> {"entry_id", "distance", "kind", "frame", "T", "T_inv", "scale",
@@ -23,6 +23,7 @@ void shapedb_match_options_default(shapedb_match_options *opt)
 {
     if (opt) {
         opt->kind = NULL;
+        opt->occupancy = NULL;
         opt->mode = NULL;
         opt->include_physics = 1;
     }
@@ -33,6 +34,10 @@ static void pack_options(msgpack_packer *pk, const shapedb_match_options *opt)
     if (opt->kind) {
         sdb_pack_str(pk, "kind");
         sdb_pack_str(pk, opt->kind);
+    }
+    if (opt->occupancy) {
+        sdb_pack_str(pk, "occupancy");
+        sdb_pack_str(pk, opt->occupancy);
     }
     if (opt->mode) {
         sdb_pack_str(pk, "mode");
@@ -46,7 +51,7 @@ static void pack_options(msgpack_packer *pk, const shapedb_match_options *opt)
 
 static size_t n_options(const shapedb_match_options *opt)
 {
-    return (opt->kind != NULL) + (opt->mode != NULL) + (opt->include_physics == 0);
+    return (opt->kind != NULL) + (opt->occupancy != NULL) + (opt->mode != NULL) + (opt->include_physics == 0);
 }
 
 int shapedb_match_request_descriptor(shapedb_ctx *ctx, const shapedb_descriptor *d,
@@ -185,7 +190,9 @@ static const struct {
     const char *code;
     int status;
 } CODE_MAP[] = {
+    /* docs/api.md, Errors */
     {"mesh_shape", SHAPEDB_ERR_SHAPE},
+    {"mesh_file", SHAPEDB_ERR_SHAPE},
     {"empty_mesh", SHAPEDB_ERR_EMPTY},
     {"non_finite", SHAPEDB_ERR_NONFINITE},
     {"face_index", SHAPEDB_ERR_INDEX},
@@ -194,7 +201,14 @@ static const struct {
     {"invalid_mesh", SHAPEDB_ERR_SHAPE},
     {"invalid_descriptor", SHAPEDB_ERR_DESCRIPTOR},
     {"invalid_encoding", SHAPEDB_ERR_ENCODING},
+    {"grid_mismatch", SHAPEDB_ERR_DESCRIPTOR},
+    {"malformed_body", SHAPEDB_ERR_ENCODING},
+    {"mesh_too_large", SHAPEDB_ERR_LIMIT},
+    {"body_too_large", SHAPEDB_ERR_LIMIT},
     {"not_found", SHAPEDB_ERR_NOT_FOUND},
+    {"entry_not_found", SHAPEDB_ERR_NOT_FOUND},
+    {"no_match", SHAPEDB_ERR_NOT_FOUND},
+    /* others (invalid_request, variant_unavailable, not_ready, ...) stay SHAPEDB_ERR_HTTP */
 };
 
 int sdb_http_error(shapedb_ctx *ctx, long status, const uint8_t *body, size_t len)

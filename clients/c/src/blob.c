@@ -19,6 +19,17 @@ static int follow(shapedb_ctx *ctx, const msgpack_object *root, const char *path
         size_t n = dot ? (size_t)(dot - p) : strlen(p);
         const msgpack_object *next = NULL;
         uint32_t i;
+        if (cur->type == MSGPACK_OBJECT_ARRAY && n > 0 && n < 10 && strspn(p, "0123456789") >= n) {
+            /* a list index: "collision.pieces.0.vertices" */
+            unsigned long k = strtoul(p, NULL, 10);
+            if (k >= cur->via.array.size)
+                return sdb_error(ctx, SHAPEDB_ERR_NOT_FOUND, "%s: index %lu out of range", path, k);
+            cur = &cur->via.array.ptr[k];
+            p += n;
+            if (*p == '.')
+                p++;
+            continue;
+        }
         if (cur->type != MSGPACK_OBJECT_MAP)
             return sdb_error(ctx, SHAPEDB_ERR_NOT_FOUND, "%s: %.*s is not inside a map", path, (int)n, p);
         for (i = 0; i < cur->via.map.size; i++) {

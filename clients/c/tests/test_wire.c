@@ -501,7 +501,7 @@ static void blob_views(shapedb_ctx *ctx)
     uint64_t shape[2] = {3, 0};
     msgpack_sbuffer_init(&sb);
     msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
-    msgpack_pack_map(&pk, 3);
+    msgpack_pack_map(&pk, 4);
     sdb_pack_str(&pk, "mass");
     msgpack_pack_double(&pk, 2.5);
     sdb_pack_str(&pk, "modal");
@@ -510,6 +510,12 @@ static void blob_views(shapedb_ctx *ctx)
     sdb_pack_array_f64(&pk, freqs, 3, shape, 1);
     sdb_pack_str(&pk, "count");
     msgpack_pack_int(&pk, 3);
+    sdb_pack_str(&pk, "pieces");
+    msgpack_pack_array(&pk, 2);
+    msgpack_pack_nil(&pk);
+    msgpack_pack_map(&pk, 1);
+    sdb_pack_str(&pk, "vertices");
+    sdb_pack_array_f64(&pk, freqs, 3, shape, 1);
     sdb_pack_str(&pk, "ids");
     {
         static const int64_t ids[6] = {1, -2, 3, 4, 5, 6};
@@ -529,7 +535,14 @@ static void blob_views(shapedb_ctx *ctx)
           "ids view");
     CHECK(shapedb_array_to_i64(&v, iv, 6) == SHAPEDB_OK && iv[1] == -2 && iv[5] == 6, "i64 values");
     CHECK(shapedb_blob_number(ctx, (uint8_t *)sb.data, sb.size, "mass", &x) == SHAPEDB_OK && x == 2.5, "number");
+    CHECK(shapedb_blob_number(ctx, (uint8_t *)sb.data, sb.size, "ids.0", &x) == SHAPEDB_ERR_NOT_FOUND,
+          "an index into a map");
     CHECK(shapedb_blob_number(ctx, (uint8_t *)sb.data, sb.size, "modal.count", &x) == SHAPEDB_OK && x == 3, "int");
+    CHECK(shapedb_blob_array(ctx, (uint8_t *)sb.data, sb.size, "pieces.1.vertices", &v) == SHAPEDB_OK
+              && v.count == 3,
+          "list index: %s", shapedb_errstr(ctx));
+    CHECK(shapedb_blob_array(ctx, (uint8_t *)sb.data, sb.size, "pieces.2.vertices", &v) == SHAPEDB_ERR_NOT_FOUND,
+          "list index out of range");
     CHECK(shapedb_blob_array(ctx, (uint8_t *)sb.data, sb.size, "modal.missing", &v) == SHAPEDB_ERR_NOT_FOUND,
           "missing key");
     CHECK(shapedb_blob_array(ctx, (uint8_t *)sb.data, sb.size, "mass", &v) == SHAPEDB_ERR_ENCODING,
