@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python bench/bench_descriptor_c.py`` (builds clients/c if
 needed). Meshes of 1k, 10k and 100k triangles are generated into a temporary
-directory: a skewed convex "fragment" (one admissible frame), an ellipsoid
+directory: a lopsided convex "fragment" (two admissible frames), an ellipsoid
 hull (near-symmetric: four frames) and a torus (a degenerate pair, harmonic
 frames). Both sides are timed in process CPU time (the machine may be shared),
 min and median over repeated runs; the C side runs ``clients/c/build/shapedb_bench``.
@@ -51,7 +51,7 @@ def hull(points):
 
 
 def fragment(n_faces, rng):
-    """Points on a lopsided ovoid (clear skews on two axes): 2n-4 hull faces."""
+    """Points on a lopsided ovoid: 2n-4 hull faces."""
     n = n_faces // 2 + 2
     p = rng.normal(size=(n, 3))
     p /= np.linalg.norm(p, axis=1)[:, None]
