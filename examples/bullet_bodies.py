@@ -177,17 +177,21 @@ def contact_forces(body, client, dt):
 
     The impulse is (normal force n + both friction forces) x dt, acting on ``body``
     at its own contact point. ``contactNormalOnB`` points from B to A, so the
-    force on A is +normal and on B is -normal.
+    force on A is +normal (and +friction) and on B the opposite. All contact
+    points are read unfiltered, in the solver's own A/B order: PyBullet's
+    ``bodyA=`` filter reports a point flipped to put the body first but leaves
+    the friction directions as they were. Points within the contact threshold
+    that carried no force are left out.
     """
     out = []
-    for c in pb.getContactPoints(bodyA=body, physicsClientId=client):
-        normal, nf = np.asarray(c[7]), c[9]
-        f = nf * normal + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-        out.append((np.asarray(c[5]), f * dt))
-    for c in pb.getContactPoints(bodyB=body, physicsClientId=client):
-        if c[1] == body:  # self-contact already counted
+    for c in pb.getContactPoints(physicsClientId=client):
+        if body not in (c[1], c[2]):
             continue
-        normal, nf = np.asarray(c[7]), c[9]
-        f = nf * normal + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
-        out.append((np.asarray(c[6]), -f * dt))
+        f = c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+        if not np.any(f):
+            continue
+        if c[1] == body:
+            out.append((np.asarray(c[5]), f * dt))
+        if c[2] == body:
+            out.append((np.asarray(c[6]), -f * dt))
     return out

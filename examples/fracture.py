@@ -85,6 +85,7 @@ class FragmentReport:
     moments_own: list        # principal moments of the fragment's own mesh at the same density
     inertia_error: float     # max |moment difference| / largest own moment
     tensor_error: float      # max |tensor difference| / largest own moment (same frame)
+    matched_mesh_error: float    # the service tensor vs the matched surface mesh's own (same frame, same mass)
     bullet_inertia_error: float  # PyBullet's world inertia vs the service tensor, relative
     pieces: int
     min_z_collision: float = float("nan")  # lowest collision-piece vertex after settling [m]
@@ -249,12 +250,15 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
             m_b, _, I_b = bb.body_inertia_world(body, client_id)
             own_I = DENSITY * own.inertia
             own_m = np.linalg.eigvalsh(own_I)
+            matched = prepare_solid(ph.surface_vertices, ph.surface_faces).mass
+            matched_I = matched.inertia * (p.mass / matched.volume)
             fr = FragmentReport(
                 index=i, entry_id=res.entry_id, entry_name=entry_names[i], distance=res.distance,
                 volume=own.volume, mass=p.mass, mass_payload=ph.mass,
                 moments_service=p.moments.tolist(), moments_own=own_m.tolist(),
                 inertia_error=float(np.max(np.abs(p.moments - own_m)) / own_m[-1]),
                 tensor_error=float(np.max(np.abs(p.inertia - own_I)) / own_m[-1]),
+                matched_mesh_error=float(np.max(np.abs(p.inertia - matched_I)) / p.moments[-1]),
                 bullet_inertia_error=float(np.max(np.abs(I_b - p.inertia)) / p.moments[-1]
                                            + abs(m_b - p.mass) / p.mass),
                 pieces=len(p.pieces))
