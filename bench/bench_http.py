@@ -89,14 +89,14 @@ async def drive(port: int, raw: bytes, seconds: float, concurrency: int, max_req
             "p99_ms": 1e3 * float(np.percentile(a, 99)), "errors": errors}
 
 
-def query_body(grid: int, physics: bool) -> bytes:
+def query_body(grid: int, physics: bool, kind: str) -> bytes:
     import trimesh
 
     from shapedb.geometry import describe
     from shapedb.wire import descriptor_to_wire
 
     m = trimesh.creation.box((2.0, 1.1, 0.6))
-    d = describe(np.asarray(m.vertices), np.asarray(m.faces), grid=grid)
+    d = describe(np.asarray(m.vertices), np.asarray(m.faces), grid=grid, kind=kind)
     return msgpack.packb({"descriptor": descriptor_to_wire(d, True), "include_physics": physics},
                          use_bin_type=True)
 
@@ -109,6 +109,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-requests", type=int, default=500_000)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--physics", action="store_true", help="include the physics blob in match responses")
+    ap.add_argument("--kind", default="improved_voxel", choices=["moment", "voxel", "improved_voxel"],
+                    help="descriptor kind of the query (moment: a cheap search, isolates the HTTP layer)")
     args = ap.parse_args(argv)
     if args.db is None:
         sys.path.insert(0, str(REPO))
@@ -135,13 +137,13 @@ def main(argv=None) -> int:
                 raise SystemExit(f"server exited with {proc.returncode}")
             time.sleep(0.2)
         info = httpx.get(url + "/v1/info").json()
-        body = query_body(info["grid"], args.physics)
+        body = query_body(info["grid"], args.physics, args.kind)
         check = httpx.post(url + "/v1/match", content=body, headers={"Content-Type": "application/msgpack"})
         assert check.status_code == 200, check.text
         phases = {"empty": request_bytes("GET", "/v1/_empty"), "match": request_bytes("POST", "/v1/match", body)}
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
               f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}, "
-              f"physics {'on' if args.physics else 'off'}, query body {len(body)} B")
+              f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B")
         results = {}
         for name, raw in phases.items():
             asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))  # warm-up

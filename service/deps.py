@@ -1,9 +1,14 @@
-"""FastAPI dependencies, as ``Annotated`` aliases, all in this module."""
+"""FastAPI dependencies, as ``Annotated`` aliases, all in this module.
+
+All are ``async``: FastAPI runs a sync dependency in the threadpool, a thread
+hop per dependency per request for what is an attribute read.
+"""
 
 from __future__ import annotations
 
 import hmac
 from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
@@ -14,15 +19,15 @@ from service.settings import Settings
 from service.state import DatabaseState, LoadedDatabase
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_state(request: Request) -> DatabaseState:
+async def get_state(request: Request) -> DatabaseState:
     return request.app.state.db
 
 
-def get_metrics(request: Request) -> Metrics:
+async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
@@ -37,6 +42,24 @@ async def lease_db(request: Request) -> AsyncIterator[LoadedDatabase]:
         if db is None:
             raise NotReady("no database is loaded yet")
         yield db
+
+
+@dataclass(frozen=True)
+class Ctx:
+    """What a hot route needs, resolved as ONE dependency (each FastAPI dependency costs
+    tens of microseconds per request): the leased database, the settings, the metrics."""
+
+    db: LoadedDatabase
+    settings: Settings
+    metrics: Metrics
+
+
+async def lease_ctx(request: Request) -> AsyncIterator[Ctx]:
+    state = request.app.state
+    with state.db.lease() as db:
+        if db is None:
+            raise NotReady("no database is loaded yet")
+        yield Ctx(db, state.settings, state.metrics)
 
 
 async def require_admin(request: Request) -> None:
@@ -62,5 +85,6 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 StateDep = Annotated[DatabaseState, Depends(get_state)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 DbDep = Annotated[LoadedDatabase, Depends(lease_db)]
+CtxDep = Annotated[Ctx, Depends(lease_ctx)]
 AdminDep = Annotated[None, Depends(require_admin)]
 EntryId = Annotated[int, Path(ge=0, le=2**63 - 1, description="entry id of the database")]

@@ -8,7 +8,7 @@ from starlette.concurrency import run_in_threadpool
 
 from service import matching
 from service.codecs import MESH_FILE_TYPES, MSGPACK, JSON, decode_body, dumps, media_type, read_body, wants_msgpack
-from service.deps import DbDep, MetricsDep, SettingsDep
+from service.deps import CtxDep
 from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
@@ -18,17 +18,27 @@ router = APIRouter(prefix="/v1", tags=["match"])
 OCTET = "application/octet-stream"
 
 
-async def _respond(request: Request, work) -> Response:
-    """Run ``work`` (query -> tree) and its encoding in the threadpool."""
+async def _respond(request: Request, work, inline: bool = False) -> Response:
+    """Run ``work`` (query -> tree) and its encoding, in the threadpool unless ``inline``."""
     binary = wants_msgpack(request)
-    body = await run_in_threadpool(lambda: dumps(work(), binary))
+    body = dumps(work(), binary) if inline else await run_in_threadpool(lambda: dumps(work(), binary))
     return Response(body, media_type=MSGPACK if binary else JSON)
+
+
+def _cheap(obj) -> bool:
+    """A precomputed-descriptor query answered in the normalized frame: an in-RAM search of a
+    few milliseconds at most and one payload read. It runs on the event loop: under the GIL a
+    threadpool hop adds a thread handoff per request (measured: more than the search of a
+    moment query) and no parallelism. Mesh queries (describe: up to seconds) and frame=query
+    (decode and adapt the payload, link) go to the threadpool."""
+    return isinstance(obj, dict) and "mesh" not in obj and obj.get("frame", "normalized") == "normalized"
 
 
 @router.post("/match", response_model=MatchResponse,
              openapi_extra={"requestBody": {"content": {JSON: {}, MSGPACK: {}, **{t: {} for t in MESH_FILE_TYPES},
                                                         OCTET: {}}}})
-async def match(request: Request, db: DbDep, settings: SettingsDep, metrics: MetricsDep):
+async def match(request: Request, ctx: CtxDep):
+    db, settings, metrics = ctx.db, ctx.settings, ctx.metrics
     mt = media_type(request.headers.get("content-type"))
     raw = await read_body(request, settings.max_body_bytes)
     if mt in MESH_FILE_TYPES or mt == OCTET:
@@ -48,12 +58,14 @@ async def match(request: Request, db: DbDep, settings: SettingsDep, metrics: Met
 
         def work():
             return matching.run(db, matching.parse_request(obj, db, settings), settings, metrics.observe_search)
+        return await _respond(request, work, inline=_cheap(obj))
     return await _respond(request, work)
 
 
 @router.post("/match/batch")
-async def match_batch(request: Request, db: DbDep, settings: SettingsDep, metrics: MetricsDep):
+async def match_batch(request: Request, ctx: CtxDep):
     """Queries in order; a bad query gives ``{"error": {...}, "status": int}`` in its slot."""
+    db, settings, metrics = ctx.db, ctx.settings, ctx.metrics
     mt = media_type(request.headers.get("content-type"))
     if mt in MESH_FILE_TYPES or mt == OCTET:
         raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
