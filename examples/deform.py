@@ -19,7 +19,7 @@ visibility, and rendered with TinyRenderer: frames every step (slow motion)
 while the vibration is strongest, then sparser.
 
 The rigid step must resolve the contact well below the rod's first period
-(about 1.7 ms for 600 Hz): the default is 1/4000 s.
+(about 1.2 ms: 806 Hz on the tiny database): the default is 1/4000 s.
 
 Usage::
 
