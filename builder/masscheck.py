@@ -18,10 +18,11 @@ terms of second order:
   (the trace of the second moment and the moment itself each move by at most
   ``dV r^2``), plus the parallel-axis term ``2 V_t |c_t - c_s|^2``.
 
-For a unit-volume ellipsoid at ``eps = 2e-3`` this allows about 3 % of the
-volume; fTetWild's measured errors are 10 to 100 times smaller, so the check
-catches gross failures (lost components, inverted or missing regions), not
-rounding.
+At the build's ``eps = 5e-3`` the volume bound is 10 % for the unit ball and
+up to 48 % for the thinnest plates (``D * A`` grows with flatness); the
+measured fTetWild errors are 0.01 to 2.5 %. The check is therefore a guard
+against gross failures (lost components, missing or doubled regions), not a
+statement of the accuracy, which docs/shapes.md reports as measured.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class BuildOptions:
     """
 
     edge_length_fac: float = 0.1
-    epsilon: float = 2e-3
+    epsilon: float = 5e-3
     n_modes: int = 16
     material: Material = STEEL
     grid: int = 10

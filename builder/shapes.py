@@ -30,6 +30,7 @@ class ShapeSpecError(BuilderError, ValueError):
 SPHERE_SUBDIVISIONS = 3          # icosphere: 642 vertices, 1280 faces
 BOX_SUBDIVISIONS = 3             # 12 * 4^3 = 768 faces
 SECTIONS = 32                    # around a circle
+MAX_RINGS = 16                   # along the side of a cylinder or tube (see axial_rings)
 TORUS_MINOR_SECTIONS = 16
 PRISM_SUBDIVISIONS = 3           # 8 * 4^3 = 512 faces
 
@@ -109,12 +110,25 @@ def box(b, c):
     return _scaled(_subdivided(m.vertices, m.faces, BOX_SUBDIVISIONS), (1.0, b, c))
 
 
-def cylinder(b, h):
-    """Elliptic cylinder, axis z: section semi-axes (1, b), half-length h."""
+def axial_rings(h):
+    """Rings along a side of half-length h: side edges about as long as a section's arc (int)."""
+    arc = 2.0 * math.pi / SECTIONS
+    return int(min(MAX_RINGS, max(1, math.ceil(2.0 * h / arc))))
+
+
+def _revolved(profile):
+    """Closed surface of a (radius, z) profile revolved about z in SECTIONS sections."""
     import trimesh.creation
 
-    m = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=SECTIONS)
-    return _scaled((m.vertices, m.faces), (1.0, b, h))
+    m = trimesh.creation.revolve(np.asarray(profile, dtype=np.float64), sections=SECTIONS)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def cylinder(b, h):
+    """Elliptic cylinder, axis z: section semi-axes (1, b), half-length h."""
+    z = np.linspace(-h, h, axial_rings(h) + 1)
+    profile = [[0.0, -h]] + [[1.0, zz] for zz in z] + [[0.0, h]]
+    return _scaled(_revolved(profile), (1.0, b, 1.0))
 
 
 def _unit_prism():
@@ -142,10 +156,9 @@ def torus(r, b):
 
 def tube(t, h):
     """Hollow circular cylinder, axis z: outer radius 1, inner radius t, half-length h."""
-    import trimesh.creation
-
-    m = trimesh.creation.annulus(r_min=t, r_max=1.0, height=2.0, sections=SECTIONS)
-    return _scaled((m.vertices, m.faces), (1.0, 1.0, h))
+    z = np.linspace(-h, h, axial_rings(h) + 1)
+    profile = [[t, -h]] + [[1.0, zz] for zz in z] + [[t, zz] for zz in z[::-1]]
+    return _scaled(_revolved(profile), (1.0, 1.0, 1.0))
 
 
 @dataclass(frozen=True)

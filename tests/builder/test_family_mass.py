@@ -40,11 +40,16 @@ def test_check_mass_rejects_a_lost_half():
                    envelope_bounds(solid.vertices, solid.faces, solid.mass, 2e-3))
 
 
-def test_every_family_generates_closed_meshes_of_fixed_size():
+def test_every_family_generates_closed_meshes_of_fixed_resolution():
+    from builder.shapes import axial_rings
+
     for fam in FAMILIES:
-        sizes = set()
+        sizes = {}
         for params in family_params(fam, 3):
             v, f = make_shape(fam.name, params)
-            assert prepare_solid(v, f, open_mesh="reject").closed
-            sizes.add((len(v), len(f)))
-        assert len(sizes) == 1, fam.name
+            solid = prepare_solid(v, f, open_mesh="reject")
+            assert solid.closed and not solid.inverted
+            # the resolution depends on nothing but the side length of the revolved families
+            rings = axial_rings(params["h"]) if fam.name in ("cylinder", "tube") else 0
+            sizes.setdefault(rings, set()).add((len(v), len(f)))
+        assert all(len(s) == 1 for s in sizes.values()), fam.name
