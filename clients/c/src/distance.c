@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "internal.h"
+#include "tolerances.h"
 
 #define SQRT3 1.7320508075688772
 
@@ -63,7 +64,7 @@ int shapedb_improved_voxel_distance(const uint8_t *b1, const double *c1, const u
 int shapedb_distance(shapedb_ctx *ctx, const shapedb_descriptor *q, const shapedb_descriptor *e,
                      double *distance, size_t *frame)
 {
-    double best = INFINITY;
+    double best = INFINITY, dists[MAX_FRAMES];
     size_t i, best_i = 0;
     const shapedb_frame *ef;
     if (!q || !e || !distance)
@@ -76,6 +77,8 @@ int shapedb_distance(shapedb_ctx *ctx, const shapedb_descriptor *q, const shaped
                          shapedb_occupancy_name(e->occupancy) ? shapedb_occupancy_name(e->occupancy) : "?");
     if (q->n_frames == 0 || e->n_frames == 0 || !q->frames || !e->frames)
         return sdb_error(ctx, SHAPEDB_ERR_DESCRIPTOR, "a descriptor without frames has no distance");
+    if (q->n_frames > MAX_FRAMES)
+        return sdb_error(ctx, SHAPEDB_ERR_DESCRIPTOR, "a query has at most %d frames", MAX_FRAMES);
     ef = &e->frames[0];
     for (i = 0; i < q->n_frames; i++) {
         const shapedb_frame *qf = &q->frames[i];
@@ -96,11 +99,13 @@ int shapedb_distance(shapedb_ctx *ctx, const shapedb_descriptor *q, const shaped
             return sdb_error(ctx, rc, rc == SHAPEDB_ERR_ARG ? "frame %zu lacks its bits or centroids"
                                                             : "two empty occupancies have no distance (frame %zu)",
                              i);
-        if (d < best) {
+        dists[i] = d;
+        if (d < best)
             best = d;
-            best_i = i;
-        }
     }
+    /* Frames related by a symmetry tie in exact arithmetic: the lowest index within FRAME_TIE wins. */
+    for (best_i = 0; best_i + 1 < q->n_frames && dists[best_i] > best + FRAME_TIE; best_i++)
+        ;
     *distance = best;
     if (frame)
         *frame = best_i;

@@ -30,6 +30,8 @@
 #define GRID_MAX 32
 /* Maximum number of admissible frames of a query. */
 #define MAX_FRAMES 16
+/* Distances within this of the minimum tie; the lowest frame index wins. */
+#define FRAME_TIE 1e-12
 /* Generic directions for deterministic sign choices. */
 #define G1_X 0.6
 #define G1_Y 0.48

@@ -170,14 +170,6 @@ static int one_vector(const char *path, vec *out, double *worst)
 }
 
 /* Distance of one frame of a to b's canonical frame. */
-static int frame_distance(const shapedb_descriptor *a, const shapedb_descriptor *b, size_t i, double *d)
-{
-    shapedb_descriptor one = *a;
-    size_t f;
-    one.frames = a->frames + i;
-    one.n_frames = 1;
-    return shapedb_distance(NULL, &one, b, d, &f);
-}
 
 static void pairs(const char *dir, vec *vs, size_t nvec)
 {
@@ -187,8 +179,7 @@ static void pairs(const char *dir, vec *vs, size_t nvec)
     msgpack_unpacked u;
     const msgpack_object *names, *prs;
     size_t idx[MAXV];
-    double worst = 0, worst_tie = 0;
-    size_t ties = 0;
+    double worst = 0;
     shapedb_ctx *ctx = shapedb_ctx_new(NULL);
     snprintf(path, sizeof path, "%s/pairs.msgpack", dir);
     buf = tu_read_file(path, &len);
@@ -228,28 +219,17 @@ static void pairs(const char *dir, vec *vs, size_t nvec)
                 CHECK(shapedb_distance(ctx, a, b, &d, &f) == SHAPEDB_OK, "distance: %s", shapedb_errstr(ctx));
                 CHECK(fabs(d - dist[i * n + j]) <= TOL, "pairs %s [%s, %s]: %.17g vs %.17g", KEYS[k], vs[idx[i]].name,
                       vs[idx[j]].name, d, dist[i * n + j]);
-                if ((int64_t)f != fr[i * n + j]) {
-                    /* Symmetric frames tie in exact arithmetic; rounding then
-                     * picks one (docs/descriptors.md section 6 does not cover
-                     * this knife edge). Python's frame must tie with ours. */
-                    double dp = -1;
-                    int64_t pf = fr[i * n + j];
-                    CHECK(pf >= 0 && (size_t)pf < a->n_frames && frame_distance(a, b, (size_t)pf, &dp) == 0
-                              && fabs(dp - d) <= TOL,
-                          "pairs %s [%s, %s]: frame %zu vs %lld (not a tie: %.17g vs %.17g)", KEYS[k],
-                          vs[idx[i]].name, vs[idx[j]].name, f, (long long)pf, d, dp);
-                    ties++;
-                    if (fabs(dp - d) > worst_tie)
-                        worst_tie = fabs(dp - d);
-                }
+                /* Symmetric frames tie in exact arithmetic; the FRAME_TIE rule
+                 * (docs/descriptors.md section 3b) makes the reported index exact. */
+                CHECK((int64_t)f == fr[i * n + j], "pairs %s [%s, %s]: frame %zu vs %lld", KEYS[k], vs[idx[i]].name,
+                      vs[idx[j]].name, f, (long long)fr[i * n + j]);
                 if (fabs(d - dist[i * n + j]) > worst)
                     worst = fabs(d - dist[i * n + j]);
             }
         free(dist);
         free(fr);
     }
-    fprintf(stderr, "pairs: %zu x %zu x 5 distances, worst difference %.3g; %zu frame indices differ on ties "
-            "(largest tie gap %.3g)\n", n, n, worst, ties, worst_tie);
+    fprintf(stderr, "pairs: %zu x %zu x 5 distances, worst difference %.3g\n", n, n, worst);
     msgpack_unpacked_destroy(&u);
     free(buf);
     shapedb_ctx_free(ctx);

@@ -124,7 +124,7 @@ def descriptor_from_wire(obj, max_frames=16):
     """
     if not isinstance(obj, dict):
         raise DescriptorError("a descriptor must be an object")
-    if obj.get("protocol") != PROTOCOL:
+    if type(obj.get("protocol")) is not int or obj.get("protocol") != PROTOCOL:
         raise DescriptorError(f"protocol must be {PROTOCOL}, got {obj.get('protocol')!r}")
     kind, occ = obj.get("kind"), obj.get("occupancy", "surface")
     if kind not in KINDS:

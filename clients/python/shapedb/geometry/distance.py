@@ -4,6 +4,7 @@ import numpy as np
 
 from shapedb.errors import DescriptorError
 from shapedb.geometry.grid import unpack
+from shapedb.geometry.tolerances import FRAME_TIE
 
 SQRT3 = float(np.sqrt(3.0))
 
@@ -76,9 +77,10 @@ def distance(query, entry):
     if query.kind != entry.kind or query.grid != entry.grid or query.occupancy != entry.occupancy:
         raise DescriptorError(
             f"cannot compare {query.kind}/{query.grid}/{query.occupancy} with {entry.kind}/{entry.grid}/{entry.occupancy}")
-    best, best_i = np.inf, 0
-    for i, f in enumerate(query.frames):
-        d = frame_distance(query.kind, query.grid, f, entry.frames[0], query.moments, entry.moments)
-        if d < best:
-            best, best_i = d, i
+    dists = [frame_distance(query.kind, query.grid, f, entry.frames[0], query.moments, entry.moments)
+             for f in query.frames]
+    best = min(dists)
+    # Frames related by a symmetry of the shape tie in exact arithmetic: the lowest index within
+    # FRAME_TIE of the minimum wins, so that rounding does not pick the reported frame.
+    best_i = next(i for i, d in enumerate(dists) if d <= best + FRAME_TIE)
     return float(best), best_i

@@ -29,7 +29,7 @@ def cell_coordinates(points, half, grid):
     """Continuous cell coordinates t (s, 3) float64 and cells (s, 3) int64."""
     t = (points / half + 1.0) * (grid / 2.0)
     tq = np.floor(t * float(1 << QUANT_BITS) + 0.5).astype(np.int64)
-    cells = np.minimum(grid - 1, tq >> QUANT_BITS)
+    cells = np.clip(tq >> QUANT_BITS, 0, grid - 1)
     return t, cells
 
 
@@ -55,7 +55,10 @@ def occupancy(points, weights, half, grid):
     occupied, inverse = np.unique(linear, return_inverse=True)
     wsum = np.bincount(inverse, weights=w, minlength=len(occupied))
     cent = np.stack([np.bincount(inverse, weights=w * local[:, d], minlength=len(occupied)) for d in range(3)], axis=1)
-    cent /= wsum[:, None]
+    # A cell reached only by zero-area faces has no weight: its centroid is the cell centre.
+    empty = wsum <= 0.0
+    cent[empty] = 0.5
+    cent[~empty] /= wsum[~empty, None]
     mask = np.zeros(grid**3, dtype=bool)
     mask[occupied] = True
     return np.packbits(mask, bitorder="little"), cent

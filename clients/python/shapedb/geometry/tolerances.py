@@ -28,6 +28,8 @@ QUANT_BITS = 20
 DEFAULT_GRID = 10
 GRID_MIN = 4
 GRID_MAX = 32
+#: Distances within this of the minimum tie; the lowest frame index wins.
+FRAME_TIE = 1e-12
 #: Maximum number of admissible frames of a query.
 MAX_FRAMES = 16
 #: Generic directions for deterministic sign choices.
