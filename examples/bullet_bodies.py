@@ -12,11 +12,9 @@ frame, and :func:`mesh_pose` converts back.
 
 Mass: the service normalizes every entry to volume 1, so at density rho the
 mass of the query is ``rho * L^3`` with L = ``MatchResult.scale`` (the query's
-own volume to rounding; docs/database.md, "Scaling to a query"). The entry's
-payload volume is that of its tet mesh, which fTetWild's envelope makes up to
-a few percent smaller than 1; ``Physics.mass`` would inherit that. Here the
-mass is ``rho L^3`` and the matched inertia is rescaled to it (the matched
-shape's inertia per unit mass, at the query's mass).
+own volume to rounding; docs/database.md, "Scaling to a query").
+``Physics.in_query_frame`` gives exactly that mass, and the matched tet
+inertia rescaled to it (the matched shape's inertia per unit volume).
 
 Several convex pieces (a CoACD decomposition) become one multibody: the base
 carries the first piece and all the mass, every further piece is a link on a
@@ -66,8 +64,8 @@ def principal_frame(inertia):
 def rigid_props(result, density):
     """:class:`RigidProps` and the query-frame Physics of a MatchResult at ``density`` [kg/m^3]."""
     ph = result.physics_in_query_frame(density)
-    mass = float(density) * float(result.scale) ** 3
-    inertia = ph.inertia * (mass / ph.mass)
+    mass = float(ph.mass)  # density x the fragment's own volume (scale^3)
+    inertia = ph.inertia
     moments, axes = principal_frame(inertia)
     return RigidProps(mass, np.asarray(ph.center, dtype=np.float64), inertia, moments, axes, ph.pieces), ph
 

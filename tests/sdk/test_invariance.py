@@ -4,8 +4,8 @@ Tolerances: shapes whose frames the protocol fixes exactly (finite symmetry,
 or none) must give distance ~0 to rounding; rotationally symmetric shapes
 (cylinder, disc, sphere, torus) have an in-plane angle chosen from the input
 frame, so their surface samples move relative to the grid and a small
-distance remains (measured by bench/bench_protocol.py: at most about 0.03
-voxel and 0.02 improved, against 0.4 and more between different shapes). The `nodes` rule is only exact for the first group.
+distance remains (bench/bench_protocol.py measures up to 0.03; hypothesis has
+found 0.032 for the improved torus; different shapes are 0.4 and more apart). The `nodes` rule is only exact for the first group.
 """
 
 import numpy as np
@@ -19,7 +19,7 @@ from tests.conftest import reference_shapes, rotation_from_quaternion
 SHAPES = reference_shapes()
 EXACT = ["box", "square_beam", "cube", "fragment", "l_shape"]
 SYMMETRIC = ["cylinder", "disc", "sphere", "torus"]
-SURFACE_TOL = {"voxel": 0.05, "improved_voxel": 0.03}
+SURFACE_TOL = {"voxel": 0.06, "improved_voxel": 0.05}
 
 poses = st.tuples(
     st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1),

@@ -307,7 +307,9 @@ def test_frame_query_physics_and_link(http, reader):
         Rq = T[:3, :3] / np.cbrt(np.linalg.det(T[:3, :3]))
         hit = decode_physics(reader.payload_bytes(out["entry_id"]))
         inertia = decode_array(ph["mass"]["inertia"])
-        assert np.allclose(inertia, density * L**5 * Rq.T @ hit.inertia @ Rq, rtol=1e-9, atol=1e-12 * L**5)
+        # The normalized solid has volume 1: the tet inertia is rescaled to it (docs/database.md).
+        assert np.allclose(inertia, density * L**5 * Rq.T @ hit.inertia @ Rq / hit.volume, rtol=1e-9,
+                           atol=1e-12 * L**5)
         ref = surface_mass_properties(v, f)
         mass = reader.payload(out["entry_id"])["mass"]
         own = 0.0  # the entry's own tet-vs-surface inertia discrepancy
@@ -319,7 +321,7 @@ def test_frame_query_physics_and_link(http, reader):
             # the tet mesh's centre of mass is off the surface's by the entry's own discrepancy
             own_c = np.linalg.norm(hit.center - surface_mass_properties(v_n, f).center)
             assert np.linalg.norm(decode_array(ph["mass"]["center"]) - ref.center) <= (own_c + 1e-6) * L
-        assert np.isclose(ph["mass"]["mass"], density * L**3 * hit.volume, rtol=1e-9)
+        assert np.isclose(ph["mass"]["mass"], density * L**3, rtol=1e-9)
         rho_db = hit.material["density"]
         assert np.allclose(decode_array(ph["modes"]["frequencies_hz"]),
                            hit.frequencies_hz / L / np.sqrt(density / rho_db), rtol=1e-9)

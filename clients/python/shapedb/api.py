@@ -83,6 +83,16 @@ def _blob(value):
     return base64.b64decode(value)
 
 
+def parse_batch_item(obj):
+    """MatchResult, or the typed ServerError of a failed batch slot (not raised)."""
+    if isinstance(obj, dict) and "error" in obj and "entry_id" not in obj:
+        try:
+            raise_for_error(int(obj.get("status", 422)), obj)
+        except ServerError as exc:
+            return exc
+    return parse_match(obj)
+
+
 def parse_match(obj):
     """MatchResult from one response object."""
     try:

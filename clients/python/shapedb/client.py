@@ -156,10 +156,15 @@ class Client(_Common):
 
     def match_batch(self, meshes=None, *, descriptors=None, local=True, kind="improved_voxel",
                     occupancy="surface", mode="exact", include_physics=True, **extra):
-        """Match many meshes [(vertices, faces), ...] or Descriptors in one request; results in order."""
+        """Match many meshes [(vertices, faces), ...] or Descriptors in one request.
+
+        Returns a list in query order: a MatchResult per answered query, and, in the
+        slot of a query the server refused, its typed ServerError (returned, not raised,
+        so one bad fragment does not lose the others).
+        """
         body = self._post("/v1/match/batch", self._batch_body(meshes, descriptors, local, kind, occupancy, mode,
                                                               include_physics, extra))
-        return [api.parse_match(r) for r in body["results"]]
+        return [api.parse_batch_item(r) for r in body["results"]]
 
     def physics(self, entry_id):
         """The raw physics blob (bytes) of an entry, cached by its ETag."""
@@ -226,7 +231,7 @@ class AsyncClient(_Common):
                           occupancy="surface", mode="exact", include_physics=True, **extra):
         body = await self._post("/v1/match/batch", self._batch_body(meshes, descriptors, local, kind, occupancy,
                                                                     mode, include_physics, extra))
-        return [api.parse_match(r) for r in body["results"]]
+        return [api.parse_batch_item(r) for r in body["results"]]
 
     async def physics(self, entry_id):
         path, headers, cached = self._physics_request(entry_id)

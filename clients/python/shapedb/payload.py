@@ -64,7 +64,9 @@ class Physics:
 
         Returns
         -------
-        Physics with frame "query".
+        Physics with frame "query". Its volume is the query's own, ``L^3`` (the
+        normalized solid has volume 1 by definition); the inertia is the entry's,
+        rescaled to that volume, so mass and inertia are consistent.
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
@@ -106,9 +108,9 @@ class Physics:
             self,
             surface_vertices=pos(self.surface_vertices),
             tet_vertices=pos(self.tet_vertices),
-            volume=self.volume * L**3,
+            volume=L**3,
             center=pos(self.center),
-            inertia=(R.T @ self.inertia @ R) * L**5 * (rho / self.density),
+            inertia=(R.T @ self.inertia @ R) * L**5 * (rho / self.density) / self.volume,
             frequencies_hz=freq,
             eigenvalues=(2 * np.pi * freq) ** 2,
             mode_shapes=shapes.astype(np.float32),

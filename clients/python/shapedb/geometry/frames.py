@@ -90,9 +90,14 @@ def _plane_rotations(u, a, b, q, w):
     z = (q @ a) + 1j * (q @ b)
     r = np.abs(z)
     order, theta0 = 1, 0.0
+    zh = z ** tol.HARMONIC_ORDERS[0]
+    rh = r ** tol.HARMONIC_ORDERS[0]
     for h in tol.HARMONIC_ORDERS:
-        m = complex(np.sum(w * z**h))
-        strength = abs(m) / max(float(np.sum(w * r**h)), 1e-300)
+        if h > tol.HARMONIC_ORDERS[0]:
+            zh = zh * z
+            rh = rh * r
+        m = complex((w * zh).sum())
+        strength = abs(m) / max(float((w * rh).sum()), 1e-300)
         if strength >= tol.HARMONIC_MIN:
             order, theta0 = h, float(np.angle(m)) / h
             break

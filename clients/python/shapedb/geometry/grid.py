@@ -52,16 +52,17 @@ def occupancy(points, weights, half, grid):
     linear = (cells[:, 0] * grid + cells[:, 1]) * grid + cells[:, 2]
     w = np.ones(len(points)) if weights is None else weights
     local = np.clip(t - cells, 0.0, 1.0)
-    occupied, inverse = np.unique(linear, return_inverse=True)
-    wsum = np.bincount(inverse, weights=w, minlength=len(occupied))
-    cent = np.stack([np.bincount(inverse, weights=w * local[:, d], minlength=len(occupied)) for d in range(3)], axis=1)
+    cells_total = grid**3
+    hits = np.bincount(linear, minlength=cells_total)
+    occupied = np.flatnonzero(hits)
+    wsum = np.bincount(linear, weights=w, minlength=cells_total)[occupied]
+    cent = np.stack([np.bincount(linear, weights=w * local[:, d], minlength=cells_total)[occupied]
+                     for d in range(3)], axis=1)
     # A cell reached only by zero-area faces has no weight: its centroid is the cell centre.
     empty = wsum <= 0.0
     cent[empty] = 0.5
     cent[~empty] /= wsum[~empty, None]
-    mask = np.zeros(grid**3, dtype=bool)
-    mask[occupied] = True
-    return np.packbits(mask, bitorder="little"), cent
+    return np.packbits(hits > 0, bitorder="little"), cent
 
 
 def unpack(bits, grid):
