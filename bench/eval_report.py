@@ -276,8 +276,10 @@ def render(results):
     L.append(
         "**Descriptors**: moment, voxel and improved voxel, each with nodes (paper) and surface (ours) "
         "occupancy, grids 8, 10, 16; entry descriptors at grids 8 and 16 are computed in process from the "
-        "payloads' normalized surfaces (with the builder's `descriptor_record`; grid 10 recomputed the same way for "
-        f"{results['stored_checked']} sampled entries and checked against the stored records: "
+        "payloads' normalized surfaces in the entry's own normalized frame, as the builder does "
+        "(`bench/eval_descriptors.py`); grid 10 is recomputed, both that way and with the builder's "
+        f"`descriptor_record`, for {results['stored_checked']} sampled entries and checked against the stored "
+        "records: "
         + ", ".join(f"{k} {v} mismatches" for k, v in results["stored_mismatch"].items())
         + "). Retrieval uses the brute-force references (`service.index.BruteForce*`).\n")
 

@@ -36,7 +36,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench import eval_report  # noqa: E402
-from bench.eval_descriptors import DEFAULT, EntryTable, Variant, all_variants, describe_query, entry_solid, query_frames  # noqa: E402
+from bench.eval_descriptors import DEFAULT, EntryTable, Variant, all_variants, describe_query, entry_solid  # noqa: E402
 from bench.eval_iou import StackedSurfaces, analytic_check, iou_against  # noqa: E402
 from bench.eval_physics import build_options, errors, ground_truths, lookup_summary  # noqa: E402
 from bench.eval_timing import (  # noqa: E402
@@ -78,8 +78,7 @@ class Entries:
 def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coarse_n):
     """All per-variant figures of one query: dict."""
     solid = prepare_solid(q.vertices, q.faces)
-    descs = describe_query(solid, variants)
-    Ts = [np.asarray(f.T) for f in descs[Variant(*DEFAULT).label].frames]
+    descs, Ts = describe_query(solid, variants)
     normalized = [(_transform(T, solid.vertices), solid.faces, solid.mass.volume * float(np.linalg.det(T[:3, :3])))
                   for T in Ts]
     # Oracle: coarse IoU over all entries and frames, then the best candidates refined.
@@ -110,7 +109,7 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
         if gt.ok:
             rec["errors"] = errors(lookup_summary(reader.payload_bytes(int(entries.ids[row])), Ts[fr]), gt.summary)
         if var.label in indexes:
-            frames = query_frames(descs[var.label])
+            frames = descs[var.label]
             ex = indexes[var.label].search(frames, k=1, mode="exact")[0]
             pa = indexes[var.label].search(frames, k=1, mode="paper", radius=PAPER_RADIUS)
             rec["exact_agrees"] = bool(int(ex.entry_id) == row and ex.distance == dist)
@@ -128,12 +127,22 @@ def run(args):
     n_per_set = args.queries if args.queries is not None else (3 if args.quick else 20)
     iou_n, coarse_n = (32, 16) if args.quick else (64, 32)
     variants = all_variants()
-    log = print if not args.silent else (lambda *a, **k: None)
+    phases = {}
+    t_phase = [time.time()]
+
+    def log(msg):
+        now = time.time()
+        if not msg.startswith("  "):
+            phases[msg.split(";")[0][:40]] = now
+        if not args.silent:
+            print(f"[{now - t_start:7.1f} s] {msg}", flush=True)
+        t_phase[0] = now
 
     log(f"loading {manifest.get('entries')} entries of {args.db}")
     entries = Entries(reader)
     table = EntryTable(entries.ids, entries.solids, entries.records, variants,
-                       check_sample=20 if args.quick else 100, seed=args.seed)
+                       check_sample=10 if args.quick else 60, seed=args.seed, workers=args.workers,
+                       cache=args.cache or None, cache_key=str(manifest.get("checksum")))
     indexes = {}
     for var in variants:
         if var.kind == "moment":
@@ -173,8 +182,8 @@ def run(args):
 
     log("search time vs database size")
     frag = [q for q in queries if q.set == "fragment"]
-    frag_frames = [query_frames(describe_query(prepare_solid(q.vertices, q.faces), [Variant(*DEFAULT)])[
-        Variant(*DEFAULT).label]) for q in frag]
+    frag_frames = [describe_query(prepare_solid(q.vertices, q.faces), [Variant(*DEFAULT)])[0][
+        Variant(*DEFAULT).label] for q in frag]
     a = table.arrays[Variant(*DEFAULT).label]
     n = len(entries.ids)
     sizes = sorted({s for s in ([10, n // 4, n // 2, n, 4 * n] if args.quick else
@@ -204,6 +213,8 @@ def run(args):
         "runtime_s": None,
     }
     results["runtime_s"] = time.time() - t_start
+    marks = sorted(phases.items(), key=lambda kv: kv[1]) + [("end", time.time())]
+    results["phase_s"] = {a[0]: b[1] - a[1] for a, b in zip(marks[:-1], marks[1:])}
     paths = eval_report.write_all(results, args.out)
     reader.close()
     log("wrote " + ", ".join(paths))
@@ -264,6 +275,9 @@ def parse_args(argv=None):
     ap.add_argument("--no-http", action="store_true", help="skip the HTTP timing (unless --url)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="ground-truth processes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "shapedb-eval-cache"),
+                    help="directory for the entries' computed descriptors, keyed by the database checksum "
+                         "('' disables)")
     ap.add_argument("--silent", action="store_true")
     return ap.parse_args(argv)
 
