@@ -26,15 +26,17 @@ db: $(VENV)/.installed
 run: db
 	$(VENV)/bin/shapedb serve --db $(DB) --host $(HOST) --port $(PORT)
 
+# The C suites first (release, then ASan+UBSan); pytest then also runs the C
+# client against a live server and requires its build.
 test: $(VENV)/.installed
-	$(MAKE) test-python
 	$(MAKE) test-c
+	SHAPEDB_REQUIRE_C=1 $(MAKE) test-python
 
 test-python: $(VENV)/.installed
 	$(PY) -m pytest -q
 
-test-c: $(VENV)/.installed
-	@if [ -f clients/c/CMakeLists.txt ]; then bash clients/c/run-tests.sh; else echo "no C client yet"; fi
+test-c:
+	bash clients/c/run-tests.sh
 
 clean:
 	rm -rf $(VENV) clients/c/build*

@@ -33,13 +33,8 @@ Physical sanity, with the tolerances and where they come from:
 from __future__ import annotations
 
 import os
-import shutil
-import socket
-import subprocess
 import sys
-import time
 
-import httpx
 import numpy as np
 import pytest
 
@@ -48,7 +43,6 @@ sys.path.insert(0, REPO)
 
 from examples import deform, fracture  # noqa: E402
 
-READY_TIMEOUT = 180.0
 MASS_REL_TOL = 1e-6
 MATCHED_MESH_TOL = 0.015
 OWN_INERTIA_TOL = 3.5
@@ -57,48 +51,17 @@ CLOSE_DISTANCE = 0.1
 GROUND_TOL = 3e-3
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def server():
-    """URL of a ``shapedb serve`` subprocess on the tiny database (terminated at the end)."""
+    """URL of a ``shapedb serve`` subprocess on the tiny database (stopped at the end)."""
+    from pathlib import Path
+
+    from tests.liveserver import Server
     from tests.tinydb import tiny_db_path
 
-    db = tiny_db_path()
-    exe = shutil.which("shapedb", path=os.path.dirname(sys.executable)) or shutil.which("shapedb")
-    if exe is None:
-        pytest.skip("the shapedb command is not installed")
-    port = _free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPEDB_")}
-    proc = subprocess.Popen([exe, "serve", "--db", db, "--host", "127.0.0.1", "--port", str(port),
-                             "--log-level", "warning"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + READY_TIMEOUT
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"shapedb serve exited with {proc.returncode}: {proc.stderr.read().decode()[-2000:]}")
-            try:
-                if httpx.get(url + "/readyz", timeout=2.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail("shapedb serve did not become ready")
-            time.sleep(0.2)
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    db = Path(tiny_db_path())
+    with Server(db, db_root=db.parent, token=None) as srv:
+        yield srv.url
 
 
 @pytest.fixture(scope="module")
