@@ -44,6 +44,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from shapedb.geometry import surface_mass_properties
 from scipy.spatial import ConvexHull, QhullError
 
 from builder.errors import CollisionError
@@ -80,20 +82,9 @@ class CollisionShape:
 
 
 def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Signed volume enclosed by a closed triangle mesh (divergence theorem).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    faces : (m, 3) int
-
-    Returns
-    -------
-    float
-        Positive for an outward-oriented closed surface.
-    """
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    """Signed volume (float) enclosed by a closed triangle mesh: the SDK's surface integral."""
+    return float(surface_mass_properties(np.asarray(vertices, dtype=np.float64),
+                                         np.asarray(faces, dtype=np.int64)).volume)
 
 
 def convex_hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

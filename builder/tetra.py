@@ -49,6 +49,8 @@ from types import ModuleType
 
 import numpy as np
 
+from shapedb.geometry import tet_volumes
+
 from builder.errors import TetrahedralizationError
 
 EXTENSION_NAME = "PyfTetWildWrapper"
@@ -166,22 +168,11 @@ def _validate_surface(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
 
 
 def signed_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Signed volume of each tetrahedron.
+    """Signed volume (q,) float64 of each tetrahedron (q, 4): the SDK's :func:`tet_volumes`.
 
-    Parameters
-    ----------
-    vertices : (p, 3) float64
-    tets : (q, 4) int, indices into ``vertices``
-
-    Returns
-    -------
-    (q,) float64
-        ``det([b - a, c - a, d - a]) / 6``; positive when (b, c, d) is
-        counter-clockwise seen from outside the tet, i.e. from the side
-        opposite ``a``.
+    Positive when (b, c, d) is counter-clockwise seen from the side opposite ``a``.
     """
-    a, b, c, d = (vertices[tets[:, i]] for i in range(4))
-    return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+    return tet_volumes(vertices, np.asarray(tets, dtype=np.int64))
 
 
 def _clean_tets(vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
