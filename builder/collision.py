@@ -44,9 +44,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from shapedb.geometry import surface_mass_properties
 from scipy.spatial import ConvexHull, QhullError
+from shapedb.geometry import surface_mass_properties
 
 from builder.errors import CollisionError
 
