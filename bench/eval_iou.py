@@ -83,7 +83,8 @@ class ParityGrid:
         nx = np.maximum(0, ix1 - ix0 + 1)
         ny = np.maximum(0, iy1 - iy0 + 1)
         counts = nx * ny
-        toggles = np.zeros((n_owners, n * n, n + 1), dtype=np.int32)
+        size = n_owners * n * n * (n + 1)
+        toggles = np.zeros(size, dtype=np.int64)
         total = int(counts.sum())
         if total:
             t = np.repeat(np.arange(len(tri)), counts)
@@ -102,8 +103,10 @@ class ParityGrid:
             dd = d[hit]
             z = (w0[hit] * a[hit, 2] + w1[hit] * b[hit, 2] + w2[hit] * c[hit, 2]) / dd
             kz = np.ceil((z - z0) / hz).astype(np.int64).clip(0, n)
-            np.add.at(toggles, (np.asarray(owner)[t], ix * n + iy, kz), 1)
-        inside = (np.cumsum(toggles[:, :, :n], axis=2) & 1).astype(bool)
+            flat = (np.asarray(owner)[t] * (n * n) + ix * n + iy) * (n + 1) + kz
+            toggles = np.bincount(flat, minlength=size)
+        odd = (toggles & 1).astype(np.uint8).reshape(n_owners, n * n, n + 1)[:, :, :n]
+        inside = np.bitwise_xor.accumulate(odd, axis=2).astype(bool)
         return inside.reshape(n_owners, n, n, n)
 
     def inside(self, vertices, faces):

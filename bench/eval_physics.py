@@ -15,7 +15,11 @@ Errors (all relative, per query):
   principal axes that the frame choice rotated);
 - ``freq``: mean over the first 6 non-rigid modes of ``|f - f_gt| / f_gt``
   (``freq_max``: their max);
-- ``volume``: ``|V - V_gt| / V_gt`` of the tet meshes.
+- ``volume``: ``|V_tet - V| / V`` of the tet mesh the lookup hands back
+  (the entry's tet mesh mapped to the query frame) against the query's exact
+  volume ``V`` (``in_query_frame`` itself reports ``V = L^3`` by
+  construction, so comparing those would be 0 always); ``volume_gt`` is the
+  same for the ground truth's own tet mesh (fTetWild's envelope error).
 """
 
 from __future__ import annotations
@@ -66,20 +70,25 @@ class PhysicsSummary:
     principal : (3,) float64, sorted principal moments of inertia
     inertia : (3, 3) float64
     freqs : (k,) float64, non-rigid frequencies (Hz)
-    volume : float
+    volume : float, as reported (L^3, the query's volume)
+    tet_volume_ratio : float, volume of the tet mesh / the volume it stands for
+        (the normalized payload's tet volume, 1 for a perfect mesh)
     """
 
     principal: np.ndarray
     inertia: np.ndarray
     freqs: np.ndarray
     volume: float
+    tet_volume_ratio: float = 1.0
 
 
-def summarize(physics_q):
-    """PhysicsSummary of a query-frame Physics."""
+def summarize(physics_n, T):
+    """PhysicsSummary of a normalized-frame Physics adapted to a query of normalization T (4, 4)."""
+    physics_q = physics_n.in_query_frame(np.asarray(T, dtype=np.float64))
     inertia = np.asarray(physics_q.inertia, dtype=np.float64)
     return PhysicsSummary(np.linalg.eigvalsh((inertia + inertia.T) / 2), inertia,
-                          np.asarray(physics_q.frequencies_hz, dtype=np.float64), float(physics_q.volume))
+                          np.asarray(physics_q.frequencies_hz, dtype=np.float64), float(physics_q.volume),
+                          float(physics_n.volume))
 
 
 @dataclass
@@ -126,7 +135,7 @@ def ground_truth(qid, vertices, faces, options):
     raw = msgpack.unpackb(blob, raw=False, strict_map_key=False)
     source_T = decode_array(raw["mass"]["source_T"], "source_T", "<f8", (4, 4))
     ph = decode_physics(raw)
-    summary = summarize(ph.in_query_frame(source_T))
+    summary = summarize(ph, source_T)
     return GroundTruth(qid, True, "", summary, res.timings, online, int(len(ph.tets)), int(len(ph.pieces)),
                        ph.collision_method)
 
@@ -159,7 +168,7 @@ def ground_truths(queries, options, workers=1):
 
 def lookup_summary(blob, T):
     """PhysicsSummary of an entry's payload blob adapted to a query of normalization T (4, 4)."""
-    return summarize(decode_physics(blob).in_query_frame(np.asarray(T, dtype=np.float64)))
+    return summarize(decode_physics(blob), T)
 
 
 def errors(got, gt):
@@ -171,5 +180,6 @@ def errors(got, gt):
         "inertia_tensor": float(np.linalg.norm(got.inertia - gt.inertia) / np.linalg.norm(gt.inertia)),
         "freq": float(fe.mean()),
         "freq_max": float(fe.max()),
-        "volume": float(abs(got.volume - gt.volume) / gt.volume),
+        "volume": float(abs(got.tet_volume_ratio - 1.0)),
+        "volume_gt": float(abs(gt.tet_volume_ratio - 1.0)),
     }

@@ -46,7 +46,7 @@ def variant_stats(results, set_name, label):
         "oracle_rate": _mean(r["is_oracle"] for r in recs),
         "within_rate": _mean(r["within"] for r in recs),
     }
-    for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume"):
+    for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"):
         out[f"{key}_median"] = _med([e[key] for e in err])
         out[f"{key}_p90"] = _pct([e[key] for e in err], 90)
     if recs and "exact_agrees" in recs[0]:
@@ -138,7 +138,11 @@ def _plot_scaling(results, path):
     ax.plot(x, ex, "o-", label="search, exact mode")
     ax.plot(x, pa, "s-", label=f"search, paper mode (r={6})")
     if not math.isnan(const):
-        ax.plot(x, ex + const * 1e3, "o--", label="per fragment: describe + exact search + payload")
+        ax.plot(x, ex + const * 1e3, "o--", label="per fragment: Python describe + exact search + payload")
+    c_desc = c.get("c_describe")
+    if c_desc is not None and not math.isnan(c_desc):
+        ax.plot(x, ex + (c_desc + (c["payload"] or 0.0)) * 1e3, "d--",
+                label="per fragment: C describe + exact search + payload")
     synth = [r["synthetic"] for r in rows]
     if any(synth):
         ax.axvspan(min(r["size"] for r in rows if r["synthetic"]) * 0.9, x.max() * 1.1, color="0.92",
@@ -260,7 +264,9 @@ def render(results):
         "the retrieved entry's payload adapted with the winning frame's T (`in_query_frame`, material density). "
         "Errors are relative: *principal-moment* = max over the 3 sorted principal moments; *tensor* = "
         "Frobenius norm of the inertia-tensor difference (also counts axes the frame choice rotated); "
-        "*frequency* = mean over the first 6 non-rigid modes (after the 1/L scaling); *volume* of the tet meshes.\n")
+        "*frequency* = mean over the first 6 non-rigid modes (after the 1/L scaling); *volume* = "
+        "|V_tet - V| / V of the tet mesh handed back against the query's exact volume (the reported volume "
+        "is L^3 = V by construction), *GT volume* the same for the ground truth's own tet mesh.\n")
     L.append(
         f"**IoU** (`bench/eval_iou.py`): both solids in their normalized frames (query by the winning frame's "
         f"T, entry = its payload's normalized surface). Exact ray-parity point membership of the {results['iou_grid']}^3 "
@@ -286,15 +292,16 @@ def render(results):
     for s in SETS:
         L.append(f"## {s}: every descriptor\n")
         L.append("| descriptor | median IoU | median regret | p90 regret | = oracle | within 1% | "
-                 "principal moments med / p90 | tensor med | freq med / p90 | volume med |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|")
+                 "principal moments med / p90 | tensor med | freq med / p90 | volume med | GT volume med |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|")
         for v in results["variants"]:
             st = variant_stats(results, s, v)
             L.append(f"| {v}{' (default)' if v == lab else ''} | {_f(st['iou_median'])} | {_f(st['regret_median'])} | "
                      f"{_f(st['regret_p90'])} | {_f(st['oracle_rate'], True)} | {_f(st['within_rate'], True)} | "
                      f"{_f(st['inertia_median'], True)} / {_f(st['inertia_p90'], True)} | "
                      f"{_f(st['inertia_tensor_median'], True)} | "
-                     f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | {_f(st['volume_median'], True)} |")
+                     f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | {_f(st['volume_median'], True)} | "
+                     f"{_f(st['volume_gt_median'], True)} |")
         L.append("")
 
     L.append("## Exactness of the index\n")
@@ -353,14 +360,19 @@ def render(results):
     c = results["scaling_constant_s"]
     L.append(f"Search time of the default index (median over the fragment queries) on subsets of the real "
              f"entries and on synthetic databases (real descriptors replicated with cell flips and centroid "
-             f"jitter). Per fragment add the describe ({_f(c['describe'] * 1e3)} ms) and payload "
-             f"({_f(c['payload'] * 1e3)} ms) medians. Reference: the paper's 4 ms per fragment for the optimized "
+             f"jitter). Per fragment add the describe (Python {_f(c['describe'] * 1e3)} ms, C "
+             f"{_f(c.get('c_describe', float('nan')) * 1e3)} ms) and payload ({_f(c['payload'] * 1e3)} ms) medians "
+             "of the fragment queries. Reference: the paper's 4 ms per fragment for the optimized "
              "improved-voxel search at ~4,500 entries on a 2011 laptop (C++).\n")
-    L.append("| entries | synthetic | exact search | paper-mode search | per fragment (exact) |")
-    L.append("|---|---|---|---|---|")
+    L.append("| entries | synthetic | exact search | paper-mode search | per fragment, Python describe | "
+             "per fragment, C describe |")
+    L.append("|---|---|---|---|---|---|")
+    cd = c.get("c_describe", float("nan"))
+    cd = float("nan") if cd is None else cd
     for r in results["scaling"]:
         L.append(f"| {r['size']} | {'yes' if r['synthetic'] else 'no'} | {_f(r['exact_s'] * 1e3)} ms | "
-                 f"{_f(r['paper_s'] * 1e3)} ms | {_f((r['exact_s'] + c['describe'] + c['payload']) * 1e3)} ms |")
+                 f"{_f(r['paper_s'] * 1e3)} ms | {_f((r['exact_s'] + c['describe'] + c['payload']) * 1e3)} ms | "
+                 f"{_f((r['exact_s'] + cd + c['payload']) * 1e3)} ms |")
     L.append("")
 
     bad = [g for g in results["ground_truth"] if not g["ok"]]
@@ -374,7 +386,7 @@ def render(results):
     L.append("")
     L.append("## Plots\n")
     L.append("- `errors_by_descriptor.png`: distributions of the principal-moment error, frequency error and "
-             "IoU regret per descriptor and set (targets dashed).")
+             "IoU regret per descriptor and set (targets dashed; values below 1e-6, e.g. zero regret, drawn at 1e-6).")
     L.append("- `time_vs_db_size.png`: time per fragment vs database size, with the paper's reference.")
     L.append("- `speedup_vs_error.png`: per query, the speed-up of the lookup against its physical error.\n")
     L.append("![errors](errors_by_descriptor.png)\n\n![scaling](time_vs_db_size.png)\n\n![speedup](speedup_vs_error.png)\n")

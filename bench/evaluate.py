@@ -192,7 +192,9 @@ def run(args):
                                   seed=args.seed, repeats=repeats)
     lk = [r["lookup"] for r in per_query if r["set"] == "fragment"]
     const = {"describe": float(np.median([x["describe"] for x in lk])) if lk else float("nan"),
-             "payload": float(np.median([x["payload"] for x in lk])) if lk else float("nan")}
+             "payload": float(np.median([x["payload"] for x in lk])) if lk else float("nan"),
+             "c_describe": float(np.median([x["c_describe"] for x in lk])) if lk and "c_describe" in lk[0]
+             else float("nan")}
 
     results = {
         "db": os.path.abspath(args.db), "db_name": manifest.get("name"), "entries": int(n),

@@ -16,7 +16,7 @@ from tests.tinydb import tiny_db_path
 METRICS = (
     "median principal-moment error", "median first-6 frequency error", "within 1% of the oracle",
     "median IoU", "median regret", "p90 regret", "= oracle", "principal moments med / p90", "tensor med",
-    "freq med / p90", "volume med", "exact = brute force", "paper r=6 miss rate", "online median",
+    "freq med / p90", "volume med", "GT volume med", "exact = brute force", "paper r=6 miss rate", "online median",
     "lookup median", "describe (Python)", "search", "payload", "speed-up median", "HTTP median",
     "Time per fragment vs database size", "analytic boxes", "Ground-truth failures",
 )
@@ -66,7 +66,7 @@ def test_results_per_query(evaluation):
         for lab, rec in q["variants"].items():
             assert rec["regret"] >= -1e-12  # the oracle maximizes IoU over a superset of the retrieved pairs
             if q["gt_ok"]:
-                assert set(rec["errors"]) == {"inertia", "inertia_tensor", "freq", "freq_max", "volume"}
+                assert set(rec["errors"]) == {"inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"}
             if lab != "moment":
                 assert rec["exact_agrees"]  # exact mode equals brute force
         assert {"describe", "search", "payload", "total"} <= set(q["lookup"])
