@@ -83,6 +83,9 @@ class TopK:
         """Merge candidates ``dist (M,) float64``, ``ids (M,) int64``, ``frames (M,) int64``."""
         if dist.size == 0:
             return
+        if self.k == 1:
+            self._offer_one(dist, ids, frames)
+            return
         if self.full:
             keep = dist <= self.threshold
             if not keep.any():
@@ -94,6 +97,22 @@ class TopK:
             np.concatenate((self.frames, frames)),
             self.k,
         )
+
+    def _offer_one(self, dist: np.ndarray, ids: np.ndarray, frames: np.ndarray) -> None:
+        """:meth:`offer` for ``k = 1``: the lowest ``(dist, id, frame)`` without a sort."""
+        i = int(np.argmin(dist))
+        d = dist[i]
+        if self.full and d > self.dist[0]:
+            return
+        tie = np.flatnonzero(dist == d)
+        if tie.size > 1:  # lowest id, then lowest frame, among the equal distances
+            i = int(tie[np.lexsort((frames[tie], ids[tie]))[0]])
+        cand = (int(ids[i]), int(frames[i]))
+        if self.full and d == self.dist[0] and (int(self.ids[0]), int(self.frames[0])) <= cand:
+            return
+        self.dist = np.array([d], dtype=np.float64)
+        self.ids = np.array([cand[0]], dtype=np.int64)
+        self.frames = np.array([cand[1]], dtype=np.int64)
 
     def hits(self) -> tuple[Hit, ...]:
         """The held candidates as sorted :class:`Hit` tuples."""

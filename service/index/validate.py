@@ -157,6 +157,109 @@ class QueryFrame:
     centroids: np.ndarray | None
 
 
+def _frame_pairs(frames) -> list[tuple]:
+    """``(bits, centroids)`` of each frame, checked for structure only."""
+    if type(frames) not in (list, tuple) and (isinstance(frames, np.ndarray) or not isinstance(frames, Sequence)):
+        raise IndexQueryError(
+            f"query_frames must be a list of (bits, centroids) pairs, got {type(frames).__name__}"
+        )
+    if not 1 <= len(frames) <= MAX_QUERY_FRAMES:
+        raise IndexQueryError(f"a query must carry 1..{MAX_QUERY_FRAMES} frames, got {len(frames)}")
+    out = []
+    for f, frame in enumerate(frames):
+        t = type(frame)
+        if t is np.ndarray:
+            out.append((frame, None))
+        elif (t is tuple or t is list) and len(frame) == 2:
+            out.append((frame[0], frame[1]))
+        elif isinstance(frame, np.ndarray):
+            out.append((frame, None))
+        elif isinstance(frame, Sequence) and len(frame) == 2:
+            out.append((frame[0], frame[1]))
+        else:
+            raise IndexQueryError(f"frame {f} must be a (bits, centroids) pair, got {type(frame).__name__}")
+    return out
+
+
+@dataclass(frozen=True)
+class PreparedQuery:
+    """A validated query, all frames stacked.
+
+    Attributes
+    ----------
+    words : (F, W) uint64
+        Packed occupancy of each frame.
+    counts : (F,) int64
+        Occupied cells ``a`` of each frame.
+    flags : (F, n^3) bool
+        Occupied cells of each frame.
+    centroids : list of (a_f, 3) float arrays, or None
+        Improved kind only: each frame's centroids as given (float32 or
+        float64), in increasing cell order.
+    """
+
+    words: np.ndarray
+    counts: np.ndarray
+    flags: np.ndarray
+    centroids: list | None
+
+
+def prepare_query(frames, grid: int, improved: bool, trusted: bool = False) -> PreparedQuery:
+    """Validate a query's frames and stack them (see :func:`check_query_frames`).
+
+    ``trusted=True`` skips the value scans (padding bits, finite and
+    cell-local centroids) for frames already validated upstream, e.g. by
+    :func:`shapedb.wire.descriptor_from_wire`; the structure (types, dtypes,
+    shapes, frame count) is still checked, with the same errors.
+    """
+    pairs = _frame_pairs(frames)
+    nb = bitops.n_bytes(grid)
+    cells_total = bitops.n_cells(grid)
+    for f, (bits, cents) in enumerate(pairs):
+        if not isinstance(bits, np.ndarray) or bits.dtype != np.uint8 or bits.shape != (nb,):
+            raise IndexQueryError(f"frame {f}: bits must be ({nb},) uint8 for grid {grid}, got {_describe(bits)}")
+        if not improved and cents is not None:
+            raise IndexQueryError(f"frame {f}: a voxel index takes no centroids (pass None)")
+    stack = np.stack([b for b, _ in pairs]) if len(pairs) > 1 else pairs[0][0][None, :]
+    pad = _padding_mask(grid)
+    if pad and not trusted and np.any(stack[:, -1] & pad):
+        f = int(np.flatnonzero(stack[:, -1] & pad)[0])
+        raise IndexQueryError(f"frame {f}: bits set padding bits past cell {cells_total - 1}")
+    flags = np.unpackbits(stack, axis=1, count=cells_total, bitorder="little").view(bool)
+    counts = np.count_nonzero(flags, axis=1).astype(np.int64)
+    cents_out = None
+    if improved:
+        cents_out = []
+        for f, (_, cents) in enumerate(pairs):
+            a = int(counts[f])
+            if (
+                not isinstance(cents, np.ndarray)
+                or cents.dtype not in _QUERY_FLOATS
+                or cents.shape != (a, 3)
+            ):
+                raise IndexQueryError(
+                    f"frame {f}: centroids must be ({a}, 3) float64 (one row per occupied cell), "
+                    f"got {_describe(cents)}"
+                )
+            cents_out.append(cents)
+        if not trusted:
+            _check_query_centroids(cents_out)
+    return PreparedQuery(bitops.pack_words(stack), counts, flags, cents_out)
+
+
+def _check_query_centroids(cents: list[np.ndarray]) -> None:
+    """One finite / range scan over all frames; on failure, name the first bad frame."""
+    allc = np.concatenate(cents) if len(cents) > 1 else cents[0]
+    if allc.size == 0:
+        return
+    lo, hi = allc.min(), allc.max()  # NaN propagates
+    if np.isfinite(lo) and np.isfinite(hi) and lo >= -CENTROID_RANGE_TOL and hi <= 1.0 + CENTROID_RANGE_TOL:
+        return
+    for f, c in enumerate(cents):
+        _check_centroid_values(c.astype(np.float64), f"frame {f}: centroids", IndexQueryError)
+    raise IndexQueryError("query centroids must be finite and cell-local in [0, 1]")  # not reached
+
+
 def check_query_frames(frames, grid: int, improved: bool) -> list[QueryFrame]:
     """Validate a query's frames.
 
@@ -172,44 +275,11 @@ def check_query_frames(frames, grid: int, improved: bool) -> list[QueryFrame]:
     -------
     list of QueryFrame
     """
-    if isinstance(frames, np.ndarray) or not isinstance(frames, Sequence):
-        raise IndexQueryError(
-            f"query_frames must be a list of (bits, centroids) pairs, got {type(frames).__name__}"
-        )
-    if not 1 <= len(frames) <= MAX_QUERY_FRAMES:
-        raise IndexQueryError(f"a query must carry 1..{MAX_QUERY_FRAMES} frames, got {len(frames)}")
-    nb = bitops.n_bytes(grid)
-    pad = _padding_mask(grid)
-    cells_total = bitops.n_cells(grid)
+    q = prepare_query(frames, grid, improved)
     out = []
-    for f, frame in enumerate(frames):
-        if isinstance(frame, np.ndarray):
-            bits, cents = frame, None
-        elif isinstance(frame, Sequence) and len(frame) == 2:
-            bits, cents = frame
-        else:
-            raise IndexQueryError(f"frame {f} must be a (bits, centroids) pair, got {type(frame).__name__}")
-        if not isinstance(bits, np.ndarray) or bits.dtype != np.uint8 or bits.shape != (nb,):
-            raise IndexQueryError(f"frame {f}: bits must be ({nb},) uint8 for grid {grid}, got {_describe(bits)}")
-        if pad and bits[-1] & pad:
-            raise IndexQueryError(f"frame {f}: bits set padding bits past cell {cells_total - 1}")
-        cells = bitops.unpack_cells(bits, cells_total)
-        a = int(cells.size)
-        if improved:
-            if (
-                not isinstance(cents, np.ndarray)
-                or cents.dtype not in _QUERY_FLOATS
-                or cents.shape != (a, 3)
-            ):
-                raise IndexQueryError(
-                    f"frame {f}: centroids must be ({a}, 3) float64 (one row per occupied cell), "
-                    f"got {_describe(cents)}"
-                )
-            cents = cents.astype(np.float64)
-            _check_centroid_values(cents, f"frame {f}: centroids", IndexQueryError)
-        elif cents is not None:
-            raise IndexQueryError(f"frame {f}: a voxel index takes no centroids (pass None)")
-        out.append(QueryFrame(bitops.pack_words(bits), a, cells, cents))
+    for f in range(q.counts.size):
+        cents = None if q.centroids is None else q.centroids[f].astype(np.float64)
+        out.append(QueryFrame(q.words[f], int(q.counts[f]), np.flatnonzero(q.flags[f]), cents))
     return out
 
 

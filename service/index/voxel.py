@@ -2,8 +2,8 @@
 
 Entries are grouped into buckets of equal occupied-cell count ``b`` (the
 paper's empty-cell count ``n^3 - b``, section 5 "Database Search
-Optimization"), each bucket stored contiguously, so a bucket is scanned with a
-few vectorized numpy operations.
+Optimization"), each bucket stored contiguously and the buckets in increasing
+count, so that any set of adjacent buckets is one contiguous slice of entries.
 
 Two modes:
 
@@ -16,9 +16,24 @@ Two modes:
   stop when the next bound exceeds the current k-th best. Equal to brute
   force, ties included (lowest entry id, then lowest frame).
 
-For the improved kind the centroid term is evaluated only for the (entry,
-frame) pairs whose occupancy-only bound ``|A xor B| / (a + b)`` does not
-already exceed the k-th best known before the bucket; the result is the same.
+A search proceeds in *rounds*: each takes the next buckets in visiting order
+(up to an entry budget that doubles per round; in exact mode only those whose
+bound does not exceed the current k-th best), splits them into runs of
+adjacent buckets (at most a few: a prefix of the bound order is a union of
+one count interval per query frame) and evaluates all their entries against
+all query frames at once: the AND-popcount as one ``(F, W, M)`` numpy pass,
+the distances as ``(F, M)`` arrays. The number of numpy calls per round does
+not depend on the number of buckets or frames; a small index is answered in
+one round.
+
+For the improved kind the centroid term of eq. 6 is evaluated only for the
+(frame, entry) pairs whose occupancy-only bound ``|A xor B| / (a + b)`` does
+not exceed a threshold (see :meth:`VoxelIndex._improved_distances`), for all
+selected pairs in one gather over the entries' flat cell/centroid rows and one
+``np.bincount``. ``bincount`` adds the weights of each bin in input order, so
+each pair's sum is the left-to-right sum in increasing cell order that
+:mod:`service.index.distance` fixes (``np.add.reduce`` / ``reduceat`` may use
+pairwise summation and would not be bit-identical).
 """
 
 from __future__ import annotations
@@ -37,55 +52,37 @@ from .distance import (
 )
 from .errors import IndexBuildError
 from .result import SearchResult, SearchStats
-from .topk import TopK, best_over_frames
+from .topk import TopK
 from .validate import (
-    QueryFrame,
+    PreparedQuery,
     check_db_bits,
     check_db_centroids,
     check_grid,
     check_k,
     check_mode,
-    check_query_frames,
     check_radius,
+    prepare_query,
 )
 
 #: The paper's empty-cell radius (``r = 6`` "led to get always the best entry").
 PAPER_RADIUS = 6
-#: Both modes take the next buckets in visiting order in batches of up to this
-#: many entries (at least one bucket), one vectorized pass per contiguous run
-#: of buckets; the budget doubles per batch up to the maximum. A Python round
-#: trip costs about as much as scanning the bits of a thousand entries, so
-#: batching wins even though it scans a few more entries than a strict
-#: bucket-by-bucket visit would.
-BATCH_START = 4096
+#: Entries of the first round; the budget grows by :data:`BATCH_GROWTH` per
+#: round up to :data:`BATCH_MAX`. A round costs a fixed few dozen numpy calls
+#: (tens of microseconds) plus its entries; a small first round gives a good
+#: k-th best early, so that exact mode stops at the buckets whose bound exceeds
+#: it, and a fast-growing budget takes the rest in one or two more rounds.
+BATCH_START = 512
+BATCH_GROWTH = 4
 BATCH_MAX = 1 << 16
-#: Improved kind: entries of a run whose centroid term is evaluated first
-#: (smallest occupancy bounds), to tighten the threshold for the others.
-CENTROID_PROBE = 16
+#: Largest ``(F, W, m)`` AND temporary of one numpy call, in 64-bit words.
+AND_BLOCK = 1 << 18
+#: Largest number of cell rows gathered in one centroid pass.
+GATHER_BLOCK = 1 << 17
 #: Dtype of stored cell indices (``n^3 - 1 <= 32767``).
 _CELL_DTYPE = np.dtype(np.uint16)
 
 KIND_VOXEL = "voxel"
 KIND_IMPROVED = "improved_voxel"
-
-
-class _DenseFrame:
-    """A query frame spread over the grid, for gathers by cell index.
-
-    Attributes
-    ----------
-    mask : (n^3,) bool
-        Occupied cells.
-    coords : (3, n^3) float64
-        Centroid components at occupied cells, 0 elsewhere.
-    """
-
-    def __init__(self, frame: QueryFrame, cells: int) -> None:
-        self.mask = np.zeros(cells, dtype=bool)
-        self.mask[frame.cells] = True
-        self.coords = np.zeros((3, cells), dtype=np.float64)
-        if frame.centroids is not None:
-            self.coords[:, frame.cells] = frame.centroids.T
 
 
 class VoxelIndex:
@@ -105,7 +102,7 @@ class VoxelIndex:
         Improved kind: entry ``j`` owns ``centroids[offsets[j]:offsets[j+1]]``,
         in increasing cell order. Given together with ``centroids``.
     batch_start : int
-        Entries in the first scan batch (see :data:`BATCH_START`); 1 scans
+        Entries in the first scan round (see :data:`BATCH_START`); 1 scans
         bucket by bucket at first. Affects speed and statistics, not results.
 
     Raises
@@ -118,11 +115,9 @@ class VoxelIndex:
     -----
     Storage, in bucket order (entries sorted stably by count, so by id within
     a bucket): packed words word-major ``(W, N) uint64``; for the improved kind
-    one ``(a, m) uint16`` block of cell indices and one ``(3, a, m) float32``
-    block of centroids per bucket of ``m`` entries with ``a`` cells each
-    (cell-major, so that the per-entry centroid sum is a sequential
-    accumulation over axis 0; see :mod:`service.index.distance` on evaluation
-    order).
+    the CSR rows re-laid in that order, entry-major: ``(T,) uint16`` cell
+    indices and ``(T, 3) float32`` centroids, each entry's rows contiguous and
+    in increasing cell order, with ``(N + 1,) int64`` row offsets.
     """
 
     def __init__(self, bits: np.ndarray, grid: int = 10, centroids: np.ndarray | None = None,
@@ -150,27 +145,19 @@ class VoxelIndex:
         self._bucket_starts = np.append(starts, counts.size).astype(np.int64)
         self._bucket_sizes = np.diff(self._bucket_starts)
         self._ids = order
-        self._entry_counts = sorted_counts.astype(np.int32)
+        self._entry_counts = sorted_counts.astype(np.int64)
         self._words_t = bitops.to_wordmajor(words[order])
-        self._cells: list[np.ndarray] = []
-        self._cents: list[np.ndarray] = []
+        self._row_off = np.zeros(counts.size + 1, dtype=np.int64)
+        np.cumsum(self._entry_counts, out=self._row_off[1:])
+        self._cells = np.zeros(0, dtype=_CELL_DTYPE)
+        self._cents = np.zeros((0, 3), dtype=np.float32)
         if self.improved:
-            for b, a in enumerate(self._bucket_counts):
-                rows = order[self._bucket_starts[b]:self._bucket_starts[b + 1]]
-                self._cells.append(self._bucket_cells(bits[rows], int(a)))
-                self._cents.append(self._bucket_centroids(centroids, offsets[rows], int(a)))
-
-    def _bucket_cells(self, bits: np.ndarray, a: int) -> np.ndarray:
-        """Cell indices ``(a, m) uint16`` of the ``m`` entries of a bucket."""
-        _, idx = bitops.unpack_cells_rows(bits, self._cells_total)
-        return np.ascontiguousarray(idx.reshape(bits.shape[0], a).T.astype(_CELL_DTYPE))
-
-    @staticmethod
-    def _bucket_centroids(centroids: np.ndarray, starts: np.ndarray, a: int) -> np.ndarray:
-        """Centroids ``(3, a, m) float32`` of entries whose CSR rows begin at ``starts (m,)``."""
-        rows = starts[:, None] + np.arange(a, dtype=np.int64)[None, :]
-        block = centroids[rows.ravel()].reshape(starts.size, a, 3)
-        return np.ascontiguousarray(block.transpose(2, 1, 0))
+            total = int(self._row_off[-1])
+            shift = offsets[order] - self._row_off[:-1]
+            rows = np.arange(total, dtype=np.int64) + np.repeat(shift, self._entry_counts)
+            self._cents = np.ascontiguousarray(centroids[rows])
+            _, idx = bitops.unpack_cells_rows(bits[order], self._cells_total)
+            self._cells = idx.astype(_CELL_DTYPE)
 
     # ------------------------------------------------------------------ info
 
@@ -196,12 +183,15 @@ class VoxelIndex:
     def nbytes(self) -> int:
         """Bytes of the arrays this index holds (descriptors, ids, bucket tables)."""
         held = [self._words_t, self._ids, self._entry_counts, self._bucket_counts, self._bucket_starts,
-                self._bucket_sizes, *self._cells, *self._cents]
+                self._bucket_sizes]
+        if self.improved:
+            held += [self._row_off, self._cells, self._cents]
         return int(sum(x.nbytes for x in held))
 
     # ---------------------------------------------------------------- search
 
-    def search(self, query_frames, k: int = 1, mode: str = "exact", radius: int = PAPER_RADIUS) -> SearchResult:
+    def search(self, query_frames, k: int = 1, mode: str = "exact", radius: int = PAPER_RADIUS, *,
+               validated: bool = False) -> SearchResult:
         """The ``k`` entries nearest to a query.
 
         Parameters
@@ -217,6 +207,12 @@ class VoxelIndex:
         mode : {"exact", "paper"}
         radius : int
             Paper mode only: the empty-cell window half-width ``r``.
+        validated : bool
+            The frames' values were already validated upstream (no padding
+            bits; finite centroids in ``[0, 1]``), e.g. by
+            :func:`shapedb.wire.descriptor_from_wire`: skip those scans. Types,
+            dtypes and shapes are still checked. Wrong values passed as
+            validated give wrong distances, not an error.
 
         Returns
         -------
@@ -232,167 +228,200 @@ class VoxelIndex:
         k = check_k(k)
         mode = check_mode(mode)
         radius = check_radius(radius)
-        frames = check_query_frames(query_frames, self.grid, self.improved)
-        qa = np.array([f.count for f in frames], dtype=np.int64)
+        q = prepare_query(query_frames, self.grid, self.improved, trusted=validated)
+        qa = q.counts
+        dense = self._dense_query(q) if self.improved else None
 
-        bound_fn = improved_count_bound if self.improved else voxel_count_bound
-        frame_bounds = bound_fn(qa[:, None], self._bucket_counts[None, :])  # (F, K)
         exact = mode == "exact"
         if exact:
-            bounds = frame_bounds.min(axis=0)
+            bound_fn = improved_count_bound if self.improved else voxel_count_bound
+            bounds = bound_fn(qa[:, None], self._bucket_counts[None, :]).min(axis=0)  # (K,)
             visit = np.argsort(bounds, kind="stable")
             visit_bounds = bounds[visit]  # non-decreasing
         else:
             in_window = np.abs(self._bucket_counts[None, :] - qa[:, None]) <= radius
             visit = np.flatnonzero(in_window.any(axis=0))
-        sizes = self._bucket_sizes[visit]
-        visit_end = np.cumsum(sizes)  # entries before the end of each visited bucket
-        visit_begin = visit_end - sizes
+        visit_end = np.cumsum(self._bucket_sizes[visit])  # entries up to the end of each visited bucket
 
-        dense = [_DenseFrame(f, self._cells_total) for f in frames] if self.improved else None
         top = TopK(k)
         visited = scanned = terms = 0
-        pos, budget = 0, self._batch_start
-        while pos < visit.size:
-            thr = top.threshold + BOUND_SLACK
+        pos, budget, n_visit = 0, self._batch_start, int(visit.size)
+        while pos < n_visit:
+            begin = int(visit_end[pos - 1]) if pos else 0
             # The next buckets in visiting order, as many as the entry budget
             # allows (at least one); in exact mode only those whose bound does
             # not exceed the current k-th best: the visited buckets are always
             # a prefix of the bound order, and the search stops at the first
             # bucket whose bound exceeds the k-th best.
-            end = int(np.searchsorted(visit_end, visit_begin[pos] + budget, "right"))
-            end = max(end, pos + 1)
+            end = max(int(np.searchsorted(visit_end, begin + budget, "right")), pos + 1)
             if exact and top.full:
-                stop = int(np.searchsorted(visit_bounds, thr, "right"))
+                stop = int(np.searchsorted(visit_bounds, top.threshold + BOUND_SLACK, "right"))
                 if stop <= pos:
                     break
                 end = min(end, stop)
             batch = visit[pos:end]
             pos = end
-            budget = min(2 * budget, BATCH_MAX)
-            # Runs of adjacent buckets, most promising first; in exact mode
-            # each is trimmed to the buckets still under the k-th best, which
-            # the runs scanned before it may have tightened.
-            runs = _runs(np.sort(batch))
-            if exact:
-                runs.sort(key=lambda r: float(bounds[r].min()))
-            for run in runs:
-                if exact and top.full:
-                    run = run[bounds[run] <= top.threshold + BOUND_SLACK]
-                for sub in _runs(run):
-                    b0, b1 = int(sub[0]), int(sub[-1]) + 1
-                    terms += self._scan_run(b0, b1, frames, qa, frame_bounds, dense, top)
-                    visited += b1 - b0
-                    scanned += int(self._bucket_starts[b1] - self._bucket_starts[b0])
+            budget = min(BATCH_GROWTH * budget, BATCH_MAX)
+            terms += self._scan(self._ranges(batch), q, dense, top)
+            visited += batch.size
+            scanned += int(visit_end[end - 1]) - begin
         stats = SearchStats(visited, self.n_buckets, scanned, terms)
         return SearchResult(top.hits(), stats)
 
-    def _scan_run(self, b0: int, b1: int, frames: list[QueryFrame], qa: np.ndarray, frame_bounds: np.ndarray,
-                  dense: list[_DenseFrame] | None, top: TopK) -> int:
-        """Scan the contiguous buckets ``b0:b1`` and offer their entries to ``top``.
+    def _dense_query(self, q: PreparedQuery) -> tuple[np.ndarray, np.ndarray]:
+        """The query frames spread over the grid, for gathers by ``f * n^3 + cell``.
 
-        Returns the number of (entry, frame) centroid terms evaluated.
+        Returns ``coords (F * n^3, 3) float64`` (each frame's centroid at its
+        occupied cells, 0 elsewhere) and ``occupied (F * n^3,) float64`` (1.0
+        or 0.0).
         """
-        s, e = int(self._bucket_starts[b0]), int(self._bucket_starts[b1])
-        thr = top.threshold + BOUND_SLACK
-        # Frames whose count bound exceeds the k-th best in every bucket of
-        # the run cannot improve it here (possible only once the top is full).
-        active = np.flatnonzero(frame_bounds[:, b0:b1].min(axis=1) <= thr)
-        words_t = self._words_t[:, s:e]
-        counts = self._entry_counts[s:e]
-        n_frames, m = len(frames), e - s
-        common = np.zeros((n_frames, m), dtype=np.int64)
-        for f in active:
-            common[f] = bitops.and_count_wordmajor(words_t, frames[f].words)
-        dist = np.full((n_frames, m), np.inf)
-        if not self.improved:
-            dist[active] = voxel_distance(qa[active, None], counts[None, :], common[active])
-            n_terms = 0
+        f, cells = q.flags.shape
+        coords = np.zeros((f, cells, 3), dtype=np.float64)
+        coords[q.flags] = np.concatenate(q.centroids) if f > 1 else q.centroids[0]
+        return coords.reshape(f * cells, 3), q.flags.astype(np.float64).reshape(f * cells)
+
+    def _ranges(self, buckets: np.ndarray) -> list[tuple[int, int]]:
+        """Entry ranges ``[s, e)`` of the runs of adjacent buckets among ``buckets``."""
+        b = np.sort(buckets)
+        if int(b[-1]) - int(b[0]) == b.size - 1:
+            first, last = b[:1], b[-1:]
         else:
-            n_terms = self._improved_distances(b0, b1, s, qa, active, common, dense, top, dist)
-        best, frame = best_over_frames(dist)
-        keep = np.isfinite(best)
-        top.offer(best[keep], self._ids[s:e][keep], frame[keep])
+            brk = np.flatnonzero(np.diff(b) != 1)
+            first = np.concatenate((b[:1], b[brk + 1]))
+            last = np.concatenate((b[brk], b[-1:]))
+        return list(zip(self._bucket_starts[first].tolist(), self._bucket_starts[last + 1].tolist()))
+
+    def _common(self, ranges: list[tuple[int, int]], qwords: np.ndarray, m: int) -> np.ndarray:
+        """``|A and Q_f|`` for every frame ``f`` and every entry of ``ranges``: ``(F, m) int64``."""
+        n_frames, n_words = qwords.shape
+        out = np.empty((n_frames, m), dtype=np.int64)
+        q3 = qwords[:, :, None]
+        step = max(1, AND_BLOCK // (n_frames * n_words))
+        o = 0
+        for s, e in ranges:
+            for c in range(s, e, step):
+                d = min(e, c + step)
+                masked = np.bitwise_and(self._words_t[None, :, c:d], q3)
+                out[:, o:o + d - c] = np.add.reduce(np.bitwise_count(masked), axis=1, dtype=np.uint16)
+                o += d - c
+        return out
+
+    def _scan(self, ranges: list[tuple[int, int]], q: PreparedQuery, dense: tuple | None, top: TopK) -> int:
+        """Evaluate the entries of ``ranges`` against all frames and offer them to ``top``.
+
+        Returns the number of (frame, entry) centroid terms evaluated.
+        """
+        if len(ranges) == 1:
+            s, e = ranges[0]
+            pos = np.arange(s, e) if self.improved else None
+            counts, ids = self._entry_counts[s:e], self._ids[s:e]
+        else:
+            pos = np.concatenate([np.arange(s, e) for s, e in ranges])
+            counts, ids = self._entry_counts[pos], self._ids[pos]
+        common = self._common(ranges, q.words, counts.size)
+        qa = q.counts
+        if not self.improved:
+            dist = voxel_distance(qa[:, None], counts, common)
+            best, frame = _best_over_frames(dist)
+            top.offer(best, ids, frame)
+            return 0
+        dist, n_terms = self._improved_distances(qa, counts, common, pos, dense, top)
+        best, frame = _best_over_frames(dist)
+        keep = np.flatnonzero(best != np.inf)
+        top.offer(best[keep], ids[keep], frame[keep])
         return n_terms
 
-    def _improved_distances(self, b0: int, b1: int, s: int, qa: np.ndarray, active: np.ndarray,
-                            common: np.ndarray, dense: list[_DenseFrame], top: TopK, dist: np.ndarray) -> int:
-        """Fill ``dist (F, m)`` for the run ``b0:b1`` (first entry ``s``) where needed.
+    def _improved_distances(self, qa: np.ndarray, counts: np.ndarray, common: np.ndarray, pos: np.ndarray,
+                            dense: np.ndarray, top: TopK) -> tuple[np.ndarray, int]:
+        """Distances ``(F, m)`` of a round's entries (positions ``pos``), ``inf`` where not needed.
 
         The centroid term of a (frame, entry) pair is evaluated only if its
         occupancy bound ``|A xor B| / (a + b)`` does not exceed a threshold
         ``t``, the k-th smallest among the current top's distances and upper
-        bounds of this run's entries (each bounds a distinct entry's distance
-        from above). First the ``CENTROID_PROBE`` entries with the smallest
-        occupancy bounds are evaluated, which tightens ``t`` with their exact
-        distances; then the remaining pairs still under ``t``. Returns the
-        number of pairs evaluated.
+        bounds of this round's entries (each bounds a distinct entry's
+        distance from above). First the ``k`` entries with the smallest
+        occupancy bounds are evaluated (their pairs under ``t``), which
+        tightens ``t`` with their exact distances; then the remaining pairs
+        still under ``t``. Also returns the number of pairs evaluated.
         """
-        m = dist.shape[1]
-        counts = self._entry_counts[s:s + m]
-        lower = np.full(dist.shape, np.inf)
-        upper = np.full(dist.shape, np.inf)
-        lower[active] = improved_occupancy_bound(qa[active, None], counts[None, :], common[active])
-        upper[active] = improved_upper_bound(qa[active, None], counts[None, :], common[active])
-        need = lower <= _kth(np.concatenate((top.dist, upper.min(axis=0))), top.k) + BOUND_SLACK
+        a, b = qa[:, None], counts[None, :]
+        lower = improved_occupancy_bound(a, b, common)
+        upper = improved_upper_bound(a, b, common)
+        dist = np.full(lower.shape, np.inf)
+        m, k = counts.size, top.k
+        need = lower <= _kth(np.concatenate((top.dist, upper.min(axis=0))), k) + BOUND_SLACK
         n_terms = 0
-        if m > CENTROID_PROBE:
+        if m > k:
             entry_lower = np.where(need, lower, np.inf).min(axis=0)
-            probe = np.argpartition(entry_lower, CENTROID_PROBE - 1)[:CENTROID_PROBE]
+            probe = np.argpartition(entry_lower, k - 1)[:k]
             first = np.zeros_like(need)
             first[:, probe] = need[:, probe]
-            n_terms += self._fill_centroid_terms(b0, s, qa, common, dense, first, dist)
-            need &= ~first
+            n_terms += self._fill(first, qa, counts, common, pos, dense, dist)
+            need[:, probe] = False
             # Exact distances of the probed entries, upper bounds of the others.
-            bound = np.where(first.any(axis=0), dist.min(axis=0), upper.min(axis=0))
-            need &= lower <= _kth(np.concatenate((top.dist, bound)), top.k) + BOUND_SLACK
-        n_terms += self._fill_centroid_terms(b0, s, qa, common, dense, need, dist)
-        return n_terms
+            bound = upper.min(axis=0)
+            bound[probe] = np.minimum(bound[probe], dist[:, probe].min(axis=0))
+            need &= lower <= _kth(np.concatenate((top.dist, bound)), k) + BOUND_SLACK
+        n_terms += self._fill(need, qa, counts, common, pos, dense, dist)
+        return dist, n_terms
 
-    def _fill_centroid_terms(self, b0: int, s: int, qa: np.ndarray, common: np.ndarray,
-                             dense: list[_DenseFrame], need: np.ndarray, dist: np.ndarray) -> int:
-        """Set ``dist[f, p]`` to eq. 6 for every ``need[f, p]`` of the run starting at bucket ``b0``."""
-        cols_any = np.flatnonzero(need.any(axis=0))
-        if cols_any.size == 0:
+    def _fill(self, need: np.ndarray, qa: np.ndarray, counts: np.ndarray, common: np.ndarray, pos: np.ndarray,
+              dense: np.ndarray, dist: np.ndarray) -> int:
+        """Set ``dist[f, i]`` to eq. 6 for every ``need[f, i]``; return how many."""
+        fi, ci = np.nonzero(need)
+        if fi.size == 0:
             return 0
-        counts = self._entry_counts[s:s + dist.shape[1]]
-        local = self._bucket_starts[b0:] - s
-        buckets = np.unique(np.searchsorted(local, cols_any, "right") - 1)
-        n_terms = 0
-        for lb in buckets:
-            lo, hi = int(local[lb]), int(local[lb + 1])
-            for f in np.flatnonzero(need[:, lo:hi].any(axis=1)):
-                cols = np.flatnonzero(need[f, lo:hi])
-                sums = self._centroid_sums(b0 + int(lb), dense[f], None if cols.size == hi - lo else cols)
-                at = lo + cols
-                dist[f, at] = improved_distance(qa[f], counts[at], common[f, at], sums)
-                n_terms += cols.size
-        return n_terms
+        sums = self._centroid_sums(dense, fi, pos[ci])
+        dist[fi, ci] = improved_distance(qa[fi], counts[ci], common[fi, ci], sums)
+        return int(fi.size)
 
-    def _centroid_sums(self, b: int, frame: _DenseFrame, cols: np.ndarray | None) -> np.ndarray:
-        """``S`` of eq. 6 for the entries ``cols`` of bucket ``b`` (all if None): ``(m',) float64``.
+    def _centroid_sums(self, dense: np.ndarray, frames: np.ndarray, entries: np.ndarray) -> np.ndarray:
+        """``S`` of eq. 6 for the pairs ``(frames[i], entries[i])`` (entry positions): ``(P,) float64``.
 
-        Left-to-right sum in increasing cell order: the per-cell terms form an
-        ``(a, m')`` array (non-common cells exactly 0) accumulated over axis 0.
-        ``np.add.accumulate`` is sequential by definition, whereas
-        ``np.add.reduce`` / ``reduceat`` may switch to pairwise summation
-        (they do when the reduced axis is contiguous, e.g. ``m' = 1``), which
-        would make equal distances differ in the last bit.
+        The pairs' cell rows are gathered back to back (each entry's rows in
+        increasing cell order), the per-cell terms computed elementwise
+        (non-common cells exactly 0) and summed per pair with ``np.bincount``,
+        a sequential left-to-right sum per bin. Pairs are processed in blocks
+        of about :data:`GATHER_BLOCK` rows (each pair whole).
         """
-        cells = self._cells[b]
-        cents = self._cents[b]
-        if cols is not None:
-            cells = cells[:, cols]
-            cents = cents[:, :, cols]
-        common = frame.mask[cells]
-        dx = frame.coords[0][cells] - cents[0]
-        dy = frame.coords[1][cells] - cents[1]
-        dz = frame.coords[2][cells] - cents[2]
-        term = np.sqrt(dx * dx + dy * dy + dz * dz)
-        term = np.where(common, term, 0.0)
-        if term.shape[0] == 0:
-            return np.zeros(term.shape[1], dtype=np.float64)
-        return np.add.accumulate(term, axis=0)[-1]
+        lens = self._entry_counts[entries]
+        ends = np.cumsum(lens)
+        n = entries.size
+        out = np.empty(n, dtype=np.float64)
+        lo = 0
+        while lo < n:
+            base = int(ends[lo - 1]) if lo else 0
+            hi = max(int(np.searchsorted(ends, base + GATHER_BLOCK, "right")), lo + 1)
+            out[lo:hi] = self._centroid_sums_block(dense, frames[lo:hi], entries[lo:hi], lens[lo:hi],
+                                                   ends[lo:hi] - base)
+            lo = hi
+        return out
+
+    def _centroid_sums_block(self, dense, frames, entries, lens, ends) -> np.ndarray:
+        p = entries.size
+        total = int(ends[-1])
+        if total == 0:
+            return np.zeros(p, dtype=np.float64)
+        pair = np.repeat(np.arange(p), lens)
+        rows = np.arange(total, dtype=np.int64)
+        rows += (self._row_off[entries] - (ends - lens))[pair]
+        key = np.take(self._cells, rows) + (frames * self._cells_total)[pair]
+        coords, occupied = dense
+        # Fancy indexing of 2-D rows is much slower than np.take along axis 0.
+        d = np.take(coords, key, axis=0)  # (E, 3) float64
+        d -= np.take(self._cents, rows, axis=0)  # float32 -> float64, exact
+        d *= d
+        term = np.sqrt(d[:, 0] + d[:, 1] + d[:, 2])
+        term *= np.take(occupied, key)
+        return np.bincount(pair, weights=term, minlength=p)
+
+
+def _best_over_frames(dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`service.index.topk.best_over_frames`, without its generic gather."""
+    if dist.shape[0] == 1:
+        return dist[0], np.zeros(dist.shape[1], dtype=np.int64)
+    frame = np.argmin(dist, axis=0)  # first occurrence = lowest frame on ties
+    return dist[frame, np.arange(dist.shape[1])], frame
 
 
 def _kth(values: np.ndarray, k: int) -> float:
@@ -400,10 +429,3 @@ def _kth(values: np.ndarray, k: int) -> float:
     if values.size < k:
         return float("inf")
     return float(np.partition(values, k - 1)[k - 1])
-
-
-def _runs(buckets: np.ndarray) -> list[np.ndarray]:
-    """Split increasing bucket indices ``(n,)`` into runs of consecutive ones."""
-    if buckets.size == 0:
-        return []
-    return np.split(buckets, np.flatnonzero(np.diff(buckets) != 1) + 1)
