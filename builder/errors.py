@@ -8,18 +8,28 @@ caller building many shapes can skip one failing shape with a single
 
 from __future__ import annotations
 
+from shapedb.errors import ShapedbError
 
-class BuilderError(RuntimeError):
+
+class BuilderError(ShapedbError, RuntimeError):
     """Base class of all builder stage failures."""
+
+    code = "builder_error"
 
 
 class TetrahedralizationError(BuilderError):
     """The volumetric mesh could not be produced (fTetWild failed or is missing)."""
 
+    code = "tetrahedralization_failed"
+
 
 class ModalAnalysisError(BuilderError):
     """The eigen-solve failed or its result is not physically consistent."""
 
+    code = "modal_analysis_failed"
+
 
 class CollisionError(BuilderError):
     """No collision shape could be built for the surface mesh."""
+
+    code = "collision_failed"
