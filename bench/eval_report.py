@@ -55,6 +55,16 @@ def variant_stats(results, set_name, label):
     return out
 
 
+def oracle_stats(results, set_name):
+    """Physics errors of the oracle entry (largest IoU) on one set: the floor the database's density sets."""
+    err = [q["oracle"]["errors"] for q in results["queries"] if q["set"] == set_name and "errors" in q["oracle"]]
+    out = {"iou_median": _med([q["oracle"]["iou"] for q in results["queries"] if q["set"] == set_name])}
+    for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"):
+        out[f"{key}_median"] = _med([e[key] for e in err])
+        out[f"{key}_p90"] = _pct([e[key] for e in err], 90)
+    return out
+
+
 def timing_stats(results, set_name=None):
     """Medians of online and lookup seconds and the speed-ups: dict."""
     gts = {g["qid"]: g for g in results["ground_truth"]}
@@ -240,9 +250,13 @@ def render(results):
     for name, goal, val, ok, pct in _headline(results):
         L.append(f"| {name} | {goal} | {_f(val, pct) if pct else _f(val) + 'x'} | {'yes' if ok else 'NO'} |")
     L.append("")
+    o = oracle_stats(results, "in_family")
+    L.append(f"- in-family floor: returning the oracle entry (largest IoU) instead would give a median "
+             f"principal-moment error of {_f(o['inertia_median'], True)} and a median first-6 frequency error of "
+             f"{_f(o['freq_median'], True)} (the database's density, not the descriptor).")
     for s in ("fragment", "out_of_family"):
         st = variant_stats(results, s, lab)
-        L.append(f"- {s}: median principal-moment error {_f(st['inertia_median'], True)}, median first-6 "
+        L.append(f"- {s} ({st['n']} queries): median principal-moment error {_f(st['inertia_median'], True)}, median first-6 "
                  f"frequency error {_f(st['freq_median'], True)}, median IoU {_f(st['iou_median'])}, within 1% of "
                  f"the oracle {_f(st['within_rate'], True)}.")
     L.append("")
@@ -302,7 +316,14 @@ def render(results):
                      f"{_f(st['inertia_tensor_median'], True)} | "
                      f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | {_f(st['volume_median'], True)} | "
                      f"{_f(st['volume_gt_median'], True)} |")
+        o = oracle_stats(results, s)
+        L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | "
+                 f"{_f(o['inertia_median'], True)} / {_f(o['inertia_p90'], True)} | {_f(o['inertia_tensor_median'], True)} | "
+                 f"{_f(o['freq_median'], True)} / {_f(o['freq_p90'], True)} | {_f(o['volume_median'], True)} | "
+                 f"{_f(o['volume_gt_median'], True)} |")
         L.append("")
+        L.append("The oracle row is the physics of the entry of largest IoU: what a perfect geometric search "
+                 "would return, so the floor that the database's density (not the descriptor) sets.\n")
 
     L.append("## Exactness of the index\n")
     L.append("`VoxelIndex` on the same entry arrays as the brute force, all queries of all sets: exact mode must "

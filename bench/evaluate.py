@@ -101,6 +101,9 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
            "oracle": {"entry_id": int(entries.ids[o_row]), "frame": o_fr, "iou": o_iou,
                       "coarse_best": float(coarse.max())},
            "gt_ok": gt.ok, "gt_reason": gt.reason, "variants": {}}
+    if gt.ok:
+        out["oracle"]["errors"] = errors(lookup_summary(reader.payload_bytes(int(entries.ids[o_row])), Ts[o_fr]),
+                                         gt.summary)
     for var in variants:
         row, dist, fr = hits[var.label]
         iou = fine[(row, fr)]
