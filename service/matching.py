@@ -4,33 +4,36 @@ Everything geometric is the SDK's: :func:`shapedb.geometry.describe` for mesh
 queries, :func:`shapedb.wire.descriptor_from_wire` for precomputed ones,
 :meth:`shapedb.payload.Physics.in_query_frame` for ``frame=query`` and
 :func:`shapedb.link.link_points` for the barycentric link (paper eq. 7).
+
+Precomputed descriptors take a vectorized fast path first
+(:func:`descriptor_fast`): it only *accepts* wire dicts that
+``descriptor_from_wire`` accepts, building the same :class:`Descriptor`, and
+hands anything else to ``descriptor_from_wire``, so every error (type, code,
+message) is still the SDK's. Responses are built as plain trees in the shape
+of :class:`service.schemas.MatchResponse` (``model_dump(exclude_none=True)``),
+without the model round trip.
 """
 
 from __future__ import annotations
 
+import base64
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from service.errors import GridMismatch, InvalidRequest, MeshTooLarge, NoMatch, VariantUnavailable
-from service.schemas import (
-    DatabaseRef,
-    HitOut,
-    LinkOut,
-    MatchOptions,
-    MatchRequest,
-    MatchResponse,
-    SearchInfo,
-    TypedArray,
-)
+from service.schemas import MatchOptions, MatchRequest
 from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.errors import MeshShapeError, WireError
 from shapedb.geometry import describe, invert_transform
+from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
+from shapedb.geometry.grid import GRID_MAX, GRID_MIN, OCCUPANCY_RULES
 from shapedb.link import link_points
 from shapedb.payload import decode_physics, encode_physics
-from shapedb.wire import decode_array, descriptor_from_wire, encode_array
+from shapedb.wire import PROTOCOL, decode_array, descriptor_from_wire, encode_array
 
 VERTEX_DTYPES = ("<f8", "<f4")
 FACE_DTYPES = ("<i4", "<i8", "<u4")
@@ -43,6 +46,9 @@ class Query:
     options: MatchOptions
     descriptor: object  # shapedb.geometry.Descriptor
     vertices: np.ndarray | None = None
+    #: The descriptor's frames were validated by the SDK's wire decoding (the
+    #: index may skip its own value scans).
+    validated: bool = False
 
 
 def _mesh_array(obj, name: str, codes: tuple, kinds: str, limit: int, max_bytes: int) -> np.ndarray:
@@ -94,14 +100,128 @@ def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
         f = _mesh_array(req.mesh.faces, "mesh.faces", FACE_DTYPES, "iu", settings.max_faces,
                         settings.max_body_bytes)
         return mesh_query(v, f, req, db, settings)
-    desc = descriptor_from_wire(req.descriptor)
+    desc = descriptor_fast(req.descriptor)
+    if desc is None:
+        desc = descriptor_from_wire(req.descriptor)
     if desc.grid != db.grid:
         raise GridMismatch(f"the descriptor's grid is {desc.grid}, the database's is {db.grid}")
     if req.kind is not None and req.kind != desc.kind:
         raise InvalidRequest(f"kind {req.kind} differs from the descriptor's kind {desc.kind}")
     if req.occupancy is not None and req.occupancy != desc.occupancy:
         raise InvalidRequest(f"occupancy {req.occupancy} differs from the descriptor's {desc.occupancy}")
-    return Query(req, desc, None)
+    return Query(req, desc, None, validated=True)
+
+
+# ------------------------------------------------------- descriptor fast path
+
+#: ``shapedb.wire.descriptor_from_wire``'s default frame limit.
+MAX_FRAMES = 16
+_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
+
+
+def _raw(obj, code: str, shape: list) -> bytes | None:
+    """The raw bytes of a typed array of exactly ``code`` and ``shape``, else None."""
+    if type(obj) is not dict or len(obj) != 3 or not _ARRAY_KEYS.issuperset(obj):
+        return None
+    shp = obj["shape"]
+    if obj["dtype"] != code or type(shp) is not list or len(shp) != len(shape):
+        return None
+    for d, e in zip(shp, shape):
+        if type(d) is not int or d != e:
+            return None
+    data = obj["data"]
+    if type(data) is str:
+        data = base64.b64decode(data, validate=True)  # binascii.Error -> the SDK reports it
+    elif type(data) is not bytes:
+        return None
+    itemsize = 1 if code == "|u1" else 8
+    return data if len(data) == math.prod(shape) * itemsize else None
+
+
+def _finite_number(v, positive: bool = False) -> bool:
+    return type(v) in (int, float) and math.isfinite(v) and (not positive or v > 0)
+
+
+def descriptor_fast(obj) -> Descriptor | None:
+    """The descriptor of a wire dict that ``descriptor_from_wire`` accepts, or None.
+
+    Same checks as :func:`shapedb.wire.descriptor_from_wire` (at least as
+    strict: exact Python types, raw ``bytes`` or base64 ``str`` data), done
+    once over all frames with numpy, and an equal :class:`Descriptor` (same
+    values, dtypes and shapes; the frames' arrays are views of one stacked,
+    writable array per field). None means "not shown valid here": the caller
+    runs the SDK, which raises its error or builds the descriptor.
+    """
+    try:
+        return _descriptor_fast(obj)
+    except Exception:  # noqa: BLE001 - anything unusual is the SDK's to judge and report
+        return None
+
+
+def _descriptor_fast(obj) -> Descriptor | None:
+    if type(obj) is not dict:
+        return None
+    kind, occ, grid = obj.get("kind"), obj.get("occupancy", "surface"), obj.get("grid")
+    if (type(obj.get("protocol")) is not int or obj["protocol"] != PROTOCOL or kind not in KINDS
+            or occ not in OCCUPANCY_RULES or type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX):
+        return None
+    volume, scale = obj.get("volume"), obj.get("scale")
+    center, moments = obj.get("center"), obj.get("moments")
+    if not (_finite_number(volume, True) and _finite_number(scale, True)):
+        return None
+    for v in (center, moments):
+        if type(v) is not list or len(v) != 3 or not all(_finite_number(x) for x in v):
+            return None
+    center = np.array([float(x) for x in center])
+    moments = np.array([float(x) for x in moments])
+    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
+        return None
+    flags = obj.get("flags", {})
+    frames_in = obj.get("frames")
+    if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= MAX_FRAMES:
+        return None
+    n = len(frames_in)
+    cells = grid ** 3
+    nb = (cells + 7) // 8
+    t_raw, b_raw = [], []
+    for fr in frames_in:
+        if type(fr) is not dict:
+            return None
+        t = _raw(fr.get("T"), "<f8", [4, 4])
+        if t is None:
+            return None
+        t_raw.append(t)
+        if kind != "moment":
+            b = _raw(fr.get("bits"), "|u1", [nb])
+            if b is None:
+                return None
+            b_raw.append(b)
+    ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
+    if not np.isfinite(ts).all():
+        return None
+    if kind == "moment":
+        frames = tuple(Frame(ts[i]) for i in range(n))
+        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
+    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
+    counts = np.count_nonzero(np.unpackbits(bits, axis=1, count=cells, bitorder="little"), axis=1)
+    pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
+    if not counts.all() or (pad and np.any(bits[:, -1] & pad)):
+        return None
+    cents = [None] * n
+    if kind == "improved_voxel":
+        c_raw = []
+        for fr, a in zip(frames_in, counts.tolist()):
+            c = _raw(fr.get("centroids"), "<f8", [a, 3])
+            if c is None:
+                return None
+            c_raw.append(c)
+        allc = np.frombuffer(b"".join(c_raw), dtype="<f8").reshape(-1, 3).astype(np.float64)
+        if not np.isfinite(allc).all() or np.any(allc < 0) or np.any(allc > 1):
+            return None
+        ends = np.cumsum(counts).tolist()
+        cents = [allc[e - a:e] for a, e in zip(counts.tolist(), ends)]
+    frames = tuple(Frame(ts[i], bits[i], cents[i]) for i in range(n))
+    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
 
 
 def variant_of(db: LoadedDatabase, kind: str, occupancy: str) -> VariantIndex:
@@ -123,15 +243,18 @@ def search(db: LoadedDatabase, q: Query, settings: Settings):
     if vi.kind == "moment":
         res, mode = vi.index.search(np.asarray(d.moments, dtype=np.float64)[None, :], k=o.k), "exact"
     else:
-        frames = [(f.bits, f.centroids if vi.kind == "improved_voxel" else None) for f in d.frames]
+        improved = vi.kind == "improved_voxel"
+        frames = [(f.bits, f.centroids if improved else None) for f in d.frames]
         radius = settings.search_radius if o.radius is None else o.radius
-        res, mode = vi.index.search(frames, k=o.k, mode=o.mode, radius=radius), o.mode
+        res = vi.index.search(frames, k=o.k, mode=o.mode, radius=radius, validated=q.validated)
+        mode = o.mode
     micros = int((time.perf_counter() - t0) * 1e6)
     return vi, res, mode, micros
 
 
-def _arr(x, dtype=None) -> TypedArray:
-    return TypedArray(**encode_array(np.asarray(x, dtype=dtype), binary=True))
+def _arr(x, dtype=None) -> dict:
+    """A typed array ``{dtype, shape, data}`` with raw bytes (:class:`service.schemas.TypedArray`)."""
+    return encode_array(np.asarray(x, dtype=dtype), binary=True)
 
 
 def physics_ref(entry_id: int) -> str:
@@ -139,38 +262,53 @@ def physics_ref(entry_id: int) -> str:
 
 
 def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
-    """The response tree of one validated query (see docs/api.md, POST /v1/match)."""
+    """The response tree of one validated query (see docs/api.md, POST /v1/match).
+
+    Exactly ``MatchResponse(...).model_dump(exclude_none=True)``: the same
+    keys, in field order, and the same value types, built directly.
+    """
     o, d = q.options, q.descriptor
     vi, res, mode, micros = search(db, q, settings)
     if observe is not None:
         observe(vi.variant, mode, micros)
-    hits = [HitOut(entry_id=int(vi.row_ids[h.entry_id]), distance=float(h.distance), frame=int(h.frame_index),
-                   physics_ref=physics_ref(int(vi.row_ids[h.entry_id]))) for h in res]
+    row_ids = vi.row_ids
+    hits = []
+    for h in res:
+        eid = int(row_ids[h.entry_id])
+        hits.append({"entry_id": eid, "distance": float(h.distance), "frame": int(h.frame_index),
+                     "physics_ref": physics_ref(eid)})
     if not hits:  # paper mode with an empty window
         raise NoMatch("no entry within the search window; widen radius or use mode=exact")
     best = hits[0]
-    T = np.asarray(d.frames[best.frame].T, dtype=np.float64)
-    out = MatchResponse(
-        entry_id=best.entry_id, distance=best.distance, kind=vi.kind, occupancy=d.occupancy,
-        frame=best.frame, T=_arr(T), T_inv=_arr(invert_transform(T)), scale=float(d.scale),
-        flags=dict(d.flags), database=DatabaseRef(name=db.name, version=db.version),
-        search=SearchInfo(mode=mode, buckets_visited=res.stats.buckets_visited,
-                          entries_scanned=res.stats.entries_scanned, micros=micros),
-        hits=hits, physics_frame=o.frame,
-    )
+    entry_id, frame = best["entry_id"], best["frame"]
+    T = np.asarray(d.frames[frame].T, dtype=np.float64)
+    st = res.stats
+    out = {
+        "entry_id": entry_id, "distance": best["distance"], "kind": vi.kind, "occupancy": d.occupancy,
+        "frame": frame, "T": _arr(T), "T_inv": _arr(invert_transform(T)), "scale": float(d.scale),
+        "flags": dict(d.flags), "database": db.ref,
+        "search": {"mode": mode, "buckets_visited": st.buckets_visited, "entries_scanned": st.entries_scanned,
+                   "micros": micros},
+        "hits": hits, "physics_frame": o.frame,
+    }
+    physics = link = None
     want_link = q.vertices is not None and o.frame == "query"
     if o.include_physics or want_link:
-        blob = db.reader.payload_bytes(best.entry_id)
+        blob = db.reader.payload_bytes(entry_id)
         if o.frame == "normalized":
-            out.physics = blob if o.include_physics else None
+            physics = blob if o.include_physics else None
         else:
             ph = decode_physics(blob).in_query_frame(T, density=o.density)
             if o.include_physics:
-                out.physics = encode_physics(ph, binary=True)
+                physics = encode_physics(ph, binary=True)
             if want_link:
                 idx, w, inside = link_points(q.vertices, ph.tet_vertices, ph.tets)
-                out.link = LinkOut(tet_index=_arr(idx, np.int64), weights=_arr(w, np.float64),
-                                   inside=_arr(inside.astype(np.uint8)))
+                link = {"tet_index": _arr(idx, np.int64), "weights": _arr(w, np.float64),
+                        "inside": _arr(inside.astype(np.uint8))}
+    if physics is not None:
+        out["physics"] = physics
     if not o.include_physics:
-        out.physics_ref = physics_ref(best.entry_id)
-    return out.model_dump(exclude_none=True)
+        out["physics_ref"] = physics_ref(entry_id)
+    if link is not None:
+        out["link"] = link
+    return out

@@ -119,6 +119,8 @@ class LoadedDatabase:
         self.manifest = m
         self.name = str(m.get("name"))
         self.version = str(m.get("checksum"))
+        #: ``{"name", "version"}`` of every match response (built once; not to be mutated).
+        self.ref = {"name": self.name, "version": self.version}
         self.grid = int(m.get("grid"))
         self.entries = int(len(next(iter(self.indexes.values())).row_ids))
         self.load_seconds = time.perf_counter() - t0

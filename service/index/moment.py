@@ -17,7 +17,7 @@ import numpy as np
 from .distance import BOUND_SLACK
 from .errors import IndexBuildError
 from .result import SearchResult, SearchStats
-from .topk import TopK, select, to_hits
+from .topk import TopK, best_over_frames, select, to_hits
 from .validate import check_db_moments, check_k, check_query_moments
 
 #: First block size of the outward scan; blocks double up to the maximum.
@@ -84,6 +84,19 @@ class MomentIndex:
         """
         k = check_k(k)
         q = check_query_moments(query)
+        n = self._x.size
+        if n <= 2 * self._block_start:
+            # The first block of the outward scan would hold every entry
+            # anyway: one pass over all entries and frames.
+            d = self._m[None, :, :] - q[:, None, :]
+            dist = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]  # (F, N)
+            if q.shape[0] == 1:
+                best, frame = dist[0], np.zeros(n, dtype=np.int64)
+            else:
+                best, frame = best_over_frames(dist)
+            top = TopK(k)
+            top.offer(best, self._ids, frame)
+            return SearchResult(top.hits(), SearchStats(q.shape[0], 0, n * q.shape[0]))
         parts = []
         blocks = scanned = 0
         for f, qf in enumerate(q):

@@ -43,10 +43,9 @@ import numpy as np
 from . import bitops
 from .distance import (
     BOUND_SLACK,
+    UPPER_MARGIN,
     improved_count_bound,
     improved_distance,
-    improved_occupancy_bound,
-    improved_upper_bound,
     voxel_count_bound,
     voxel_distance,
 )
@@ -233,6 +232,12 @@ class VoxelIndex:
         dense = self._dense_query(q) if self.improved else None
 
         exact = mode == "exact"
+        n = self._ids.size
+        if exact and 0 < n <= self._batch_start:
+            # The first round would take every bucket: skip the visiting order.
+            top = TopK(k)
+            terms = self._scan([(0, n)], q, dense, top)
+            return SearchResult(top.hits(), SearchStats(self.n_buckets, self.n_buckets, n, terms))
         if exact:
             bound_fn = improved_count_bound if self.improved else voxel_count_bound
             bounds = bound_fn(qa[:, None], self._bucket_counts[None, :]).min(axis=0)  # (K,)
@@ -268,17 +273,27 @@ class VoxelIndex:
         stats = SearchStats(visited, self.n_buckets, scanned, terms)
         return SearchResult(top.hits(), stats)
 
-    def _dense_query(self, q: PreparedQuery) -> tuple[np.ndarray, np.ndarray]:
-        """The query frames spread over the grid, for gathers by ``f * n^3 + cell``.
+    def _dense_query(self, q: PreparedQuery) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The query frames as a map from ``f * n^3 + cell`` to centroid rows.
 
-        Returns ``coords (F * n^3, 3) float64`` (each frame's centroid at its
-        occupied cells, 0 elsewhere) and ``occupied (F * n^3,) float64`` (1.0
-        or 0.0).
+        Returns ``row (F * n^3,) intp``: the row of frame ``f``'s centroid at
+        ``cell`` in ``coords (S + 1, 3) float64`` (all frames' centroids, then
+        one zero row that the unoccupied cells map to), and ``occupied
+        (S + 1,) float64``: 1.0, and 0.0 for the last row.
         """
-        f, cells = q.flags.shape
-        coords = np.zeros((f, cells, 3), dtype=np.float64)
-        coords[q.flags] = np.concatenate(q.centroids) if f > 1 else q.centroids[0]
-        return coords.reshape(f * cells, 3), q.flags.astype(np.float64).reshape(f * cells)
+        n_frames, cells = q.flags.shape
+        total = int(q.counts.sum())
+        coords = np.empty((total + 1, 3), dtype=np.float64)
+        o = 0
+        for c in q.centroids:
+            coords[o:o + c.shape[0]] = c
+            o += c.shape[0]
+        coords[total] = 0.0
+        occupied = np.ones(total + 1, dtype=np.float64)
+        occupied[total] = 0.0
+        row = np.full(n_frames * cells, total, dtype=np.intp)
+        row[np.flatnonzero(q.flags)] = np.arange(total)
+        return row, coords, occupied
 
     def _ranges(self, buckets: np.ndarray) -> list[tuple[int, int]]:
         """Entry ranges ``[s, e)`` of the runs of adjacent buckets among ``buckets``."""
@@ -332,7 +347,7 @@ class VoxelIndex:
         return n_terms
 
     def _improved_distances(self, qa: np.ndarray, counts: np.ndarray, common: np.ndarray, pos: np.ndarray,
-                            dense: np.ndarray, top: TopK) -> tuple[np.ndarray, int]:
+                            dense: tuple, top: TopK) -> tuple[np.ndarray, int]:
         """Distances ``(F, m)`` of a round's entries (positions ``pos``), ``inf`` where not needed.
 
         The centroid term of a (frame, entry) pair is evaluated only if its
@@ -344,31 +359,32 @@ class VoxelIndex:
         tightens ``t`` with their exact distances; then the remaining pairs
         still under ``t``. Also returns the number of pairs evaluated.
         """
-        a, b = qa[:, None], counts[None, :]
-        lower = improved_occupancy_bound(a, b, common)
-        upper = improved_upper_bound(a, b, common)
+        # improved_occupancy_bound and improved_upper_bound, sharing the
+        # integer parts (same operations, so the same floats).
+        ab = qa[:, None] + counts
+        xor = ab - 2 * common
+        denom = np.maximum(ab, 1)
+        lower = xor / denom
+        bound = ((xor + common * (1.0 + UPPER_MARGIN)) / denom).min(axis=0)  # per entry, from above
         dist = np.full(lower.shape, np.inf)
         m, k = counts.size, top.k
-        need = lower <= _kth(np.concatenate((top.dist, upper.min(axis=0))), k) + BOUND_SLACK
+        need = lower <= _kth_merged(top, bound) + BOUND_SLACK
         n_terms = 0
         if m > k:
-            entry_lower = np.where(need, lower, np.inf).min(axis=0)
-            probe = np.argpartition(entry_lower, k - 1)[:k]
-            first = np.zeros_like(need)
-            first[:, probe] = need[:, probe]
-            n_terms += self._fill(first, qa, counts, common, pos, dense, dist)
+            probe = np.argpartition(lower.min(axis=0), k - 1)[:k] if k > 1 else np.argmin(lower.min(axis=0))[None]
+            fi, pj = np.nonzero(need[:, probe])
+            n_terms += self._fill(fi, probe[pj], qa, counts, common, pos, dense, dist)
             need[:, probe] = False
             # Exact distances of the probed entries, upper bounds of the others.
-            bound = upper.min(axis=0)
             bound[probe] = np.minimum(bound[probe], dist[:, probe].min(axis=0))
-            need &= lower <= _kth(np.concatenate((top.dist, bound)), k) + BOUND_SLACK
-        n_terms += self._fill(need, qa, counts, common, pos, dense, dist)
+            need &= lower <= _kth_merged(top, bound) + BOUND_SLACK
+        fi, ci = np.nonzero(need)
+        n_terms += self._fill(fi, ci, qa, counts, common, pos, dense, dist)
         return dist, n_terms
 
-    def _fill(self, need: np.ndarray, qa: np.ndarray, counts: np.ndarray, common: np.ndarray, pos: np.ndarray,
-              dense: np.ndarray, dist: np.ndarray) -> int:
-        """Set ``dist[f, i]`` to eq. 6 for every ``need[f, i]``; return how many."""
-        fi, ci = np.nonzero(need)
+    def _fill(self, fi: np.ndarray, ci: np.ndarray, qa: np.ndarray, counts: np.ndarray, common: np.ndarray,
+              pos: np.ndarray, dense: tuple, dist: np.ndarray) -> int:
+        """Set ``dist[fi, ci]`` to eq. 6 (pairs of frame, round column); return how many."""
         if fi.size == 0:
             return 0
         sums = self._centroid_sums(dense, fi, pos[ci])
@@ -387,6 +403,8 @@ class VoxelIndex:
         lens = self._entry_counts[entries]
         ends = np.cumsum(lens)
         n = entries.size
+        if int(ends[-1]) <= GATHER_BLOCK:
+            return self._centroid_sums_block(dense, frames, entries, lens, ends)
         out = np.empty(n, dtype=np.float64)
         lo = 0
         while lo < n:
@@ -405,14 +423,14 @@ class VoxelIndex:
         pair = np.repeat(np.arange(p), lens)
         rows = np.arange(total, dtype=np.int64)
         rows += (self._row_off[entries] - (ends - lens))[pair]
-        key = np.take(self._cells, rows) + (frames * self._cells_total)[pair]
-        coords, occupied = dense
+        qrow, coords, occupied = dense
+        r = np.take(qrow, np.take(self._cells, rows) + (frames * self._cells_total)[pair])
         # Fancy indexing of 2-D rows is much slower than np.take along axis 0.
-        d = np.take(coords, key, axis=0)  # (E, 3) float64
+        d = np.take(coords, r, axis=0)  # (E, 3) float64
         d -= np.take(self._cents, rows, axis=0)  # float32 -> float64, exact
         d *= d
         term = np.sqrt(d[:, 0] + d[:, 1] + d[:, 2])
-        term *= np.take(occupied, key)
+        term *= np.take(occupied, r)  # non-common cells: exactly 0
         return np.bincount(pair, weights=term, minlength=p)
 
 
@@ -422,6 +440,13 @@ def _best_over_frames(dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return dist[0], np.zeros(dist.shape[1], dtype=np.int64)
     frame = np.argmin(dist, axis=0)  # first occurrence = lowest frame on ties
     return dist[frame, np.arange(dist.shape[1])], frame
+
+
+def _kth_merged(top: TopK, values: np.ndarray) -> float:
+    """The k-th smallest of the top's distances and ``values`` (distinct entries), ``inf`` if fewer."""
+    if top.k == 1:
+        return min(top.threshold, float(values.min())) if values.size else top.threshold
+    return _kth(np.concatenate((top.dist, values)), top.k)
 
 
 def _kth(values: np.ndarray, k: int) -> float:

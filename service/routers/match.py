@@ -9,7 +9,7 @@ from starlette.concurrency import run_in_threadpool
 from service import matching
 from service.codecs import MESH_FILE_TYPES, MSGPACK, JSON, decode_body, dumps, media_type, read_body, wants_msgpack
 from service.deps import CtxDep
-from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, error_body, log
+from service.errors import BatchTooLarge, InvalidRequest, NotReady, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
 
@@ -37,8 +37,18 @@ def _cheap(obj) -> bool:
 @router.post("/match", response_model=MatchResponse,
              openapi_extra={"requestBody": {"content": {JSON: {}, MSGPACK: {}, **{t: {} for t in MESH_FILE_TYPES},
                                                         OCTET: {}}}})
-async def match(request: Request, ctx: CtxDep):
-    db, settings, metrics = ctx.db, ctx.settings, ctx.metrics
+async def match(request: Request):
+    # The database is leased here rather than through a dependency (CtxDep):
+    # same lease, same 503, without FastAPI's per-request dependency machinery
+    # (an async-generator dependency costs tens of microseconds per request).
+    state = request.app.state
+    with state.db.lease() as db:
+        if db is None:
+            raise NotReady("no database is loaded yet")
+        return await _match(request, db, state.settings, state.metrics)
+
+
+async def _match(request: Request, db, settings, metrics) -> Response:
     mt = media_type(request.headers.get("content-type"))
     raw = await read_body(request, settings.max_body_bytes)
     if mt in MESH_FILE_TYPES or mt == OCTET:
@@ -52,7 +62,7 @@ async def match(request: Request, ctx: CtxDep):
             matching.check_mesh(v, f, settings)
             return matching.run(db, matching.mesh_query(v, f, opts, db, settings), settings, metrics.observe_search)
     else:
-        if request.query_params:
+        if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
         obj = decode_body(raw, mt)
 
@@ -85,5 +95,5 @@ async def match_batch(request: Request, ctx: CtxDep):
             return body
 
     def work():
-        return {"database": {"name": db.name, "version": db.version}, "results": [one(q) for q in req.queries]}
+        return {"database": db.ref, "results": [one(q) for q in req.queries]}
     return await _respond(request, work)

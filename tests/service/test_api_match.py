@@ -391,3 +391,82 @@ def test_python_client_round_trip(server):
         assert [r.entry_id for r in c.match_batch([(v, f), (v, f)], include_physics=False)] == [res.entry_id] * 2
     with httpx.Client(base_url=server.url) as h:
         assert h.get("/readyz").status_code == 200
+
+
+# ------------------------------------------------ descriptor wire fast path
+
+def _same_descriptor(a, b):
+    assert (a.kind, a.grid, a.occupancy, a.volume, a.scale, a.flags) == (b.kind, b.grid, b.occupancy, b.volume,
+                                                                          b.scale, b.flags)
+    for x, y in [(a.center, b.center), (a.moments, b.moments)]:
+        assert x.dtype == y.dtype and np.array_equal(x, y)
+    assert len(a.frames) == len(b.frames)
+    for fa, fb in zip(a.frames, b.frames):
+        for x, y in [(fa.T, fb.T), (fa.bits, fb.bits), (fa.centroids, fb.centroids)]:
+            assert (x is None) == (y is None)
+            if x is not None:
+                assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
+                assert x.flags.writeable
+
+
+def _mutations(wire):
+    """Wire dicts the SDK rejects or may treat differently: the fast path must defer to it."""
+    import copy
+
+    fr = "frames"
+    yield {**wire, "protocol": 2}
+    yield {**wire, "protocol": True}
+    yield {**wire, "grid": 10.0}
+    yield {**wire, "grid": 3}
+    yield {**wire, "volume": -1.0}
+    yield {**wire, "scale": float("nan")}
+    yield {**wire, "center": [0.0, 0.0]}
+    yield {**wire, "moments": [3.0, 2.0, 1.0]}
+    yield {**wire, "flags": []}
+    yield {**wire, fr: []}
+    yield {**wire, fr: wire[fr] * 17}
+    for key, change in [("T", lambda a: {**a, "shape": [4.0, 4.0]}), ("T", lambda a: {**a, "dtype": "<f4"}),
+                        ("T", lambda a: {**a, "data": a["data"][:-1]}), ("T", lambda a: {**a, "extra": 1}),
+                        ("T", lambda a: {**a, "data": bytearray(a["data"])}),
+                        ("T", lambda a: {**a, "data": np.full(16, np.inf).tobytes()}),
+                        ("bits", lambda a: {**a, "data": bytes(len(a["data"]))}),
+                        ("bits", lambda a: {**a, "data": a["data"][:-1] + b"\xff"}),
+                        ("centroids", lambda a: {**a, "data": np.full(len(a["data"]) // 8, 1.5).tobytes()}),
+                        ("centroids", lambda a: {**a, "data": np.full(len(a["data"]) // 8, np.nan).tobytes()}),
+                        ("centroids", lambda a: {**a, "shape": [a["shape"][0] + 1, 3]})]:
+        w = copy.deepcopy(wire)
+        if key not in w[fr][-1]:
+            continue
+        try:
+            w[fr][-1][key] = change(w[fr][-1][key])
+        except TypeError:  # a bytes-level change of base64 text
+            continue
+        yield w
+    w = copy.deepcopy(wire)
+    del w[fr][0]["T"]
+    yield w
+
+
+@pytest.mark.parametrize("kind", ["improved_voxel", "voxel", "moment"])
+def test_descriptor_fast_path_agrees_with_the_sdk(kind):
+    """service.matching.descriptor_fast accepts only what descriptor_from_wire accepts, and builds the same."""
+    from service.matching import descriptor_fast
+    from shapedb.errors import ShapedbError
+    from shapedb.wire import descriptor_from_wire
+
+    for mesh in (trimesh.creation.box((2.0, 1.1, 0.6)), trimesh.creation.icosphere(1)):
+        d = describe(np.asarray(mesh.vertices), np.asarray(mesh.faces), grid=9, kind=kind)
+        for binary in (True, False):
+            wire = descriptor_to_wire(d, binary)
+            fast = descriptor_fast(wire)
+            assert fast is not None
+            _same_descriptor(fast, descriptor_from_wire(wire))
+            for bad in _mutations(wire):
+                fast = descriptor_fast(bad)
+                try:
+                    sdk = descriptor_from_wire(bad)
+                except ShapedbError:
+                    assert fast is None
+                else:
+                    if fast is not None:
+                        _same_descriptor(fast, sdk)
