@@ -9,6 +9,13 @@ import os
 import numpy as np
 
 SETS = ("in_family", "fragment", "out_of_family")
+DIAGNOSTIC = "on_grid"
+
+
+def _sets(results):
+    """The target sets, then the on-grid diagnostic set when present."""
+    have = {q["set"] for q in results["queries"]}
+    return [s for s in (*SETS, DIAGNOSTIC) if s in have]
 PLOTS = ("errors_by_descriptor.png", "time_vs_db_size.png", "speedup_vs_error.png")
 TARGETS = {"inertia": 0.05, "freq": 0.10, "within": 0.95, "speedup": 1000.0}
 
@@ -45,6 +52,7 @@ def variant_stats(results, set_name, label):
         "regret_p90": _pct([r["regret"] for r in recs], 90),
         "oracle_rate": _mean(r["is_oracle"] for r in recs),
         "within_rate": _mean(r["within"] for r in recs),
+        "within5_rate": _mean(r["within5"] for r in recs),
     }
     for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"):
         out[f"{key}_median"] = _med([e[key] for e in err])
@@ -109,8 +117,9 @@ def _plot_errors(results, path):
     labels = results["variants"]
     metrics = (("inertia", "principal-moment error (max of 3)"), ("freq", "first-6 frequency error (mean)"),
                ("regret", "IoU regret (oracle - retrieved)"))
-    fig, axes = plt.subplots(len(SETS), len(metrics), figsize=(18, 12), squeeze=False)
-    for i, s in enumerate(SETS):
+    sets = _sets(results)
+    fig, axes = plt.subplots(len(sets), len(metrics), figsize=(18, 4 * len(sets)), squeeze=False)
+    for i, s in enumerate(sets):
         qs = [q for q in results["queries"] if q["set"] == s]
         for j, (key, title) in enumerate(metrics):
             ax = axes[i][j]
@@ -180,7 +189,7 @@ def _plot_speedup(results, path):
     lab = results["default"]
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, key, title in ((axes[0], "inertia", "principal-moment error"), (axes[1], "freq", "first-6 frequency error")):
-        for s, mk in zip(SETS, "o^s"):
+        for s, mk in zip(_sets(results), "o^sv"):
             pts = [(gts[q["qid"]]["online_s"] / q["lookup"]["total"], q["variants"][lab]["errors"][key])
                    for q in results["queries"] if q["set"] == s and "errors" in q["variants"][lab]]
             if pts:
@@ -240,8 +249,8 @@ def render(results):
              f"{', '.join(results['families'])}, preset k = {results['preset_k']}); {n_q} queries "
              f"({results['queries_per_set']} per set, seed {results['seed']}){' — QUICK MODE (smoke test, coarse grids)' if results['quick'] else ''}. "
              f"Machine: {results['machine']['cpus']} CPUs, Python {results['machine']['python']}. "
-             f"Run time {results['runtime_s']:.0f} s. Produced by `python bench/evaluate.py`; raw figures in "
-             "`results.json`.\n")
+             f"Run time {results['runtime_s']:.0f} s. Produced by `{results.get('command', 'python bench/evaluate.py')}`; "
+             "raw figures in `results.json`.\n")
     L.append("The paper (Glondu et al. 2011, section 7) names as future work \"a measurement of the physical "
              "correctness\" and \"a metric to measure the performances of the similarity search\"; this is both.\n")
 
@@ -254,6 +263,11 @@ def render(results):
     L.append(f"- in-family floor: returning the oracle entry (largest IoU) instead would give a median "
              f"principal-moment error of {_f(o['inertia_median'], True)} and a median first-6 frequency error of "
              f"{_f(o['freq_median'], True)} (the database's density, not the descriptor).")
+    if any(q["set"] == DIAGNOSTIC for q in results["queries"]):
+        st = variant_stats(results, DIAGNOSTIC, lab)
+        L.append(f"- on-grid diagnostic ({st['n']} database members re-meshed and posed): median principal-moment "
+                 f"error {_f(st['inertia_median'], True)}, median first-6 frequency error "
+                 f"{_f(st['freq_median'], True)}, within 1% of the oracle {_f(st['within_rate'], True)}.")
     for s in ("fragment", "out_of_family"):
         st = variant_stats(results, s, lab)
         L.append(f"- {s} ({st['n']} queries): median principal-moment error {_f(st['inertia_median'], True)}, median first-6 "
@@ -303,21 +317,26 @@ def render(results):
         + ", ".join(f"{k} {v} mismatches" for k, v in results["stored_mismatch"].items())
         + "). Retrieval uses the brute-force references (`service.index.BruteForce*`).\n")
 
-    for s in SETS:
-        L.append(f"## {s}: every descriptor\n")
-        L.append("| descriptor | median IoU | median regret | p90 regret | = oracle | within 1% | "
+    for s in _sets(results):
+        L.append(f"## {s}: every descriptor{' (diagnostic set, not a target)' if s == DIAGNOSTIC else ''}\n")
+        if s == DIAGNOSTIC:
+            L.append("Database members themselves (parameters ON the grid), re-meshed and posed like the in-family "
+                     "queries: what remains is the error of pose, tessellation, descriptor and search, without the "
+                     "database's density.\n")
+        L.append("| descriptor | median IoU | median regret | p90 regret | = oracle | within 1% | within 5% | "
                  "principal moments med / p90 | tensor med | freq med / p90 | volume med | GT volume med |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
         for v in results["variants"]:
             st = variant_stats(results, s, v)
             L.append(f"| {v}{' (default)' if v == lab else ''} | {_f(st['iou_median'])} | {_f(st['regret_median'])} | "
                      f"{_f(st['regret_p90'])} | {_f(st['oracle_rate'], True)} | {_f(st['within_rate'], True)} | "
+                     f"{_f(st['within5_rate'], True)} | "
                      f"{_f(st['inertia_median'], True)} / {_f(st['inertia_p90'], True)} | "
                      f"{_f(st['inertia_tensor_median'], True)} | "
                      f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | {_f(st['volume_median'], True)} | "
                      f"{_f(st['volume_gt_median'], True)} |")
         o = oracle_stats(results, s)
-        L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | "
+        L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | 100% | "
                  f"{_f(o['inertia_median'], True)} / {_f(o['inertia_p90'], True)} | {_f(o['inertia_tensor_median'], True)} | "
                  f"{_f(o['freq_median'], True)} / {_f(o['freq_p90'], True)} | {_f(o['volume_median'], True)} | "
                  f"{_f(o['volume_gt_median'], True)} |")
@@ -325,6 +344,7 @@ def render(results):
         L.append("The oracle row is the physics of the entry of largest IoU: what a perfect geometric search "
                  "would return, so the floor that the database's density (not the descriptor) sets.\n")
 
+    L.extend(family_table(results))
     L.append("## Exactness of the index\n")
     L.append("`VoxelIndex` on the same entry arrays as the brute force, all queries of all sets: exact mode must "
              "return the brute-force entry and distance; paper mode (empty-cell window r = 6) may miss.\n")
@@ -412,6 +432,40 @@ def render(results):
     L.append("- `speedup_vs_error.png`: per query, the speed-up of the lookup against its physical error.\n")
     L.append("![errors](errors_by_descriptor.png)\n\n![scaling](time_vs_db_size.png)\n\n![speedup](speedup_vs_error.png)\n")
     return "\n".join(L)
+
+
+def family_table(results):
+    """Markdown lines: per family, in-family (and on-grid) medians of the default, the oracle and moment."""
+    lab = results["default"]
+    from builder.shapes import LENGTH_RANGE, RATIO_MIN
+
+    k = int(results["preset_k"])
+    r1 = (1.0 / RATIO_MIN) ** (1.0 / max(k - 1, 1))
+    r2 = (LENGTH_RANGE[1] / LENGTH_RANGE[0]) ** (1.0 / max(math.ceil(k / 2) - 1, 1))
+    L = ["## Per family (in-family and on-grid queries)\n",
+         "Medians per family; *default* = improved/surface/10, *oracle* = the entry of largest IoU, *moment* = "
+         f"the moment descriptor. The preset's grid (k = {k}) puts neighbouring ratios {r1:.2f}x apart, but the "
+         f"half-length of the cylinder, wedge and tube families only {math.ceil(k / 2)} values {r2:.2f}x apart, "
+         f"so an off-grid query lies up to {math.sqrt(r1):.2f}x ({math.sqrt(r2):.2f}x) from its nearest entry "
+         "in each parameter.\n",
+         "| set | family | n | principal moments: default / oracle / moment | freq: default / oracle / moment | "
+         "within 1% |", "|---|---|---|---|---|---|"]
+    for s in ("in_family", DIAGNOSTIC):
+        qs = [q for q in results["queries"] if q["set"] == s and q["gt_ok"]]
+        for fam in results["families"]:
+            fq = [q for q in qs if q["kind"] == fam]
+            if not fq:
+                continue
+
+            def med(sel, key):
+                return _f(_med([sel(q)["errors"][key] for q in fq]), True)
+
+            d, o, m = (lambda q: q["variants"][lab]), (lambda q: q["oracle"]), (lambda q: q["variants"]["moment"])
+            L.append(f"| {s} | {fam} | {len(fq)} | {med(d, 'inertia')} / {med(o, 'inertia')} / {med(m, 'inertia')} | "
+                     f"{med(d, 'freq')} / {med(o, 'freq')} / {med(m, 'freq')} | "
+                     f"{_f(_mean(d(q)['within'] for q in fq), True)} |")
+    L.append("")
+    return L
 
 
 def _jsonable(x):

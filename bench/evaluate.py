@@ -108,7 +108,8 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
         row, dist, fr = hits[var.label]
         iou = fine[(row, fr)]
         rec = {"entry_id": int(entries.ids[row]), "distance": dist, "frame": fr, "iou": iou,
-               "regret": o_iou - iou, "is_oracle": row == o_row, "within": iou >= (1 - WITHIN) * o_iou}
+               "regret": o_iou - iou, "is_oracle": row == o_row, "within": iou >= (1 - WITHIN) * o_iou,
+               "within5": iou >= 0.95 * o_iou}
         if gt.ok:
             rec["errors"] = errors(lookup_summary(reader.payload_bytes(int(entries.ids[row])), Ts[fr]), gt.summary)
         if var.label in indexes:
@@ -154,7 +155,8 @@ def run(args):
         indexes[var.label] = VoxelIndex(a["bits"], var.grid, a["centroids"], a["offsets"])
 
     families, k = db_families(manifest)
-    sets = query_sets(families, k, n_per_set, args.seed)
+    n_diag = args.on_grid if args.on_grid is not None else (1 if args.quick else n_per_set)
+    sets = query_sets(families, k, n_per_set, args.seed, diagnostic=n_diag)
     queries = [q for qs in sets.values() for q in qs]
     log(f"{len(queries)} queries; ground truth with the builder's pipeline ({args.workers} workers)")
     options = build_options(manifest)
@@ -200,6 +202,9 @@ def run(args):
              else float("nan")}
 
     results = {
+        "command": "python bench/evaluate.py " + " ".join(sys.argv[1:]) if args.argv is None else
+                   "python bench/evaluate.py " + " ".join(args.argv),
+        "on_grid_queries": n_diag,
         "db": os.path.abspath(args.db), "db_name": manifest.get("name"), "entries": int(n),
         "families": families, "preset_k": k, "queries_per_set": n_per_set, "seed": args.seed,
         "quick": bool(args.quick), "iou_grid": iou_n, "iou_coarse_grid": coarse_n,
@@ -283,8 +288,12 @@ def parse_args(argv=None):
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "shapedb-eval-cache"),
                     help="directory for the entries' computed descriptors, keyed by the database checksum "
                          "('' disables)")
+    ap.add_argument("--on-grid", type=int, default=None,
+                    help="queries of the on-grid diagnostic set (default: --queries; 1 with --quick)")
     ap.add_argument("--silent", action="store_true")
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    args.argv = None if argv is None else list(argv)
+    return args
 
 
 def main(argv=None):

@@ -40,6 +40,9 @@ from builder.fracture import voronoi_fracture  # noqa: E402
 from builder.shapes import FAMILY_BY_NAME, PRESETS  # noqa: E402
 
 SETS = ("in_family", "fragment", "out_of_family")
+DIAGNOSTIC_SETS = ("on_grid",)
+"""Not a target set: database members themselves (on the grid), re-meshed and posed like ``in_family``,
+to separate the error of the pose / tessellation / descriptor from the database's density."""
 SCALE_RANGE = (0.1, 10.0)
 """Uniform scales of the posed queries, log-uniform."""
 FRAGMENT_RANGE = (20, 100)
@@ -197,6 +200,25 @@ def in_family_queries(families, k, n, seed=0):
         v, f = mesher(*params.values(), res)
         pose = random_pose(rng)
         out.append(Query(f"in_family-{i:03d}", "in_family", family, apply_pose(v, pose), f,
+                         {**params, "resolution": res}, pose))
+    return out
+
+
+def on_grid_queries(families, k, n, seed=0):
+    """``n`` grid members of ``families`` (cycled), re-meshed and posed like :func:`in_family_queries`."""
+    from builder.shapes import family_params
+
+    rng = np.random.default_rng([seed, 4])
+    out = []
+    for i in range(n):
+        family = families[i % len(families)]
+        mesher, resolutions = IN_FAMILY_MESHERS[family]
+        grid = family_params(FAMILY_BY_NAME[family], k)
+        params = {name: float(x) for name, x in grid[int(rng.integers(len(grid)))].items()}
+        res = int(resolutions[rng.integers(len(resolutions))])
+        v, f = mesher(*params.values(), res)
+        pose = random_pose(rng)
+        out.append(Query(f"on_grid-{i:03d}", "on_grid", family, apply_pose(v, pose), f,
                          {**params, "resolution": res}, pose))
     return out
 
@@ -360,8 +382,8 @@ def out_of_family_queries(n, seed=0):
     return out
 
 
-def query_sets(families, k, n_per_set, seed=0):
-    """All three sets: dict set name -> list of Query.
+def query_sets(families, k, n_per_set, seed=0, diagnostic=0):
+    """The three sets (and optionally the on-grid diagnostic set): dict set name -> list of Query.
 
     Parameters
     ----------
@@ -369,13 +391,17 @@ def query_sets(families, k, n_per_set, seed=0):
     k : int, values per axis of the database's preset
     n_per_set : int or dict set -> int
     seed : int
+    diagnostic : int, queries of the ``on_grid`` set (0: none)
     """
     n = n_per_set if isinstance(n_per_set, dict) else {s: int(n_per_set) for s in SETS}
-    return {
+    out = {
         "in_family": in_family_queries(families, k, n["in_family"], seed),
         "fragment": fragment_queries(n["fragment"], seed),
         "out_of_family": out_of_family_queries(n["out_of_family"], seed),
     }
+    if diagnostic:
+        out["on_grid"] = on_grid_queries(families, k, int(diagnostic), seed)
+    return out
 
 
 def db_families(manifest):

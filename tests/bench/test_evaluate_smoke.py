@@ -18,7 +18,7 @@ METRICS = (
     "median IoU", "median regret", "p90 regret", "= oracle", "principal moments med / p90", "tensor med",
     "freq med / p90", "volume med", "GT volume med", "exact = brute force", "paper r=6 miss rate", "online median",
     "lookup median", "describe (Python)", "search", "payload", "speed-up median", "HTTP median",
-    "Time per fragment vs database size", "analytic boxes", "Ground-truth failures",
+    "Time per fragment vs database size", "analytic boxes", "Ground-truth failures", "within 5%", "Per family",
 )
 
 
@@ -57,8 +57,8 @@ def test_report_has_every_metric_and_descriptor(evaluation):
 def test_results_per_query(evaluation):
     out, results = evaluation
     data = json.load(open(os.path.join(out, "results.json")))
-    assert len(data["queries"]) == 6
-    assert {q["set"] for q in data["queries"]} == {"in_family", "fragment", "out_of_family"}
+    assert len(data["queries"]) == 7
+    assert {q["set"] for q in data["queries"]} == {"in_family", "fragment", "out_of_family", "on_grid"}
     labels = {v.label for v in all_variants()}
     for q in results["queries"]:
         assert set(q["variants"]) == labels
