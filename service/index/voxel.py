@@ -17,7 +17,7 @@ Two modes:
   force, ties included (lowest entry id, then lowest frame).
 
 A search proceeds in *rounds*: each takes the next buckets in visiting order
-(up to an entry budget that doubles per round; in exact mode only those whose
+(up to an entry budget that grows per round; in exact mode only those whose
 bound does not exceed the current k-th best), splits them into runs of
 adjacent buckets (at most a few: a prefix of the bound order is a union of
 one count interval per query frame) and evaluates all their entries against
