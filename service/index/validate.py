@@ -28,6 +28,7 @@ CENTROID_RANGE_TOL = 1e-6
 MODES = ("exact", "paper")
 #: Float dtypes accepted for query centroids and moments.
 _QUERY_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+_U8, _F32, _F64 = np.dtype(np.uint8), np.dtype(np.float32), np.dtype(np.float64)
 
 
 def _describe(x) -> str:
@@ -204,6 +205,11 @@ class PreparedQuery:
     centroids: list | None
 
 
+def _is_array(x, dtype: np.dtype) -> bool:
+    """``x`` is an ndarray of ``dtype`` (identity first: builtin dtypes are singletons)."""
+    return (type(x) is np.ndarray or isinstance(x, np.ndarray)) and (x.dtype is dtype or x.dtype == dtype)
+
+
 def prepare_query(frames, grid: int, improved: bool, trusted: bool = False) -> PreparedQuery:
     """Validate a query's frames and stack them (see :func:`check_query_frames`).
 
@@ -215,12 +221,14 @@ def prepare_query(frames, grid: int, improved: bool, trusted: bool = False) -> P
     pairs = _frame_pairs(frames)
     nb = bitops.n_bytes(grid)
     cells_total = bitops.n_cells(grid)
+    shape = (nb,)
     for f, (bits, cents) in enumerate(pairs):
-        if not isinstance(bits, np.ndarray) or bits.dtype != np.uint8 or bits.shape != (nb,):
+        if not _is_array(bits, _U8) or bits.shape != shape:
             raise IndexQueryError(f"frame {f}: bits must be ({nb},) uint8 for grid {grid}, got {_describe(bits)}")
-        if not improved and cents is not None:
+        if cents is not None and not improved:
             raise IndexQueryError(f"frame {f}: a voxel index takes no centroids (pass None)")
-    stack = np.stack([b for b, _ in pairs]) if len(pairs) > 1 else pairs[0][0][None, :]
+    n = len(pairs)
+    stack = np.concatenate([b for b, _ in pairs]).reshape(n, nb) if n > 1 else pairs[0][0][None, :]
     pad = _padding_mask(grid)
     if pad and not trusted and np.any(stack[:, -1] & pad):
         f = int(np.flatnonzero(stack[:, -1] & pad)[0])
@@ -230,11 +238,10 @@ def prepare_query(frames, grid: int, improved: bool, trusted: bool = False) -> P
     cents_out = None
     if improved:
         cents_out = []
-        for f, (_, cents) in enumerate(pairs):
-            a = int(counts[f])
+        for f, a in enumerate(counts.tolist()):
+            cents = pairs[f][1]
             if (
-                not isinstance(cents, np.ndarray)
-                or cents.dtype not in _QUERY_FLOATS
+                not (_is_array(cents, _F64) or _is_array(cents, _F32))
                 or cents.shape != (a, 3)
             ):
                 raise IndexQueryError(
