@@ -5,19 +5,13 @@ queries, :func:`shapedb.wire.descriptor_from_wire` for precomputed ones,
 :meth:`shapedb.payload.Physics.in_query_frame` for ``frame=query`` and
 :func:`shapedb.link.link_points` for the barycentric link (paper eq. 7).
 
-Precomputed descriptors take a vectorized fast path first
-(:func:`descriptor_fast`): it only *accepts* wire dicts that
-``descriptor_from_wire`` accepts, building the same :class:`Descriptor`, and
-hands anything else to ``descriptor_from_wire``, so every error (type, code,
-message) is still the SDK's. Responses are built as plain trees in the shape
+Responses are built as plain trees in the shape
 of :class:`service.schemas.MatchResponse` (``model_dump(exclude_none=True)``),
 without the model round trip.
 """
 
 from __future__ import annotations
 
-import base64
-import math
 import time
 from dataclasses import dataclass
 
@@ -29,11 +23,9 @@ from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.errors import MeshShapeError, WireError
 from shapedb.geometry import describe, invert_transform
-from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
-from shapedb.geometry.grid import GRID_MAX, GRID_MIN, OCCUPANCY_RULES
 from shapedb.link import link_points
 from shapedb.payload import decode_physics, encode_physics
-from shapedb.wire import PROTOCOL, decode_array, descriptor_from_wire, encode_array
+from shapedb.wire import decode_array, descriptor_from_wire, encode_array
 
 VERTEX_DTYPES = ("<f8", "<f4")
 FACE_DTYPES = ("<i4", "<i8", "<u4")
@@ -100,9 +92,7 @@ def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
         f = _mesh_array(req.mesh.faces, "mesh.faces", FACE_DTYPES, "iu", settings.max_faces,
                         settings.max_body_bytes)
         return mesh_query(v, f, req, db, settings)
-    desc = descriptor_fast(req.descriptor)
-    if desc is None:
-        desc = descriptor_from_wire(req.descriptor)
+    desc = descriptor_from_wire(req.descriptor)
     if desc.grid != db.grid:
         raise GridMismatch(f"the descriptor's grid is {desc.grid}, the database's is {db.grid}")
     if req.kind is not None and req.kind != desc.kind:
@@ -112,116 +102,6 @@ def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
     return Query(req, desc, None, validated=True)
 
 
-# ------------------------------------------------------- descriptor fast path
-
-#: ``shapedb.wire.descriptor_from_wire``'s default frame limit.
-MAX_FRAMES = 16
-_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
-
-
-def _raw(obj, code: str, shape: list) -> bytes | None:
-    """The raw bytes of a typed array of exactly ``code`` and ``shape``, else None."""
-    if type(obj) is not dict or len(obj) != 3 or not _ARRAY_KEYS.issuperset(obj):
-        return None
-    shp = obj["shape"]
-    if obj["dtype"] != code or type(shp) is not list or len(shp) != len(shape):
-        return None
-    for d, e in zip(shp, shape):
-        if type(d) is not int or d != e:
-            return None
-    data = obj["data"]
-    if type(data) is str:
-        data = base64.b64decode(data, validate=True)  # binascii.Error -> the SDK reports it
-    elif type(data) is not bytes:
-        return None
-    itemsize = 1 if code == "|u1" else 8
-    return data if len(data) == math.prod(shape) * itemsize else None
-
-
-def _finite_number(v, positive: bool = False) -> bool:
-    return type(v) in (int, float) and math.isfinite(v) and (not positive or v > 0)
-
-
-def descriptor_fast(obj) -> Descriptor | None:
-    """The descriptor of a wire dict that ``descriptor_from_wire`` accepts, or None.
-
-    Same checks as :func:`shapedb.wire.descriptor_from_wire` (at least as
-    strict: exact Python types, raw ``bytes`` or base64 ``str`` data), done
-    once over all frames with numpy, and an equal :class:`Descriptor` (same
-    values, dtypes and shapes; the frames' arrays are views of one stacked,
-    writable array per field). None means "not shown valid here": the caller
-    runs the SDK, which raises its error or builds the descriptor.
-    """
-    try:
-        return _descriptor_fast(obj)
-    except Exception:  # noqa: BLE001 - anything unusual is the SDK's to judge and report
-        return None
-
-
-def _descriptor_fast(obj) -> Descriptor | None:
-    if type(obj) is not dict:
-        return None
-    kind, occ, grid = obj.get("kind"), obj.get("occupancy", "surface"), obj.get("grid")
-    if (type(obj.get("protocol")) is not int or obj["protocol"] != PROTOCOL or kind not in KINDS
-            or occ not in OCCUPANCY_RULES or type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX):
-        return None
-    volume, scale = obj.get("volume"), obj.get("scale")
-    center, moments = obj.get("center"), obj.get("moments")
-    if not (_finite_number(volume, True) and _finite_number(scale, True)):
-        return None
-    for v in (center, moments):
-        if type(v) is not list or len(v) != 3 or not all(_finite_number(x) for x in v):
-            return None
-    center = np.array([float(x) for x in center])
-    moments = np.array([float(x) for x in moments])
-    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
-        return None
-    flags = obj.get("flags", {})
-    frames_in = obj.get("frames")
-    if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= MAX_FRAMES:
-        return None
-    n = len(frames_in)
-    cells = grid ** 3
-    nb = (cells + 7) // 8
-    t_raw, b_raw = [], []
-    for fr in frames_in:
-        if type(fr) is not dict:
-            return None
-        t = _raw(fr.get("T"), "<f8", [4, 4])
-        if t is None:
-            return None
-        t_raw.append(t)
-        if kind != "moment":
-            b = _raw(fr.get("bits"), "|u1", [nb])
-            if b is None:
-                return None
-            b_raw.append(b)
-    ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
-    if not np.isfinite(ts).all():
-        return None
-    if kind == "moment":
-        frames = tuple(Frame(ts[i]) for i in range(n))
-        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
-    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
-    counts = np.count_nonzero(np.unpackbits(bits, axis=1, count=cells, bitorder="little"), axis=1)
-    pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
-    if not counts.all() or (pad and np.any(bits[:, -1] & pad)):
-        return None
-    cents = [None] * n
-    if kind == "improved_voxel":
-        c_raw = []
-        for fr, a in zip(frames_in, counts.tolist()):
-            c = _raw(fr.get("centroids"), "<f8", [a, 3])
-            if c is None:
-                return None
-            c_raw.append(c)
-        allc = np.frombuffer(b"".join(c_raw), dtype="<f8").reshape(-1, 3).astype(np.float64)
-        if not np.isfinite(allc).all() or np.any(allc < 0) or np.any(allc > 1):
-            return None
-        ends = np.cumsum(counts).tolist()
-        cents = [allc[e - a:e] for a, e in zip(counts.tolist(), ends)]
-    frames = tuple(Frame(ts[i], bits[i], cents[i]) for i in range(n))
-    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
 
 
 def variant_of(db: LoadedDatabase, kind: str, occupancy: str) -> VariantIndex:

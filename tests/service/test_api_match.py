@@ -449,10 +449,15 @@ def _mutations(wire):
 
 @pytest.mark.parametrize("kind", ["improved_voxel", "voxel", "moment"])
 def test_descriptor_fast_path_agrees_with_the_sdk(kind):
-    """service.matching.descriptor_fast accepts only what descriptor_from_wire accepts, and builds the same."""
-    from service.matching import descriptor_fast
+    """The SDK's fast decoding accepts only what its checked decoding accepts, and builds the same."""
     from shapedb.errors import ShapedbError
-    from shapedb.wire import descriptor_from_wire
+    from shapedb.wire import _descriptor_checked, _descriptor_fast
+
+    def descriptor_fast(w):
+        return _descriptor_fast(w, 16)
+
+    def descriptor_from_wire(w):
+        return _descriptor_checked(w, 16)
 
     for mesh in (trimesh.creation.box((2.0, 1.1, 0.6)), trimesh.creation.icosphere(1)):
         d = describe(np.asarray(mesh.vertices), np.asarray(mesh.faces), grid=9, kind=kind)

@@ -14,6 +14,7 @@ import numpy as np
 from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
+from shapedb.geometry.tolerances import GRID_MAX, GRID_MIN
 
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "<i8": np.int64, "<i4": np.int32, "<u4": np.uint32, "|u1": np.uint8}
 #: Largest array accepted on decode, in bytes, unless the caller sets another.
@@ -122,6 +123,12 @@ def descriptor_from_wire(obj, max_frames=16):
     ------
     DescriptorError, WireError
     """
+    fast = _descriptor_fast(obj, max_frames)
+    return fast if fast is not None else _descriptor_checked(obj, max_frames)
+
+
+def _descriptor_checked(obj, max_frames):
+    """The checked decoding: every field validated, typed errors with clear messages."""
     if not isinstance(obj, dict):
         raise DescriptorError("a descriptor must be an object")
     if type(obj.get("protocol")) is not int or obj.get("protocol") != PROTOCOL:
@@ -167,3 +174,117 @@ def descriptor_from_wire(obj, max_frames=16):
     if not isinstance(flags, dict):
         raise DescriptorError("flags must be an object")
     return Descriptor(kind, grid, occ, volume, center, scale, moments, tuple(frames), dict(flags))
+
+
+# ---------------------------------------------------------------- fast path
+# Well-formed descriptors from the wire (the service's hot path) are decoded
+# with one numpy pass over all frames. The fast path only ever *accepts*; any
+# doubt falls through to the checked path, so every error is the checked
+# path's, with its type, code and message (tests/sdk/test_wire.py checks parity).
+
+_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
+
+
+def _raw(obj, code: str, shape: list) -> bytes | None:
+    """The raw bytes of a typed array of exactly ``code`` and ``shape``, else None."""
+    if type(obj) is not dict or len(obj) != 3 or not _ARRAY_KEYS.issuperset(obj):
+        return None
+    shp = obj["shape"]
+    if obj["dtype"] != code or type(shp) is not list or len(shp) != len(shape):
+        return None
+    for d, e in zip(shp, shape):
+        if type(d) is not int or d != e:
+            return None
+    data = obj["data"]
+    if type(data) is str:
+        data = base64.b64decode(data, validate=True)  # binascii.Error -> the SDK reports it
+    elif type(data) is not bytes:
+        return None
+    itemsize = 1 if code == "|u1" else 8
+    return data if len(data) == math.prod(shape) * itemsize else None
+
+
+def _finite_number(v, positive: bool = False) -> bool:
+    return type(v) in (int, float) and math.isfinite(v) and (not positive or v > 0)
+
+
+def _descriptor_fast(obj, max_frames) -> Descriptor | None:
+    """The descriptor of a wire dict that the checked path accepts, or None.
+
+    Same checks as the checked path of :func:`descriptor_from_wire` (at least as
+    strict: exact Python types, raw ``bytes`` or base64 ``str`` data), done
+    once over all frames with numpy, and an equal :class:`Descriptor` (same
+    values, dtypes and shapes; the frames' arrays are views of one stacked,
+    writable array per field). None means "not shown valid here": the checked
+    path then builds it or raises its typed error.
+    """
+    try:
+        return _decode_fast_unguarded(obj, max_frames)
+    except (binascii.Error, ValueError, TypeError, KeyError, OverflowError):
+        return None  # unusual input: the checked path below judges it and raises its typed error
+
+
+def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
+    if type(obj) is not dict:
+        return None
+    kind, occ, grid = obj.get("kind"), obj.get("occupancy", "surface"), obj.get("grid")
+    if (type(obj.get("protocol")) is not int or obj["protocol"] != PROTOCOL or kind not in KINDS
+            or occ not in OCCUPANCY_RULES or type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX):
+        return None
+    volume, scale = obj.get("volume"), obj.get("scale")
+    center, moments = obj.get("center"), obj.get("moments")
+    if not (_finite_number(volume, True) and _finite_number(scale, True)):
+        return None
+    for v in (center, moments):
+        if type(v) is not list or len(v) != 3 or not all(_finite_number(x) for x in v):
+            return None
+    center = np.array([float(x) for x in center])
+    moments = np.array([float(x) for x in moments])
+    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
+        return None
+    flags = obj.get("flags", {})
+    frames_in = obj.get("frames")
+    if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= max_frames:
+        return None
+    n = len(frames_in)
+    cells = grid ** 3
+    nb = (cells + 7) // 8
+    t_raw, b_raw = [], []
+    for fr in frames_in:
+        if type(fr) is not dict:
+            return None
+        t = _raw(fr.get("T"), "<f8", [4, 4])
+        if t is None:
+            return None
+        t_raw.append(t)
+        if kind != "moment":
+            b = _raw(fr.get("bits"), "|u1", [nb])
+            if b is None:
+                return None
+            b_raw.append(b)
+    ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
+    if not np.isfinite(ts).all():
+        return None
+    if kind == "moment":
+        frames = tuple(Frame(ts[i]) for i in range(n))
+        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
+    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
+    counts = np.count_nonzero(np.unpackbits(bits, axis=1, count=cells, bitorder="little"), axis=1)
+    pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
+    if not counts.all() or (pad and np.any(bits[:, -1] & pad)):
+        return None
+    cents = [None] * n
+    if kind == "improved_voxel":
+        c_raw = []
+        for fr, a in zip(frames_in, counts.tolist()):
+            c = _raw(fr.get("centroids"), "<f8", [a, 3])
+            if c is None:
+                return None
+            c_raw.append(c)
+        allc = np.frombuffer(b"".join(c_raw), dtype="<f8").reshape(-1, 3).astype(np.float64)
+        if not np.isfinite(allc).all() or np.any(allc < 0) or np.any(allc > 1):
+            return None
+        ends = np.cumsum(counts).tolist()
+        cents = [allc[e - a:e] for a, e in zip(counts.tolist(), ends)]
+    frames = tuple(Frame(ts[i], bits[i], cents[i]) for i in range(n))
+    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
