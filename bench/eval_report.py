@@ -492,7 +492,7 @@ def write_all(results, out_dir):
         paths.append(p)
     p = os.path.join(out_dir, "results.json")
     with open(p, "w") as fh:
-        json.dump(_jsonable(results), fh, indent=1)
+        json.dump(_jsonable(results), fh, separators=(",", ":"))
     paths.append(p)
     p = os.path.join(out_dir, "report.md")
     with open(p, "w") as fh:
