@@ -44,7 +44,7 @@ sys.path.insert(0, REPO)
 from examples import deform, fracture  # noqa: E402
 
 MASS_REL_TOL = 1e-6
-MATCHED_MESH_TOL = 0.015
+MATCHED_MESH_TOL = 1e-6
 OWN_INERTIA_TOL = 3.5
 OWN_INERTIA_CLOSE_TOL = 0.65
 CLOSE_DISTANCE = 0.1
@@ -79,9 +79,33 @@ def test_fragment_masses_add_up_to_the_plate(fracture_run):
         assert fr.mass == pytest.approx(fracture.DENSITY * fr.volume, rel=MASS_REL_TOL)
 
 
-def test_service_inertia_is_the_matched_meshes_in_the_fragment_frame(fracture_run):
+def _own_tet_surface_gap(url, entry_id):
+    """The entry's own tet-vs-surface inertia gap (unit volume), relative to its largest moment.
+
+    Frobenius norm: rotation-invariant, and an upper bound of the largest element
+    difference in any frame, which is what ``matched_mesh_error`` measures.
+    """
+    import msgpack
+
+    from shapedb import Client
+    from shapedb.wire import decode_array
+
+    with Client(url) as client:
+        mass = msgpack.unpackb(client.physics(entry_id))["mass"]
+    tet = decode_array(mass["inertia"]) / mass["volume"]
+    surf = decode_array(mass["surface_inertia"]) / mass["surface_volume"]
+    return float(np.linalg.norm(tet - surf) / np.linalg.eigvalsh(surf)[-1])
+
+
+def test_service_inertia_is_the_matched_meshes_in_the_fragment_frame(server, fracture_run):
+    """The service's inertia is the matched entry's (its tet mesh's), moved into the fragment's frame.
+
+    Against the matched entry's surface mesh it differs by that entry's own
+    tet-vs-surface gap (fTetWild's envelope; nondeterministic, up to a few
+    percent on the coarse database meshes) and no more.
+    """
     for fr in fracture_run.fragments:
-        assert fr.matched_mesh_error <= MATCHED_MESH_TOL, fr
+        assert fr.matched_mesh_error <= MATCHED_MESH_TOL + _own_tet_surface_gap(server, fr.entry_id), fr
         assert fr.bullet_inertia_error <= 1e-6, fr
 
 
