@@ -36,6 +36,7 @@ test-python: $(VENV)/.installed
 	$(PY) -m pytest -q
 
 test-c:
+	bash clients/c/install-deps.sh
 	bash clients/c/run-tests.sh
 
 clean:
