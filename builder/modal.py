@@ -54,7 +54,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg
+from shapedb.geometry import tet_volumes
 
+from builder.arrays import check_cells
 from builder.errors import ModalAnalysisError
 from builder.materials import Material
 
@@ -117,26 +119,10 @@ def _validate_mesh(tet_vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarr
         unreferenced vertices (they would make K and M singular) or
         degenerate tets.
     """
-    v = np.asarray(tet_vertices)
-    t = np.asarray(tets)
-    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 4:
-        raise ValueError(f"tet_vertices must have shape (p>=4, 3), got {v.shape}")
-    if not np.issubdtype(v.dtype, np.number) or np.iscomplexobj(v):
-        raise ValueError(f"tet_vertices must be real, got dtype {v.dtype}")
-    v = np.array(v, dtype=np.float64)
-    if not np.all(np.isfinite(v)):
-        raise ValueError("tet_vertices contain NaN or infinite coordinates")
-    if t.ndim != 2 or t.shape[1] != 4 or t.shape[0] < 1:
-        raise ValueError(f"tets must have shape (q>=1, 4), got {t.shape}")
-    if not np.issubdtype(t.dtype, np.integer):
-        raise ValueError(f"tets must be integer indices, got dtype {t.dtype}")
-    t = np.array(t, dtype=np.int64)
-    if t.min() < 0 or t.max() >= v.shape[0]:
-        raise ValueError(f"tets index vertices out of range [0, {v.shape[0]})")
+    v, t = check_cells(tet_vertices, tets, 4, "tet_vertices", "tets")
     if np.unique(t).size != v.shape[0]:
         raise ValueError("tet_vertices contains vertices referenced by no tet")
-    a, b, c, d = (v[t[:, i]] for i in range(4))
-    vol = np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
+    vol = tet_volumes(v, t)
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
     if np.any(np.abs(vol) <= VOLUME_REL_TOL * diag**3):
         raise ValueError("tets contain degenerate (zero-volume) tetrahedra")

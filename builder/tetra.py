@@ -51,6 +51,7 @@ import numpy as np
 
 from shapedb.geometry import tet_volumes
 
+from builder.arrays import check_cells
 from builder.errors import TetrahedralizationError
 
 EXTENSION_NAME = "PyfTetWildWrapper"
@@ -145,23 +146,7 @@ def _validate_surface(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     ValueError
         On wrong shapes, non-finite coordinates, non-integer or out-of-range indices.
     """
-    v = np.asarray(vertices)
-    f = np.asarray(faces)
-    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 4:
-        raise ValueError(f"vertices must have shape (n>=4, 3), got {v.shape}")
-    if not np.issubdtype(v.dtype, np.number) or np.iscomplexobj(v):
-        raise ValueError(f"vertices must be real numbers, got dtype {v.dtype}")
-    v = np.ascontiguousarray(v, dtype=np.float64)
-    if not np.all(np.isfinite(v)):
-        raise ValueError("vertices contain NaN or infinite coordinates")
-    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 4:
-        raise ValueError(f"faces must have shape (m>=4, 3), got {f.shape}")
-    if not np.issubdtype(f.dtype, np.integer):
-        raise ValueError(f"faces must be integer indices, got dtype {f.dtype}")
-    if f.min() < 0 or f.max() >= v.shape[0]:
-        raise ValueError(
-            f"faces index vertices out of range [0, {v.shape[0]}): min {f.min()}, max {f.max()}"
-        )
+    v, f = check_cells(vertices, faces, 3, "vertices", "faces", min_cells=4)
     if np.any((f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])):
         raise ValueError("faces contain degenerate triangles (repeated vertex index)")
     return v, np.ascontiguousarray(f, dtype=np.uint32)
