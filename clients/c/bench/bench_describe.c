@@ -85,7 +85,7 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
     t2 = now();
     sdb_normalize(&solid.mass, &ref, &norm);
     t3 = now();
-    scratch = malloc(SDB_GROUP * 4 * 32768 * sizeof *scratch);
+    scratch = malloc(SDB_SCRATCH_SLOTS * 4 * 32768 * sizeof *scratch);
     cent = malloc(SHAPEDB_MAX_FRAMES * 3 * 32768 * sizeof *cent);
     for (i = 0; i < norm.n_frames; i++) {
         half[i] = sqrt(r2); /* the real half side is per frame; the cost is the same */

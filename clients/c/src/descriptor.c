@@ -84,6 +84,13 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
                      const int64_t *faces, size_t n_faces, const shapedb_options *opt_in,
                      shapedb_descriptor **out)
 {
+    return sdb_describe_ex(ctx, vertices, n_vertices, faces, n_faces, opt_in, 0, NULL, out);
+}
+
+int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
+                    size_t n_faces, const shapedb_options *opt_in, unsigned flags, sdb_describe_stats *stats,
+                    shapedb_descriptor **out)
+{
     shapedb_options opt;
     sdb_solid solid;
     sdb_samples ref = {NULL, NULL, 0}, fine = {NULL, NULL, 0};
@@ -97,6 +104,8 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
     if (!out)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "shapedb_describe: out is NULL");
     *out = NULL;
+    if (stats)
+        memset(stats, 0, sizeof *stats);
     if (opt_in)
         opt = *opt_in;
     else
@@ -159,7 +168,7 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
         uint8_t *bits[SHAPEDB_MAX_FRAMES];
         double *cents[SHAPEDB_MAX_FRAMES];
         size_t count[SHAPEDB_MAX_FRAMES];
-        scratch = malloc(SDB_GROUP * 4 * ncell * sizeof *scratch);
+        scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
         cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
         if (!scratch || !cent) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
@@ -183,12 +192,22 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
             }
             cents[fi] = cent + 3 * ncell * fi;
         }
-        if (opt.occupancy == SHAPEDB_OCC_SURFACE)
-            sdb_occupancy_frames(pts->p, pts->w, pts->s, (const double(*)[9])norm.rot, half, norm.n_frames,
-                                 opt.grid, bits, cents, count, scratch);
-        else
-            sdb_occupancy_frames(qv, NULL, solid.n, (const double(*)[9])norm.rot, half, norm.n_frames, opt.grid,
-                                 bits, cents, count, scratch);
+        {
+            const int mirror = !(flags & SDB_NO_MIRROR);
+            size_t groups, unsafe;
+            if (opt.occupancy == SHAPEDB_OCC_SURFACE)
+                groups = sdb_occupancy_frames_ex(pts->p, pts->w, pts->s, (const double(*)[9])norm.rot, half,
+                                                 norm.n_frames, opt.grid, bits, cents, count, scratch, mirror,
+                                                 &unsafe);
+            else
+                groups = sdb_occupancy_frames_ex(qv, NULL, solid.n, (const double(*)[9])norm.rot, half,
+                                                 norm.n_frames, opt.grid, bits, cents, count, scratch, mirror,
+                                                 &unsafe);
+            if (stats) {
+                stats->groups = groups;
+                stats->unsafe = unsafe;
+            }
+        }
         for (fi = 0; fi < norm.n_frames; fi++) {
             shapedb_frame *fr = &d->frames[fi];
             fr->n_occupied = count[fi];

@@ -27,10 +27,61 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes)
 
 #define BLOCK 256
 
-/* d = (R q) / half per axis for a block of points (the part of the cell
- * classification that frames differing only by axis signs share exactly:
- * (-r) . q / half is bitwise -(r . q / half) in IEEE arithmetic). */
-static void project(const double *pts, const double *rot, size_t s, double half, double *d)
+/* Hot loops are compiled for several instruction sets (GCC function
+ * multiversioning, chosen at load time). Every variant performs the same
+ * IEEE operations in the same order (no FMA: -ffp-contract=off), so the
+ * results are identical on every path; only the vector width differs. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && __GNUC__ >= 8 \
+    && !defined(SHAPEDB_NO_CLONES)
+#define SDB_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define SDB_CLONES
+#endif
+#if defined(__GNUC__)
+#define SDB_INLINE static inline __attribute__((always_inline))
+#else
+#define SDB_INLINE static inline
+#endif
+
+/* The mirror shortcut (frames that are sign flips of a canonical frame).
+ *
+ * Let frame f have rows sign_a r_a of frame 0's rows r_a. The projection
+ * d_a = (r_a . q) / half is computed once; frame f uses sign_a d_a, which is
+ * bitwise the value that (sign_a r_a) . q / half would give (negation is
+ * exact and commutes with rounding). For a flipped axis the computed cell
+ * coordinate is t' = fl(fl(1 - d) n/2), against t = fl(fl(1 + d) n/2) in the
+ * canonical frame. Both roundings are relative errors of at most 2^-53 on
+ * values <= 2 and <= n <= 32, so |t + t' - n| <= 2^-46. The quantization
+ * fl(t 2^20 + 0.5) has an absolute error of at most 2^-27 quanta (the
+ * product is exact, the sum is below 2^26), and floor(floor(x) / 2^20) =
+ * floor(x / 2^20), so cell = clamp(floor(t + 2^-21 + e)) with |e| <= 2^-47.
+ *
+ * Claim: if t lies at least 2^-20 away from every interior cell boundary
+ * k = 1..n-1, the flipped cell is exactly n - 1 - cell. Proof: let
+ * k = floor(t) clamped to [0, n-1]. Then t + 2^-21 + e lies in
+ * [k + 2^-20, k + 1 - 2^-21] up to 2^-47 (or below 1 / above n - 1 at the
+ * clamped ends), so cell = k. And t' + 2^-21 + e' = n - t + 2^-21 + e'' lies
+ * in [n - k - 1 + 2^-20, n - k - 2^-21] up to 2^-45, so cell' = n - k - 1.
+ * The clamps are symmetric (t < 0 <-> t' > n). Then the local coordinate
+ * u' = t' - cell' equals 1 - u to within 2^-45, and clip(1 - u) =
+ * 1 - clip(u): the flipped frame's cell sums are the canonical ones with
+ * sum w u' = sum w - sum w u up to rounding, and its bits are exactly the
+ * mirrored bits.
+ *
+ * The canonical pass tests every sample: u = t - cell is exact (Sterbenz),
+ * and a sample is "unsafe" when, on an axis that some frame of the group
+ * flips, u < MARGIN with cell > 0 or u > 1 - MARGIN with cell < n - 1.
+ * MARGIN = 2^-18 covers 2^-20 with room to spare. Safe samples are summed
+ * once, into shared sums that every frame of the group reads mirrored;
+ * unsafe ones (a box's samples sit exactly on its mid-planes) are
+ * classified and summed separately in every frame of the group, exactly as
+ * the full computation would. Bits are therefore identical to the full
+ * per-frame computation; centroids agree within rounding (the order of
+ * summation differs, ~1e-16). */
+#define MIRROR_MARGIN (1.0 / 262144.0)
+
+/* d = (R q) / half per axis for a block of points (structure of arrays). */
+SDB_INLINE void project(const double *pts, const double *rot, size_t s, double half, double *d)
 {
     const double r0 = rot[0], r1 = rot[1], r2 = rot[2], r3 = rot[3], r4 = rot[4], r5 = rot[5];
     const double r6 = rot[6], r7 = rot[7], r8 = rot[8];
@@ -47,29 +98,46 @@ static void project(const double *pts, const double *rot, size_t s, double half,
  * t = (sign d + 1) n / 2; tq = floor(t 2^20 + 0.5) (a truncating conversion
  * is floor for the non-negative values that occur; negative ones clamp to
  * cell 0 either way); cell = min(n - 1, tq >> 20); local = clip(t - cell, 0, 1).
- * The operations and their order are grid.py's. */
-static void classify(const double *d, const double *sign, size_t s, int grid, double n2, int32_t *idx,
-                     double *loc)
+ * The operations and their order are grid.py's. With flag != NULL, the axes
+ * in flagmask also mark unsafe samples (see the mirror shortcut). */
+SDB_INLINE void classify(const double *d, const double *sign, size_t s, int grid, double n2, int32_t *idx,
+                         double *loc, int flagmask, int32_t *flag)
 {
     const double q20 = (double)(1L << QUANT_BITS);
     const int32_t top = grid - 1;
     int32_t c[3][BLOCK];
     size_t i;
     int a;
-    /* Structure of arrays (d[a * BLOCK + i], loc likewise) so that it vectorizes. */
+    if (flag)
+        for (i = 0; i < s; i++)
+            flag[i] = 0;
     for (a = 0; a < 3; a++) {
         const double sg = sign[a], *da = d + a * BLOCK;
         double *la = loc + a * BLOCK;
         int32_t *ca = c[a];
-        for (i = 0; i < s; i++) {
-            double t = (sg * da[i] + 1.0) * n2;
-            double v = t * q20 + 0.5, u;
-            int32_t tq = v > 0.0 ? (int32_t)v : 0; /* t <= n (+rounding): no overflow */
-            int32_t cc = tq >> QUANT_BITS;
-            cc = cc > top ? top : cc;
-            ca[i] = cc;
-            u = t - (double)cc;
-            la[i] = u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u);
+        if (flag && (flagmask >> a & 1)) {
+            for (i = 0; i < s; i++) {
+                double t = (sg * da[i] + 1.0) * n2;
+                double v = t * q20 + 0.5, u;
+                int32_t tq = v > 0.0 ? (int32_t)v : 0;
+                int32_t cc = tq >> QUANT_BITS;
+                cc = cc > top ? top : cc;
+                ca[i] = cc;
+                u = t - (double)cc;
+                flag[i] |= ((cc > 0) & (u < MIRROR_MARGIN)) | ((cc < top) & (u > 1.0 - MIRROR_MARGIN));
+                la[i] = u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u);
+            }
+        } else {
+            for (i = 0; i < s; i++) {
+                double t = (sg * da[i] + 1.0) * n2;
+                double v = t * q20 + 0.5, u;
+                int32_t tq = v > 0.0 ? (int32_t)v : 0; /* t <= n (+rounding): no overflow */
+                int32_t cc = tq >> QUANT_BITS;
+                cc = cc > top ? top : cc;
+                ca[i] = cc;
+                u = t - (double)cc;
+                la[i] = u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u);
+            }
         }
     }
     for (i = 0; i < s; i++)
@@ -94,15 +162,22 @@ static int sign_of(const double *rot0, const double *rot, double *sign)
 
 /* Sequential sums per cell, in sample order (numpy's bincount order). Runs
  * of samples in the same cell are summed in registers: the same additions in
- * the same order, without a store-to-load dependency per sample. */
-static void accumulate(const int32_t *idx, const double *loc, const double *w, size_t nb, uint8_t *bits,
-                       double *scratch)
+ * the same order, without a store-to-load dependency per sample. Samples
+ * with flag[i] != 0 are skipped (flag may be NULL). */
+SDB_INLINE void accumulate(const int32_t *idx, const double *loc, const double *w, size_t nb,
+                           const int32_t *flag, uint8_t *bits, double *scratch)
 {
     size_t i = 0;
     while (i < nb) {
-        const int32_t id = idx[i];
-        double *acc = scratch + 4 * (size_t)id;
-        double s0 = acc[0], s1 = acc[1], s2 = acc[2], s3 = acc[3];
+        int32_t id;
+        double *acc, s0, s1, s2, s3;
+        if (flag && flag[i]) {
+            i++;
+            continue;
+        }
+        id = idx[i];
+        acc = scratch + 4 * (size_t)id;
+        s0 = acc[0], s1 = acc[1], s2 = acc[2], s3 = acc[3];
         bits[id >> 3] |= (uint8_t)(1u << (id & 7));
         do {
             const double wi = w ? w[i] : 1.0;
@@ -111,7 +186,7 @@ static void accumulate(const int32_t *idx, const double *loc, const double *w, s
             s2 += wi * loc[BLOCK + i];
             s3 += wi * loc[2 * BLOCK + i];
             i++;
-        } while (i < nb && idx[i] == id);
+        } while (i < nb && idx[i] == id && !(flag && flag[i]));
         acc[0] = s0;
         acc[1] = s1;
         acc[2] = s2;
@@ -119,61 +194,139 @@ static void accumulate(const int32_t *idx, const double *loc, const double *w, s
     }
 }
 
-static size_t compact(const double *scratch, int grid, const uint8_t *bits, double *centroids)
+/* One group of frames first..first+ng-1, frame 0 of the group canonical and
+ * the others its sign flips (signs[g]); flagmask: the axes some frame flips
+ * (0: a single frame). Sums: slot 0 of scratch receives the safe samples
+ * (all of them when flagmask is 0) with bits in safe_bits; slot 1 + g the
+ * unsafe ones classified in frame g, with bits in bits[g]. Returns the
+ * number of unsafe samples. */
+SDB_CLONES
+static size_t occupancy_group(const double *pts, const double *w, size_t s, const double *rot, double half,
+                              const double (*signs)[3], size_t ng, int flagmask, int grid, uint8_t *safe_bits,
+                              uint8_t **bits, double *scratch)
 {
     const size_t ncell = (size_t)grid * grid * grid;
-    size_t i, k = 0;
-    /* A cell is occupied when it received a point, whatever its weight. */
-    for (i = 0; i < ncell; i++) {
-        const double *acc = scratch + 4 * i;
-        if (!(bits[i >> 3] & (1u << (i & 7))))
+    const double n2 = (double)grid / 2.0, one[3] = {1.0, 1.0, 1.0};
+    double d[3 * BLOCK], loc[3 * BLOCK], xd[3 * BLOCK], xw[BLOCK];
+    int32_t idx[BLOCK], flag[BLOCK];
+    size_t b, g, unsafe = 0;
+    for (b = 0; b < s; b += BLOCK) {
+        size_t nb = s - b < BLOCK ? s - b : BLOCK, i, ne = 0;
+        project(pts + 3 * b, rot, nb, half, d);
+        classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL);
+        accumulate(idx, loc, w ? w + b : NULL, nb, flagmask ? flag : NULL, safe_bits, scratch);
+        if (!flagmask)
             continue;
-        if (centroids) {
-            if (acc[0] > 0.0) {
-                centroids[3 * k] = acc[1] / acc[0];
-                centroids[3 * k + 1] = acc[2] / acc[0];
-                centroids[3 * k + 2] = acc[3] / acc[0];
-            } else {
-                /* Only zero-area faces sampled here: Python divides 0 by 0
-                 * (NaN); the cell centre keeps the descriptor valid. */
-                centroids[3 * k] = centroids[3 * k + 1] = centroids[3 * k + 2] = 0.5;
+        for (i = 0; i < nb; i++)
+            if (flag[i]) {
+                xd[ne] = d[i];
+                xd[BLOCK + ne] = d[BLOCK + i];
+                xd[2 * BLOCK + ne] = d[2 * BLOCK + i];
+                xw[ne] = w ? w[b + i] : 1.0;
+                ne++;
             }
+        if (!ne)
+            continue;
+        unsafe += ne;
+        for (g = 0; g < ng; g++) {
+            classify(xd, signs[g], ne, grid, n2, idx, loc, 0, NULL);
+            accumulate(idx, loc, xw, ne, NULL, bits[g], scratch + 4 * ncell * (1 + g));
         }
-        k++;
     }
+    return unsafe;
+}
+
+/* Frame g of a group: cell (i, j, k) reads the shared sums of the mirrored
+ * cell (flipped axes: n - 1 - i) plus its own unsafe sums. */
+static size_t combine(const double *scratch, int grid, const double *sign, const uint8_t *safe_bits, uint8_t *bits,
+                      const double *extra, double *centroids)
+{
+    const int n = grid;
+    size_t k = 0;
+    int i, j, l;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < n; j++)
+            for (l = 0; l < n; l++) {
+                const int mi = sign[0] < 0 ? n - 1 - i : i, mj = sign[1] < 0 ? n - 1 - j : j,
+                          ml = sign[2] < 0 ? n - 1 - l : l;
+                const size_t id = ((size_t)i * n + j) * n + l, m = ((size_t)mi * n + mj) * n + ml;
+                const int hs = (safe_bits[m >> 3] >> (m & 7)) & 1, he = (bits[id >> 3] >> (id & 7)) & 1;
+                const double *sa = scratch + 4 * m, *ex = extra + 4 * id;
+                double s0, sx[3];
+                int a;
+                if (!hs && !he)
+                    continue;
+                bits[id >> 3] |= (uint8_t)(1u << (id & 7));
+                if (centroids) {
+                    s0 = 0.0;
+                    sx[0] = sx[1] = sx[2] = 0.0;
+                    if (hs) {
+                        s0 = sa[0];
+                        for (a = 0; a < 3; a++)
+                            sx[a] = sign[a] < 0 ? sa[0] - sa[1 + a] : sa[1 + a];
+                    }
+                    if (he) {
+                        s0 = hs ? s0 + ex[0] : ex[0];
+                        for (a = 0; a < 3; a++)
+                            sx[a] = hs ? sx[a] + ex[1 + a] : ex[1 + a];
+                    }
+                    if (s0 > 0.0) {
+                        for (a = 0; a < 3; a++)
+                            centroids[3 * k + a] = sx[a] / s0;
+                    } else {
+                        /* Only zero-area faces sampled here: Python divides 0 by 0
+                         * (NaN); the cell centre keeps the descriptor valid. */
+                        centroids[3 * k] = centroids[3 * k + 1] = centroids[3 * k + 2] = 0.5;
+                    }
+                }
+                k++;
+            }
     return k;
+}
+
+size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, const double (*rot)[9],
+                               const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
+                               size_t *count, double *scratch, int mirror, size_t *unsafe)
+{
+    const size_t ncell = (size_t)grid * grid * grid, nbytes = shapedb_grid_bytes(grid);
+    double signs[SHAPEDB_MAX_FRAMES][3];
+    uint8_t safe_bits[(GRID_MAX * GRID_MAX * GRID_MAX + 7) / 8];
+    size_t f, first = 0, groups = 0;
+    if (unsafe)
+        *unsafe = 0;
+    while (first < nf) {
+        /* Frames first..last-1 are sign flips of frame `first` with its half side. */
+        size_t last = first + 1, ng, u;
+        int flagmask = 0, a;
+        signs[first][0] = signs[first][1] = signs[first][2] = 1.0;
+        while (mirror && last < nf && last - first < SDB_GROUP && half[last] == half[first]
+               && sign_of(rot[first], rot[last], signs[last]))
+            last++;
+        ng = last - first;
+        for (f = first + 1; f < last; f++)
+            for (a = 0; a < 3; a++)
+                if (signs[f][a] < 0)
+                    flagmask |= 1 << a;
+        memset(scratch, 0, 4 * ncell * (ng + 1) * sizeof *scratch);
+        memset(safe_bits, 0, nbytes);
+        for (f = first; f < last; f++)
+            memset(bits[f], 0, nbytes);
+        u = occupancy_group(pts, w, s, rot[first], half[first], (const double(*)[3])signs + first, ng, flagmask,
+                            grid, safe_bits, bits + first, scratch);
+        if (unsafe)
+            *unsafe += u;
+        for (f = first; f < last; f++)
+            count[f] = combine(scratch, grid, signs[f], safe_bits, bits[f], scratch + 4 * ncell * (1 + f - first),
+                               centroids ? centroids[f] : NULL);
+        groups++;
+        first = last;
+    }
+    return groups;
 }
 
 void sdb_occupancy_frames(const double *pts, const double *w, size_t s, const double (*rot)[9],
                           const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                           size_t *count, double *scratch)
 {
-    const size_t ncell = (size_t)grid * grid * grid;
-    const double n2 = (double)grid / 2.0;
-    double signs[SHAPEDB_MAX_FRAMES][3], d[3 * BLOCK], loc[3 * BLOCK];
-    int32_t idx[BLOCK];
-    size_t f, b, first = 0;
-    while (first < nf) {
-        /* Frames first..last-1 are sign flips of frame `first` with its half side. */
-        size_t last = first + 1;
-        signs[first][0] = signs[first][1] = signs[first][2] = 1.0;
-        while (last < nf && last - first < SDB_GROUP && half[last] == half[first]
-               && sign_of(rot[first], rot[last], signs[last]))
-            last++;
-        for (f = first; f < last; f++) {
-            memset(scratch + 4 * ncell * (f - first), 0, 4 * ncell * sizeof *scratch);
-            memset(bits[f], 0, shapedb_grid_bytes(grid));
-        }
-        for (b = 0; b < s; b += BLOCK) {
-            size_t nb = s - b < BLOCK ? s - b : BLOCK;
-            project(pts + 3 * b, rot[first], nb, half[first], d);
-            for (f = first; f < last; f++) {
-                classify(d, signs[f], nb, grid, n2, idx, loc);
-                accumulate(idx, loc, w ? w + b : NULL, nb, bits[f], scratch + 4 * ncell * (f - first));
-            }
-        }
-        for (f = first; f < last; f++)
-            count[f] = compact(scratch + 4 * ncell * (f - first), grid, bits[f], centroids ? centroids[f] : NULL);
-        first = last;
-    }
+    sdb_occupancy_frames_ex(pts, w, s, rot, half, nf, grid, bits, centroids, count, scratch, 1, NULL);
 }

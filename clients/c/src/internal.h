@@ -85,12 +85,35 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
  * frame f rotates by rot[f] (rows = axes) and has half side half[f]. For each
  * frame, bits[f] (shapedb_grid_bytes) and, when centroids is not NULL,
  * centroids[f] (grid^3 x 3 capacity) receive the result, count[f] the number
- * of occupied cells. scratch: SDB_GROUP x grid^3 x 4 doubles. */
+ * of occupied cells. scratch: SDB_SCRATCH_SLOTS x grid^3 x 4 doubles.
+ * Frames that are sign flips of an earlier frame (up to SDB_GROUP in a group)
+ * are derived from it by the mirror shortcut (grid.c), with bits identical
+ * to the full computation and centroids equal within rounding. */
 #define SDB_GROUP 4
+#define SDB_SCRATCH_SLOTS (SDB_GROUP + 1)
 void sdb_occupancy_frames(const double *pts, const double *w, size_t s, const double (*rot)[9],
                           const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                           size_t *count, double *scratch);
+/* The same with the shortcut switchable (mirror = 0: every frame computed in
+ * full) and, when unsafe is not NULL, the number of samples it had to treat
+ * one by one. Returns the number of frame groups. */
+size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, const double (*rot)[9],
+                               const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
+                               size_t *count, double *scratch, int mirror, size_t *unsafe);
 size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
+
+/* ---- descriptor.c ---- */
+/* shapedb_describe with fast paths switchable (for the tests): flags
+ * SDB_NO_MIRROR computes every frame in full. stats (may be NULL) receives
+ * what the fast paths did. */
+#define SDB_NO_MIRROR 1u
+typedef struct sdb_describe_stats {
+    size_t groups;  /* frame groups computed (frames - groups were mirrored) */
+    size_t unsafe;  /* samples the mirror shortcut classified one by one */
+} sdb_describe_stats;
+int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
+                    size_t n_faces, const shapedb_options *opt, unsigned flags, sdb_describe_stats *stats,
+                    shapedb_descriptor **out);
 
 /* ---- mpk.c: bounded msgpack decoding on top of msgpack-c ---- */
 #include <msgpack.h>

@@ -1,0 +1,209 @@
+/* The fast paths of shapedb_describe against the full computation:
+ * - the mirror shortcut (frames that are sign flips of the canonical one
+ *   are derived from it): identical bits, centroids within 1e-12, on meshes
+ *   where it applies cleanly (posed shapes) and where many samples sit on
+ *   cell boundaries and must be treated one by one (axis-aligned box, cube,
+ *   cylinder). */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "meshgen.h"
+#include "testutil.h"
+
+#define CENT_TOL 1e-12
+
+static double maxdiff(const double *a, const double *b, size_t n)
+{
+    double m = 0.0;
+    size_t i;
+    for (i = 0; i < n; i++)
+        if (fabs(a[i] - b[i]) > m)
+            m = fabs(a[i] - b[i]);
+    return m;
+}
+
+static size_t total_unsafe, total_mirrored;
+
+/* Describe with and without the fast paths; everything must agree. */
+static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupancy occ, size_t min_mirrored,
+                    int want_unsafe)
+{
+    shapedb_options opt;
+    shapedb_descriptor *fast = NULL, *full = NULL;
+    sdb_describe_stats st, st_full;
+    size_t i;
+    int rc1, rc2;
+    shapedb_options_default(&opt);
+    opt.grid = grid;
+    opt.occupancy = occ;
+    rc1 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, 0, &st, &fast);
+    rc2 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_MIRROR, &st_full, &full);
+    CHECK(rc1 == SHAPEDB_OK && rc2 == SHAPEDB_OK, "%s: describe failed (%d, %d)", name, rc1, rc2);
+    if (rc1 != SHAPEDB_OK || rc2 != SHAPEDB_OK)
+        goto done;
+    CHECK(fast->n_frames == full->n_frames, "%s grid %d: %zu vs %zu frames", name, grid, fast->n_frames,
+          full->n_frames);
+    CHECK(st_full.groups == full->n_frames, "%s: the full computation grouped frames", name);
+    CHECK(full->n_frames - st.groups >= min_mirrored, "%s grid %d: only %zu of %zu frames mirrored", name, grid,
+          full->n_frames - st.groups, full->n_frames);
+    if (want_unsafe)
+        CHECK(st.unsafe > 0, "%s grid %d: no sample near a boundary (the fallback is not exercised)", name, grid);
+    total_unsafe += st.unsafe;
+    total_mirrored += full->n_frames - st.groups;
+    for (i = 0; i < fast->n_frames && i < full->n_frames; i++) {
+        const shapedb_frame *a = &fast->frames[i], *b = &full->frames[i];
+        CHECK(memcmp(a->T, b->T, sizeof a->T) == 0, "%s grid %d frame %zu: T differs", name, grid, i);
+        CHECK(a->n_occupied == b->n_occupied, "%s grid %d frame %zu: %zu vs %zu cells", name, grid, i,
+              a->n_occupied, b->n_occupied);
+        CHECK(memcmp(a->bits, b->bits, shapedb_grid_bytes(grid)) == 0, "%s grid %d frame %zu: bits differ", name,
+              grid, i);
+        if (a->n_occupied == b->n_occupied)
+            CHECK(maxdiff(a->centroids, b->centroids, 3 * a->n_occupied) <= CENT_TOL,
+                  "%s grid %d frame %zu: centroids off by %g", name, grid, i,
+                  maxdiff(a->centroids, b->centroids, 3 * a->n_occupied));
+    }
+    fprintf(stderr, "  %-22s grid %2d %-7s frames %2zu, mirrored %2zu, unsafe samples %zu\n", name, grid,
+            shapedb_occupancy_name(occ), full->n_frames, full->n_frames - st.groups, st.unsafe);
+done:
+    shapedb_descriptor_free(fast);
+    shapedb_descriptor_free(full);
+}
+
+static void all_grids(const char *name, const tm_mesh *m, size_t min_mirrored, int want_unsafe)
+{
+    static const int grids[] = {4, 5, 10, 11, 16, 32};
+    size_t g;
+    for (g = 0; g < sizeof grids / sizeof *grids; g++) {
+        /* want_unsafe: the vertices lie on the mid-planes (nodes rule, even grids) */
+        compare(name, m, grids[g], SHAPEDB_OCC_SURFACE, min_mirrored, 0);
+        compare(name, m, grids[g], SHAPEDB_OCC_NODES, min_mirrored, want_unsafe && grids[g] % 2 == 0);
+    }
+}
+
+/* Points placed on, and at every distance that matters from, cell
+ * boundaries and quantization ties (surface rule: weighted, some weights
+ * zero), in a frame and its three flips: the one-by-one path directly. */
+static void synthetic(int grid, const double *rot0, uint64_t seed)
+{
+    static const double offs[] = {0.0, 1.0 / 2097152, -1.0 / 2097152, 1.0 / 4194304, -1.0 / 4194304, 1e-9,
+                                  -1e-9, 1.0 / 1048576, -1.0 / 1048576, 3e-6, -3e-6, 1e-5, -1e-5, 1e-17, 0.25};
+    const size_t noff = sizeof offs / sizeof *offs, ncell = (size_t)grid * grid * grid;
+    const double flips[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
+    const double half = 0.75;
+    size_t s = 0, cap = 20000, i, f, count[2][4], groups, unsafe;
+    double *p = malloc(3 * cap * sizeof *p), *w = malloc(cap * sizeof *w), rot[4][9], hv[4];
+    double *scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
+    double *cent = malloc(2 * 4 * 3 * ncell * sizeof *cent), *cents[2][4];
+    uint8_t *bitbuf = malloc(2 * 4 * shapedb_grid_bytes(grid)), *bits[2][4];
+    int a, r, mode;
+    uint64_t st = seed;
+    if (!p || !w || !scratch || !cent || !bitbuf)
+        abort();
+    for (f = 0; f < 4; f++) {
+        for (a = 0; a < 3; a++)
+            for (r = 0; r < 3; r++)
+                rot[f][3 * a + r] = flips[f][a] * rot0[3 * a + r];
+        hv[f] = half;
+        for (mode = 0; mode < 2; mode++) {
+            bits[mode][f] = bitbuf + (4 * mode + f) * shapedb_grid_bytes(grid);
+            cents[mode][f] = cent + 3 * ncell * (4 * mode + f);
+        }
+    }
+    while (s < cap) {
+        /* frame coordinates x_a = (2 t / n - 1) half, t = k + offset (or random) */
+        double x[3];
+        for (a = 0; a < 3; a++) {
+            uint64_t rr = tu_rand(&st);
+            double t = (double)(rr % (uint64_t)(grid + 1)) + offs[(rr >> 20) % noff];
+            if ((rr >> 40) % 4 == 0)
+                t = (double)(rr >> 11) / 9007199254740992.0 * grid;
+            if (t < 0 || t > grid)
+                t = grid / 2.0;
+            x[a] = (2.0 * t / grid - 1.0) * half;
+        }
+        /* q = R0^T x: the frame's projection gives back x up to rounding */
+        for (r = 0; r < 3; r++)
+            p[3 * s + r] = rot0[r] * x[0] + rot0[3 + r] * x[1] + rot0[6 + r] * x[2];
+        w[s] = (tu_rand(&st) % 7 == 0) ? 0.0 : (double)(tu_rand(&st) % 1000 + 1) / 997.0;
+        s++;
+    }
+    for (mode = 0; mode < 2; mode++) {
+        groups = sdb_occupancy_frames_ex(p, w, s, (const double(*)[9])rot, hv, 4, grid, bits[mode], cents[mode],
+                                         count[mode], scratch, mode == 0, mode == 0 ? &unsafe : NULL);
+        CHECK(groups == (mode == 0 ? 1u : 4u), "synthetic grid %d: %zu groups", grid, groups);
+    }
+    CHECK(unsafe > s / 10, "synthetic grid %d: only %zu unsafe samples", grid, unsafe);
+    for (f = 0; f < 4; f++) {
+        CHECK(count[0][f] == count[1][f], "synthetic grid %d frame %zu: %zu vs %zu cells", grid, f, count[0][f],
+              count[1][f]);
+        CHECK(memcmp(bits[0][f], bits[1][f], shapedb_grid_bytes(grid)) == 0, "synthetic grid %d frame %zu: bits",
+              grid, f);
+        if (count[0][f] == count[1][f])
+            CHECK(maxdiff(cents[0][f], cents[1][f], 3 * count[0][f]) <= CENT_TOL,
+                  "synthetic grid %d frame %zu: centroids off by %g", grid, f,
+                  maxdiff(cents[0][f], cents[1][f], 3 * count[0][f]));
+    }
+    for (i = 0, f = 0; i < 3 * ncell; i++) /* the flipped frames really differ from the canonical one */
+        f += i < 3 * count[0][1] && cents[0][1][i] != cents[0][0][i];
+    CHECK(f > 0, "synthetic grid %d: flipped frame equals the canonical one", grid);
+    fprintf(stderr, "  synthetic grid %2d: %zu points, %zu unsafe\n", grid, s, unsafe);
+    free(p);
+    free(w);
+    free(scratch);
+    free(cent);
+    free(bitbuf);
+}
+
+int main(void)
+{
+    static const double q1[4] = {0.9, 0.2, -0.3, 0.25}, q2[4] = {0.3, -0.7, 0.4, 0.5}, t[3] = {3.0, -1.0, 0.5};
+    static const double lop_pos[3] = {1.6, 1.1, 0.7}, lop_neg[3] = {1.0, 0.8, 0.6};
+    static const double ell[3] = {1.5, 1.0, 0.6};
+    tm_mesh m;
+
+    static const double ident[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    static const double rot1[9] = {0.36, 0.48, -0.8, -0.8, 0.6, 0.0, 0.48, 0.64, 0.6};
+    fprintf(stderr, "mirror shortcut vs full computation:\n");
+    synthetic(4, ident, 1);
+    synthetic(10, ident, 2);
+    synthetic(11, ident, 3);
+    synthetic(32, ident, 4);
+    synthetic(10, rot1, 5);
+    synthetic(17, rot1, 6);
+    /* Axis-aligned box: 4 frames, samples exactly on the mid-planes. */
+    tm_box(&m, 1.0, 2.0, 3.0, 4);
+    all_grids("box 1x2x3", &m, 3, 1);
+    tm_pose(&m, q1, t);
+    all_grids("box 1x2x3 posed", &m, 3, 0);
+    tm_free(&m);
+    /* Cube: triple degeneracy (frames from harmonics, mirrored when they are flips). */
+    tm_box(&m, 1.0, 1.0, 1.0, 3);
+    all_grids("cube", &m, 0, 0);
+    tm_free(&m);
+    /* Cylinder: pair degeneracy, axis-aligned (boundary samples on the caps' plane). */
+    tm_cylinder(&m, 0.5, 2.0, 24, 3);
+    all_grids("cylinder", &m, 1, 0);
+    tm_pose(&m, q2, t);
+    all_grids("cylinder posed", &m, 1, 0);
+    tm_free(&m);
+    /* Lopsided ovoid (clear skews: fewer frames) and an ellipsoid (4 frames). */
+    tm_ovoid(&m, 24, 40, lop_pos, lop_neg);
+    tm_pose(&m, q1, t);
+    all_grids("ovoid posed", &m, 0, 0);
+    tm_free(&m);
+    tm_ovoid(&m, 30, 48, ell, ell);
+    all_grids("ellipsoid", &m, 3, 0);
+    tm_pose(&m, q2, t);
+    all_grids("ellipsoid posed", &m, 3, 0);
+    tm_free(&m);
+    tm_torus(&m, 1.0, 0.35, 60, 24);
+    all_grids("torus", &m, 0, 0);
+    tm_pose(&m, q1, t);
+    all_grids("torus posed", &m, 0, 0);
+    tm_free(&m);
+    CHECK(total_unsafe > 1000, "the one-by-one path saw only %zu samples", total_unsafe);
+    CHECK(total_mirrored > 50, "only %zu frames mirrored", total_mirrored);
+    fprintf(stderr, "  total: %zu frames mirrored, %zu unsafe samples\n", total_mirrored, total_unsafe);
+    return tu_finish("fastpath");
+}
