@@ -69,62 +69,60 @@ static int merge_vertices(const double *v, size_t n, uint32_t *rep)
 /* Closed: every directed edge occurs once and its reverse occurs once.
  * Equivalently: no directed edge repeats, and for every vertex v the set of
  * targets of edges leaving v equals the set of sources of edges entering v
- * (then (v, b) is an edge exactly when (b, v) is). O(edges), no sorting.
+ * (then (v, b) is an edge exactly when (b, v) is). Every corner of a face
+ * gives its vertex one of each: the next corner is a target, the previous
+ * one a source, so the in- and out-degrees are equal by construction and one
+ * counting sort of the corners by vertex yields both lists. O(edges).
  * Returns 1 closed, 0 open, -1 out of memory. */
 static int is_closed(const int64_t *f, size_t m, size_t n)
 {
-    size_t *start = calloc(n + 1, sizeof *start);
-    size_t *fill = calloc(n + 1, sizeof *fill);
-    uint32_t *out = malloc(3 * m * sizeof *out), *in = malloc(3 * m * sizeof *in);
-    size_t i, e;
+    uint32_t *start = calloc(n + 2, sizeof *start);
+    uint32_t *mark = malloc((n + 1) * sizeof *mark);
+    uint32_t *nb = malloc(6 * m * sizeof *nb); /* per corner: (next, previous) */
+    size_t i;
     int closed = 1;
-    if (!start || !fill || !out || !in) {
+    if (!start || !mark || !nb) {
         closed = -1;
         goto done;
     }
-    for (i = 0; i < m; i++)
-        for (e = 0; e < 3; e++) {
-            start[f[3 * i + e] + 1]++;           /* out-degree */
-            fill[f[3 * i + (e + 1) % 3] + 1]++;  /* in-degree */
-        }
-    for (i = 1; i <= n; i++)
-        if (start[i] != fill[i]) {
-            closed = 0; /* a vertex with in-degree != out-degree */
-            goto done;
-        }
+    for (i = 0; i < 3 * m; i++)
+        start[f[i] + 2]++;
+    for (i = 2; i <= n; i++)
+        start[i] += start[i - 1];
+    /* start[v + 1] is the fill position of v; after filling, the corners of
+     * v are start[v] .. start[v + 1] - 1. */
+    for (i = 0; i < m; i++) {
+        const uint32_t a = (uint32_t)f[3 * i], b = (uint32_t)f[3 * i + 1], c = (uint32_t)f[3 * i + 2];
+        uint32_t k;
+        k = start[a + 1]++;
+        nb[2 * k] = b;
+        nb[2 * k + 1] = c;
+        k = start[b + 1]++;
+        nb[2 * k] = c;
+        nb[2 * k + 1] = a;
+        k = start[c + 1]++;
+        nb[2 * k] = a;
+        nb[2 * k + 1] = b;
+    }
     for (i = 0; i < n; i++)
-        start[i + 1] += start[i];
-    memcpy(fill, start, n * sizeof *fill);
-    for (i = 0; i < m; i++)
-        for (e = 0; e < 3; e++)
-            out[fill[f[3 * i + e]]++] = (uint32_t)f[3 * i + (e + 1) % 3];
-    memcpy(fill, start, n * sizeof *fill);
-    for (i = 0; i < m; i++)
-        for (e = 0; e < 3; e++)
-            in[fill[f[3 * i + (e + 1) % 3]]++] = (uint32_t)f[3 * i + e];
-    /* mark[b] = v + 1 for every b that v points to: a repeat is a repeated
-     * directed edge; then every source pointing to v must be marked. As the
-     * in- and out-degrees are equal and no directed edge repeats, the two
-     * sets are then equal. (fill is reused as the mark array.) */
-    memset(fill, 0, (n + 1) * sizeof *fill);
+        mark[i] = UINT32_MAX;
     for (i = 0; i < n && closed; i++) {
-        size_t k;
-        for (k = start[i]; k < start[i + 1]; k++) {
-            if (fill[out[k]] == i + 1) {
-                closed = 0;
-                break;
-            }
-            fill[out[k]] = i + 1;
+        const uint32_t v = (uint32_t)i, lo = start[i], hi = start[i + 1];
+        uint32_t k, bad = 0;
+        for (k = lo; k < hi; k++) {
+            const uint32_t b = nb[2 * k];
+            bad |= mark[b] == v; /* the directed edge (v, b) repeats */
+            mark[b] = v;
         }
-        for (k = start[i]; closed && k < start[i + 1]; k++)
-            if (fill[in[k]] != i + 1)
-                closed = 0;
+        for (k = lo; k < hi; k++)
+            bad |= mark[nb[2 * k + 1]] != v; /* a source that is not a target */
+        if (bad)
+            closed = 0;
     }
 done:
     free(start);
-    free(fill);
-    free(out);
-    free(in);
+    free(mark);
+    free(nb);
     return closed;
 }
 
