@@ -9,17 +9,23 @@ PORT   ?= 8000
 
 .PHONY: run test venv test-python test-c db clean
 
-$(VENV)/.installed: pyproject.toml clients/python/pyproject.toml
+$(VENV)/.installed: pyproject.toml setup.py clients/python/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q -e clients/python[files]
 	$(PIP) install -q -e .[builder,dev]
+	touch $@ $(VENV)/.scan
+
+# The compiled index scan: the editable install builds it once; rebuild it
+# in place when its source changes.
+$(VENV)/.scan: service/index/_scan.c $(VENV)/.installed
+	$(PY) setup.py -q build_ext --inplace
 	touch $@
 
 venv: $(VENV)/.installed
 
 # Build the default database if it is absent or unfinished (the build resumes), then serve it.
-db: $(VENV)/.installed
+db: $(VENV)/.installed $(VENV)/.scan
 	@$(PY) -c "from service.store import DatabaseReader; DatabaseReader('$(DB)').close()" 2>/dev/null \
 	  || $(VENV)/bin/shapedb build --preset demo --out $(DB)
 
@@ -28,11 +34,11 @@ run: db
 
 # The C suites first (release, then ASan+UBSan); pytest then also runs the C
 # client against a live server and requires its build.
-test: $(VENV)/.installed
+test: $(VENV)/.installed $(VENV)/.scan
 	$(MAKE) test-c
 	SHAPEDB_REQUIRE_C=1 $(MAKE) test-python
 
-test-python: $(VENV)/.installed
+test-python: $(VENV)/.installed $(VENV)/.scan
 	$(PY) -m pytest -q
 
 test-c:

@@ -13,6 +13,8 @@ RUN useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin shap
 
 # ---------------------------------------------------------------- builder job
 FROM base AS builder
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
+ && rm -rf /var/lib/apt/lists/*
 COPY . /repo
 RUN python -m venv /opt/shapedb \
  && /opt/shapedb/bin/pip install --no-cache-dir "/repo/clients/python[files]" "/repo[builder]" \
@@ -22,7 +24,11 @@ VOLUME /data
 CMD ["shapedb", "build", "--preset", "demo", "--out", "/data/demo"]
 
 # ----------------------------------------------------- service install stage
+# gcc compiles the index scan (service/index/_scan.c); the service image
+# below gets only the installed venv, no compiler.
 FROM base AS service-build
+RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \
+ && rm -rf /var/lib/apt/lists/*
 COPY . /repo
 RUN sh /repo/docker/image-steps.sh /repo /opt/shapedb
 

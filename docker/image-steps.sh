@@ -7,8 +7,8 @@
 # pulls in none of them.
 #
 # Usage: image-steps.sh REPO VENV
-#   REPO  the repository checkout (only pyproject.toml, service/ and
-#         clients/python/ are staged and installed; builder/ is left out)
+#   REPO  the repository checkout (only pyproject.toml, setup.py, service/
+#         and clients/python/ are staged and installed; builder/ is left out)
 #   VENV  the virtual environment to create (or reuse) and install into
 # Environment:
 #   PYTHON      interpreter creating the venv (default python3)
@@ -18,7 +18,11 @@
 #   INSTALL     "pip" (default, the image) or "path": put the staged sources
 #               on the venv's path with a .pth file instead of pip-installing
 #               them (the offline test: no build backend, no index needed;
-#               third-party packages must then be visible to the venv)
+#               third-party packages must then be visible to the venv); the
+#               compiled index scan (service/index/_scan.c) is then built in
+#               place with setup.py build_ext
+# Both ways need a C compiler and the Python headers (the Dockerfile's
+# service-build stage installs gcc; the service image itself has none).
 set -eu
 REPO=${1:?usage: image-steps.sh REPO VENV}
 VENV=${2:?usage: image-steps.sh REPO VENV}
@@ -35,15 +39,16 @@ fi
 
 # 1. stage the service-only sources
 mkdir -p "$STAGE/clients"
-cp "$REPO/pyproject.toml" "$STAGE/"
+cp "$REPO/pyproject.toml" "$REPO/setup.py" "$STAGE/"
 cp -R "$REPO/service" "$STAGE/service"
 cp -R "$REPO/clients/python" "$STAGE/clients/python"
-find "$STAGE" \( -name '__pycache__' -o -name '*.egg-info' -o -name 'build' \) -prune -exec rm -rf {} +
+find "$STAGE" \( -name '__pycache__' -o -name '*.egg-info' -o -name 'build' -o -name '*.so' \) -prune -exec rm -rf {} +
 
 # 2. the two packages (no [builder] extra)
 if [ "$INSTALL" = path ]; then
   SITE=$("$VENV/bin/python" -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
   printf '%s\n%s\n' "$STAGE" "$STAGE/clients/python" > "$SITE/_shapedb_staged.pth"
+  (cd "$STAGE" && "$VENV/bin/python" setup.py -q build_ext --inplace --build-temp "$STAGE/build")
 else
   PIP=${PIP:-"$VENV/bin/python -m pip"}
   $PIP install --no-cache-dir ${PIP_ARGS:-} "$STAGE/clients/python[files]"

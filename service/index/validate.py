@@ -38,6 +38,8 @@ def _describe(x) -> str:
 
 
 def _is_int(x) -> bool:
+    if type(x) is int:  # the common case, without the ABC check
+        return True
     return isinstance(x, Integral) and not isinstance(x, (bool, np.bool_))
 
 
@@ -252,6 +254,42 @@ def prepare_query(frames, grid: int, improved: bool, trusted: bool = False) -> P
         if not trusted:
             _check_query_centroids(cents_out)
     return PreparedQuery(bitops.pack_words(stack), counts, flags, cents_out)
+
+
+def check_query_structure(frames, grid: int, improved: bool, trusted: bool = False) -> tuple[list, list | None]:
+    """A query's per-frame arrays for the compiled scan, checked for structure.
+
+    Checks types, dtypes and shapes (the same errors as :func:`prepare_query`)
+    and, unless ``trusted``, that centroid values are finite and cell-local.
+    The compiled scan checks the rest: padding bits, and that each frame has
+    one centroid row per occupied cell.
+
+    Returns
+    -------
+    bits : list of (B,) uint8, C-contiguous
+    centroids : list of (a_f, 3) float64 or float32, C-contiguous; None for the voxel kind
+    """
+    pairs = _frame_pairs(frames)
+    nb = bitops.n_bytes(grid)
+    shape = (nb,)
+    bits: list = []
+    cents: list | None = [] if improved else None
+    for f, (b, c) in enumerate(pairs):
+        if not _is_array(b, _U8) or b.shape != shape:
+            raise IndexQueryError(f"frame {f}: bits must be ({nb},) uint8 for grid {grid}, got {_describe(b)}")
+        bits.append(b if b.flags.c_contiguous else np.ascontiguousarray(b))
+        if cents is None:
+            if c is not None:
+                raise IndexQueryError(f"frame {f}: a voxel index takes no centroids (pass None)")
+            continue
+        if not (_is_array(c, _F64) or _is_array(c, _F32)) or c.ndim != 2 or c.shape[1] != 3:
+            a = int(np.bitwise_count(b).sum())
+            raise IndexQueryError(f"frame {f}: centroids must be ({a}, 3) float64 (one row per occupied cell), "
+                                  f"got {_describe(c)}")
+        cents.append(c if c.flags.c_contiguous else np.ascontiguousarray(c))
+    if cents and not trusted:
+        _check_query_centroids(cents)
+    return bits, cents
 
 
 def _check_query_centroids(cents: list[np.ndarray]) -> None:

@@ -216,16 +216,12 @@ def voxel_cases(draw, improved: bool):
 
 # --------------------------------------------------------------- voxel search
 
-#: Scan batch sizes tried: bucket by bucket, small batches, the default.
-BATCHES = st.sampled_from([1, 3, 512])
-
-
 @pytest.mark.parametrize("improved", [False, True], ids=["voxel", "improved"])
 @SETTINGS
-@given(data=st.data(), batch=BATCHES)
-def test_exact_mode_equals_reference(improved, data, batch):
+@given(data=st.data())
+def test_exact_mode_equals_reference(improved, data):
     db, frames, k = data.draw(voxel_cases(improved))
-    index = VoxelIndex(**db, batch_start=batch)
+    index = VoxelIndex(**db)
     brute = BruteForceVoxel(**db)
     entries = ref_entries(db["bits"], db["grid"], db.get("centroids"), db.get("offsets"))
     want = ref_search(entries, frames, db["grid"], k)
@@ -242,10 +238,10 @@ def test_exact_mode_equals_reference(improved, data, batch):
 
 @pytest.mark.parametrize("improved", [False, True], ids=["voxel", "improved"])
 @SETTINGS
-@given(data=st.data(), radius=st.integers(0, 8), batch=BATCHES)
-def test_paper_mode_scans_the_window(improved, data, radius, batch):
+@given(data=st.data(), radius=st.integers(0, 8))
+def test_paper_mode_scans_the_window(improved, data, radius):
     db, frames, k = data.draw(voxel_cases(improved))
-    index = VoxelIndex(**db, batch_start=batch)
+    index = VoxelIndex(**db)
     entries = ref_entries(db["bits"], db["grid"], db.get("centroids"), db.get("offsets"))
     paper = index.search(frames, k=k, mode="paper", radius=radius)
     exact = index.search(frames, k=k)
@@ -266,14 +262,11 @@ def test_exact_prunes_on_separated_counts():
     flags = np.zeros((200, n ** 3), dtype=bool)
     for j in range(200):
         flags[j, rng.choice(n ** 3, size=20 + 4 * j, replace=False)] = True
-    index = VoxelIndex(pack(flags), n, batch_start=1)
+    index = VoxelIndex(pack(flags), n)
     res = index.search([pack(flags[100])], k=1)
     assert res[0] == Hit(100, 0.0, 0)
     assert res.stats.buckets_visited == 1
     assert res.stats.entries_scanned == 1
-    batched = VoxelIndex(pack(flags), n, batch_start=16).search([pack(flags[100])], k=1)
-    assert list(batched) == list(res)
-    assert batched.stats.buckets_visited == 16 < index.n_buckets
 
 
 def test_duplicates_tie_to_lowest_id_and_frame():
@@ -459,7 +452,6 @@ BITS, CENTS, OFFS, FLAGS = _good10()
     (lambda: VoxelIndex(BITS, 3), r"grid must be an integer in 4..32"),
     (lambda: VoxelIndex(BITS, 33), r"grid"),
     (lambda: VoxelIndex(BITS, True), r"grid"),
-    (lambda: VoxelIndex(BITS, 10, batch_start=0), r"batch_start"),
     (lambda: MomentIndex(np.ones((2, 3)), block_start=0), r"block_start"),
     (lambda: VoxelIndex(np.full((1, 16), 255, np.uint8), 5), r"padding bits"),
     (lambda: VoxelIndex(BITS, 10, CENTS), r"together"),

@@ -1,0 +1,675 @@
+/*
+ * service.index._scan: the compiled scan of VoxelIndex (voxel.py).
+ *
+ * One object, VoxelScan, holds read-only views of the index arrays that
+ * voxel.py lays out (entries in bucket order); its search() runs the whole
+ * exact (or paper-window) search of one query in one call, without the GIL.
+ *
+ * Arithmetic is exactly that of service/index/distance.py, so that distances
+ * are bit-identical to the numpy brute force (BruteForceVoxel) and ties break
+ * the same way:
+ *   voxel (eq. 5):     (double)(a + b - 2c) / (double)max(a + b - c, 1)
+ *   improved (eq. 6):  ((double)(a + b - 2c) + S / sqrt3) / (double)max(a + b, 1)
+ *   S = left-to-right double sum, in increasing cell order of the entry's rows,
+ *       of sqrt((dx*dx + dy*dy) + dz*dz) over common cells, with
+ *       d = query centroid (double) - entry centroid (float widened to double).
+ * The module is compiled with -ffp-contract=off (setup.py): no fused
+ * multiply-add may change a rounding.
+ *
+ * Ranking: (distance, entry id), and per entry the lowest frame achieving its
+ * minimum; exact mode visits buckets in non-decreasing order of the count-only
+ * lower bound (min over frames, see run_search) and stops at the first bucket
+ * whose bound exceeds the k-th best + slack. A (frame, entry) pair whose
+ * occupancy-only bound (a + b - 2c) / (a + b) already exceeds the k-th best +
+ * slack, or is not below the entry's best frame so far, skips its centroid
+ * term (it cannot change the ranking).
+ *
+ * Buffers: the arrays passed to VoxelScan() are kept referenced (Py_buffer
+ * views) until the object is freed; the caller must not write to them. The
+ * query buffers are read (copied) before the GIL is released.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Limits, the same as service/index/validate.py (checked again in
+ * VoxelScan_new: grid 4..32, frames 1..MAX_FRAMES, k 1..MAX_K). */
+#define MAX_FRAMES 16
+#define MAX_K 100000
+
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+#define POPCNT_CLONES __attribute__((target_clones("popcnt", "default")))
+#else
+#define POPCNT_CLONES
+#endif
+
+enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CELLS, B_CENTS, B_ROWOFF, N_BUFS };
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer view[N_BUFS];
+    int held[N_BUFS];
+    int grid, n_cells, n_bytes, n_words, improved;
+    Py_ssize_t n, n_buckets;
+    double sqrt3, slack;
+    const uint64_t *words;      /* (n, n_words) entry-major, bucket order */
+    const int64_t *counts;      /* (n,) occupied cells of each entry */
+    const int64_t *ids;         /* (n,) entry id of each position */
+    const int64_t *bcounts;     /* (K,) occupied-cell count of each bucket, increasing */
+    const int64_t *bstarts;     /* (K + 1,) first position of each bucket */
+    const uint16_t *cells;      /* (T,) improved: cell of each centroid row, increasing per entry */
+    const float *cents;         /* (T, 3) improved: cell-local centroids */
+    const int64_t *row_off;     /* (n + 1,) improved: rows of position j */
+} VoxelScan;
+
+/* ---------------------------------------------------------------- helpers */
+
+static int get_view(VoxelScan *self, int slot, PyObject *obj, Py_ssize_t itemsize, Py_ssize_t expect_len,
+                    const char *name)
+{
+    Py_buffer *v = &self->view[slot];
+    if (PyObject_GetBuffer(obj, v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    self->held[slot] = 1;
+    if (v->itemsize != itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: items must be %zd bytes, got %zd", name, itemsize, v->itemsize);
+        return -1;
+    }
+    if (expect_len >= 0 && v->len != expect_len * itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd items, got %zd", name, expect_len, v->len / itemsize);
+        return -1;
+    }
+    return 0;
+}
+
+static void VoxelScan_dealloc(VoxelScan *self)
+{
+    for (int i = 0; i < N_BUFS; i++)
+        if (self->held[i])
+            PyBuffer_Release(&self->view[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
+{
+    static char *kwlist[] = {"grid", "words", "counts", "ids", "bucket_counts", "bucket_starts",
+                             "cells", "cents", "row_off", "sqrt3", "slack", NULL};
+    int grid;
+    PyObject *o[N_BUFS];
+    double sqrt3, slack;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOOOOOOdd", kwlist, &grid, &o[B_WORDS], &o[B_COUNTS],
+                                     &o[B_IDS], &o[B_BCOUNTS], &o[B_BSTARTS], &o[B_CELLS], &o[B_CENTS],
+                                     &o[B_ROWOFF], &sqrt3, &slack))
+        return NULL;
+    if (grid < 4 || grid > 32) {
+        PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
+        return NULL;
+    }
+    VoxelScan *self = (VoxelScan *)type->tp_alloc(type, 0);
+    if (self == NULL)
+        return NULL;
+    self->grid = grid;
+    self->n_cells = grid * grid * grid;
+    self->n_bytes = (self->n_cells + 7) / 8;
+    self->n_words = (self->n_bytes + 7) / 8;
+    self->sqrt3 = sqrt3;
+    self->slack = slack;
+    self->improved = o[B_CELLS] != Py_None;
+    if (get_view(self, B_COUNTS, o[B_COUNTS], 8, -1, "counts") < 0)
+        goto fail;
+    self->n = self->view[B_COUNTS].len / 8;
+    if (get_view(self, B_WORDS, o[B_WORDS], 8, self->n * self->n_words, "words") < 0
+        || get_view(self, B_IDS, o[B_IDS], 8, self->n, "ids") < 0
+        || get_view(self, B_BCOUNTS, o[B_BCOUNTS], 8, -1, "bucket_counts") < 0)
+        goto fail;
+    self->n_buckets = self->view[B_BCOUNTS].len / 8;
+    if (get_view(self, B_BSTARTS, o[B_BSTARTS], 8, self->n_buckets + 1, "bucket_starts") < 0)
+        goto fail;
+    self->words = self->view[B_WORDS].buf;
+    self->counts = self->view[B_COUNTS].buf;
+    self->ids = self->view[B_IDS].buf;
+    self->bcounts = self->view[B_BCOUNTS].buf;
+    self->bstarts = self->view[B_BSTARTS].buf;
+    if (self->bstarts[0] != 0 || self->bstarts[self->n_buckets] != self->n) {
+        PyErr_SetString(PyExc_ValueError, "bucket_starts must run from 0 to the number of entries");
+        goto fail;
+    }
+    for (Py_ssize_t j = 0; j < self->n_buckets; j++) {
+        if (self->bstarts[j + 1] < self->bstarts[j]) {
+            PyErr_SetString(PyExc_ValueError, "bucket_starts must be non-decreasing");
+            goto fail;
+        }
+        for (int64_t e = self->bstarts[j]; e < self->bstarts[j + 1]; e++)
+            if (self->counts[e] != self->bcounts[j]) {
+                PyErr_SetString(PyExc_ValueError, "counts disagree with the bucket counts");
+                goto fail;
+            }
+    }
+    if (self->improved) {
+        if (get_view(self, B_ROWOFF, o[B_ROWOFF], 8, self->n + 1, "row_off") < 0)
+            goto fail;
+        self->row_off = self->view[B_ROWOFF].buf;
+        int64_t total = self->row_off[self->n];
+        if (get_view(self, B_CELLS, o[B_CELLS], 2, total, "cells") < 0
+            || get_view(self, B_CENTS, o[B_CENTS], 4, 3 * total, "cents") < 0)
+            goto fail;
+        self->cells = self->view[B_CELLS].buf;
+        self->cents = self->view[B_CENTS].buf;
+        for (Py_ssize_t e = 0; e < self->n; e++)
+            if (self->row_off[e + 1] - self->row_off[e] != self->counts[e]) {
+                PyErr_SetString(PyExc_ValueError, "row_off disagrees with the counts");
+                goto fail;
+            }
+        for (int64_t r = 0; r < total; r++)
+            if (self->cells[r] >= self->n_cells) {
+                PyErr_SetString(PyExc_ValueError, "a cell index is outside the grid");
+                goto fail;
+            }
+    }
+    return (PyObject *)self;
+fail:
+    Py_DECREF(self);
+    return NULL;
+}
+
+/* ------------------------------------------------------------------ top k */
+
+typedef struct {
+    int k, m;
+    double *d;
+    int64_t *id;
+    int *frame;
+} TopK;
+
+static inline double topk_threshold(const TopK *t)
+{
+    return t->m < t->k ? INFINITY : t->d[t->k - 1];
+}
+
+/* Offer one entry (its best frame already chosen); entry ids are distinct. */
+static inline void topk_offer(TopK *t, double d, int64_t id, int frame)
+{
+    int i = t->m;
+    if (i == t->k) {
+        double kd = t->d[i - 1];
+        if (d > kd || (d == kd && id > t->id[i - 1]))
+            return;
+        i--;
+    } else {
+        t->m++;
+    }
+    while (i > 0 && (t->d[i - 1] > d || (t->d[i - 1] == d && t->id[i - 1] > id))) {
+        t->d[i] = t->d[i - 1];
+        t->id[i] = t->id[i - 1];
+        t->frame[i] = t->frame[i - 1];
+        i--;
+    }
+    t->d[i] = d;
+    t->id[i] = id;
+    t->frame[i] = frame;
+}
+
+/* ----------------------------------------------------------------- search */
+
+typedef struct {
+    int n_frames;
+    uint64_t *words;  /* (F, W) */
+    int64_t qa[MAX_FRAMES];
+    int32_t *row;     /* improved: (F, n_cells) row of the frame's centroid at a cell, or -1 */
+    double *coords;   /* improved: (sum qa, 3) */
+} Query;
+
+typedef struct {
+    Py_ssize_t visited, scanned, terms;
+} Stats;
+
+static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
+{
+    int64_t c = 0;
+    for (int i = 0; i < w; i++)
+        c += __builtin_popcountll(a[i] & b[i]);
+    return c;
+}
+
+/* Most entries evaluated per round (the scratch arrays are ROUND x frames). */
+#define ROUND 256
+
+/* Eq. 6 for the pairs of entry p not ruled out; offers the entry's best frame.
+ * low[f], com[f]: the occupancy bound and |A and Q_f| of each frame. */
+static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t p, const double *low,
+                                 const int64_t *com, TopK *top, Stats *st)
+{
+    const int nf = q->n_frames, nc = x->n_cells;
+    const double thr = topk_threshold(top) + x->slack, sqrt3 = x->sqrt3;
+    const int64_t b = x->counts[p], r0 = x->row_off[p], r1 = x->row_off[p + 1];
+    double best = INFINITY;
+    int best_f = -1;
+    for (int f = 0; f < nf; f++) {
+        /* d >= low[f]: a pair above the k-th best + slack cannot enter the top; one not
+         * below this entry's best so far cannot replace it (an earlier frame wins ties). */
+        if (low[f] > thr || low[f] >= best)
+            continue;
+        const int64_t ab = q->qa[f] + b;
+        const double xr = (double)(ab - 2 * com[f]), den = (double)(ab > 1 ? ab : 1);
+        double sum = 0.0;
+        if (com[f] > 0) {
+            const int32_t *row = q->row + (size_t)f * nc;
+            for (int64_t r = r0; r < r1; r++) {
+                const int32_t qr = row[x->cells[r]];
+                if (qr < 0)
+                    continue;
+                const double *qc = q->coords + 3 * (size_t)qr;
+                const float *ec = x->cents + 3 * (size_t)r;
+                const double dx = qc[0] - (double)ec[0];
+                const double dy = qc[1] - (double)ec[1];
+                const double dz = qc[2] - (double)ec[2];
+                sum += sqrt(dx * dx + dy * dy + dz * dz);
+            }
+        }
+        st->terms++;
+        const double d = (xr + sum / sqrt3) / den;
+        if (d < best) {
+            best = d;
+            best_f = f;
+        }
+    }
+    if (best_f >= 0)
+        topk_offer(top, best, x->ids[p], best_f);
+}
+
+/* Evaluate the m entries at positions pos[] against every frame; offer each to top.
+ * Voxel kind: eq. 5 from the popcounts. Improved kind: first every pair's
+ * |A and Q_f| and occupancy bound (low, com: ROUND * frames scratch), then the
+ * entry holding the least bound (typically the best match: it tightens the
+ * k-th best before the others are evaluated), then the others.
+ * Cloned for CPUs with POPCNT (and_count inlines into each clone). */
+POPCNT_CLONES
+static void scan_round(const VoxelScan *x, const Query *q, const Py_ssize_t *pos, int m, TopK *top, Stats *st,
+                       double *low, int64_t *com)
+{
+    const int w = x->n_words, nf = q->n_frames;
+    double least = INFINITY;
+    int probe = -1;
+    for (int i = 0; i < m; i++) {
+        const Py_ssize_t p = pos[i];
+        const uint64_t *ew = x->words + (size_t)p * w;
+        const int64_t b = x->counts[p];
+        double best = INFINITY;
+        int best_f = -1;
+        for (int f = 0; f < nf; f++) {
+            const int64_t a = q->qa[f];
+            const int64_t c = and_count(ew, q->words + (size_t)f * w, w);
+            if (!x->improved) {
+                const int64_t uni = a + b - c;
+                const double d = (double)(a + b - 2 * c) / (double)(uni > 1 ? uni : 1);
+                if (d < best) {
+                    best = d;
+                    best_f = f;
+                }
+            } else {
+                const int64_t ab = a + b;
+                const double v = (double)(ab - 2 * c) / (double)(ab > 1 ? ab : 1);
+                low[(size_t)i * nf + f] = v;
+                com[(size_t)i * nf + f] = c;
+                if (v < least) {
+                    least = v;
+                    probe = i;
+                }
+            }
+        }
+        if (!x->improved)
+            topk_offer(top, best, x->ids[p], best_f);
+    }
+    if (!x->improved || probe < 0)
+        return;
+    eval_improved(x, q, pos[probe], low + (size_t)probe * nf, com + (size_t)probe * nf, top, st);
+    for (int i = 0; i < m; i++)
+        if (i != probe)
+            eval_improved(x, q, pos[i], low + (size_t)i * nf, com + (size_t)i * nf, top, st);
+}
+
+static inline double count_bound(int improved, int64_t a, int64_t b)
+{
+    const int64_t diff = a > b ? a - b : b - a;
+    if (improved)
+        return (double)diff / (double)(a + b > 1 ? a + b : 1);
+    const int64_t mx = a > b ? a : b;
+    return (double)diff / (double)(mx > 1 ? mx : 1);
+}
+
+/* First bucket whose count is >= a (buckets are in increasing count). */
+static Py_ssize_t lower_bucket(const VoxelScan *x, int64_t a)
+{
+    Py_ssize_t lo = 0, hi = x->n_buckets;
+    while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (x->bcounts[mid] < a)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* Which buckets to visit, in order.
+ *
+ * Exact mode: non-decreasing count bound (min over frames), without sorting:
+ * for one frame the bound grows with |count - a| on either side of the
+ * frame's count a (|a - b| / (a + b) and |a - b| / max(a, b) are monotone in
+ * b on each side), so each frame keeps a left and a right cursor and the next
+ * bucket is the one under the cursor of least bound. A bucket first reached
+ * by some cursor is reached at its least bound over frames (every other
+ * cursor's bound is at least as large). The visit stops when the least cursor
+ * bound exceeds the k-th best + slack: every bucket not visited has at least
+ * that bound.
+ * Paper mode: the buckets whose count is within radius of a frame's, in order. */
+typedef struct {
+    const VoxelScan *x;
+    const Query *q;
+    int exact;
+    long radius;
+    Py_ssize_t left[MAX_FRAMES], right[MAX_FRAMES], next;
+    unsigned char *seen;
+} Visitor;
+
+/* The next bucket to visit, or -1. */
+static Py_ssize_t next_bucket(Visitor *v, const TopK *top)
+{
+    const VoxelScan *x = v->x;
+    const Query *q = v->q;
+    const Py_ssize_t K = x->n_buckets;
+    const int nf = q->n_frames;
+    if (!v->exact) {
+        for (; v->next < K; v->next++)
+            for (int f = 0; f < nf; f++) {
+                const int64_t dd = x->bcounts[v->next] - q->qa[f];
+                if (dd <= v->radius && -dd <= v->radius)
+                    return v->next++;
+            }
+        return -1;
+    }
+    double best = INFINITY;
+    int best_f = -1, best_side = 0;
+    for (int f = 0; f < nf; f++) {
+        while (v->left[f] >= 0 && v->seen[v->left[f]])
+            v->left[f]--;
+        while (v->right[f] < K && v->seen[v->right[f]])
+            v->right[f]++;
+        if (v->left[f] >= 0) {
+            const double b = count_bound(x->improved, q->qa[f], x->bcounts[v->left[f]]);
+            if (b < best) {
+                best = b;
+                best_f = f;
+                best_side = -1;
+            }
+        }
+        if (v->right[f] < K) {
+            const double b = count_bound(x->improved, q->qa[f], x->bcounts[v->right[f]]);
+            if (b < best) {
+                best = b;
+                best_f = f;
+                best_side = 1;
+            }
+        }
+    }
+    if (best_f < 0 || best > topk_threshold(top) + x->slack)
+        return -1;
+    const Py_ssize_t j = best_side < 0 ? v->left[best_f]-- : v->right[best_f]++;
+    v->seen[j] = 1;
+    return j;
+}
+
+/* Run the search; returns 0, or -1 when out of memory (the GIL is not held).
+ * Each round is one bucket, or a slice of ROUND entries of a larger one, so
+ * that every bound test sees the k-th best of all the buckets before it. */
+static int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK *top, Stats *st)
+{
+    const Py_ssize_t K = x->n_buckets;
+    const int nf = q->n_frames;
+    if (K == 0)
+        return 0;
+    double *low = malloc(sizeof(double) * ROUND * nf);
+    int64_t *com = malloc(sizeof(int64_t) * ROUND * nf);
+    Py_ssize_t *pos = malloc(sizeof(Py_ssize_t) * ROUND);
+    Visitor v = {x, q, exact, radius, {0}, {0}, 0, exact ? calloc((size_t)K, 1) : NULL};
+    if (low == NULL || com == NULL || pos == NULL || (exact && v.seen == NULL)) {
+        free(low);
+        free(com);
+        free(pos);
+        free(v.seen);
+        return -1;
+    }
+    for (int f = 0; exact && f < nf; f++) {
+        v.right[f] = lower_bucket(x, q->qa[f]);
+        v.left[f] = v.right[f] - 1;
+    }
+    Py_ssize_t p = 0, e = 0;
+    for (;;) {
+        int m = 0;
+        while (m < ROUND) {
+            if (p < e) {
+                pos[m++] = p++;
+                continue;
+            }
+            if (m > 0)
+                break; /* a round ends with its bucket: the next bound test sees its k-th best */
+            const Py_ssize_t j = next_bucket(&v, top);
+            if (j < 0)
+                break;
+            st->visited++;
+            p = x->bstarts[j];
+            e = x->bstarts[j + 1];
+            st->scanned += e - p;
+        }
+        if (m == 0)
+            break;
+        scan_round(x, q, pos, m, top, st, low, com);
+    }
+    free(low);
+    free(com);
+    free(pos);
+    free(v.seen);
+    return 0;
+}
+
+/* Read the query frames (bits; improved: centroids) into q; -1 with an exception set. */
+static int read_query(const VoxelScan *x, PyObject *bits_seq, PyObject *cents_seq, Query *q)
+{
+    const int nb = x->n_bytes, w = x->n_words, nc = x->n_cells;
+    const int used = nc % 8;
+    const unsigned pad = used ? (0xFFu << used) & 0xFFu : 0u;
+    Py_ssize_t nf = PySequence_Fast_GET_SIZE(bits_seq);
+    q->n_frames = (int)nf;
+    q->words = calloc((size_t)nf * w, sizeof(uint64_t));
+    if (q->words == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        Py_buffer v;
+        if (PyObject_GetBuffer(PySequence_Fast_GET_ITEM(bits_seq, f), &v, PyBUF_C_CONTIGUOUS) < 0)
+            return -1;
+        if (v.len != nb) {
+            PyErr_Format(PyExc_ValueError, "frame %zd: bits must be (%d,) uint8 for grid %d, got %zd bytes", f,
+                         nb, x->grid, v.len);
+            PyBuffer_Release(&v);
+            return -1;
+        }
+        const unsigned char *by = v.buf;
+        if (pad && (by[nb - 1] & pad)) {
+            PyErr_Format(PyExc_ValueError, "frame %zd: bits set padding bits past cell %d", f, nc - 1);
+            PyBuffer_Release(&v);
+            return -1;
+        }
+        uint64_t *qw = q->words + (size_t)f * w;
+        for (int i = 0; i < nb; i++)
+            qw[i / 8] |= (uint64_t)by[i] << (8 * (i % 8));
+        PyBuffer_Release(&v);
+        int64_t a = 0;
+        for (int i = 0; i < w; i++)
+            a += __builtin_popcountll(qw[i]);
+        q->qa[f] = a;
+    }
+    if (!x->improved)
+        return 0;
+    int64_t total = 0;
+    for (Py_ssize_t f = 0; f < nf; f++)
+        total += q->qa[f];
+    q->row = malloc(sizeof(int32_t) * (size_t)nf * nc);
+    q->coords = malloc(sizeof(double) * 3 * (size_t)(total > 0 ? total : 1));
+    if (q->row == NULL || q->coords == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    int64_t o = 0;
+    for (Py_ssize_t f = 0; f < nf; f++) {
+        Py_buffer v;
+        const int64_t a = q->qa[f];
+        if (PyObject_GetBuffer(PySequence_Fast_GET_ITEM(cents_seq, f), &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+            return -1;
+        const char *fmt = v.format ? v.format : "B";
+        if (*fmt == '<' || *fmt == '=' || *fmt == '@')
+            fmt++;
+        const int is_f8 = strcmp(fmt, "d") == 0, is_f4 = strcmp(fmt, "f") == 0;
+        if ((!is_f8 && !is_f4) || v.ndim != 2 || v.shape[0] != a || v.shape[1] != 3) {
+            PyErr_Format(PyExc_ValueError,
+                         "frame %zd: centroids must be (%lld, 3) float64 (one row per occupied cell)", f,
+                         (long long)a);
+            PyBuffer_Release(&v);
+            return -1;
+        }
+        for (int64_t i = 0; i < 3 * a; i++)
+            q->coords[3 * o + i] = is_f8 ? ((const double *)v.buf)[i] : (double)((const float *)v.buf)[i];
+        PyBuffer_Release(&v);
+        int32_t *row = q->row + (size_t)f * nc;
+        const uint64_t *qw = q->words + (size_t)f * w;
+        for (int cell = 0; cell < nc; cell++)
+            row[cell] = (qw[cell / 64] >> (cell % 64)) & 1u ? (int32_t)(o++) : -1;
+    }
+    return 0;
+}
+
+PyDoc_STRVAR(search_doc,
+             "search(bits, centroids, k, exact, radius) -> (hits, visited, scanned, terms)\n\n"
+             "bits: sequence of 1..16 bytes-like (B,) uint8, one per query frame; centroids: None (voxel)\n"
+             "or a sequence of (a_f, 3) float64/float32 arrays; hits: list of (entry_id, distance, frame)\n"
+             "sorted by (distance, entry_id). Raises ValueError on a malformed query.");
+
+static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
+{
+    PyObject *bits_obj, *cents_obj;
+    int k, exact;
+    long radius;
+    if (!PyArg_ParseTuple(args, "OOipl", &bits_obj, &cents_obj, &k, &exact, &radius))
+        return NULL;
+    if (k < 1 || k > MAX_K)
+        return PyErr_Format(PyExc_ValueError, "k must be in 1..%d, got %d", MAX_K, k);
+    PyObject *bits_seq = PySequence_Fast(bits_obj, "bits must be a sequence of frames");
+    if (bits_seq == NULL)
+        return NULL;
+    PyObject *cents_seq = NULL, *result = NULL;
+    Query q = {0};
+    TopK top = {k, 0, NULL, NULL, NULL};
+    Stats st = {0, 0, 0};
+    Py_ssize_t nf = PySequence_Fast_GET_SIZE(bits_seq);
+    if (nf < 1 || nf > MAX_FRAMES) {
+        PyErr_Format(PyExc_ValueError, "a query must carry 1..%d frames, got %zd", MAX_FRAMES, nf);
+        goto done;
+    }
+    if (self->improved) {
+        if (cents_obj == Py_None) {
+            PyErr_SetString(PyExc_ValueError, "an improved-voxel query needs centroids");
+            goto done;
+        }
+        cents_seq = PySequence_Fast(cents_obj, "centroids must be a sequence of frames");
+        if (cents_seq == NULL)
+            goto done;
+        if (PySequence_Fast_GET_SIZE(cents_seq) != nf) {
+            PyErr_SetString(PyExc_ValueError, "one centroid array per frame");
+            goto done;
+        }
+    }
+    if (read_query(self, bits_seq, cents_seq, &q) < 0)
+        goto done;
+    Py_ssize_t cap = k < self->n ? k : (self->n > 0 ? self->n : 1);
+    top.k = (int)cap;
+    top.d = malloc(sizeof(double) * (size_t)cap);
+    top.id = malloc(sizeof(int64_t) * (size_t)cap);
+    top.frame = malloc(sizeof(int) * (size_t)cap);
+    if (top.d == NULL || top.id == NULL || top.frame == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = run_search(self, &q, exact, radius, &top, &st);
+    Py_END_ALLOW_THREADS
+    if (rc < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    PyObject *hits = PyList_New(top.m);
+    if (hits == NULL)
+        goto done;
+    for (int i = 0; i < top.m; i++) {
+        PyObject *h = Py_BuildValue("(Ldi)", (long long)top.id[i], top.d[i], top.frame[i]);
+        if (h == NULL) {
+            Py_DECREF(hits);
+            goto done;
+        }
+        PyList_SET_ITEM(hits, i, h);
+    }
+    result = Py_BuildValue("(Nnnn)", hits, st.visited, st.scanned, st.terms);
+done:
+    Py_DECREF(bits_seq);
+    Py_XDECREF(cents_seq);
+    free(q.words);
+    free(q.row);
+    free(q.coords);
+    free(top.d);
+    free(top.id);
+    free(top.frame);
+    return result;
+}
+
+static PyMethodDef VoxelScan_methods[] = {
+    {"search", (PyCFunction)VoxelScan_search, METH_VARARGS, search_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject VoxelScanType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "service.index._scan.VoxelScan",
+    .tp_basicsize = sizeof(VoxelScan),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Read-only compiled scan over a VoxelIndex's arrays (see voxel.py).",
+    .tp_new = VoxelScan_new,
+    .tp_dealloc = (destructor)VoxelScan_dealloc,
+    .tp_methods = VoxelScan_methods,
+};
+
+static struct PyModuleDef scan_module = {
+    PyModuleDef_HEAD_INIT, "_scan", "Compiled exact scan of the voxel indexes.", -1, NULL,
+};
+
+PyMODINIT_FUNC PyInit__scan(void)
+{
+    if (PyType_Ready(&VoxelScanType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&scan_module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&VoxelScanType);
+    if (PyModule_AddObject(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0) {
+        Py_DECREF(&VoxelScanType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyModule_AddIntConstant(m, "MAX_FRAMES", MAX_FRAMES);
+    PyModule_AddIntConstant(m, "MAX_K", MAX_K);
+    return m;
+}
