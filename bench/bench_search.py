@@ -168,13 +168,22 @@ def queries(rng: np.random.Generator, m: int, improved: bool):
 
 # ------------------------------------------------------------------ timing
 
+#: Passes over the query set per method; the fastest pass is reported (the
+#: machine is shared, and the first pass also pays for cold caches).
+REPEATS = 5
+
+
 def _time(fn, qs) -> tuple[float, list]:
+    """Mean ms per query of the fastest of :data:`REPEATS` passes, and the results."""
     fn(qs[0])  # warm-up
-    res = []
-    t0 = time.perf_counter()
-    for q in qs:
-        res.append(fn(q))
-    return (time.perf_counter() - t0) / len(qs) * 1e3, res
+    best = float("inf")
+    for _ in range(REPEATS):
+        res = []
+        t0 = time.perf_counter()
+        for q in qs:
+            res.append(fn(q))
+        best = min(best, time.perf_counter() - t0)
+    return best / len(qs) * 1e3, res
 
 
 def run_case(rng, shapes, n_entries: int, improved: bool, n_queries: int, faiss_mod) -> list[dict]:
@@ -237,14 +246,14 @@ def run_case(rng, shapes, n_entries: int, improved: bool, n_queries: int, faiss_
 
 def print_table(rows: list[dict]) -> None:
     print()
-    print("| kind | N | method | ms/query | speed-up vs brute | speed-up vs faiss | buckets visited | "
+    print("| kind | N | method | µs/query | speed-up vs brute | speed-up vs faiss | buckets visited | "
           "entries scanned | centroid terms | note |")
     print("|---|---:|---|---:|---:|---:|---:|---:|---:|---|")
     for r in rows:
         def fmt(x, f):
             return "" if x is None else format(x, f)
         buckets = "" if r["buckets"] is None else f"{r['buckets']:.1f} / {r['total']}"
-        print(f"| {r['kind']} | {r['n']:,} | {r['method']} | {r['ms']:.2f} | {fmt(r['vs_brute'], '.1f')}x | "
+        print(f"| {r['kind']} | {r['n']:,} | {r['method']} | {1e3 * r['ms']:,.1f} | {fmt(r['vs_brute'], '.1f')}x | "
               f"{fmt(r['vs_faiss'], '.1f')}{'x' if r['vs_faiss'] is not None else ''} | {buckets} | "
               f"{fmt(r['scanned'], ',.0f')} | {fmt(r['terms'], ',.0f')} | {r['note']} |")
 

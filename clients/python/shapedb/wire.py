@@ -183,25 +183,23 @@ def _descriptor_checked(obj, max_frames):
 # path's, with its type, code and message (tests/sdk/test_wire.py checks parity).
 
 _ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
+#: Set bits of each byte value (numpy < 2 has no ``np.bitwise_count``).
+_POPCOUNT8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
 
 
-def _raw(obj, code: str, shape: list) -> bytes | None:
-    """The raw bytes of a typed array of exactly ``code`` and ``shape``, else None."""
-    if type(obj) is not dict or len(obj) != 3 or not _ARRAY_KEYS.issuperset(obj):
+def _raw(obj, code: str, shape: list, nbytes: int) -> bytes | None:
+    """The raw bytes of a typed array of exactly ``code`` and ``shape`` (``nbytes`` long), else None."""
+    if type(obj) is not dict or len(obj) != 3 or obj.get("dtype") != code or obj.get("shape") != shape:
         return None
     shp = obj["shape"]
-    if obj["dtype"] != code or type(shp) is not list or len(shp) != len(shape):
+    if type(shp) is not list or any(type(d) is not int for d in shp):  # == also admits 2.0 or True
         return None
-    for d, e in zip(shp, shape):
-        if type(d) is not int or d != e:
-            return None
-    data = obj["data"]
+    data = obj.get("data")
     if type(data) is str:
         data = base64.b64decode(data, validate=True)  # binascii.Error -> the SDK reports it
     elif type(data) is not bytes:
         return None
-    itemsize = 1 if code == "|u1" else 8
-    return data if len(data) == math.prod(shape) * itemsize else None
+    return data if len(data) == nbytes else None
 
 
 def _finite_number(v, positive: bool = False) -> bool:
@@ -238,10 +236,11 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
     for v in (center, moments):
         if type(v) is not list or len(v) != 3 or not all(_finite_number(x) for x in v):
             return None
-    center = np.array([float(x) for x in center])
-    moments = np.array([float(x) for x in moments])
-    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
+    m0, m1, m2 = (float(x) for x in moments)
+    if not 0.0 <= m0 <= m1 <= m2:
         return None
+    center = np.array([float(x) for x in center])
+    moments = np.array([m0, m1, m2])
     flags = obj.get("flags", {})
     frames_in = obj.get("frames")
     if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= max_frames:
@@ -249,42 +248,49 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
     n = len(frames_in)
     cells = grid ** 3
     nb = (cells + 7) // 8
+    shape_t, shape_b = [4, 4], [nb]
     t_raw, b_raw = [], []
+    voxel = kind != "moment"
     for fr in frames_in:
         if type(fr) is not dict:
             return None
-        t = _raw(fr.get("T"), "<f8", [4, 4])
+        t = _raw(fr.get("T"), "<f8", shape_t, 128)
         if t is None:
             return None
         t_raw.append(t)
-        if kind != "moment":
-            b = _raw(fr.get("bits"), "|u1", [nb])
+        if voxel:
+            b = _raw(fr.get("bits"), "|u1", shape_b, nb)
             if b is None:
                 return None
             b_raw.append(b)
     ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
     if not np.isfinite(ts).all():
         return None
-    if kind == "moment":
+    if not voxel:
         frames = tuple(Frame(ts[i]) for i in range(n))
         return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
-    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
-    counts = np.count_nonzero(np.unpackbits(bits, axis=1, count=cells, bitorder="little"), axis=1)
     pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
-    if not counts.all() or (pad and np.any(bits[:, -1] & pad)):
+    if pad and any(b[-1] & pad for b in b_raw):
+        return None
+    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
+    counts = _POPCOUNT8[bits].sum(axis=1).tolist()  # no padding bits: the occupied cells
+    if not all(counts):
         return None
     cents = [None] * n
     if kind == "improved_voxel":
         c_raw = []
-        for fr, a in zip(frames_in, counts.tolist()):
-            c = _raw(fr.get("centroids"), "<f8", [a, 3])
+        for fr, a in zip(frames_in, counts):
+            c = _raw(fr.get("centroids"), "<f8", [a, 3], 24 * a)
             if c is None:
                 return None
             c_raw.append(c)
         allc = np.frombuffer(b"".join(c_raw), dtype="<f8").reshape(-1, 3).astype(np.float64)
-        if not np.isfinite(allc).all() or np.any(allc < 0) or np.any(allc > 1):
+        # min and max propagate NaN (then both comparisons fail); +-inf fails the range.
+        if not (allc.min() >= 0.0 and allc.max() <= 1.0):
             return None
-        ends = np.cumsum(counts).tolist()
-        cents = [allc[e - a:e] for a, e in zip(counts.tolist(), ends)]
+        cents, o = [], 0
+        for a in counts:
+            cents.append(allc[o:o + a])
+            o += a
     frames = tuple(Frame(ts[i], bits[i], cents[i]) for i in range(n))
     return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
