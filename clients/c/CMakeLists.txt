@@ -31,7 +31,8 @@ else()
 endif()
 
 # No FMA contraction: the cell classification must round like the reference.
-set(SHAPEDB_C_FLAGS -Wall -Wextra -Wpedantic -ffp-contract=off)
+# -fno-math-errno: sqrt may vectorize (errno is never read; results are unchanged).
+set(SHAPEDB_C_FLAGS -Wall -Wextra -Wpedantic -ffp-contract=off -fno-math-errno)
 
 set(SHAPEDB_SOURCES
   # protocol (no transport)

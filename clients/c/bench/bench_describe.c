@@ -92,7 +92,7 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
         pbits[i] = bits[i];
         pcent[i] = cent + 3 * 32768 * i;
     }
-    sdb_occupancy_frames(ref.p, ref.w, ref.s, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
+    sdb_occupancy_frames(ref.x, ref.y, ref.z, ref.w, ref.s, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
                          pcent, count, scratch);
     t4 = now();
     if (t1 - t0 < best[0]) best[0] = t1 - t0;

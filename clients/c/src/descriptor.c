@@ -93,7 +93,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
 {
     shapedb_options opt;
     sdb_solid solid;
-    sdb_samples ref = {NULL, NULL, 0}, fine = {NULL, NULL, 0};
+    sdb_samples ref = {NULL, NULL, NULL, NULL, 0}, fine = {NULL, NULL, NULL, NULL, 0};
     const sdb_samples *pts;
     sdb_norm norm;
     shapedb_descriptor *d = NULL;
@@ -196,13 +196,25 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
             const int mirror = !(flags & SDB_NO_MIRROR);
             size_t groups, unsafe;
             if (opt.occupancy == SHAPEDB_OCC_SURFACE)
-                groups = sdb_occupancy_frames_ex(pts->p, pts->w, pts->s, (const double(*)[9])norm.rot, half,
+                groups = sdb_occupancy_frames_ex(pts->x, pts->y, pts->z, pts->w, pts->s, (const double(*)[9])norm.rot, half,
                                                  norm.n_frames, opt.grid, bits, cents, count, scratch, mirror,
                                                  &unsafe);
-            else
-                groups = sdb_occupancy_frames_ex(qv, NULL, solid.n, (const double(*)[9])norm.rot, half,
-                                                 norm.n_frames, opt.grid, bits, cents, count, scratch, mirror,
-                                                 &unsafe);
+            else {
+                double *vs = malloc(3 * solid.n * sizeof *vs); /* the vertices as structure of arrays */
+                if (!vs) {
+                    rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+                    goto done;
+                }
+                for (i = 0; i < solid.n; i++) {
+                    vs[i] = qv[3 * i];
+                    vs[solid.n + i] = qv[3 * i + 1];
+                    vs[2 * solid.n + i] = qv[3 * i + 2];
+                }
+                groups = sdb_occupancy_frames_ex(vs, vs + solid.n, vs + 2 * solid.n, NULL, solid.n,
+                                                 (const double(*)[9])norm.rot, half, norm.n_frames, opt.grid, bits,
+                                                 cents, count, scratch, mirror, &unsafe);
+                free(vs);
+            }
             if (stats) {
                 stats->groups = groups;
                 stats->unsafe = unsafe;

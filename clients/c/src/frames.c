@@ -38,23 +38,112 @@ static double skew_value(double m2, double m3)
     return m3 / pow(d, 1.5);
 }
 
-/* Skewness of q . axis for each of the na axes (rows of axes). */
+/* Lane sums in a fixed order (pairwise over the SDB_LANES lanes). */
+static double lane_sum(const double *x)
+{
+    double t[SDB_LANES];
+    int l, w;
+    for (l = 0; l < SDB_LANES; l++)
+        t[l] = x[l];
+    for (w = SDB_LANES / 2; w >= 1; w /= 2)
+        for (l = 0; l < w; l++)
+            t[l] = t[l] + t[l + w];
+    return t[0];
+}
+
+/* Sample i of a chunk of SDB_LANES (a short last chunk repeats its last
+ * sample with weight 0): coordinates and weight per lane. */
+static void load_chunk(const sdb_samples *q, size_t i, double *px, double *py, double *pz, double *w)
+{
+    const size_t nl = q->s - i < SDB_LANES ? q->s - i : SDB_LANES;
+    size_t l;
+    if (nl == SDB_LANES) {
+        memcpy(px, q->x + i, SDB_LANES * sizeof *px);
+        memcpy(py, q->y + i, SDB_LANES * sizeof *py);
+        memcpy(pz, q->z + i, SDB_LANES * sizeof *pz);
+        memcpy(w, q->w + i, SDB_LANES * sizeof *w);
+        return;
+    }
+    for (l = 0; l < SDB_LANES; l++) {
+        const size_t j = i + (l < nl ? l : nl - 1);
+        px[l] = q->x[j];
+        py[l] = q->y[j];
+        pz[l] = q->z[j];
+        w[l] = l < nl ? q->w[j] : 0.0;
+    }
+}
+
+#if defined(__GNUC__) && SDB_LANES == 8
+/* Lane-wise vectors (GCC/clang extension): the same IEEE operations per
+ * lane as the scalar loops below, kept in registers. */
+typedef double sdb_vec __attribute__((vector_size(8 * SDB_LANES)));
+#define VEC_OPS 1
+SDB_INLINE void load_vec(const sdb_samples *q, size_t i, sdb_vec *X, sdb_vec *Y, sdb_vec *Z, sdb_vec *W)
+{
+    if (q->s - i >= SDB_LANES) {
+        memcpy(X, q->x + i, sizeof *X);
+        memcpy(Y, q->y + i, sizeof *Y);
+        memcpy(Z, q->z + i, sizeof *Z);
+        memcpy(W, q->w + i, sizeof *W);
+    } else {
+        double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
+        load_chunk(q, i, px, py, pz, w);
+        memcpy(X, px, sizeof *X);
+        memcpy(Y, py, sizeof *Y);
+        memcpy(Z, pz, sizeof *Z);
+        memcpy(W, w, sizeof *W);
+    }
+}
+#else
+#define VEC_OPS 0
+#endif
+
+/* Skewness of q . axis for each of the na axes (rows of axes). The sums run
+ * in SDB_LANES interleaved partial sums (sample i in lane i mod SDB_LANES),
+ * combined pairwise: a different order than numpy's pairwise sum, equal
+ * within rounding like any summation order. */
+SDB_CLONES
 static void skews(const sdb_samples *q, const double *axes, int na, double *k)
 {
-    double m2[3] = {0, 0, 0}, m3[3] = {0, 0, 0};
+    double m2[3][SDB_LANES], m3[3][SDB_LANES];
     size_t i;
-    int a;
-    for (i = 0; i < q->s; i++) {
-        const double *p = q->p + 3 * i;
-        double w = q->w[i];
+    int a, l;
+#if VEC_OPS
+    sdb_vec S2[3], S3[3];
+    for (a = 0; a < 3; a++)
+        S2[a] = S3[a] = (sdb_vec){0, 0, 0, 0, 0, 0, 0, 0};
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        sdb_vec X, Y, Z, Wv;
+        load_vec(q, i, &X, &Y, &Z, &Wv);
         for (a = 0; a < na; a++) {
-            double x = dot3(p, axes + 3 * a), wx2 = w * x * x;
-            m2[a] += wx2;
-            m3[a] += wx2 * x;
+            const sdb_vec x = X * axes[3 * a] + Y * axes[3 * a + 1] + Z * axes[3 * a + 2], wx2 = Wv * x * x;
+            S2[a] += wx2;
+            S3[a] += wx2 * x;
         }
     }
+    for (a = 0; a < 3; a++) {
+        memcpy(m2[a], &S2[a], sizeof m2[a]);
+        memcpy(m3[a], &S3[a], sizeof m3[a]);
+    }
+#else
+    for (a = 0; a < 3; a++)
+        for (l = 0; l < SDB_LANES; l++)
+            m2[a][l] = m3[a][l] = 0.0;
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
+        load_chunk(q, i, px, py, pz, w);
+        for (a = 0; a < na; a++)
+            for (l = 0; l < SDB_LANES; l++) {
+                const double x = px[l] * axes[3 * a] + py[l] * axes[3 * a + 1] + pz[l] * axes[3 * a + 2];
+                const double wx2 = w[l] * x * x;
+                m2[a][l] += wx2;
+                m3[a][l] += wx2 * x;
+            }
+    }
+#endif
+    (void)l;
     for (a = 0; a < na; a++)
-        k[a] = skew_value(m2[a], m3[a]);
+        k[a] = skew_value(lane_sum(m2[a]), lane_sum(m3[a]));
 }
 
 static void flip_frames(const double axes[9], const sdb_samples *q, sdb_norm *out)
@@ -119,39 +208,88 @@ typedef struct harmonics {
     double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1], rs[HARMONIC_ORDER_MAX + 1];
 } harmonics;
 
-/* m_h = sum w z^h and sum w |z|^h for z = q.a + i q.b, h = 3..8. */
+/* m_h = sum w z^h and sum w |z|^h for z = q.a + i q.b, h = 3..8, in
+ * SDB_LANES interleaved partial sums per order (see skews). z^3 = z (z z)
+ * and r^3 as numpy forms them, then one factor per order (equal to numpy's
+ * binary powering within rounding); |z| = sqrt(x^2 + y^2), within an ulp of
+ * np.abs. */
+SDB_CLONES
 static void harmonic_sums(const double *a, const double *b, const sdb_samples *q, harmonics *hs)
 {
-    double *mr = hs->mr, *mi = hs->mi, *rs = hs->rs;
-    int h;
+    enum { NH = HARMONIC_ORDER_MAX - HARMONIC_ORDER_MIN + 1 };
+    double sr[NH][SDB_LANES], si[NH][SDB_LANES], ss[NH][SDB_LANES];
     size_t i;
-    for (h = 0; h <= HARMONIC_ORDER_MAX; h++) {
-        mr[h] = mi[h] = 0.0;
-        rs[h] = 0.0;
-    }
-    for (i = 0; i < q->s; i++) {
-        const double *p = q->p + 3 * i;
-        double w = q->w[i], x = dot3(p, a), y = dot3(p, b);
-        double rad = sqrt(x * x + y * y), rh, zr, zi, t; /* np.abs(z), within an ulp */
-        /* z^3 = z (z z) and r^3 as numpy forms them, then one factor per order
-         * (equal to numpy's binary powering within rounding). */
-        zr = x * x - y * y;
-        zi = x * y + y * x;
-        t = x * zr - y * zi;
-        zi = x * zi + y * zr;
-        zr = t;
-        rh = rad * rad * rad;
-        for (h = HARMONIC_ORDER_MIN;; h++) {
-            mr[h] += w * zr;
-            mi[h] += w * zi;
-            rs[h] += w * rh;
-            if (h == HARMONIC_ORDER_MAX)
-                break;
-            t = zr * x - zi * y;
-            zi = zr * y + zi * x;
-            zr = t;
-            rh = rh * rad;
+    int h, l;
+#if VEC_OPS
+    sdb_vec AR[NH], AI[NH], AS[NH];
+    for (h = 0; h < NH; h++)
+        AR[h] = AI[h] = AS[h] = (sdb_vec){0, 0, 0, 0, 0, 0, 0, 0};
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        double r2[SDB_LANES], rad[SDB_LANES];
+        sdb_vec X, Y, Z, Wv, x, y, R, ZR, ZI, RH, T;
+        load_vec(q, i, &X, &Y, &Z, &Wv);
+        x = X * a[0] + Y * a[1] + Z * a[2];
+        y = X * b[0] + Y * b[1] + Z * b[2];
+        T = x * x + y * y;
+        memcpy(r2, &T, sizeof r2);
+        for (l = 0; l < SDB_LANES; l++)
+            rad[l] = sqrt(r2[l]);
+        memcpy(&R, rad, sizeof R);
+        ZR = x * x - y * y;
+        ZI = x * y + y * x;
+        T = x * ZR - y * ZI;
+        ZI = x * ZI + y * ZR;
+        ZR = T;
+        RH = R * R * R;
+        for (h = 0; h < NH; h++) {
+            AR[h] += Wv * ZR;
+            AI[h] += Wv * ZI;
+            AS[h] += Wv * RH;
+            T = ZR * x - ZI * y;
+            ZI = ZR * y + ZI * x;
+            ZR = T;
+            RH = RH * R;
         }
+    }
+    for (h = 0; h < NH; h++) {
+        memcpy(sr[h], &AR[h], sizeof sr[h]);
+        memcpy(si[h], &AI[h], sizeof si[h]);
+        memcpy(ss[h], &AS[h], sizeof ss[h]);
+    }
+#else
+    for (h = 0; h < NH; h++)
+        for (l = 0; l < SDB_LANES; l++)
+            sr[h][l] = si[h][l] = ss[h][l] = 0.0;
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
+        load_chunk(q, i, px, py, pz, w);
+        for (l = 0; l < SDB_LANES; l++) {
+            const double x = px[l] * a[0] + py[l] * a[1] + pz[l] * a[2];
+            const double y = px[l] * b[0] + py[l] * b[1] + pz[l] * b[2];
+            const double rad = sqrt(x * x + y * y);
+            double zr = x * x - y * y, zi = x * y + y * x, t, rh;
+            t = x * zr - y * zi;
+            zi = x * zi + y * zr;
+            zr = t;
+            rh = rad * rad * rad;
+            for (h = 0; h < NH; h++) {
+                sr[h][l] += w[l] * zr;
+                si[h][l] += w[l] * zi;
+                ss[h][l] += w[l] * rh;
+                t = zr * x - zi * y;
+                zi = zr * y + zi * x;
+                zr = t;
+                rh = rh * rad;
+            }
+        }
+    }
+#endif
+    for (h = 0; h <= HARMONIC_ORDER_MAX; h++)
+        hs->mr[h] = hs->mi[h] = hs->rs[h] = 0.0;
+    for (h = 0; h < NH; h++) {
+        hs->mr[HARMONIC_ORDER_MIN + h] = lane_sum(sr[h]);
+        hs->mi[HARMONIC_ORDER_MIN + h] = lane_sum(si[h]);
+        hs->rs[HARMONIC_ORDER_MIN + h] = lane_sum(ss[h]);
     }
 }
 
@@ -275,20 +413,21 @@ void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out
         double rmax = 0.0, u[3], thr;
         size_t k, far = 0;
         for (k = 0; k < q->s; k++) {
-            double r = sqrt(dot3(q->p + 3 * k, q->p + 3 * k));
+            double r = sqrt(q->x[k] * q->x[k] + q->y[k] * q->y[k] + q->z[k] * q->z[k]);
             if (r > rmax)
                 rmax = r;
         }
         thr = rmax * (1.0 - RADIUS_TIE);
         for (k = 0; k < q->s; k++)
-            if (sqrt(dot3(q->p + 3 * k, q->p + 3 * k)) >= thr) {
+            if (sqrt(q->x[k] * q->x[k] + q->y[k] * q->y[k] + q->z[k] * q->z[k]) >= thr) {
                 far = k;
                 break;
             }
         {
-            double r = sqrt(dot3(q->p + 3 * far, q->p + 3 * far));
-            for (i = 0; i < 3; i++)
-                u[i] = q->p[3 * far + i] / r;
+            double r = sqrt(q->x[far] * q->x[far] + q->y[far] * q->y[far] + q->z[far] * q->z[far]);
+            u[0] = q->x[far] / r;
+            u[1] = q->y[far] / r;
+            u[2] = q->z[far] / r;
         }
         degenerate_frames(u, 1, q, 0, out);
         out->degenerate = SHAPEDB_DEGEN_XYZ;

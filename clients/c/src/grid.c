@@ -27,22 +27,6 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes)
 
 #define BLOCK 256
 
-/* Hot loops are compiled for several instruction sets (GCC function
- * multiversioning, chosen at load time). Every variant performs the same
- * IEEE operations in the same order (no FMA: -ffp-contract=off), so the
- * results are identical on every path; only the vector width differs. */
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && __GNUC__ >= 8 \
-    && !defined(SHAPEDB_NO_CLONES)
-#define SDB_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#else
-#define SDB_CLONES
-#endif
-#if defined(__GNUC__)
-#define SDB_INLINE static inline __attribute__((always_inline))
-#else
-#define SDB_INLINE static inline
-#endif
-
 /* The mirror shortcut (frames that are sign flips of a canonical frame).
  *
  * Let frame f have rows sign_a r_a of frame 0's rows r_a. The projection
@@ -81,16 +65,17 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes)
 #define MIRROR_MARGIN (1.0 / 262144.0)
 
 /* d = (R q) / half per axis for a block of points (structure of arrays). */
-SDB_INLINE void project(const double *pts, const double *rot, size_t s, double half, double *d)
+SDB_INLINE void project(const double *px, const double *py, const double *pz, const double *rot, size_t s,
+                        double half, double *d)
 {
     const double r0 = rot[0], r1 = rot[1], r2 = rot[2], r3 = rot[3], r4 = rot[4], r5 = rot[5];
     const double r6 = rot[6], r7 = rot[7], r8 = rot[8];
     size_t i;
     for (i = 0; i < s; i++) {
-        const double *q = pts + 3 * i;
-        d[i] = (r0 * q[0] + r1 * q[1] + r2 * q[2]) / half;
-        d[BLOCK + i] = (r3 * q[0] + r4 * q[1] + r5 * q[2]) / half;
-        d[2 * BLOCK + i] = (r6 * q[0] + r7 * q[1] + r8 * q[2]) / half;
+        const double x = px[i], y = py[i], z = pz[i];
+        d[i] = (r0 * x + r1 * y + r2 * z) / half;
+        d[BLOCK + i] = (r3 * x + r4 * y + r5 * z) / half;
+        d[2 * BLOCK + i] = (r6 * x + r7 * y + r8 * z) / half;
     }
 }
 
@@ -201,7 +186,7 @@ SDB_INLINE void accumulate(const int32_t *idx, const double *loc, const double *
  * unsafe ones classified in frame g, with bits in bits[g]. Returns the
  * number of unsafe samples. */
 SDB_CLONES
-static size_t occupancy_group(const double *pts, const double *w, size_t s, const double *rot, double half,
+static size_t occupancy_group(const double *px, const double *py, const double *pz, const double *w, size_t s, const double *rot, double half,
                               const double (*signs)[3], size_t ng, int flagmask, int grid, uint8_t *safe_bits,
                               uint8_t **bits, double *scratch)
 {
@@ -212,7 +197,7 @@ static size_t occupancy_group(const double *pts, const double *w, size_t s, cons
     size_t b, g, unsafe = 0;
     for (b = 0; b < s; b += BLOCK) {
         size_t nb = s - b < BLOCK ? s - b : BLOCK, i, ne = 0;
-        project(pts + 3 * b, rot, nb, half, d);
+        project(px + b, py + b, pz + b, rot, nb, half, d);
         classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL);
         accumulate(idx, loc, w ? w + b : NULL, nb, flagmask ? flag : NULL, safe_bits, scratch);
         if (!flagmask)
@@ -284,7 +269,7 @@ static size_t combine(const double *scratch, int grid, const double *sign, const
     return k;
 }
 
-size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, const double (*rot)[9],
+size_t sdb_occupancy_frames_ex(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
                                const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                                size_t *count, double *scratch, int mirror, size_t *unsafe)
 {
@@ -311,7 +296,7 @@ size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, con
         memset(safe_bits, 0, nbytes);
         for (f = first; f < last; f++)
             memset(bits[f], 0, nbytes);
-        u = occupancy_group(pts, w, s, rot[first], half[first], (const double(*)[3])signs + first, ng, flagmask,
+        u = occupancy_group(px, py, pz, w, s, rot[first], half[first], (const double(*)[3])signs + first, ng, flagmask,
                             grid, safe_bits, bits + first, scratch);
         if (unsafe)
             *unsafe += u;
@@ -324,9 +309,9 @@ size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, con
     return groups;
 }
 
-void sdb_occupancy_frames(const double *pts, const double *w, size_t s, const double (*rot)[9],
+void sdb_occupancy_frames(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
                           const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                           size_t *count, double *scratch)
 {
-    sdb_occupancy_frames_ex(pts, w, s, rot, half, nf, grid, bits, centroids, count, scratch, 1, NULL);
+    sdb_occupancy_frames_ex(px, py, pz, w, s, rot, half, nf, grid, bits, centroids, count, scratch, 1, NULL);
 }

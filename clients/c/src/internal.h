@@ -31,6 +31,26 @@ int sdb_error(shapedb_ctx *ctx, int code, const char *fmt, ...) SHAPEDB_PRINTF(3
 const shapedb_limits *sdb_limits(const shapedb_ctx *ctx);
 void sdb_ok(shapedb_ctx *ctx);
 
+/* Hot loops are compiled for several instruction sets (GCC function
+ * multiversioning, chosen at load time). Every variant performs the same
+ * IEEE operations in the same order (no FMA: -ffp-contract=off; reductions
+ * use a fixed number of lanes whatever the vector width), so the results
+ * are identical on every path; only the speed differs. */
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__) && __GNUC__ >= 8 \
+    && !defined(SHAPEDB_NO_CLONES)
+#define SDB_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define SDB_CLONES
+#endif
+#if defined(__GNUC__)
+#define SDB_INLINE static inline __attribute__((always_inline))
+#else
+#define SDB_INLINE static inline
+#endif
+/* Lanes of the partial sums of sample statistics (fixed: results do not
+ * depend on the vector width). */
+#define SDB_LANES 8
+
 /* ---- mesh.c ---- */
 /* A cleaned, closed, outward-oriented solid. */
 typedef struct sdb_solid {
@@ -54,9 +74,10 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
 void sdb_eigh3(const double a[9], double w[3], double vecs[9]);
 
 /* ---- sampling.c ---- */
+/* Samples as structure of arrays (one allocation, owned by x). */
 typedef struct sdb_samples {
-    double *p;  /* s x 3 */
-    double *w;  /* s */
+    double *x, *y, *z; /* s coordinates each */
+    double *w;         /* s weights */
     size_t s;
 } sdb_samples;
 
@@ -81,7 +102,7 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
                         double T[16]);
 
 /* ---- grid.c ---- */
-/* Occupancy of points (s x 3) with weights (NULL: plain mean) in nf frames:
+/* Occupancy of points (x, y, z: s coordinates each) with weights (NULL: plain mean) in nf frames:
  * frame f rotates by rot[f] (rows = axes) and has half side half[f]. For each
  * frame, bits[f] (shapedb_grid_bytes) and, when centroids is not NULL,
  * centroids[f] (grid^3 x 3 capacity) receive the result, count[f] the number
@@ -91,13 +112,13 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
  * to the full computation and centroids equal within rounding. */
 #define SDB_GROUP 4
 #define SDB_SCRATCH_SLOTS (SDB_GROUP + 1)
-void sdb_occupancy_frames(const double *pts, const double *w, size_t s, const double (*rot)[9],
+void sdb_occupancy_frames(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
                           const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                           size_t *count, double *scratch);
 /* The same with the shortcut switchable (mirror = 0: every frame computed in
  * full) and, when unsafe is not NULL, the number of samples it had to treat
  * one by one. Returns the number of frame groups. */
-size_t sdb_occupancy_frames_ex(const double *pts, const double *w, size_t s, const double (*rot)[9],
+size_t sdb_occupancy_frames_ex(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
                                const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                                size_t *count, double *scratch, int mirror, size_t *unsafe);
 size_t sdb_popcount(const uint8_t *bits, size_t nbytes);

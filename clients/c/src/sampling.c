@@ -14,9 +14,8 @@ double sdb_spacing(double r_max, int grid)
 void sdb_samples_free(sdb_samples *s)
 {
     if (s) {
-        free(s->p);
-        free(s->w);
-        s->p = s->w = NULL;
+        free(s->x);
+        s->x = s->y = s->z = s->w = NULL;
         s->s = 0;
     }
 }
@@ -51,7 +50,7 @@ int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
     size_t i, total = 0, o = 0, kmax = 0, kcur = 0;
     uint32_t *ks = NULL;
     double *up = NULL, *dn = NULL;
-    out->p = out->w = NULL;
+    out->x = out->y = out->z = out->w = NULL;
     out->s = 0;
     if (!(ks = malloc((m ? m : 1) * sizeof *ks)))
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
@@ -66,16 +65,18 @@ int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
         if (k > kmax)
             kmax = k;
     }
-    out->p = malloc(3 * total * sizeof *out->p);
-    out->w = malloc(total * sizeof *out->w);
+    out->x = malloc(4 * (total ? total : 1) * sizeof *out->x);
     up = malloc(2 * kmax * sizeof *up);
-    if (!out->p || !out->w || !up) {
+    if (!out->x || !up) {
         free(ks);
         free(up);
         sdb_samples_free(out);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu samples)", total);
     }
     dn = up + kmax;
+    out->y = out->x + total;
+    out->z = out->y + total;
+    out->w = out->z + total;
     for (i = 0; i < m; i++) {
         const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
         size_t k = ks[i], ii, jj;
@@ -96,29 +97,29 @@ int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
         cr[2] = e1[0] * e2[1] - e1[1] * e2[0];
         area = 0.5 * sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]);
         wk = area / (double)(k * k);
+        for (ii = 0; ii < k * k; ii++)
+            out->w[o + ii] = wk;
         for (ii = 0; ii < k; ii++) {
             /* Row i: A + alpha (B - A), then + beta (C - A), as numpy adds them. */
             const double au = up[ii], ad = dn[ii];
             const double pu0 = a[0] + au * e1[0], pu1 = a[1] + au * e1[1], pu2 = a[2] + au * e1[2];
             const double pd0 = a[0] + ad * e1[0], pd1 = a[1] + ad * e1[1], pd2 = a[2] + ad * e1[2];
-            double *p = out->p + 3 * o, *w = out->w + o;
-            for (jj = 0; jj < k - ii; jj++) {
+            double *X = out->x + o, *Y = out->y + o, *Z = out->z + o, *w = out->w + o;
+            const size_t nr = k - ii; /* up samples; nr - 1 down samples between them */
+            for (jj = 0; jj < nr; jj++) {
                 const double bu = up[jj];
-                p[0] = pu0 + bu * e2[0];
-                p[1] = pu1 + bu * e2[1];
-                p[2] = pu2 + bu * e2[2];
-                *w++ = wk;
-                p += 3;
-                if (ii + jj + 2 <= k) {
+                *X++ = pu0 + bu * e2[0];
+                *Y++ = pu1 + bu * e2[1];
+                *Z++ = pu2 + bu * e2[2];
+                if (jj + 1 < nr) {
                     const double bd = dn[jj];
-                    p[0] = pd0 + bd * e2[0];
-                    p[1] = pd1 + bd * e2[1];
-                    p[2] = pd2 + bd * e2[2];
-                    *w++ = wk;
-                    p += 3;
+                    *X++ = pd0 + bd * e2[0];
+                    *Y++ = pd1 + bd * e2[1];
+                    *Z++ = pd2 + bd * e2[2];
                 }
             }
-            o = (size_t)(w - out->w);
+            (void)w;
+            o += 2 * nr - 1;
         }
     }
     free(ks);

@@ -124,12 +124,12 @@ static void synthetic(int grid, const double *rot0, uint64_t seed)
         }
         /* q = R0^T x: the frame's projection gives back x up to rounding */
         for (r = 0; r < 3; r++)
-            p[3 * s + r] = rot0[r] * x[0] + rot0[3 + r] * x[1] + rot0[6 + r] * x[2];
+            p[r * cap + s] = rot0[r] * x[0] + rot0[3 + r] * x[1] + rot0[6 + r] * x[2];
         w[s] = (tu_rand(&st) % 7 == 0) ? 0.0 : (double)(tu_rand(&st) % 1000 + 1) / 997.0;
         s++;
     }
     for (mode = 0; mode < 2; mode++) {
-        groups = sdb_occupancy_frames_ex(p, w, s, (const double(*)[9])rot, hv, 4, grid, bits[mode], cents[mode],
+        groups = sdb_occupancy_frames_ex(p, p + cap, p + 2 * cap, w, s, (const double(*)[9])rot, hv, 4, grid, bits[mode], cents[mode],
                                          count[mode], scratch, mode == 0, mode == 0 ? &unsafe : NULL);
         CHECK(groups == (mode == 0 ? 1u : 4u), "synthetic grid %d: %zu groups", grid, groups);
     }
