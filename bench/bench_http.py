@@ -1,16 +1,19 @@
 """HTTP throughput and latency of descriptor queries vs an empty endpoint of the same app.
 
-Starts ``shapedb serve`` (uvicorn) on 127.0.0.1 with the bench-only route
-``GET /v1/_empty`` enabled (``SHAPEDB_BENCH_ROUTES=1``: same app, same
-middleware, no work), then drives both endpoints with the same closed-loop
+Starts ``shapedb serve`` (uvicorn) on 127.0.0.1 with the bench-only routes
+``/v1/_empty`` enabled (``SHAPEDB_BENCH_ROUTES=1``: same app, same
+middleware, no work): ``GET /v1/_empty``, the issue's empty endpoint, and
+``POST /v1/_empty`` with the query's body, read and dropped (the cost of
+carrying the query, which a descriptor query cannot avoid). It drives the
+three with the same closed-loop
 load: ``--concurrency`` keep-alive connections from a small asyncio HTTP/1.1
 client (raw sockets, much cheaper per request than httpx, so that the client
 is not what is measured), each for ``--seconds`` after a one-second warm-up.
 The query is a precomputed msgpack descriptor (``include_physics=false`` by
 default: the search path; ``--physics`` adds the payload blob).
 
-Prints requests/s, p50 and p99 latency of each, and the ratio
-match/empty (target >= 0.8). Bounded: at most ``--seconds`` per phase and
+Prints requests/s, p50 and p99 latency of each, and the ratios of match to
+both baselines (the target, >= 0.8, is against ``GET /v1/_empty``). Bounded: at most ``--seconds`` per phase and
 ``--max-requests`` per phase. Not a test.
 
     .venv/bin/python bench/bench_http.py --db data/tiny
@@ -39,6 +42,22 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def server_cpu_seconds(pid: int) -> float:
+    """User + system CPU time of ``pid`` and its live child processes (the uvicorn workers), from /proc."""
+    tick = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # the process has gone
+        if int(entry.name) == pid or int(fields[1]) == pid:  # fields[1]: the parent pid
+            total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    return total
 
 
 def request_bytes(method: str, path: str, body: bytes = b"", ctype: str = "application/msgpack") -> bytes:
@@ -140,18 +159,29 @@ def main(argv=None) -> int:
         body = query_body(info["grid"], args.physics, args.kind)
         check = httpx.post(url + "/v1/match", content=body, headers={"Content-Type": "application/msgpack"})
         assert check.status_code == 200, check.text
-        phases = {"empty": request_bytes("GET", "/v1/_empty"), "match": request_bytes("POST", "/v1/match", body)}
+        phases = {"empty": request_bytes("GET", "/v1/_empty"),
+                  "body": request_bytes("POST", "/v1/_empty", body),
+                  "match": request_bytes("POST", "/v1/match", body)}
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
               f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}, "
               f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B")
         results = {}
         for name, raw in phases.items():
             asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))  # warm-up
+            cpu0 = server_cpu_seconds(proc.pid)
             results[name] = r = asyncio.run(drive(port, raw, args.seconds, args.concurrency, args.max_requests))
+            r["cpu_us"] = 1e6 * (server_cpu_seconds(proc.pid) - cpu0) / max(r["requests"], 1)
             print(f"{name:>6}: {r['rps']:8.0f} req/s  p50 {r['p50_ms']:6.2f} ms  p99 {r['p99_ms']:6.2f} ms  "
-                  f"({r['requests']} requests, {r['errors']} errors)")
+                  f"server CPU {r['cpu_us']:5.0f} µs/request  ({r['requests']} requests, {r['errors']} errors)")
         ratio = results["match"]["rps"] / results["empty"]["rps"]
-        print(f" ratio: match/empty throughput = {ratio:.2f} (target >= 0.80)")
+        carried = results["match"]["rps"] / results["body"]["rps"]
+        print(f" ratio: match/empty throughput = {ratio:.2f} (target >= 0.80); "
+              f"match/body (same body, dropped) = {carried:.2f}")
+        # Server CPU per request does not depend on what else the machine runs
+        # (the load generator shares the 2 cores): the throughput ratio a
+        # server-bound run would show.
+        print(f" server CPU ratio: empty/match = {results['empty']['cpu_us'] / results['match']['cpu_us']:.2f}, "
+              f"body/match = {results['body']['cpu_us'] / results['match']['cpu_us']:.2f}")
     finally:
         proc.terminate()
         proc.wait(30)

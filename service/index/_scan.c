@@ -1,9 +1,11 @@
 /*
- * service.index._scan: the compiled scan of VoxelIndex (voxel.py).
+ * service.index._scan: the compiled scans of VoxelIndex (voxel.py) and
+ * MomentIndex (moment.py).
  *
- * One object, VoxelScan, holds read-only views of the index arrays that
- * voxel.py lays out (entries in bucket order); its search() runs the whole
- * exact (or paper-window) search of one query in one call, without the GIL.
+ * VoxelScan holds read-only views of the index arrays that voxel.py lays out
+ * (entries in bucket order); its search() runs the whole exact (or
+ * paper-window) search of one query in one call, without the GIL. MomentScan
+ * (at the end) does the same for moment descriptors.
  *
  * Arithmetic is exactly that of service/index/distance.py, so that distances
  * are bit-identical to the numpy brute force (BruteForceVoxel) and ties break
@@ -652,13 +654,220 @@ static PyTypeObject VoxelScanType = {
     .tp_methods = VoxelScan_methods,
 };
 
+/* ------------------------------------------------------------ moments */
+
+/* MomentScan: entries sorted by their first moment x; eq. 4 as
+ * ((d0*d0 + d1*d1) + d2*d2), d = entry - query (service/index/moment.py).
+ * v >= (x - x_q)^2, so a cursor stops once its next entry's gap^2 exceeds the
+ * k-th best + slack. Frames: 2F cursors, the next entry is the one under the
+ * cursor of least gap^2; a visited entry is evaluated for every frame (its
+ * minimum, lowest frame on ties) and offered once. */
+typedef struct {
+    PyObject_HEAD
+    Py_buffer vm, vx, vids;
+    int held;
+    Py_ssize_t n;
+    double slack;
+    const double *m, *x;
+    const int64_t *ids;
+} MomentScan;
+
+static void MomentScan_dealloc(MomentScan *self)
+{
+    if (self->held & 1)
+        PyBuffer_Release(&self->vm);
+    if (self->held & 2)
+        PyBuffer_Release(&self->vx);
+    if (self->held & 4)
+        PyBuffer_Release(&self->vids);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *MomentScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
+{
+    static char *kwlist[] = {"moments", "x", "ids", "slack", NULL};
+    PyObject *om, *ox, *oi;
+    double slack;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOd", kwlist, &om, &ox, &oi, &slack))
+        return NULL;
+    MomentScan *self = (MomentScan *)type->tp_alloc(type, 0);
+    if (self == NULL)
+        return NULL;
+    self->slack = slack;
+    if (PyObject_GetBuffer(ox, &self->vx, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto fail;
+    self->held |= 2;
+    self->n = self->vx.len / 8;
+    if (PyObject_GetBuffer(om, &self->vm, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto fail;
+    self->held |= 1;
+    if (PyObject_GetBuffer(oi, &self->vids, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        goto fail;
+    self->held |= 4;
+    if (self->vx.itemsize != 8 || self->vm.itemsize != 8 || self->vids.itemsize != 8
+        || self->vm.len != 3 * self->vx.len || self->vids.len != self->vx.len) {
+        PyErr_SetString(PyExc_ValueError, "moments (N, 3) float64, x (N,) float64 and ids (N,) int64 expected");
+        goto fail;
+    }
+    self->m = self->vm.buf;
+    self->x = self->vx.buf;
+    self->ids = self->vids.buf;
+    for (Py_ssize_t i = 1; i < self->n; i++)
+        if (!(self->x[i - 1] <= self->x[i])) {
+            PyErr_SetString(PyExc_ValueError, "x must be sorted ascending");
+            goto fail;
+        }
+    return (PyObject *)self;
+fail:
+    Py_DECREF(self);
+    return NULL;
+}
+
+static void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigned char *seen,
+                       Py_ssize_t *scanned)
+{
+    const Py_ssize_t n = x->n;
+    Py_ssize_t left[MAX_FRAMES], right[MAX_FRAMES];
+    for (int f = 0; f < nf; f++) {
+        Py_ssize_t lo = 0, hi = n; /* first entry with x >= q_x */
+        while (lo < hi) {
+            Py_ssize_t mid = lo + (hi - lo) / 2;
+            if (x->x[mid] < q[3 * f])
+                lo = mid + 1;
+            else
+                hi = mid;
+        }
+        right[f] = lo;
+        left[f] = lo - 1;
+    }
+    for (;;) {
+        double best = INFINITY;
+        int best_f = -1, side = 0;
+        for (int f = 0; f < nf; f++) {
+            while (left[f] >= 0 && seen[left[f]])
+                left[f]--;
+            while (right[f] < n && seen[right[f]])
+                right[f]++;
+            const double qx = q[3 * f];
+            if (left[f] >= 0) {
+                const double g = x->x[left[f]] - qx, b = g * g;
+                if (b < best) {
+                    best = b;
+                    best_f = f;
+                    side = -1;
+                }
+            }
+            if (right[f] < n) {
+                const double g = x->x[right[f]] - qx, b = g * g;
+                if (b < best) {
+                    best = b;
+                    best_f = f;
+                    side = 1;
+                }
+            }
+        }
+        if (best_f < 0 || best > topk_threshold(top) + x->slack)
+            return;
+        const Py_ssize_t j = side < 0 ? left[best_f]-- : right[best_f]++;
+        seen[j] = 1;
+        (*scanned)++;
+        const double *mj = x->m + 3 * (size_t)j;
+        double dmin = INFINITY;
+        int fmin = 0;
+        for (int f = 0; f < nf; f++) {
+            const double d0 = mj[0] - q[3 * f], d1 = mj[1] - q[3 * f + 1], d2 = mj[2] - q[3 * f + 2];
+            const double d = d0 * d0 + d1 * d1 + d2 * d2;
+            if (d < dmin) {
+                dmin = d;
+                fmin = f;
+            }
+        }
+        topk_offer(top, dmin, x->ids[j], fmin);
+    }
+}
+
+PyDoc_STRVAR(moment_search_doc,
+             "search(q, k) -> (hits, scanned)\n\n"
+             "q: (F, 3) float64 C-contiguous, 1..16 rows; hits: list of (entry_id, distance, frame)\n"
+             "sorted by (distance, entry_id).");
+
+static PyObject *MomentScan_search(MomentScan *self, PyObject *args)
+{
+    PyObject *qobj;
+    int k;
+    if (!PyArg_ParseTuple(args, "Oi", &qobj, &k))
+        return NULL;
+    if (k < 1 || k > MAX_K)
+        return PyErr_Format(PyExc_ValueError, "k must be in 1..%d, got %d", MAX_K, k);
+    Py_buffer qv;
+    if (PyObject_GetBuffer(qobj, &qv, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return NULL;
+    PyObject *result = NULL;
+    const Py_ssize_t nf = qv.len / 24;
+    double q[3 * MAX_FRAMES];
+    Py_ssize_t cap = k < self->n ? k : (self->n > 0 ? self->n : 1), scanned = 0;
+    TopK top = {(int)cap, 0, NULL, NULL, NULL};
+    unsigned char *seen = NULL;
+    if (qv.itemsize != 8 || qv.len != nf * 24 || nf < 1 || nf > MAX_FRAMES) {
+        PyErr_Format(PyExc_ValueError, "a moment query must be (F, 3) float64 with 1..%d rows", MAX_FRAMES);
+        goto done;
+    }
+    memcpy(q, qv.buf, (size_t)qv.len);
+    top.d = malloc(sizeof(double) * (size_t)cap);
+    top.id = malloc(sizeof(int64_t) * (size_t)cap);
+    top.frame = malloc(sizeof(int) * (size_t)cap);
+    seen = calloc((size_t)(self->n > 0 ? self->n : 1), 1);
+    if (top.d == NULL || top.id == NULL || top.frame == NULL || seen == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    moment_run(self, q, (int)nf, &top, seen, &scanned);
+    Py_END_ALLOW_THREADS
+    PyObject *hits = PyList_New(top.m);
+    if (hits == NULL)
+        goto done;
+    for (int i = 0; i < top.m; i++) {
+        PyObject *h = Py_BuildValue("(Ldi)", (long long)top.id[i], top.d[i], top.frame[i]);
+        if (h == NULL) {
+            Py_DECREF(hits);
+            goto done;
+        }
+        PyList_SET_ITEM(hits, i, h);
+    }
+    result = Py_BuildValue("(Nn)", hits, scanned);
+done:
+    PyBuffer_Release(&qv);
+    free(top.d);
+    free(top.id);
+    free(top.frame);
+    free(seen);
+    return result;
+}
+
+static PyMethodDef MomentScan_methods[] = {
+    {"search", (PyCFunction)MomentScan_search, METH_VARARGS, moment_search_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject MomentScanType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "service.index._scan.MomentScan",
+    .tp_basicsize = sizeof(MomentScan),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Read-only compiled exact scan over a MomentIndex's sorted arrays (see moment.py).",
+    .tp_new = MomentScan_new,
+    .tp_dealloc = (destructor)MomentScan_dealloc,
+    .tp_methods = MomentScan_methods,
+};
+
 static struct PyModuleDef scan_module = {
     PyModuleDef_HEAD_INIT, "_scan", "Compiled exact scan of the voxel indexes.", -1, NULL,
 };
 
 PyMODINIT_FUNC PyInit__scan(void)
 {
-    if (PyType_Ready(&VoxelScanType) < 0)
+    if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&scan_module);
     if (m == NULL)
@@ -666,6 +875,12 @@ PyMODINIT_FUNC PyInit__scan(void)
     Py_INCREF(&VoxelScanType);
     if (PyModule_AddObject(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0) {
         Py_DECREF(&VoxelScanType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&MomentScanType);
+    if (PyModule_AddObject(m, "MomentScan", (PyObject *)&MomentScanType) < 0) {
+        Py_DECREF(&MomentScanType);
         Py_DECREF(m);
         return NULL;
     }

@@ -7,6 +7,8 @@ message naming the expected shape and dtype and what was received.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral
@@ -355,6 +357,13 @@ def check_query_moments(query) -> np.ndarray:
     ):
         raise IndexQueryError(f"a moment query must be (3,) or (F, 3) float64, got {_describe(query)}")
     q = query.reshape(-1, 3).astype(np.float64)
+    if q.shape[0] == 1:  # the common case, checked on three Python floats
+        a, b, c = q[0].tolist()
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            raise IndexQueryError("moment query must be finite")
+        if not a <= b <= c:
+            raise IndexQueryError("moment query must be sorted ascending")
+        return q
     if not 1 <= q.shape[0] <= MAX_QUERY_FRAMES:
         raise IndexQueryError(f"a query must carry 1..{MAX_QUERY_FRAMES} frames, got {q.shape[0]}")
     if not np.all(np.isfinite(q)):

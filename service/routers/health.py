@@ -1,11 +1,11 @@
-"""GET /healthz (the process answers), GET /readyz (a database is loaded), bench-only GET /v1/_empty."""
+"""GET /healthz (the process answers), GET /readyz (a database is loaded), bench-only /v1/_empty."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from service.codecs import MSGPACK, encode_response
+from service.codecs import MSGPACK, encode_response, read_body
 from service.deps import SettingsDep, StateDep
 from service.errors import NotFound, NotReady
 
@@ -30,4 +30,13 @@ async def empty(settings: SettingsDep):
     """The benchmark's baseline: same app, same middleware, no work (SHAPEDB_BENCH_ROUTES=1)."""
     if not settings.bench_routes:
         raise NotFound("not found")
+    return Response(b"\x80", media_type=MSGPACK)
+
+
+@router.post("/v1/_empty", include_in_schema=False)
+async def empty_post(request: Request, settings: SettingsDep):
+    """The benchmark's transport baseline: reads the body (as /v1/match does), no other work."""
+    if not settings.bench_routes:
+        raise NotFound("not found")
+    await read_body(request, settings.max_body_bytes)
     return Response(b"\x80", media_type=MSGPACK)

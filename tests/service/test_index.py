@@ -359,11 +359,11 @@ def moment_cases(draw):
 
 
 @settings(max_examples=200, deadline=None)
-@given(case=moment_cases(), block_start=st.sampled_from([1, 2, 64]))
-def test_moment_index_equals_reference(case, block_start):
+@given(case=moment_cases())
+def test_moment_index_equals_reference(case):
     db, q, k = case
     want = ref_moment_search(db, q, k)
-    got = MomentIndex(db, block_start=block_start).search(q, k=k)
+    got = MomentIndex(db).search(q, k=k)
     assert_same(got, want)
     assert [h.distance for h in got] == [v for _, v, _ in want]
     assert_same(BruteForceMoment(db).search(q, k=k), want)
@@ -452,7 +452,6 @@ BITS, CENTS, OFFS, FLAGS = _good10()
     (lambda: VoxelIndex(BITS, 3), r"grid must be an integer in 4..32"),
     (lambda: VoxelIndex(BITS, 33), r"grid"),
     (lambda: VoxelIndex(BITS, True), r"grid"),
-    (lambda: MomentIndex(np.ones((2, 3)), block_start=0), r"block_start"),
     (lambda: VoxelIndex(np.full((1, 16), 255, np.uint8), 5), r"padding bits"),
     (lambda: VoxelIndex(BITS, 10, CENTS), r"together"),
     (lambda: VoxelIndex(BITS, 10, CENTS.astype(np.float64), OFFS), r"float32"),
