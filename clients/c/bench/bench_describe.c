@@ -7,7 +7,7 @@
  *   faces=<m> kind=<k> occupancy=<o> grid=<g> frames=<f> runs=<r>
  *   median_ms=<t> min_ms=<t>
  * (process CPU time) followed by a per-phase breakdown of one run (validation+cleaning+mass,
- * samples, normalization, occupancy of all frames). With OUT, the
+ * the sample plan, normalization, occupancy of all frames). With OUT, the
  * descriptor's msgpack wire form is written there (to compare with Python). */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
@@ -59,10 +59,13 @@ static int read_raw(const char *path, obj_mesh *m)
 }
 
 /* One run split in phases, with the library's internal steps. */
+static size_t lumped_faces, lumped_samples;
+
 static void phases_once(const obj_mesh *m, const shapedb_options *opt, double best[4], size_t *ns, size_t *nf)
 {
     sdb_solid solid;
-    sdb_samples ref;
+    sdb_plan ref;
+    sdb_occ_stats st;
     sdb_norm norm;
     double t0, t1, t2, t3, t4, s, *qv, r2 = 0, *scratch, *cent, half[SHAPEDB_MAX_FRAMES];
     double *pcent[SHAPEDB_MAX_FRAMES];
@@ -81,30 +84,42 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
         if (q > r2)
             r2 = q;
     }
-    sdb_surface_samples(NULL, qv, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), &ref);
+    sdb_plan_init(NULL, qv, solid.n, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), &ref);
     t2 = now();
     sdb_normalize(&solid.mass, &ref, &norm);
     t3 = now();
     scratch = malloc(SDB_SCRATCH_SLOTS * 4 * 32768 * sizeof *scratch);
     cent = malloc(SHAPEDB_MAX_FRAMES * 3 * 32768 * sizeof *cent);
     for (i = 0; i < norm.n_frames; i++) {
-        half[i] = sqrt(r2); /* the real half side is per frame; the cost is the same */
+        const double *R = norm.rot[i];
+        size_t j;
+        int a;
+        half[i] = 0.0; /* as shapedb_describe: the largest |coordinate| of a vertex in the frame */
+        for (j = 0; j < solid.n; j++)
+            for (a = 0; a < 3; a++) {
+                const double *q = qv + 3 * j;
+                double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
+                if (x > half[i])
+                    half[i] = x;
+            }
         pbits[i] = bits[i];
         pcent[i] = cent + 3 * 32768 * i;
     }
-    sdb_occupancy_frames(ref.x, ref.y, ref.z, ref.w, ref.s, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
-                         pcent, count, scratch);
+    sdb_occupancy_plan(&ref, 1, SDB_LUMP_MARGIN, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
+                       pcent, count, scratch, 1, &st);
     t4 = now();
     if (t1 - t0 < best[0]) best[0] = t1 - t0;
     if (t2 - t1 < best[1]) best[1] = t2 - t1;
     if (t3 - t2 < best[2]) best[2] = t3 - t2;
     if (t4 - t3 < best[3]) best[3] = t4 - t3;
-    *ns = ref.s;
+    *ns = ref.total;
+    lumped_faces = st.lumped_faces;
+    lumped_samples = st.lumped_samples;
     *nf = norm.n_frames;
     free(scratch);
     free(cent);
     free(qv);
-    sdb_samples_free(&ref);
+    sdb_plan_free(&ref);
     sdb_solid_free(&solid);
 }
 
@@ -114,8 +129,10 @@ static void phases(const obj_mesh *m, const shapedb_options *opt, size_t runs)
     size_t i, ns = 0, nf = 0;
     for (i = 0; i < runs; i++)
         phases_once(m, opt, best, &ns, &nf);
-    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | samples (%zu) %.3f | normalize %.3f | "
-           "occupancy x%zu frames %.3f\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3]);
+    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | sample plan (%zu samples) %.3f | "
+           "normalize (1 sample pass) %.3f | occupancy x%zu frames %.3f (faces added in one step: %zu, with %zu "
+           "samples)\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3], lumped_faces,
+           lumped_samples);
 }
 
 int main(int argc, char **argv)

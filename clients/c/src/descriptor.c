@@ -66,8 +66,8 @@ void shapedb_descriptor_free(shapedb_descriptor *d)
     free(d);
 }
 
-/* Samples of the solid mapped to q = s (p - c), for grid `grid`. */
-static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, sdb_samples *out)
+/* The sample plan of the solid mapped to q = s (p - c), for grid `grid`. */
+static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, sdb_plan *out)
 {
     double r2max = 0.0;
     size_t i;
@@ -77,7 +77,7 @@ static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid
         if (r2 > r2max)
             r2max = r2;
     }
-    return sdb_surface_samples(ctx, qv, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), out);
+    return sdb_plan_init(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), out);
 }
 
 int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
@@ -93,14 +93,16 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
 {
     shapedb_options opt;
     sdb_solid solid;
-    sdb_samples ref = {NULL, NULL, NULL, NULL, 0}, fine = {NULL, NULL, NULL, NULL, 0};
-    const sdb_samples *pts;
+    sdb_plan ref, fine;
+    const sdb_plan *pts;
     sdb_norm norm;
     shapedb_descriptor *d = NULL;
     double *qv = NULL, *scratch = NULL, *cent = NULL, s;
     size_t i, fi, ncell;
     int rc;
 
+    memset(&ref, 0, sizeof ref);
+    memset(&fine, 0, sizeof fine);
     if (!out)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "shapedb_describe: out is NULL");
     *out = NULL;
@@ -195,10 +197,22 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         {
             const int mirror = !(flags & SDB_NO_MIRROR);
             size_t groups, unsafe;
-            if (opt.occupancy == SHAPEDB_OCC_SURFACE)
-                groups = sdb_occupancy_frames_ex(pts->x, pts->y, pts->z, pts->w, pts->s, (const double(*)[9])norm.rot, half,
-                                                 norm.n_frames, opt.grid, bits, cents, count, scratch, mirror,
-                                                 &unsafe);
+            if (opt.occupancy == SHAPEDB_OCC_SURFACE) {
+                sdb_occ_stats st;
+                const int lump = !(flags & SDB_NO_LUMP);
+                if (sdb_occupancy_plan(pts, lump, flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
+                                       (const double(*)[9])norm.rot, half, norm.n_frames, opt.grid, bits, cents,
+                                       count, scratch, mirror, &st) != SHAPEDB_OK) {
+                    rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+                    goto done;
+                }
+                groups = st.groups;
+                unsafe = st.unsafe;
+                if (stats) {
+                    stats->lumped_faces = st.lumped_faces;
+                    stats->lumped_samples = st.lumped_samples;
+                }
+            }
             else {
                 double *vs = malloc(3 * solid.n * sizeof *vs); /* the vertices as structure of arrays */
                 if (!vs) {
@@ -239,8 +253,8 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     rc = SHAPEDB_OK;
 done:
     shapedb_descriptor_free(d);
-    sdb_samples_free(&ref);
-    sdb_samples_free(&fine);
+    sdb_plan_free(&ref);
+    sdb_plan_free(&fine);
     free(qv);
     free(scratch);
     free(cent);

@@ -51,9 +51,15 @@ static double lane_sum(const double *x)
     return t[0];
 }
 
+/* One chunk of samples handed over by sdb_plan_run. */
+typedef struct chunkv {
+    const double *x, *y, *z, *w;
+    size_t s;
+} chunkv;
+
 /* Sample i of a chunk of SDB_LANES (a short last chunk repeats its last
  * sample with weight 0): coordinates and weight per lane. */
-static void load_chunk(const sdb_samples *q, size_t i, double *px, double *py, double *pz, double *w)
+static void load_chunk(const chunkv *q, size_t i, double *px, double *py, double *pz, double *w)
 {
     const size_t nl = q->s - i < SDB_LANES ? q->s - i : SDB_LANES;
     size_t l;
@@ -78,7 +84,7 @@ static void load_chunk(const sdb_samples *q, size_t i, double *px, double *py, d
  * lane as the scalar loops below, kept in registers. */
 typedef double sdb_vec __attribute__((vector_size(8 * SDB_LANES)));
 #define VEC_OPS 1
-SDB_INLINE void load_vec(const sdb_samples *q, size_t i, sdb_vec *X, sdb_vec *Y, sdb_vec *Z, sdb_vec *W)
+SDB_INLINE void load_vec(const chunkv *q, size_t i, sdb_vec *X, sdb_vec *Y, sdb_vec *Z, sdb_vec *W)
 {
     if (q->s - i >= SDB_LANES) {
         memcpy(X, q->x + i, sizeof *X);
@@ -98,20 +104,49 @@ SDB_INLINE void load_vec(const sdb_samples *q, size_t i, sdb_vec *X, sdb_vec *Y,
 #define VEC_OPS 0
 #endif
 
-/* Skewness of q . axis for each of the na axes (rows of axes). The sums run
- * in SDB_LANES interleaved partial sums (sample i in lane i mod SDB_LANES),
- * combined pairwise: a different order than numpy's pairwise sum, equal
- * within rounding like any summation order. */
-SDB_CLONES
-static void skews(const sdb_samples *q, const double *axes, int na, double *k)
-{
+#define NH (HARMONIC_ORDER_MAX - HARMONIC_ORDER_MIN + 1)
+
+typedef struct harmonics {
+    double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1], rs[HARMONIC_ORDER_MAX + 1];
+} harmonics;
+
+/* The sample statistics of one pass over the samples, as lane partial sums:
+ * skewness sums m2, m3 along na axes, and (harm) the harmonic sums in the
+ * plane (a, b). Sample i goes to lane i mod SDB_LANES (chunks are multiples
+ * of SDB_LANES), lanes are combined pairwise at the end: a different order
+ * than numpy's pairwise sum, equal within rounding like any summation order. */
+typedef struct stats {
+    int na, harm;
+    double axes[9], a[3], b[3];
     double m2[3][SDB_LANES], m3[3][SDB_LANES];
+    double sr[NH][SDB_LANES], si[NH][SDB_LANES], ss[NH][SDB_LANES];
+} stats;
+
+static void stats_init(stats *st, const double *axes, int na, const double *a, const double *b)
+{
+    memset(st, 0, sizeof *st);
+    st->na = na;
+    memcpy(st->axes, axes, 3 * (size_t)na * sizeof *axes);
+    if (a) {
+        st->harm = 1;
+        memcpy(st->a, a, sizeof st->a);
+        memcpy(st->b, b, sizeof st->b);
+    }
+}
+
+/* Skewness sums of q . axis for the na axes (rows of axes). */
+SDB_INLINE void skew_chunk(const chunkv *q, stats *st)
+{
+    const double *axes = st->axes;
+    const int na = st->na;
     size_t i;
     int a, l;
 #if VEC_OPS
     sdb_vec S2[3], S3[3];
-    for (a = 0; a < 3; a++)
-        S2[a] = S3[a] = (sdb_vec){0, 0, 0, 0, 0, 0, 0, 0};
+    for (a = 0; a < na; a++) {
+        memcpy(&S2[a], st->m2[a], sizeof S2[a]);
+        memcpy(&S3[a], st->m3[a], sizeof S3[a]);
+    }
     for (i = 0; i < q->s; i += SDB_LANES) {
         sdb_vec X, Y, Z, Wv;
         load_vec(q, i, &X, &Y, &Z, &Wv);
@@ -121,14 +156,12 @@ static void skews(const sdb_samples *q, const double *axes, int na, double *k)
             S3[a] += wx2 * x;
         }
     }
-    for (a = 0; a < 3; a++) {
-        memcpy(m2[a], &S2[a], sizeof m2[a]);
-        memcpy(m3[a], &S3[a], sizeof m3[a]);
+    for (a = 0; a < na; a++) {
+        memcpy(st->m2[a], &S2[a], sizeof st->m2[a]);
+        memcpy(st->m3[a], &S3[a], sizeof st->m3[a]);
     }
+    (void)l;
 #else
-    for (a = 0; a < 3; a++)
-        for (l = 0; l < SDB_LANES; l++)
-            m2[a][l] = m3[a][l] = 0.0;
     for (i = 0; i < q->s; i += SDB_LANES) {
         double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
         load_chunk(q, i, px, py, pz, w);
@@ -136,21 +169,126 @@ static void skews(const sdb_samples *q, const double *axes, int na, double *k)
             for (l = 0; l < SDB_LANES; l++) {
                 const double x = px[l] * axes[3 * a] + py[l] * axes[3 * a + 1] + pz[l] * axes[3 * a + 2];
                 const double wx2 = w[l] * x * x;
-                m2[a][l] += wx2;
-                m3[a][l] += wx2 * x;
+                st->m2[a][l] += wx2;
+                st->m3[a][l] += wx2 * x;
             }
     }
 #endif
-    (void)l;
-    for (a = 0; a < na; a++)
-        k[a] = skew_value(lane_sum(m2[a]), lane_sum(m3[a]));
 }
 
-static void flip_frames(const double axes[9], const sdb_samples *q, sdb_norm *out)
+/* m_h = sum w z^h and sum w |z|^h for z = q.a + i q.b, h = 3..8. z^3 = z (z z)
+ * and r^3 as numpy forms them, then one factor per order (equal to numpy's
+ * binary powering within rounding); |z| = sqrt(x^2 + y^2), within an ulp of
+ * np.abs. */
+SDB_INLINE void harmonic_chunk(const chunkv *q, stats *st)
+{
+    const double *a = st->a, *b = st->b;
+    size_t i;
+    int h, l;
+#if VEC_OPS
+    sdb_vec AR[NH], AI[NH], AS[NH];
+    for (h = 0; h < NH; h++) {
+        memcpy(&AR[h], st->sr[h], sizeof AR[h]);
+        memcpy(&AI[h], st->si[h], sizeof AI[h]);
+        memcpy(&AS[h], st->ss[h], sizeof AS[h]);
+    }
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        double r2[SDB_LANES], rad[SDB_LANES];
+        sdb_vec X, Y, Z, Wv, x, y, R, ZR, ZI, RH, T;
+        load_vec(q, i, &X, &Y, &Z, &Wv);
+        x = X * a[0] + Y * a[1] + Z * a[2];
+        y = X * b[0] + Y * b[1] + Z * b[2];
+        T = x * x + y * y;
+        memcpy(r2, &T, sizeof r2);
+        for (l = 0; l < SDB_LANES; l++)
+            rad[l] = sqrt(r2[l]);
+        memcpy(&R, rad, sizeof R);
+        ZR = x * x - y * y;
+        ZI = x * y + y * x;
+        T = x * ZR - y * ZI;
+        ZI = x * ZI + y * ZR;
+        ZR = T;
+        RH = R * R * R;
+        for (h = 0; h < NH; h++) {
+            AR[h] += Wv * ZR;
+            AI[h] += Wv * ZI;
+            AS[h] += Wv * RH;
+            T = ZR * x - ZI * y;
+            ZI = ZR * y + ZI * x;
+            ZR = T;
+            RH = RH * R;
+        }
+    }
+    for (h = 0; h < NH; h++) {
+        memcpy(st->sr[h], &AR[h], sizeof st->sr[h]);
+        memcpy(st->si[h], &AI[h], sizeof st->si[h]);
+        memcpy(st->ss[h], &AS[h], sizeof st->ss[h]);
+    }
+#else
+    for (i = 0; i < q->s; i += SDB_LANES) {
+        double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
+        load_chunk(q, i, px, py, pz, w);
+        for (l = 0; l < SDB_LANES; l++) {
+            const double x = px[l] * a[0] + py[l] * a[1] + pz[l] * a[2];
+            const double y = px[l] * b[0] + py[l] * b[1] + pz[l] * b[2];
+            const double rad = sqrt(x * x + y * y);
+            double zr = x * x - y * y, zi = x * y + y * x, t, rh;
+            t = x * zr - y * zi;
+            zi = x * zi + y * zr;
+            zr = t;
+            rh = rad * rad * rad;
+            for (h = 0; h < NH; h++) {
+                st->sr[h][l] += w[l] * zr;
+                st->si[h][l] += w[l] * zi;
+                st->ss[h][l] += w[l] * rh;
+                t = zr * x - zi * y;
+                zi = zr * y + zi * x;
+                zr = t;
+                rh = rh * rad;
+            }
+        }
+    }
+#endif
+}
+
+SDB_CLONES
+static void stats_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n)
+{
+    stats *st = arg;
+    const chunkv q = {x, y, z, w, n};
+    if (st->na)
+        skew_chunk(&q, st);
+    if (st->harm)
+        harmonic_chunk(&q, st);
+}
+
+/* One pass: skewness k[a] along the na axes; with a != NULL also the
+ * harmonic sums of the plane (a, b). */
+static void sample_stats(const sdb_plan *q, const double *axes, int na, double *k, const double *a, const double *b,
+                         harmonics *hs)
+{
+    stats st;
+    int i, h;
+    stats_init(&st, axes, na, a, b);
+    sdb_plan_run(q, NULL, stats_sink, &st);
+    for (i = 0; i < na; i++)
+        k[i] = skew_value(lane_sum(st.m2[i]), lane_sum(st.m3[i]));
+    if (a) {
+        for (h = 0; h <= HARMONIC_ORDER_MAX; h++)
+            hs->mr[h] = hs->mi[h] = hs->rs[h] = 0.0;
+        for (h = 0; h < NH; h++) {
+            hs->mr[HARMONIC_ORDER_MIN + h] = lane_sum(st.sr[h]);
+            hs->mi[HARMONIC_ORDER_MIN + h] = lane_sum(st.si[h]);
+            hs->rs[HARMONIC_ORDER_MIN + h] = lane_sum(st.ss[h]);
+        }
+    }
+}
+
+static void flip_frames(const double axes[9], const sdb_plan *q, sdb_norm *out)
 {
     double k[3], kt[3], score[4], best;
     int canonical = 0, order[4], i, j, a, n = 0;
-    skews(q, axes, 3, k);
+    sample_stats(q, axes, 3, k, NULL, NULL, NULL);
     for (a = 0; a < 3; a++)
         kt[a] = fabs(k[a]) >= SKEW_TIE ? k[a] : 0.0;
     for (i = 0; i < 4; i++)
@@ -204,95 +342,6 @@ static void plane_basis(const double *u, double *a0, double *b0)
 #error "plane_rotations starts its powers at z^3"
 #endif
 
-typedef struct harmonics {
-    double mr[HARMONIC_ORDER_MAX + 1], mi[HARMONIC_ORDER_MAX + 1], rs[HARMONIC_ORDER_MAX + 1];
-} harmonics;
-
-/* m_h = sum w z^h and sum w |z|^h for z = q.a + i q.b, h = 3..8, in
- * SDB_LANES interleaved partial sums per order (see skews). z^3 = z (z z)
- * and r^3 as numpy forms them, then one factor per order (equal to numpy's
- * binary powering within rounding); |z| = sqrt(x^2 + y^2), within an ulp of
- * np.abs. */
-SDB_CLONES
-static void harmonic_sums(const double *a, const double *b, const sdb_samples *q, harmonics *hs)
-{
-    enum { NH = HARMONIC_ORDER_MAX - HARMONIC_ORDER_MIN + 1 };
-    double sr[NH][SDB_LANES], si[NH][SDB_LANES], ss[NH][SDB_LANES];
-    size_t i;
-    int h, l;
-#if VEC_OPS
-    sdb_vec AR[NH], AI[NH], AS[NH];
-    for (h = 0; h < NH; h++)
-        AR[h] = AI[h] = AS[h] = (sdb_vec){0, 0, 0, 0, 0, 0, 0, 0};
-    for (i = 0; i < q->s; i += SDB_LANES) {
-        double r2[SDB_LANES], rad[SDB_LANES];
-        sdb_vec X, Y, Z, Wv, x, y, R, ZR, ZI, RH, T;
-        load_vec(q, i, &X, &Y, &Z, &Wv);
-        x = X * a[0] + Y * a[1] + Z * a[2];
-        y = X * b[0] + Y * b[1] + Z * b[2];
-        T = x * x + y * y;
-        memcpy(r2, &T, sizeof r2);
-        for (l = 0; l < SDB_LANES; l++)
-            rad[l] = sqrt(r2[l]);
-        memcpy(&R, rad, sizeof R);
-        ZR = x * x - y * y;
-        ZI = x * y + y * x;
-        T = x * ZR - y * ZI;
-        ZI = x * ZI + y * ZR;
-        ZR = T;
-        RH = R * R * R;
-        for (h = 0; h < NH; h++) {
-            AR[h] += Wv * ZR;
-            AI[h] += Wv * ZI;
-            AS[h] += Wv * RH;
-            T = ZR * x - ZI * y;
-            ZI = ZR * y + ZI * x;
-            ZR = T;
-            RH = RH * R;
-        }
-    }
-    for (h = 0; h < NH; h++) {
-        memcpy(sr[h], &AR[h], sizeof sr[h]);
-        memcpy(si[h], &AI[h], sizeof si[h]);
-        memcpy(ss[h], &AS[h], sizeof ss[h]);
-    }
-#else
-    for (h = 0; h < NH; h++)
-        for (l = 0; l < SDB_LANES; l++)
-            sr[h][l] = si[h][l] = ss[h][l] = 0.0;
-    for (i = 0; i < q->s; i += SDB_LANES) {
-        double px[SDB_LANES], py[SDB_LANES], pz[SDB_LANES], w[SDB_LANES];
-        load_chunk(q, i, px, py, pz, w);
-        for (l = 0; l < SDB_LANES; l++) {
-            const double x = px[l] * a[0] + py[l] * a[1] + pz[l] * a[2];
-            const double y = px[l] * b[0] + py[l] * b[1] + pz[l] * b[2];
-            const double rad = sqrt(x * x + y * y);
-            double zr = x * x - y * y, zi = x * y + y * x, t, rh;
-            t = x * zr - y * zi;
-            zi = x * zi + y * zr;
-            zr = t;
-            rh = rad * rad * rad;
-            for (h = 0; h < NH; h++) {
-                sr[h][l] += w[l] * zr;
-                si[h][l] += w[l] * zi;
-                ss[h][l] += w[l] * rh;
-                t = zr * x - zi * y;
-                zi = zr * y + zi * x;
-                zr = t;
-                rh = rh * rad;
-            }
-        }
-    }
-#endif
-    for (h = 0; h <= HARMONIC_ORDER_MAX; h++)
-        hs->mr[h] = hs->mi[h] = hs->rs[h] = 0.0;
-    for (h = 0; h < NH; h++) {
-        hs->mr[HARMONIC_ORDER_MIN + h] = lane_sum(sr[h]);
-        hs->mi[HARMONIC_ORDER_MIN + h] = lane_sum(si[h]);
-        hs->rs[HARMONIC_ORDER_MIN + h] = lane_sum(ss[h]);
-    }
-}
-
 /* In-plane bases (a, b) fixed by the lowest strong harmonic; returns the
  * count and writes (a_j, b_j) to ab[j][0..5]. The sums hs are those of
  * (a, b) when conj == 0, of (a, -b) when conj == 1: z becomes its conjugate,
@@ -322,15 +371,14 @@ static int plane_rotations(const double *a, const double *b, const harmonics *hs
 
 /* Frames for a degenerate plane with unique axis u; yz: rows (u, a, b),
  * else (xy) rows (a, b, u). */
-static void degenerate_frames(const double *u, int yz, const sdb_samples *q, int both_signs, sdb_norm *out)
+static void degenerate_frames(const double *u, int yz, const sdb_plan *q, int both_signs, sdb_norm *out)
 {
     double a0[3], b0[3], k_u, sigmas[2];
     int ns = 1, si, r;
     size_t n = 0;
     harmonics hs;
     plane_basis(u, a0, b0);
-    harmonic_sums(a0, b0, q, &hs);
-    skews(q, u, 1, &k_u);
+    sample_stats(q, u, 1, &k_u, a0, b0, &hs); /* one pass: harmonics of (a0, b0), skewness along u */
     sigmas[0] = (k_u >= 0 || fabs(k_u) < SKEW_TIE) ? 1.0 : -1.0;
     if (both_signs && fabs(k_u) < SKEW_AMBIGUOUS)
         sigmas[ns++] = -sigmas[0];
@@ -388,7 +436,40 @@ void shapedb_invert_transform(const double T[16], double inv[16])
     inv[15] = 1.0;
 }
 
-void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out)
+/* The farthest sample (section 3b, triple): two passes, the largest radius,
+ * then the first sample (in sample order) within RADIUS_TIE of it. */
+typedef struct far_state {
+    double rmax, thr, p[3];
+    int found;
+} far_state;
+
+static void rmax_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n)
+{
+    far_state *st = arg;
+    size_t k;
+    (void)w;
+    for (k = 0; k < n; k++) {
+        double r = sqrt(x[k] * x[k] + y[k] * y[k] + z[k] * z[k]);
+        if (r > st->rmax)
+            st->rmax = r;
+    }
+}
+
+static void far_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n)
+{
+    far_state *st = arg;
+    size_t k;
+    (void)w;
+    for (k = 0; k < n && !st->found; k++)
+        if (sqrt(x[k] * x[k] + y[k] * y[k] + z[k] * z[k]) >= st->thr) {
+            st->p[0] = x[k];
+            st->p[1] = y[k];
+            st->p[2] = z[k];
+            st->found = 1;
+        }
+}
+
+void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out)
 {
     double scale = pow(mass->volume, -1.0 / 3.0), s5 = pow(scale, 5.0), jn[9], w[3], vecs[9];
     double e1[3], e2[3], e3[3], g12, g23;
@@ -410,25 +491,19 @@ void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out
     memcpy(out->center, mass->center, sizeof out->center);
     memcpy(out->moments, w, sizeof out->moments);
     if (g12 < DEGENERATE_GAP && g23 < DEGENERATE_GAP) {
-        double rmax = 0.0, u[3], thr;
-        size_t k, far = 0;
-        for (k = 0; k < q->s; k++) {
-            double r = sqrt(q->x[k] * q->x[k] + q->y[k] * q->y[k] + q->z[k] * q->z[k]);
-            if (r > rmax)
-                rmax = r;
+        far_state st;
+        double u[3], r;
+        memset(&st, 0, sizeof st);
+        sdb_plan_run(q, NULL, rmax_sink, &st);
+        st.thr = st.rmax * (1.0 - RADIUS_TIE);
+        sdb_plan_run(q, NULL, far_sink, &st);
+        if (!st.found) { /* no sample at all: the first one would be index 0 */
+            st.p[0] = st.p[1] = st.p[2] = 0.0;
         }
-        thr = rmax * (1.0 - RADIUS_TIE);
-        for (k = 0; k < q->s; k++)
-            if (sqrt(q->x[k] * q->x[k] + q->y[k] * q->y[k] + q->z[k] * q->z[k]) >= thr) {
-                far = k;
-                break;
-            }
-        {
-            double r = sqrt(q->x[far] * q->x[far] + q->y[far] * q->y[far] + q->z[far] * q->z[far]);
-            u[0] = q->x[far] / r;
-            u[1] = q->y[far] / r;
-            u[2] = q->z[far] / r;
-        }
+        r = sqrt(st.p[0] * st.p[0] + st.p[1] * st.p[1] + st.p[2] * st.p[2]);
+        u[0] = st.p[0] / r;
+        u[1] = st.p[1] / r;
+        u[2] = st.p[2] / r;
         degenerate_frames(u, 1, q, 0, out);
         out->degenerate = SHAPEDB_DEGEN_XYZ;
     } else if (g23 < DEGENERATE_GAP) {

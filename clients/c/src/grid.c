@@ -1,6 +1,7 @@
 /* Occupancy grids and cell centroids (docs/descriptors.md section 4;
  * shapedb/geometry/grid.py). */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "internal.h"
@@ -179,46 +180,110 @@ SDB_INLINE void accumulate(const int32_t *idx, const double *loc, const double *
     }
 }
 
-/* One group of frames first..first+ng-1, frame 0 of the group canonical and
- * the others its sign flips (signs[g]); flagmask: the axes some frame flips
- * (0: a single frame). Sums: slot 0 of scratch receives the safe samples
- * (all of them when flagmask is 0) with bits in safe_bits; slot 1 + g the
- * unsafe ones classified in frame g, with bits in bits[g]. Returns the
- * number of unsafe samples. */
+/* One group of frames, frame 0 of the group canonical and the others its
+ * sign flips (signs[g]); flagmask: the axes some frame flips (0: a single
+ * frame). Sums: slot 0 of scratch receives the safe samples (all of them
+ * when flagmask is 0) with bits in safe_bits; slot 1 + g the unsafe ones
+ * classified in frame g, with bits in bits[g]. unsafe counts the unsafe
+ * samples. */
+typedef struct occ_group {
+    const double *rot;
+    double half;
+    const double (*signs)[3];
+    size_t ng;
+    int flagmask, grid;
+    uint8_t *safe_bits, **bits;
+    double *scratch;
+    size_t unsafe;
+} occ_group;
+
+/* One block of at most BLOCK points (w may be NULL: weight 1). */
 SDB_CLONES
-static size_t occupancy_group(const double *px, const double *py, const double *pz, const double *w, size_t s, const double *rot, double half,
-                              const double (*signs)[3], size_t ng, int flagmask, int grid, uint8_t *safe_bits,
-                              uint8_t **bits, double *scratch)
+static void occ_block(void *arg, const double *px, const double *py, const double *pz, const double *w, size_t nb)
 {
+    occ_group *G = arg;
+    const int grid = G->grid, flagmask = G->flagmask;
     const size_t ncell = (size_t)grid * grid * grid;
     const double n2 = (double)grid / 2.0, one[3] = {1.0, 1.0, 1.0};
     double d[3 * BLOCK], loc[3 * BLOCK], xd[3 * BLOCK], xw[BLOCK];
     int32_t idx[BLOCK], flag[BLOCK];
-    size_t b, g, unsafe = 0;
-    for (b = 0; b < s; b += BLOCK) {
-        size_t nb = s - b < BLOCK ? s - b : BLOCK, i, ne = 0;
-        project(px + b, py + b, pz + b, rot, nb, half, d);
-        classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL);
-        accumulate(idx, loc, w ? w + b : NULL, nb, flagmask ? flag : NULL, safe_bits, scratch);
-        if (!flagmask)
-            continue;
-        for (i = 0; i < nb; i++)
-            if (flag[i]) {
-                xd[ne] = d[i];
-                xd[BLOCK + ne] = d[BLOCK + i];
-                xd[2 * BLOCK + ne] = d[2 * BLOCK + i];
-                xw[ne] = w ? w[b + i] : 1.0;
-                ne++;
-            }
-        if (!ne)
-            continue;
-        unsafe += ne;
-        for (g = 0; g < ng; g++) {
-            classify(xd, signs[g], ne, grid, n2, idx, loc, 0, NULL);
-            accumulate(idx, loc, xw, ne, NULL, bits[g], scratch + 4 * ncell * (1 + g));
+    size_t g, i, ne = 0;
+    project(px, py, pz, G->rot, nb, G->half, d);
+    classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL);
+    accumulate(idx, loc, w, nb, flagmask ? flag : NULL, G->safe_bits, G->scratch);
+    if (!flagmask)
+        return;
+    for (i = 0; i < nb; i++)
+        if (flag[i]) {
+            xd[ne] = d[i];
+            xd[BLOCK + ne] = d[BLOCK + i];
+            xd[2 * BLOCK + ne] = d[2 * BLOCK + i];
+            xw[ne] = w ? w[i] : 1.0;
+            ne++;
         }
+    if (!ne)
+        return;
+    G->unsafe += ne;
+    for (g = 0; g < G->ng; g++) {
+        classify(xd, G->signs[g], ne, grid, n2, idx, loc, 0, NULL);
+        accumulate(idx, loc, xw, ne, NULL, G->bits[g], G->scratch + 4 * ncell * (1 + g));
     }
-    return unsafe;
+}
+
+/* The face shortcut (surface rule, samples from a plan).
+ *
+ * A face whose three vertices lie in one cell c, each at least SDB_LUMP_MARGIN
+ * inside it on every axis (u in [SDB_LUMP_MARGIN, 1 - SDB_LUMP_MARGIN], u = t - cell
+ * as classify computes it), puts every one of its samples in c, safe for
+ * the mirror shortcut: its k^2 samples add (area, area * u(centroid)) to the
+ * shared sums of c in one step instead of one by one.
+ *
+ * Proof. The exact cell coordinate t is an affine function of the point, and
+ * a sample is, up to the rounding of its own computation, a convex
+ * combination of the three vertices, so its exact t lies between the
+ * vertices' exact t on every axis. The computed t of a vertex or of a
+ * sample differs from the exact one by the rounding of a few operations:
+ * the sample (two products, two sums, on coordinates <= r_max), the
+ * projection (three products, two sums, a division by half >= r_max / sqrt 3)
+ * and t = (d + 1) n / 2 with n <= 32: together below 2^-44 cell. So a
+ * sample's computed t lies in [c + SDB_LUMP_MARGIN - 2^-43, c + 1 - SDB_LUMP_MARGIN
+ * + 2^-43] on every axis. With SDB_LUMP_MARGIN = 2^-16, the quantization
+ * (cell = floor(t + 2^-21 + e), |e| <= 2^-47, see above) gives cell c, and u
+ * stays above 2^-17 from both faces of c: more than MIRROR_MARGIN, so every
+ * sample is safe and the flipped frames read c mirrored, exactly as the
+ * per-sample computation would. Bits are therefore identical. The sums: the
+ * k^2 weights area / k^2 add to area, and the samples (centroids of the k^2
+ * equal sub-triangles) average to the face centroid, whose local coordinate
+ * is the mean of the vertices' (t is affine, no clipping occurs inside the
+ * margin): equal within rounding, ~1e-16 relative. */
+
+/* Per vertex: the cell when the vertex is SDB_LUMP_MARGIN inside it (else -1),
+ * and its local coordinates. */
+SDB_CLONES
+static void vertex_cells(const double *q, size_t n, const double *rot, double half, int grid, double margin,
+                         int32_t *cell, double *vu)
+{
+    const double q20 = (double)(1L << QUANT_BITS), n2 = (double)grid / 2.0;
+    const int32_t top = grid - 1;
+    size_t i;
+    int a;
+    for (i = 0; i < n; i++) {
+        const double x = q[3 * i], y = q[3 * i + 1], z = q[3 * i + 2];
+        int32_t c[3], ok = 1;
+        for (a = 0; a < 3; a++) {
+            /* the operations of project and classify (sign +1) */
+            const double da = (rot[3 * a] * x + rot[3 * a + 1] * y + rot[3 * a + 2] * z) / half;
+            const double t = (1.0 * da + 1.0) * n2, v = t * q20 + 0.5;
+            int32_t tq = v > 0.0 ? (int32_t)v : 0, cc = tq >> QUANT_BITS;
+            double u;
+            cc = cc > top ? top : cc;
+            u = t - (double)cc;
+            ok &= (u >= margin) & (u <= 1.0 - margin);
+            c[a] = cc;
+            vu[3 * i + a] = u;
+        }
+        cell[i] = ok ? (c[0] * grid + c[1]) * grid + c[2] : -1;
+    }
 }
 
 /* Frame g of a group: cell (i, j, k) reads the shared sums of the mirrored
@@ -269,49 +334,121 @@ static size_t combine(const double *scratch, int grid, const double *sign, const
     return k;
 }
 
-size_t sdb_occupancy_frames_ex(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
-                               const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
-                               size_t *count, double *scratch, int mirror, size_t *unsafe)
+/* The frame groups of sdb_occupancy_frames_ex, with points from arrays or
+ * from a plan (then the face shortcut applies when margin > 0). */
+static int occupancy_frames(const double *px, const double *py, const double *pz, const double *w, size_t s,
+                            const sdb_plan *plan, int lump, double margin, const double (*rot)[9], const double *half,
+                            size_t nf, int grid, uint8_t **bits, double **centroids, size_t *count,
+                            double *scratch, int mirror, sdb_occ_stats *st)
 {
     const size_t ncell = (size_t)grid * grid * grid, nbytes = shapedb_grid_bytes(grid);
     double signs[SHAPEDB_MAX_FRAMES][3];
     uint8_t safe_bits[(GRID_MAX * GRID_MAX * GRID_MAX + 7) / 8];
-    size_t f, first = 0, groups = 0;
-    if (unsafe)
-        *unsafe = 0;
+    uint8_t *skip = NULL;
+    int32_t *vcell = NULL;
+    double *vu = NULL;
+    size_t f, first = 0, b;
+    memset(st, 0, sizeof *st);
+    if (plan && lump) {
+        const size_t nv = plan->n;
+        skip = malloc(plan->m ? plan->m : 1);
+        vcell = malloc((nv ? nv : 1) * sizeof *vcell);
+        vu = malloc(3 * (nv ? nv : 1) * sizeof *vu);
+        if (!skip || !vcell || !vu) {
+            free(skip);
+            free(vcell);
+            free(vu);
+            return SHAPEDB_ERR_NOMEM;
+        }
+        st->nv = nv;
+    }
     while (first < nf) {
         /* Frames first..last-1 are sign flips of frame `first` with its half side. */
-        size_t last = first + 1, ng, u;
-        int flagmask = 0, a;
+        size_t last = first + 1;
+        occ_group G;
+        int a;
         signs[first][0] = signs[first][1] = signs[first][2] = 1.0;
         while (mirror && last < nf && last - first < SDB_GROUP && half[last] == half[first]
                && sign_of(rot[first], rot[last], signs[last]))
             last++;
-        ng = last - first;
+        G.rot = rot[first];
+        G.half = half[first];
+        G.signs = (const double(*)[3])signs + first;
+        G.ng = last - first;
+        G.flagmask = 0;
+        G.grid = grid;
+        G.safe_bits = safe_bits;
+        G.bits = bits + first;
+        G.scratch = scratch;
+        G.unsafe = 0;
         for (f = first + 1; f < last; f++)
             for (a = 0; a < 3; a++)
                 if (signs[f][a] < 0)
-                    flagmask |= 1 << a;
-        memset(scratch, 0, 4 * ncell * (ng + 1) * sizeof *scratch);
+                    G.flagmask |= 1 << a;
+        memset(scratch, 0, 4 * ncell * (G.ng + 1) * sizeof *scratch);
         memset(safe_bits, 0, nbytes);
         for (f = first; f < last; f++)
             memset(bits[f], 0, nbytes);
-        u = occupancy_group(px, py, pz, w, s, rot[first], half[first], (const double(*)[3])signs + first, ng, flagmask,
-                            grid, safe_bits, bits + first, scratch);
-        if (unsafe)
-            *unsafe += u;
+        if (!plan) {
+            for (b = 0; b < s; b += BLOCK)
+                occ_block(&G, px + b, py + b, pz + b, w ? w + b : NULL, s - b < BLOCK ? s - b : BLOCK);
+        } else {
+            if (skip) {
+                vertex_cells(plan->v, st->nv, G.rot, G.half, grid, margin, vcell, vu);
+                for (b = 0; b < plan->m; b++) {
+                    const int64_t *fb = plan->f + 3 * b;
+                    const int32_t c = vcell[fb[0]];
+                    skip[b] = c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
+                    if (skip[b]) {
+                        const double A = plan->area[b], *u0 = vu + 3 * fb[0], *u1 = vu + 3 * fb[1],
+                                     *u2 = vu + 3 * fb[2];
+                        double *acc = scratch + 4 * (size_t)c;
+                        acc[0] += A;
+                        for (a = 0; a < 3; a++)
+                            acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) / 3.0);
+                        safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
+                        st->lumped_faces++;
+                        st->lumped_samples += (size_t)plan->k[b] * plan->k[b];
+                    }
+                }
+            }
+            sdb_plan_run(plan, skip, occ_block, &G);
+        }
+        st->unsafe += G.unsafe;
         for (f = first; f < last; f++)
             count[f] = combine(scratch, grid, signs[f], safe_bits, bits[f], scratch + 4 * ncell * (1 + f - first),
                                centroids ? centroids[f] : NULL);
-        groups++;
+        st->groups++;
         first = last;
     }
-    return groups;
+    free(skip);
+    free(vcell);
+    free(vu);
+    return SHAPEDB_OK;
 }
 
-void sdb_occupancy_frames(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
-                          const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
-                          size_t *count, double *scratch)
+size_t sdb_occupancy_frames_ex(const double *px, const double *py, const double *pz, const double *w, size_t s,
+                               const double (*rot)[9], const double *half, size_t nf, int grid, uint8_t **bits,
+                               double **centroids, size_t *count, double *scratch, int mirror, size_t *unsafe)
+{
+    sdb_occ_stats st;
+    occupancy_frames(px, py, pz, w, s, NULL, 0, 0.0, rot, half, nf, grid, bits, centroids, count, scratch, mirror, &st);
+    if (unsafe)
+        *unsafe = st.unsafe;
+    return st.groups;
+}
+
+void sdb_occupancy_frames(const double *px, const double *py, const double *pz, const double *w, size_t s,
+                          const double (*rot)[9], const double *half, size_t nf, int grid, uint8_t **bits,
+                          double **centroids, size_t *count, double *scratch)
 {
     sdb_occupancy_frames_ex(px, py, pz, w, s, rot, half, nf, grid, bits, centroids, count, scratch, 1, NULL);
+}
+
+int sdb_occupancy_plan(const sdb_plan *plan, int lump, double margin, const double (*rot)[9], const double *half,
+                       size_t nf, int grid, uint8_t **bits, double **centroids, size_t *count, double *scratch,
+                       int mirror, sdb_occ_stats *st)
+{
+    return occupancy_frames(NULL, NULL, NULL, NULL, 0, plan, lump, margin, rot, half, nf, grid, bits, centroids,
+                            count, scratch, mirror, st);
 }

@@ -74,17 +74,35 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
 void sdb_eigh3(const double a[9], double w[3], double vecs[9]);
 
 /* ---- sampling.c ---- */
-/* Samples as structure of arrays (one allocation, owned by x). */
-typedef struct sdb_samples {
-    double *x, *y, *z; /* s coordinates each */
-    double *w;         /* s weights */
-    size_t s;
-} sdb_samples;
+/* The samples are regenerated, never stored: a plan holds what is per face
+ * and sdb_plan_run hands the samples, in protocol order, to a sink in chunks
+ * of SDB_CHUNK (every chunk full but the last; a multiple of SDB_LANES, so
+ * sample i always sits in lane i mod SDB_LANES of its chunk). Every run
+ * computes every sample with the same operations: bitwise the same samples. */
+#define SDB_CHUNK 256
+#define SDB_LAT_K 16 /* faces with k <= SDB_LAT_K read a precomputed lattice */
+typedef struct sdb_plan {
+    const double *v;   /* the vertices (n x 3, q = s (p - c)) and faces */
+    const int64_t *f;
+    size_t n, m;       /* vertices, faces */
+    uint32_t *k;       /* per face: k */
+    double *wk;        /* per face: area / k^2 (the sample weight) */
+    double *area;      /* per face: area */
+    size_t total;      /* samples */
+    uint32_t kmax;
+    double *lat;       /* lattices: alpha at lat + lat_off[k], then beta (k^2 each) */
+    size_t lat_off[SDB_LAT_K + 1];
+    double *rows;      /* 2 kmax: row coefficients for k > SDB_LAT_K (scratch) */
+} sdb_plan;
+typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const double *z, const double *w,
+                         size_t n);
 
 double sdb_spacing(double r_max, int grid);
-int sdb_surface_samples(shapedb_ctx *ctx, const double *v, const int64_t *f,
-                        size_t m, double delta, sdb_samples *out);
-void sdb_samples_free(sdb_samples *s);
+int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
+                  sdb_plan *p);
+void sdb_plan_free(sdb_plan *p);
+/* Faces with skip[i] != 0 are left out (skip may be NULL). */
+void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *arg);
 
 /* ---- frames.c ---- */
 typedef struct sdb_norm {
@@ -96,8 +114,8 @@ typedef struct sdb_norm {
     shapedb_degenerate degenerate;
 } sdb_norm;
 
-/* q: samples of grid N_REF mapped to s (p - c). */
-void sdb_normalize(const shapedb_mass *mass, const sdb_samples *q, sdb_norm *out);
+/* q: the sample plan of grid N_REF on the vertices mapped to s (p - c). */
+void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out);
 void sdb_make_transform(const double rot[9], double scale, const double center[3],
                         double T[16]);
 
@@ -121,6 +139,20 @@ void sdb_occupancy_frames(const double *px, const double *py, const double *pz, 
 size_t sdb_occupancy_frames_ex(const double *px, const double *py, const double *pz, const double *w, size_t s, const double (*rot)[9],
                                const double *half, size_t nf, int grid, uint8_t **bits, double **centroids,
                                size_t *count, double *scratch, int mirror, size_t *unsafe);
+/* The surface rule on generated samples: the same result, frames grouped as
+ * above. With lump, a face whose vertices lie in one cell, margin (cell
+ * units) inside it on every axis, is added in one step (the face shortcut,
+ * grid.c; margin SDB_LUMP_MARGIN: bits identical to the per-sample
+ * computation, centroids within rounding). Returns SHAPEDB_OK or
+ * SHAPEDB_ERR_NOMEM. */
+#define SDB_LUMP_MARGIN (1.0 / 65536.0)
+typedef struct sdb_occ_stats {
+    size_t groups, unsafe, nv;
+    size_t lumped_faces, lumped_samples; /* summed over the frame groups */
+} sdb_occ_stats;
+int sdb_occupancy_plan(const sdb_plan *plan, int lump, double margin, const double (*rot)[9], const double *half,
+                       size_t nf, int grid, uint8_t **bits, double **centroids, size_t *count, double *scratch,
+                       int mirror, sdb_occ_stats *st);
 size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
 
 /* ---- descriptor.c ---- */
@@ -128,9 +160,12 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
  * SDB_NO_MIRROR computes every frame in full. stats (may be NULL) receives
  * what the fast paths did. */
 #define SDB_NO_MIRROR 1u
+#define SDB_NO_LUMP 2u     /* every sample one by one (no face shortcut) */
+#define SDB_LUMP_BROKEN 4u /* tests only: the face shortcut with margin 0 (unsound) */
 typedef struct sdb_describe_stats {
     size_t groups;  /* frame groups computed (frames - groups were mirrored) */
     size_t unsafe;  /* samples the mirror shortcut classified one by one */
+    size_t lumped_faces, lumped_samples; /* faces (and their samples) added in one step, over the groups */
 } sdb_describe_stats;
 int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
                     size_t n_faces, const shapedb_options *opt, unsigned flags, sdb_describe_stats *stats,
