@@ -1,9 +1,15 @@
-/* The fast paths of shapedb_describe against the full computation:
+/* The fast paths of shapedb_describe against the full computation
+ * (sdb_describe_ex with SDB_NO_MIRROR | SDB_NO_LUMP):
  * - the mirror shortcut (frames that are sign flips of the canonical one
  *   are derived from it): identical bits, centroids within 1e-12, on meshes
  *   where it applies cleanly (posed shapes) and where many samples sit on
  *   cell boundaries and must be treated one by one (axis-aligned box, cube,
- *   cylinder). */
+ *   cylinder);
+ * - the face shortcut (a face inside one cell with margin is added in one
+ *   step): identical bits, centroids within 1e-12, on the meshes above and
+ *   on synthetic triangles on, and a quantum or less from, cell boundaries
+ *   in a frame and its flips. The same checks run with the margin broken
+ *   (0): they must fail, or the tests would not see a wrong margin. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -23,22 +29,47 @@ static double maxdiff(const double *a, const double *b, size_t n)
     return m;
 }
 
-static size_t total_unsafe, total_mirrored;
+static size_t total_unsafe, total_mirrored, total_lumped, broken_mismatch;
+
+/* 1 when two descriptors differ beyond what the tests accept. */
+static int differs(const shapedb_descriptor *a, const shapedb_descriptor *b, int grid)
+{
+    size_t i;
+    if (a->n_frames != b->n_frames)
+        return 1;
+    for (i = 0; i < a->n_frames; i++) {
+        const shapedb_frame *x = &a->frames[i], *y = &b->frames[i];
+        if (x->n_occupied != y->n_occupied || memcmp(x->bits, y->bits, shapedb_grid_bytes(grid)) != 0
+            || maxdiff(x->centroids, y->centroids, 3 * x->n_occupied) > CENT_TOL)
+            return 1;
+    }
+    return 0;
+}
 
 /* Describe with and without the fast paths; everything must agree. */
 static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupancy occ, size_t min_mirrored,
                     int want_unsafe)
 {
     shapedb_options opt;
-    shapedb_descriptor *fast = NULL, *full = NULL;
-    sdb_describe_stats st, st_full;
+    shapedb_descriptor *fast = NULL, *full = NULL, *nolump = NULL, *broken = NULL;
+    sdb_describe_stats st, st_full, st_x;
     size_t i;
     int rc1, rc2;
     shapedb_options_default(&opt);
     opt.grid = grid;
     opt.occupancy = occ;
     rc1 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, 0, &st, &fast);
-    rc2 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_MIRROR, &st_full, &full);
+    rc2 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_MIRROR | SDB_NO_LUMP, &st_full, &full);
+    CHECK(st_full.lumped_faces == 0, "%s: the full computation lumped faces", name);
+    if (occ == SHAPEDB_OCC_SURFACE) {
+        /* each shortcut alone, and the shortcut with a broken margin */
+        CHECK(sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_LUMP, &st_x, &nolump) == SHAPEDB_OK
+                  && !differs(nolump, full, grid),
+              "%s grid %d: the mirror shortcut alone differs", name, grid);
+        if (sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_LUMP_BROKEN, &st_x, &broken) == SHAPEDB_OK)
+            broken_mismatch += (size_t)differs(broken, full, grid);
+        total_lumped += st.lumped_faces;
+    }
     CHECK(rc1 == SHAPEDB_OK && rc2 == SHAPEDB_OK, "%s: describe failed (%d, %d)", name, rc1, rc2);
     if (rc1 != SHAPEDB_OK || rc2 != SHAPEDB_OK)
         goto done;
@@ -63,11 +94,14 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
                   "%s grid %d frame %zu: centroids off by %g", name, grid, i,
                   maxdiff(a->centroids, b->centroids, 3 * a->n_occupied));
     }
-    fprintf(stderr, "  %-22s grid %2d %-7s frames %2zu, mirrored %2zu, unsafe samples %zu\n", name, grid,
-            shapedb_occupancy_name(occ), full->n_frames, full->n_frames - st.groups, st.unsafe);
+    fprintf(stderr, "  %-22s grid %2d %-7s frames %2zu, mirrored %2zu, unsafe samples %zu, faces in one step %zu\n",
+            name, grid, shapedb_occupancy_name(occ), full->n_frames, full->n_frames - st.groups, st.unsafe,
+            st.lumped_faces);
 done:
     shapedb_descriptor_free(fast);
     shapedb_descriptor_free(full);
+    shapedb_descriptor_free(nolump);
+    shapedb_descriptor_free(broken);
 }
 
 static void all_grids(const char *name, const tm_mesh *m, size_t min_mirrored, int want_unsafe)
@@ -155,6 +189,101 @@ static void synthetic(int grid, const double *rot0, uint64_t seed)
     free(bitbuf);
 }
 
+/* Triangles whose vertices sit on, and a quantum or less from, cell
+ * boundaries (frame coordinates t = cell + offset), some lying in a boundary
+ * plane, in a frame and its three flips: samples generated from a plan,
+ * with the face shortcut (margin `margin`) and without (one by one, every
+ * frame in full). Returns the number of frames that differ. */
+static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, double margin, size_t *lumped)
+{
+    static const double offs[] = {0.0, 1.0 / 2097152, -1.0 / 2097152, 1.0 / 65536, -1.0 / 65536, 1.0 / 32768,
+                                  -1.0 / 32768, 1e-9, -1e-9, 3e-6, -3e-6, 0.25, 0.5, 0.75};
+    const size_t noff = sizeof offs / sizeof *offs, ncell = (size_t)grid * grid * grid, nf = 3000;
+    const double flips[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
+    const double half = 0.75;
+    double *v = malloc(9 * nf * sizeof *v), rot[4][9], hv[4];
+    int64_t *fc = malloc(3 * nf * sizeof *fc);
+    double *scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
+    double *cent = malloc(2 * 4 * 3 * ncell * sizeof *cent), *cents[2][4];
+    uint8_t *bitbuf = malloc(2 * 4 * shapedb_grid_bytes(grid)), *bits[2][4];
+    size_t i, f, count[2][4], bad = 0;
+    sdb_plan plan;
+    sdb_occ_stats st[2];
+    uint64_t rs = seed;
+    int a, r, mode;
+    if (!v || !fc || !scratch || !cent || !bitbuf)
+        abort();
+    for (f = 0; f < 4; f++) {
+        for (a = 0; a < 3; a++)
+            for (r = 0; r < 3; r++)
+                rot[f][3 * a + r] = flips[f][a] * rot0[3 * a + r];
+        hv[f] = half;
+        for (mode = 0; mode < 2; mode++) {
+            bits[mode][f] = bitbuf + (4 * mode + f) * shapedb_grid_bytes(grid);
+            cents[mode][f] = cent + 3 * ncell * (4 * mode + f);
+        }
+    }
+    for (i = 0; i < nf; i++) {
+        /* a small triangle around a corner cell + offset; on a random axis all
+         * three vertices share the coordinate (the triangle lies in that plane) */
+        double t0[3];
+        const int flat = (int)(tu_rand(&rs) % 4);
+        size_t j;
+        for (a = 0; a < 3; a++) {
+            const uint64_t rr = tu_rand(&rs);
+            t0[a] = (double)(rr % (uint64_t)grid) + offs[(rr >> 20) % noff];
+        }
+        for (j = 0; j < 3; j++) {
+            double x[3];
+            for (a = 0; a < 3; a++) {
+                double t = t0[a];
+                if (a != flat && j > 0)
+                    t += (double)(tu_rand(&rs) % 1000) / 1000.0 * 0.3 * ((j + (size_t)a) % 2 ? 1.0 : -1.0);
+                if (t < 0 || t > grid)
+                    t = t0[a];
+                x[a] = (2.0 * t / grid - 1.0) * half;
+            }
+            for (r = 0; r < 3; r++)
+                v[9 * i + 3 * j + r] = rot0[r] * x[0] + rot0[3 + r] * x[1] + rot0[6 + r] * x[2];
+            fc[3 * i + j] = (int64_t)(3 * i + j);
+        }
+    }
+    if (sdb_plan_init(NULL, v, 3 * nf, fc, nf, 0.02, &plan) != SHAPEDB_OK)
+        abort();
+    for (mode = 0; mode < 2; mode++)
+        CHECK(sdb_occupancy_plan(&plan, mode == 0, margin, (const double(*)[9])rot, hv, 4, grid, bits[mode],
+                                 cents[mode], count[mode], scratch, mode == 0, &st[mode]) == SHAPEDB_OK,
+              "synthetic faces grid %d: occupancy failed", grid);
+    for (f = 0; f < 4; f++)
+        bad += count[0][f] != count[1][f] || memcmp(bits[0][f], bits[1][f], shapedb_grid_bytes(grid)) != 0
+               || maxdiff(cents[0][f], cents[1][f], 3 * count[0][f]) > CENT_TOL;
+    *lumped = st[0].lumped_faces;
+    sdb_plan_free(&plan);
+    free(v);
+    free(fc);
+    free(scratch);
+    free(cent);
+    free(bitbuf);
+    return bad;
+}
+
+static void synthetic_faces_all(void)
+{
+    static const double ident[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    static const double rot1[9] = {0.36, 0.48, -0.8, -0.8, 0.6, 0.0, 0.48, 0.64, 0.6};
+    static const int grids[] = {4, 10, 11, 32};
+    size_t g, bad, lumped, broken = 0;
+    for (g = 0; g < sizeof grids / sizeof *grids; g++) {
+        bad = synthetic_faces(grids[g], g % 2 ? rot1 : ident, 100 + g, SDB_LUMP_MARGIN, &lumped);
+        CHECK(bad == 0, "synthetic faces grid %d: %zu frames differ with the face shortcut", grids[g], bad);
+        CHECK(lumped > 20, "synthetic faces grid %d: only %zu faces in one step", grids[g], lumped);
+        fprintf(stderr, "  synthetic faces grid %2d: 3000 faces, %zu in one step, identical\n", grids[g], lumped);
+        broken += synthetic_faces(grids[g], g % 2 ? rot1 : ident, 100 + g, 0.0, &lumped);
+    }
+    CHECK(broken > 0, "synthetic faces: a margin of 0 went unnoticed");
+    fprintf(stderr, "  synthetic faces with margin 0 (unsound): %zu frames differ (must be > 0)\n", broken);
+}
+
 int main(void)
 {
     static const double q1[4] = {0.9, 0.2, -0.3, 0.25}, q2[4] = {0.3, -0.7, 0.4, 0.5}, t[3] = {3.0, -1.0, 0.5};
@@ -203,6 +332,11 @@ int main(void)
     all_grids("torus posed", &m, 0, 0);
     tm_free(&m);
     CHECK(total_unsafe > 1000, "the one-by-one path saw only %zu samples", total_unsafe);
+    CHECK(total_lumped > 10000, "the face shortcut took only %zu faces", total_lumped);
+    fprintf(stderr, "  total: %zu faces in one step; with margin 0, %zu meshes differ\n", total_lumped,
+            broken_mismatch);
+    fprintf(stderr, "face shortcut vs one by one (synthetic faces):\n");
+    synthetic_faces_all();
     CHECK(total_mirrored > 50, "only %zu frames mirrored", total_mirrored);
     fprintf(stderr, "  total: %zu frames mirrored, %zu unsafe samples\n", total_mirrored, total_unsafe);
     return tu_finish("fastpath");
