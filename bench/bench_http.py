@@ -128,6 +128,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-requests", type=int, default=500_000)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--physics", action="store_true", help="include the physics blob in match responses")
+    ap.add_argument("--no-pin", dest="pin", action="store_false",
+                    help="do not pin the server (1 worker) to the last CPU and this load generator to the others")
     ap.add_argument("--kind", default="improved_voxel", choices=["moment", "voxel", "improved_voxel"],
                     help="descriptor kind of the query (moment: a cheap search, isolates the HTTP layer)")
     args = ap.parse_args(argv)
@@ -141,8 +143,13 @@ def main(argv=None) -> int:
     env = dict(os.environ, SHAPEDB_BENCH_ROUTES="1", SHAPEDB_LOG_LEVEL="WARNING")
     env.pop("SHAPEDB_DB_ROOT", None)
     env.pop("SHAPEDB_ADMIN_TOKEN", None)
+    cpus = sorted(os.sched_getaffinity(0))
+    pin = args.pin and args.workers == 1 and len(cpus) >= 2
+    if pin:  # one core each: no migrations, and the two never compete for a core
+        os.sched_setaffinity(0, cpus[:-1])
     proc = subprocess.Popen([sys.executable, "-m", "shapedb.cli", "serve", "--db", args.db, "--port", str(port),
-                             "--workers", str(args.workers), "--log-level", "warning"], env=env, cwd=REPO)
+                             "--workers", str(args.workers), "--log-level", "warning"], env=env, cwd=REPO,
+                            preexec_fn=(lambda: os.sched_setaffinity(0, cpus[-1:])) if pin else None)
     try:
         url = f"http://127.0.0.1:{port}"
         deadline = time.monotonic() + 300
@@ -163,7 +170,8 @@ def main(argv=None) -> int:
                   "body": request_bytes("POST", "/v1/_empty", body),
                   "match": request_bytes("POST", "/v1/match", body)}
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
-              f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}, "
+              f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
+              f"{' (server pinned to one, load generator to the rest)' if pin else ''}, "
               f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B")
         results = {}
         for name, raw in phases.items():

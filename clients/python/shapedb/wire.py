@@ -292,5 +292,5 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
         for a in counts:
             cents.append(allc[o:o + a])
             o += a
-    frames = tuple(Frame(ts[i], bits[i], cents[i]) for i in range(n))
+    frames = tuple(map(Frame, ts, bits, cents))  # iterating the stacks yields the per-frame views
     return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
