@@ -40,9 +40,24 @@ class Metrics:
         self.load_failures = Counter("shapedb_database_load_failures_total", "Databases refused", registry=r)
         Gauge("shapedb_worker_info", "This worker process (value 1)", ["pid"], registry=r).labels(
             str(os.getpid())).set(1)
+        # Labelled children by label values: ``labels()`` validates and locks
+        # on every call, a few microseconds per request on the hot path.
+        self._children: dict[tuple, object] = {}
+
+    def _child(self, metric, *values: str):
+        key = (metric._name, *values)
+        child = self._children.get(key)
+        if child is None:
+            child = self._children[key] = metric.labels(*values)
+        return child
 
     def observe_search(self, variant: str, mode: str, micros: int) -> None:
-        self.search.labels(variant, mode).observe(micros * 1e-6)
+        self._child(self.search, variant, mode).observe(micros * 1e-6)
+
+    def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
+        """One HTTP request: its latency by route template, and its count by status."""
+        self._child(self.latency, method, route).observe(seconds)
+        self._child(self.requests, method, route, str(status)).inc()
 
     def set_database(self, db) -> None:
         self.database.clear()
@@ -82,6 +97,5 @@ class MetricsMiddleware:
             route = scope.get("route")
             template = getattr(route, "path", None) or "unmatched"
             method = scope.get("method", "")
-            m.latency.labels(method, template).observe(time.perf_counter() - t0)
-            m.requests.labels(method, template, str(status[0])).inc()
+            m.observe_request(method, template, status[0], time.perf_counter() - t0)
             m.in_flight.dec()

@@ -46,10 +46,13 @@ def make_transform(rotation, scale, center):
 def invert_transform(t):
     """Inverse of a similarity T = [[s R, b], [0, 1]], as (4, 4) float64."""
     sr = t[:3, :3]
-    s2 = float(np.sum(sr[0] * sr[0]))
-    inv = np.eye(4)
-    inv[:3, :3] = sr.T / s2
-    inv[:3, 3] = -(sr.T @ t[:3, 3]) / s2
+    a, b, c = sr[0].tolist()
+    s2 = a * a + b * b + c * c  # s^2, the sequential sum np.sum(sr[0] * sr[0]) does for 3 terms
+    srt = sr.T
+    inv = np.zeros((4, 4))
+    inv[3, 3] = 1.0
+    np.divide(srt, s2, out=inv[:3, :3])
+    inv[:3, 3] = -(srt @ t[:3, 3]) / s2
     return inv
 
 
