@@ -74,11 +74,13 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
 void sdb_eigh3(const double a[9], double w[3], double vecs[9]);
 
 /* ---- sampling.c ---- */
-/* The samples are regenerated, never stored: a plan holds what is per face
- * and sdb_plan_run hands the samples, in protocol order, to a sink in chunks
- * of SDB_CHUNK (every chunk full but the last; a multiple of SDB_LANES, so
- * sample i always sits in lane i mod SDB_LANES of its chunk). Every run
- * computes every sample with the same operations: bitwise the same samples. */
+/* The samples are generated once and stored (structure of arrays, protocol
+ * order); face i owns the contiguous range off[i] .. off[i + 1]. The plan
+ * also keeps what is per face (k, weight area / k^2, area) for the face
+ * shortcut. sdb_plan_run hands the samples, in protocol order, to a sink in
+ * chunks of at most SDB_CHUNK; without skip every chunk is full but the last
+ * (SDB_CHUNK is a multiple of SDB_LANES, so sample i sits in lane
+ * i mod SDB_LANES of its chunk). */
 #define SDB_CHUNK 256
 #define SDB_LAT_K 16 /* faces with k <= SDB_LAT_K read a precomputed lattice */
 typedef struct sdb_plan {
@@ -88,11 +90,10 @@ typedef struct sdb_plan {
     uint32_t *k;       /* per face: k */
     double *wk;        /* per face: area / k^2 (the sample weight) */
     double *area;      /* per face: area */
+    size_t *off;       /* m + 1 sample offsets */
+    double *x, *y, *z, *w; /* the samples (one allocation, owned by x) */
     size_t total;      /* samples */
     uint32_t kmax;
-    double *lat;       /* lattices: alpha at lat + lat_off[k], then beta (k^2 each) */
-    size_t lat_off[SDB_LAT_K + 1];
-    double *rows;      /* 2 kmax: row coefficients for k > SDB_LAT_K (scratch) */
 } sdb_plan;
 typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const double *z, const double *w,
                          size_t n);
@@ -101,7 +102,8 @@ double sdb_spacing(double r_max, int grid);
 int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
                   sdb_plan *p);
 void sdb_plan_free(sdb_plan *p);
-/* Faces with skip[i] != 0 are left out (skip may be NULL). */
+/* Faces with skip[i] != 0 are left out (skip may be NULL; then chunks are
+ * SDB_CHUNK samples, the last one shorter). */
 void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *arg);
 
 /* ---- frames.c ---- */

@@ -1,12 +1,13 @@
 /* Deterministic area-weighted surface samples (docs/descriptors.md section 3;
  * shapedb/geometry/sampling.py). Points in face order, then lattice order.
  *
- * The samples are never stored: a plan keeps what is per face (k, the weight
- * area / k^2, the area) and sdb_plan_run regenerates the samples, in order,
- * into chunks of SDB_CHUNK that it hands to a sink. Every run computes each
- * sample with the same floating-point operations as sampling.py
- * (A + alpha (B - A), then + beta (C - A), coefficients (m + 1/3) / k and
- * (m + 2/3) / k), so every pass sees bitwise the same samples. */
+ * The samples are generated once, into structure-of-arrays storage, with the
+ * floating-point operations of sampling.py (A + alpha (B - A), then
+ * + beta (C - A), coefficients (m + 1/3) / k and (m + 2/3) / k); face i owns
+ * the samples off[i] .. off[i + 1] (the face shortcut of grid.c skips whole
+ * faces). Faces with k <= SDB_LAT_K read their (alpha, beta) from a table in
+ * sample order, so the loop over a face's samples is a straight vector loop
+ * (the same operations per lane: the same bits). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -47,8 +48,102 @@ void sdb_plan_free(sdb_plan *p)
     if (p) {
         free(p->k);
         free(p->wk);
-        free(p->lat);
+        free(p->off);
+        free(p->x);
         memset(p, 0, sizeof *p);
+    }
+}
+
+/* Lattice (alpha, beta) tables in sample order for k = 1..kt: alpha of k at
+ * lat + lat_off[k], beta after it (k^2 each). */
+static void lattices(size_t kt, double *lat, size_t *lat_off)
+{
+    size_t k, o = 0;
+    for (k = 1; k <= kt; k++) {
+        double *al, *be;
+        const double dk = (double)k;
+        size_t ii, jj, j = 0;
+        lat_off[k] = o;
+        al = lat + o;
+        be = al + k * k;
+        for (ii = 0; ii < k; ii++)
+            for (jj = 0; jj < k - ii; jj++) {
+                al[j] = ((double)ii + 1.0 / 3.0) / dk;
+                be[j++] = ((double)jj + 1.0 / 3.0) / dk;
+                if (ii + jj + 2 <= k) {
+                    al[j] = ((double)ii + 2.0 / 3.0) / dk;
+                    be[j++] = ((double)jj + 2.0 / 3.0) / dk;
+                }
+            }
+        o += 2 * k * k;
+    }
+}
+
+/* The samples of every face into p->x, y, z, w. rows: 2 kmax scratch. */
+SDB_CLONES
+static void generate(sdb_plan *p, const double *lat, const size_t *lat_off, double *rows)
+{
+    const double *v = p->v;
+    const int64_t *f = p->f;
+    double *X = p->x, *Y = p->y, *Z = p->z, *W = p->w;
+    double *up = rows, *dn = rows + p->kmax;
+    const double third = lat[0]; /* k = 1: alpha = beta = (0 + 1/3) / 1 */
+    size_t i, krow = 0;
+    for (i = 0; i < p->m; i++) {
+        const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
+        const size_t k = p->k[i], o = p->off[i];
+        const double wk = p->wk[i];
+        const double a0 = a[0], a1 = a[1], a2 = a[2];
+        const double p0 = b[0] - a0, p1 = b[1] - a1, p2 = b[2] - a2;
+        const double q0 = c[0] - a0, q1 = c[1] - a1, q2 = c[2] - a2;
+        if (k == 1) {
+            /* A + alpha (B - A), then + beta (C - A), as numpy adds them. */
+            X[o] = (a0 + third * p0) + third * q0;
+            Y[o] = (a1 + third * p1) + third * q1;
+            Z[o] = (a2 + third * p2) + third * q2;
+            W[o] = wk;
+        } else if (k <= SDB_LAT_K) {
+            const size_t kk = k * k;
+            const double *al = lat + lat_off[k], *be = al + kk;
+            double *Xo = X + o, *Yo = Y + o, *Zo = Z + o, *Wo = W + o;
+            size_t j;
+            for (j = 0; j < kk; j++) {
+                Xo[j] = (a0 + al[j] * p0) + be[j] * q0;
+                Yo[j] = (a1 + al[j] * p1) + be[j] * q1;
+                Zo[j] = (a2 + al[j] * p2) + be[j] * q2;
+                Wo[j] = wk;
+            }
+        } else {
+            size_t ii, jj, s = o;
+            if (k != krow) {
+                const double dk = (double)k;
+                for (ii = 0; ii < k; ii++) {
+                    up[ii] = ((double)ii + 1.0 / 3.0) / dk;
+                    dn[ii] = ((double)ii + 2.0 / 3.0) / dk;
+                }
+                krow = k;
+            }
+            for (ii = 0; ii < k; ii++) {
+                const double au = up[ii], ad = dn[ii];
+                const double pu0 = a0 + au * p0, pu1 = a1 + au * p1, pu2 = a2 + au * p2;
+                const double pd0 = a0 + ad * p0, pd1 = a1 + ad * p1, pd2 = a2 + ad * p2;
+                const size_t nr = k - ii; /* up samples; nr - 1 down samples between them */
+                for (jj = 0; jj < nr; jj++) {
+                    const double bu = up[jj];
+                    X[s] = pu0 + bu * q0;
+                    Y[s] = pu1 + bu * q1;
+                    Z[s] = pu2 + bu * q2;
+                    W[s++] = wk;
+                    if (jj + 1 < nr) {
+                        const double bd = dn[jj];
+                        X[s] = pd0 + bd * q0;
+                        Y[s] = pd1 + bd * q1;
+                        Z[s] = pd2 + bd * q2;
+                        W[s++] = wk;
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -56,7 +151,8 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
                   sdb_plan *p)
 {
     const size_t max = sdb_limits(ctx)->max_samples;
-    size_t i, total = 0, kmax = 0, kt, k, lat = 0;
+    size_t i, total = 0, kmax = 0, kt, k, lat_n = 0, lat_off[SDB_LAT_K + 1];
+    double *lat;
     memset(p, 0, sizeof *p);
     p->v = v;
     p->n = n;
@@ -64,7 +160,8 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
     p->m = m;
     p->k = malloc((m ? m : 1) * sizeof *p->k);
     p->wk = malloc(2 * (m ? m : 1) * sizeof *p->wk);
-    if (!p->k || !p->wk) {
+    p->off = malloc((m + 1) * sizeof *p->off);
+    if (!p->k || !p->wk || !p->off) {
         sdb_plan_free(p);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
     }
@@ -73,6 +170,7 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
         const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
         double e1[3], e2[3], cr[3], area;
         k = face_k(v, f + 3 * i, delta);
+        p->off[i] = total;
         if (k > 65536 || (total += k * k) > max) {
             sdb_plan_free(p);
             return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "the surface needs more than %zu samples (max_samples)", max);
@@ -89,122 +187,67 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
         p->area[i] = area;
         p->wk[i] = area / (double)(k * k);
     }
+    p->off[m] = total;
     p->total = total;
     p->kmax = (uint32_t)kmax;
-    /* Lattice tables (alpha, beta in sample order) for k <= SDB_LAT_K, and the
-     * row coefficients (m + 1/3) / k, (m + 2/3) / k of the largest k. */
     kt = kmax < SDB_LAT_K ? kmax : SDB_LAT_K;
-    for (k = 1; k <= kt; k++) {
-        p->lat_off[k] = lat;
-        lat += 2 * k * k;
-    }
-    p->lat = malloc((lat + 2 * kmax + 1) * sizeof *p->lat);
-    if (!p->lat) {
+    if (kt < 1)
+        kt = 1;
+    for (k = 1; k <= kt; k++)
+        lat_n += 2 * k * k;
+    p->x = malloc((4 * (total ? total : 1) + lat_n + 2 * kmax) * sizeof *p->x);
+    if (!p->x) {
         sdb_plan_free(p);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu samples)", total);
     }
-    for (k = 1; k <= kt; k++) {
-        double *al = p->lat + p->lat_off[k], *be = al + k * k;
-        const double dk = (double)k;
-        size_t ii, jj, o = 0;
-        for (ii = 0; ii < k; ii++)
-            for (jj = 0; jj < k - ii; jj++) {
-                al[o] = ((double)ii + 1.0 / 3.0) / dk;
-                be[o++] = ((double)jj + 1.0 / 3.0) / dk;
-                if (ii + jj + 2 <= k) {
-                    al[o] = ((double)ii + 2.0 / 3.0) / dk;
-                    be[o++] = ((double)jj + 2.0 / 3.0) / dk;
-                }
-            }
-    }
-    p->rows = p->lat + lat;
+    p->y = p->x + total;
+    p->z = p->y + total;
+    p->w = p->z + total;
+    lat = p->w + (total ? total : 1);
+    lattices(kt, lat, lat_off);
+    generate(p, lat, lat_off, lat + lat_n);
     return SHAPEDB_OK;
 }
 
-/* The chunk buffer holds SDB_CHUNK samples plus the largest tabled face. */
-#define CAP (SDB_CHUNK + SDB_LAT_K * SDB_LAT_K)
+/* Runs of faces shorter than this are gathered into one chunk buffer. */
+#define DIRECT 64
 
-SDB_CLONES
 void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *arg)
 {
-    double X[CAP], Y[CAP], Z[CAP], W[CAP];
-    const double *v = p->v;
-    const int64_t *f = p->f;
-    double *up = p->rows, *dn = p->rows + p->kmax;
-    size_t i, o = 0, krow = 0;
-    for (i = 0; i < p->m; i++) {
-        const double *a, *b, *c;
-        double e1[3], e2[3], wk;
-        size_t k;
-        if (skip && skip[i])
+    double X[SDB_CHUNK], Y[SDB_CHUNK], Z[SDB_CHUNK], W[SDB_CHUNK];
+    size_t i = 0, o = 0, b;
+    if (!skip) {
+        for (b = 0; b < p->total; b += SDB_CHUNK)
+            sink(arg, p->x + b, p->y + b, p->z + b, p->w + b, p->total - b < SDB_CHUNK ? p->total - b : SDB_CHUNK);
+        return;
+    }
+    while (i < p->m) {
+        size_t j = i, s0, s1;
+        if (skip[i]) {
+            i++;
             continue;
-        a = v + 3 * f[3 * i];
-        b = v + 3 * f[3 * i + 1];
-        c = v + 3 * f[3 * i + 2];
-        k = p->k[i];
-        wk = p->wk[i];
-        e1[0] = b[0] - a[0]; e1[1] = b[1] - a[1]; e1[2] = b[2] - a[2];
-        e2[0] = c[0] - a[0]; e2[1] = c[1] - a[1]; e2[2] = c[2] - a[2];
-        if (k <= SDB_LAT_K) {
-            const size_t kk = k * k;
-            const double *al = p->lat + p->lat_off[k], *be = al + kk;
-            const double a0 = a[0], a1 = a[1], a2 = a[2], p0 = e1[0], p1 = e1[1], p2 = e1[2];
-            const double q0 = e2[0], q1 = e2[1], q2 = e2[2];
-            double *Xo = X + o, *Yo = Y + o, *Zo = Z + o, *Wo = W + o;
-            size_t j;
-            for (j = 0; j < kk; j++) {
-                /* A + alpha (B - A), then + beta (C - A), as numpy adds them. */
-                Xo[j] = (a0 + al[j] * p0) + be[j] * q0;
-                Yo[j] = (a1 + al[j] * p1) + be[j] * q1;
-                Zo[j] = (a2 + al[j] * p2) + be[j] * q2;
-                Wo[j] = wk;
-            }
-            o += kk;
-            if (o >= SDB_CHUNK) {
-                sink(arg, X, Y, Z, W, SDB_CHUNK);
-                o -= SDB_CHUNK;
-                memmove(X, X + SDB_CHUNK, o * sizeof *X);
-                memmove(Y, Y + SDB_CHUNK, o * sizeof *Y);
-                memmove(Z, Z + SDB_CHUNK, o * sizeof *Z);
-                memmove(W, W + SDB_CHUNK, o * sizeof *W);
-            }
-        } else {
-            size_t ii, jj;
-            if (k != krow) {
-                const double dk = (double)k;
-                for (ii = 0; ii < k; ii++) {
-                    up[ii] = ((double)ii + 1.0 / 3.0) / dk;
-                    dn[ii] = ((double)ii + 2.0 / 3.0) / dk;
-                }
-                krow = k;
-            }
-            for (ii = 0; ii < k; ii++) {
-                const double au = up[ii], ad = dn[ii];
-                const double pu0 = a[0] + au * e1[0], pu1 = a[1] + au * e1[1], pu2 = a[2] + au * e1[2];
-                const double pd0 = a[0] + ad * e1[0], pd1 = a[1] + ad * e1[1], pd2 = a[2] + ad * e1[2];
-                const size_t nr = k - ii; /* up samples; nr - 1 down samples between them */
-                for (jj = 0; jj < nr; jj++) {
-                    const double bu = up[jj];
-                    X[o] = pu0 + bu * e2[0];
-                    Y[o] = pu1 + bu * e2[1];
-                    Z[o] = pu2 + bu * e2[2];
-                    W[o] = wk;
-                    if (++o == SDB_CHUNK) {
-                        sink(arg, X, Y, Z, W, SDB_CHUNK);
-                        o = 0;
-                    }
-                    if (jj + 1 < nr) {
-                        const double bd = dn[jj];
-                        X[o] = pd0 + bd * e2[0];
-                        Y[o] = pd1 + bd * e2[1];
-                        Z[o] = pd2 + bd * e2[2];
-                        W[o] = wk;
-                        if (++o == SDB_CHUNK) {
-                            sink(arg, X, Y, Z, W, SDB_CHUNK);
-                            o = 0;
-                        }
-                    }
-                }
+        }
+        while (j < p->m && !skip[j])
+            j++;
+        s0 = p->off[i];
+        s1 = p->off[j];
+        i = j;
+        if (s1 - s0 >= DIRECT) {
+            for (b = s0; b < s1; b += SDB_CHUNK)
+                sink(arg, p->x + b, p->y + b, p->z + b, p->w + b, s1 - b < SDB_CHUNK ? s1 - b : SDB_CHUNK);
+            continue;
+        }
+        while (s0 < s1) {
+            const size_t c = s1 - s0 < SDB_CHUNK - o ? s1 - s0 : SDB_CHUNK - o;
+            memcpy(X + o, p->x + s0, c * sizeof *X);
+            memcpy(Y + o, p->y + s0, c * sizeof *Y);
+            memcpy(Z + o, p->z + s0, c * sizeof *Z);
+            memcpy(W + o, p->w + s0, c * sizeof *W);
+            o += c;
+            s0 += c;
+            if (o == SDB_CHUNK) {
+                sink(arg, X, Y, Z, W, o);
+                o = 0;
             }
         }
     }
