@@ -349,7 +349,9 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
     double *vu = NULL;
     size_t f, first = 0, b;
     memset(st, 0, sizeof *st);
-    if (plan && lump) {
+    /* Faces of one sample gain nothing from the shortcut: when most of the
+     * samples are in such faces, the vertex cells are not worth computing. */
+    if (plan && lump && plan->total >= 2 * plan->m) {
         const size_t nv = plan->n;
         skip = malloc(plan->m ? plan->m : 1);
         vcell = malloc((nv ? nv : 1) * sizeof *vcell);
@@ -398,7 +400,8 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
                 for (b = 0; b < plan->m; b++) {
                     const int64_t *fb = plan->f + 3 * b;
                     const int32_t c = vcell[fb[0]];
-                    skip[b] = c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
+                    /* (a face of one sample gains nothing from the shortcut) */
+                    skip[b] = plan->k[b] > 1 && c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
                     if (skip[b]) {
                         const double A = plan->area[b], *u0 = vu + 3 * fb[0], *u1 = vu + 3 * fb[1],
                                      *u2 = vu + 3 * fb[2];

@@ -126,39 +126,77 @@ done:
     return closed;
 }
 
-void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass *out)
+/* The raw sums of the mass properties (volume, first moment, upper second
+ * moment) in SDB_LANES interleaved partial sums (face i in lane i mod
+ * SDB_LANES, combined pairwise): faces relative to o. A different order than
+ * numpy's sums, equal within rounding like any summation order. */
+#define NSUM 10
+SDB_CLONES
+static void mass_sums(const double *v, const int64_t *f, size_t m, double *out)
+{
+    const double o0 = v[0], o1 = v[1], o2 = v[2];
+    double acc[NSUM][SDB_LANES];
+    size_t i, l, q;
+    memset(acc, 0, sizeof acc);
+    for (i = 0; i < m; i += SDB_LANES) {
+        double ax[SDB_LANES], ay[SDB_LANES], az[SDB_LANES], bx[SDB_LANES], by[SDB_LANES], bz[SDB_LANES];
+        double cx[SDB_LANES], cy[SDB_LANES], cz[SDB_LANES];
+        const size_t nl = m - i < SDB_LANES ? m - i : SDB_LANES;
+        for (l = 0; l < SDB_LANES; l++) {
+            const size_t j = i + (l < nl ? l : 0);
+            const double *pa = v + 3 * f[3 * j], *pb = v + 3 * f[3 * j + 1], *pc = v + 3 * f[3 * j + 2];
+            ax[l] = pa[0] - o0; ay[l] = pa[1] - o1; az[l] = pa[2] - o2;
+            bx[l] = pb[0] - o0; by[l] = pb[1] - o1; bz[l] = pb[2] - o2;
+            cx[l] = l < nl ? pc[0] - o0 : 0.0; /* padding lanes: c = 0, so v_f = 0 */
+            cy[l] = l < nl ? pc[1] - o1 : 0.0;
+            cz[l] = l < nl ? pc[2] - o2 : 0.0;
+        }
+        for (l = 0; l < SDB_LANES; l++) {
+            const double cr0 = by[l] * cz[l] - bz[l] * cy[l];
+            const double cr1 = bz[l] * cx[l] - bx[l] * cz[l];
+            const double cr2 = bx[l] * cy[l] - by[l] * cx[l];
+            const double vf = (ax[l] * cr0 + ay[l] * cr1 + az[l] * cr2) / 6.0;
+            const double s0 = ax[l] + bx[l] + cx[l], s1 = ay[l] + by[l] + cy[l], s2 = az[l] + bz[l] + cz[l];
+            acc[0][l] += vf;
+            acc[1][l] += vf * s0;
+            acc[2][l] += vf * s1;
+            acc[3][l] += vf * s2;
+            acc[4][l] += vf * (ax[l] * ax[l] + bx[l] * bx[l] + cx[l] * cx[l] + s0 * s0);
+            acc[5][l] += vf * (ax[l] * ay[l] + bx[l] * by[l] + cx[l] * cy[l] + s0 * s1);
+            acc[6][l] += vf * (ax[l] * az[l] + bx[l] * bz[l] + cx[l] * cz[l] + s0 * s2);
+            acc[7][l] += vf * (ay[l] * ay[l] + by[l] * by[l] + cy[l] * cy[l] + s1 * s1);
+            acc[8][l] += vf * (ay[l] * az[l] + by[l] * bz[l] + cy[l] * cz[l] + s1 * s2);
+            acc[9][l] += vf * (az[l] * az[l] + bz[l] * bz[l] + cz[l] * cz[l] + s2 * s2);
+        }
+    }
+    for (q = 0; q < NSUM; q++) {
+        double t[SDB_LANES];
+        size_t w;
+        memcpy(t, acc[q], sizeof t);
+        for (w = SDB_LANES / 2; w >= 1; w /= 2)
+            for (l = 0; l < w; l++)
+                t[l] += t[l + w];
+        out[q] = t[0];
+    }
+}
+
+/* Mass properties from the raw sums; sign -1 for the reversed faces (every
+ * v_f changes sign, so every sum does). */
+static void mass_finish(const double *v, const double *sums, double sign, shapedb_mass *out)
 {
     const double *o = v;
-    double vol = 0.0, first[3] = {0, 0, 0}, second[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
-    size_t i, r, c;
-    for (i = 0; i < m; i++) {
-        const double *pa = v + 3 * f[3 * i], *pb = v + 3 * f[3 * i + 1], *pc = v + 3 * f[3 * i + 2];
-        double a[3], b[3], cc[3], s[3], cr[3], vf;
-        for (r = 0; r < 3; r++) {
-            a[r] = pa[r] - o[r];
-            b[r] = pb[r] - o[r];
-            cc[r] = pc[r] - o[r];
-        }
-        cr[0] = b[1] * cc[2] - b[2] * cc[1];
-        cr[1] = b[2] * cc[0] - b[0] * cc[2];
-        cr[2] = b[0] * cc[1] - b[1] * cc[0];
-        vf = (a[0] * cr[0] + a[1] * cr[1] + a[2] * cr[2]) / 6.0;
-        vol += vf;
-        for (r = 0; r < 3; r++) {
-            s[r] = a[r] + b[r] + cc[r];
-            first[r] += vf * s[r];
-        }
-        for (r = 0; r < 3; r++)
-            for (c = r; c < 3; c++)
-                second[3 * r + c] += vf * (a[r] * a[c] + b[r] * b[c] + cc[r] * cc[c] + s[r] * s[c]);
-    }
+    double vol = sign * sums[0], first[3], second[9];
+    size_t r, c;
+    static const int up[3][3] = {{4, 5, 6}, {5, 7, 8}, {6, 8, 9}};
+    for (r = 0; r < 3; r++)
+        first[r] = sign * sums[1 + r];
+    for (r = 0; r < 3; r++)
+        for (c = 0; c < 3; c++)
+            second[3 * r + c] = sign * sums[up[r][c]];
     for (r = 0; r < 3; r++)
         first[r] /= 4.0;
-    for (r = 0; r < 3; r++)
-        for (c = r; c < 3; c++) {
-            second[3 * r + c] /= 20.0;
-            second[3 * c + r] = second[3 * r + c];
-        }
+    for (r = 0; r < 9; r++)
+        second[r] /= 20.0;
     if (vol == 0.0) {
         out->volume = 0.0;
         memcpy(out->center, o, sizeof out->center);
@@ -187,6 +225,13 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
     }
 }
 
+void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass *out)
+{
+    double sums[NSUM];
+    mass_sums(v, f, m, sums);
+    mass_finish(v, sums, 1.0, out);
+}
+
 void sdb_solid_free(sdb_solid *s)
 {
     if (s) {
@@ -195,6 +240,34 @@ void sdb_solid_free(sdb_solid *s)
         s->v = NULL;
         s->f = NULL;
     }
+}
+
+/* 1 when no x[i] is a NaN or infinite (exponent bits all ones), branch-free. */
+SDB_CLONES
+static int all_finite(const double *x, size_t n)
+{
+    const uint64_t e = 0x7ff0000000000000ULL;
+    uint64_t bad = 0;
+    size_t i;
+    for (i = 0; i < n; i++) {
+        uint64_t u;
+        memcpy(&u, x + i, sizeof u);
+        bad |= (u & e) == e;
+    }
+    return !bad;
+}
+
+SDB_CLONES
+static void index_range(const int64_t *x, size_t n, int64_t *lo_out, int64_t *hi_out)
+{
+    int64_t lo = x[0], hi = x[0];
+    size_t i;
+    for (i = 1; i < n; i++) {
+        lo = x[i] < lo ? x[i] : lo;
+        hi = x[i] > hi ? x[i] : hi;
+    }
+    *lo_out = lo;
+    *hi_out = hi;
 }
 
 int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
@@ -216,15 +289,13 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "%zu vertices exceed the limit of %zu", nv, lim->max_vertices);
     if (nf > lim->max_faces || nf > SIZE_MAX / (3 * sizeof(int64_t)))
         return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "%zu faces exceed the limit of %zu", nf, lim->max_faces);
-    for (i = 0; i < 3 * nv; i++)
-        if (!isfinite(vertices[i]))
-            return sdb_error(ctx, SHAPEDB_ERR_NONFINITE, "vertex %zu has a NaN or infinite coordinate", i / 3);
+    if (!all_finite(vertices, 3 * nv))
+        for (i = 0; i < 3 * nv; i++)
+            if (!isfinite(vertices[i]))
+                return sdb_error(ctx, SHAPEDB_ERR_NONFINITE, "vertex %zu has a NaN or infinite coordinate", i / 3);
     {
-        int64_t lo = faces[0], hi = faces[0];
-        for (i = 1; i < 3 * nf; i++) {
-            if (faces[i] < lo) lo = faces[i];
-            if (faces[i] > hi) hi = faces[i];
-        }
+        int64_t lo, hi;
+        index_range(faces, 3 * nf, &lo, &hi);
         if (lo < 0 || hi >= (int64_t)nv)
             return sdb_error(ctx, SHAPEDB_ERR_INDEX, "face indices must lie in [0, %zu], got [%lld, %lld]",
                              nv - 1, (long long)lo, (long long)hi);
@@ -302,7 +373,9 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         for (r = 0; r < 3; r++)
             d2 += (hi[r] - lo[r]) * (hi[r] - lo[r]);
         diag = sqrt(d2);
-        sdb_surface_mass(v, f, m, &out->mass);
+        double sums[NSUM];
+        mass_sums(v, f, m, sums);
+        mass_finish(v, sums, 1.0, &out->mass);
         if (out->mass.volume < 0) {
             for (i = 0; i < m; i++) {
                 int64_t t = f[3 * i];
@@ -310,7 +383,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                 f[3 * i + 2] = t;
             }
             out->inverted = 1;
-            sdb_surface_mass(v, f, m, &out->mass);
+            mass_finish(v, sums, -1.0, &out->mass); /* the reversed faces' sums, without a second pass */
         }
         if (!(out->mass.volume > VOLUME_MIN_REL * diag * diag * diag)) {
             rc = sdb_error(ctx, SHAPEDB_ERR_DEGENERATE, "the mesh encloses no volume (volume %.3g, extent %.3g)",
