@@ -408,7 +408,7 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
                         double *acc = scratch + 4 * (size_t)c;
                         acc[0] += A;
                         for (a = 0; a < 3; a++)
-                            acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) / 3.0);
+                            acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
                         safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
                         st->lumped_faces++;
                         st->lumped_samples += (size_t)plan->k[b] * plan->k[b];

@@ -20,27 +20,41 @@ double sdb_spacing(double r_max, int grid)
     return 2.0 * r_max / (double)(SAMPLES_PER_CELL * (grid > N_REF ? grid : N_REF));
 }
 
-static size_t face_k(const double *v, const int64_t *f, double delta)
+/* Per face, in lanes: kd[i] = ceil(e_max / delta) (not yet clamped) and the
+ * area, with the operations of sampling.py. */
+SDB_CLONES
+static void face_setup(const double *v, const int64_t *f, size_t m, double delta, double *kd, double *area)
 {
-    const double *a = v + 3 * f[0], *b = v + 3 * f[1], *c = v + 3 * f[2];
-    double e1[3], e2[3], e3[3], l1, l2, l3, emax, k;
-    int r;
-    for (r = 0; r < 3; r++) {
-        e1[r] = b[r] - a[r];
-        e2[r] = c[r] - a[r];
-        e3[r] = e2[r] - e1[r];
+    size_t i, l;
+    for (i = 0; i < m; i += SDB_LANES) {
+        double ax[SDB_LANES], ay[SDB_LANES], az[SDB_LANES], bx[SDB_LANES], by[SDB_LANES], bz[SDB_LANES];
+        double cx[SDB_LANES], cy[SDB_LANES], cz[SDB_LANES], ko[SDB_LANES], ar[SDB_LANES];
+        const size_t nl = m - i < SDB_LANES ? m - i : SDB_LANES;
+        for (l = 0; l < SDB_LANES; l++) {
+            const size_t j = i + (l < nl ? l : 0);
+            const double *pa = v + 3 * f[3 * j], *pb = v + 3 * f[3 * j + 1], *pc = v + 3 * f[3 * j + 2];
+            ax[l] = pa[0]; ay[l] = pa[1]; az[l] = pa[2];
+            bx[l] = pb[0]; by[l] = pb[1]; bz[l] = pb[2];
+            cx[l] = pc[0]; cy[l] = pc[1]; cz[l] = pc[2];
+        }
+        for (l = 0; l < SDB_LANES; l++) {
+            const double e10 = bx[l] - ax[l], e11 = by[l] - ay[l], e12 = bz[l] - az[l];
+            const double e20 = cx[l] - ax[l], e21 = cy[l] - ay[l], e22 = cz[l] - az[l];
+            const double e30 = e20 - e10, e31 = e21 - e11, e32 = e22 - e12;
+            const double l1 = e10 * e10 + e11 * e11 + e12 * e12;
+            const double l2 = e20 * e20 + e21 * e21 + e22 * e22;
+            const double l3 = e30 * e30 + e31 * e31 + e32 * e32;
+            const double c0 = e11 * e22 - e12 * e21, c1 = e12 * e20 - e10 * e22, c2 = e10 * e21 - e11 * e20;
+            double em = l1 > l2 ? l1 : l2;
+            em = em > l3 ? em : l3;
+            ko[l] = ceil(sqrt(em) / delta);
+            ar[l] = 0.5 * sqrt(c0 * c0 + c1 * c1 + c2 * c2);
+        }
+        for (l = 0; l < nl; l++) {
+            kd[i + l] = ko[l];
+            area[i + l] = ar[l];
+        }
     }
-    l1 = e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2];
-    l2 = e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2];
-    l3 = e3[0] * e3[0] + e3[1] * e3[1] + e3[2] * e3[2];
-    emax = l1 > l2 ? l1 : l2;
-    emax = sqrt(emax > l3 ? emax : l3);
-    k = ceil(emax / delta);
-    if (!(k >= 1.0))
-        return 1;
-    if (k > 1e9)
-        return (size_t)1000000000;
-    return (size_t)k;
 }
 
 void sdb_plan_free(sdb_plan *p)
@@ -166,10 +180,11 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
     }
     p->area = p->wk + m;
+    face_setup(v, f, m, delta, p->wk, p->area);
     for (i = 0; i < m; i++) {
-        const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
-        double e1[3], e2[3], cr[3], area;
-        k = face_k(v, f + 3 * i, delta);
+        /* p->wk holds ceil(e_max / delta) here */
+        const double kd = p->wk[i];
+        k = !(kd >= 1.0) ? 1 : kd > 1e9 ? (size_t)1000000000 : (size_t)kd;
         p->off[i] = total;
         if (k > 65536 || (total += k * k) > max) {
             sdb_plan_free(p);
@@ -178,14 +193,7 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
         p->k[i] = (uint32_t)k;
         if (k > kmax)
             kmax = k;
-        e1[0] = b[0] - a[0]; e1[1] = b[1] - a[1]; e1[2] = b[2] - a[2];
-        e2[0] = c[0] - a[0]; e2[1] = c[1] - a[1]; e2[2] = c[2] - a[2];
-        cr[0] = e1[1] * e2[2] - e1[2] * e2[1];
-        cr[1] = e1[2] * e2[0] - e1[0] * e2[2];
-        cr[2] = e1[0] * e2[1] - e1[1] * e2[0];
-        area = 0.5 * sqrt(cr[0] * cr[0] + cr[1] * cr[1] + cr[2] * cr[2]);
-        p->area[i] = area;
-        p->wk[i] = area / (double)(k * k);
+        p->wk[i] = p->area[i] / (double)(k * k);
     }
     p->off[m] = total;
     p->total = total;
@@ -239,10 +247,13 @@ void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *a
         }
         while (s0 < s1) {
             const size_t c = s1 - s0 < SDB_CHUNK - o ? s1 - s0 : SDB_CHUNK - o;
-            memcpy(X + o, p->x + s0, c * sizeof *X);
-            memcpy(Y + o, p->y + s0, c * sizeof *Y);
-            memcpy(Z + o, p->z + s0, c * sizeof *Z);
-            memcpy(W + o, p->w + s0, c * sizeof *W);
+            size_t t;
+            for (t = 0; t < c; t++) { /* short runs: a loop beats four memcpy calls */
+                X[o + t] = p->x[s0 + t];
+                Y[o + t] = p->y[s0 + t];
+                Z[o + t] = p->z[s0 + t];
+                W[o + t] = p->w[s0 + t];
+            }
             o += c;
             s0 += c;
             if (o == SDB_CHUNK) {
