@@ -7,7 +7,7 @@
  *   faces=<m> kind=<k> occupancy=<o> grid=<g> frames=<f> runs=<r>
  *   median_ms=<t> min_ms=<t>
  * (process CPU time) followed by a per-phase breakdown of one run (validation+cleaning+mass,
- * the sample plan, normalization, occupancy of all frames). With OUT, the
+ * sample generation (stored), normalization, occupancy of all frames). With OUT, the
  * descriptor's msgpack wire form is written there (to compare with Python). */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
@@ -129,7 +129,7 @@ static void phases(const obj_mesh *m, const shapedb_options *opt, size_t runs)
     size_t i, ns = 0, nf = 0;
     for (i = 0; i < runs; i++)
         phases_once(m, opt, best, &ns, &nf);
-    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | sample plan (%zu samples) %.3f | "
+    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | samples (%zu, generated and stored) %.3f | "
            "normalize (1 sample pass) %.3f | occupancy x%zu frames %.3f (faces added in one step: %zu, with %zu "
            "samples)\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3], lumped_faces,
            lumped_samples);
