@@ -509,3 +509,32 @@ def test_padding_bits_in_query_rejected():
 
 def test_errors_are_value_errors():
     assert issubclass(IndexBuildError, ValueError) and issubclass(IndexQueryError, ValueError)
+
+
+def test_concurrent_searches_equal_sequential():
+    """The compiled scans run without the GIL: threads sharing one index get the sequential answers."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(11)
+    n, m = 10, 3000
+    flags = rng.random((m, n ** 3)) < rng.uniform(0.05, 0.4, size=(m, 1))
+    bits = pack(flags)
+    counts = flags.sum(axis=1)
+    offsets = np.concatenate(([0], np.cumsum(counts))).astype(np.int64)
+    cents = rng.random((int(offsets[-1]), 3)).astype(np.float32)
+    index = VoxelIndex(bits, n, cents, offsets)
+    moments = MomentIndex(np.sort(rng.random((m, 3)), axis=1))
+    queries = []
+    for j in rng.integers(0, m, size=64):
+        f = flags[j].copy()
+        f[rng.integers(0, n ** 3, size=20)] ^= True
+        queries.append([(pack(f), rng.random((int(f.sum()), 3)))])
+    mq = [np.sort(rng.random(3)) for _ in range(64)]
+
+    def run(i):
+        return list(index.search(queries[i % 64], k=3)), list(moments.search(mq[i % 64], k=3))
+
+    want = [run(i) for i in range(64)]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(run, range(256)))
+    assert all(g == want[i % 64] for i, g in enumerate(got))
