@@ -7,17 +7,7 @@
 #include "internal.h"
 #include "tolerances.h"
 
-static uint64_t mix64(uint64_t x)
-{
-    x ^= x >> 33;
-    x *= 0xff51afd7ed558ccdULL;
-    x ^= x >> 33;
-    x *= 0xc4ceb9fe1a85ec53ULL;
-    x ^= x >> 33;
-    return x;
-}
-
-static uint64_t bits_of(double x)
+SDB_INLINE uint64_t bits_of(double x)
 {
     uint64_t u;
     x = x + 0.0; /* -0.0 -> +0.0: equal under == must hash equally */
@@ -33,18 +23,35 @@ static size_t pow2_at_least(size_t n)
     return c;
 }
 
-/* rep[i] = the lowest index whose coordinates equal vertex i's (==). */
+/* Hashes of the vertices' coordinate bits, in lanes (independent of the
+ * probing, so the multiplications of many vertices overlap). Any hash is
+ * correct: the table only finds equal coordinates. */
+SDB_CLONES
+static void vertex_hashes(const double *v, size_t n, uint32_t *h)
+{
+    size_t i;
+    for (i = 0; i < n; i++) {
+        uint64_t x = bits_of(v[3 * i]) * 0x9e3779b97f4a7c15ULL ^ bits_of(v[3 * i + 1]) * 0xc2b2ae3d27d4eb4fULL
+                     ^ bits_of(v[3 * i + 2]) * 0x165667b19e3779f9ULL;
+        x ^= x >> 32;
+        x *= 0xff51afd7ed558ccdULL;
+        h[i] = (uint32_t)(x >> 32);
+    }
+}
+
+/* rep[i] = the lowest index whose coordinates equal vertex i's (==).
+ * rep doubles as the hash scratch. */
 static int merge_vertices(const double *v, size_t n, uint32_t *rep)
 {
-    size_t cap = pow2_at_least(n + n / 2 + 1), mask = cap - 1, i;
+    size_t cap = pow2_at_least(2 * n + 1), mask = cap - 1, i;
     uint32_t *table = malloc(cap * sizeof *table); /* index + 1, 0 = empty */
     if (!table)
         return SHAPEDB_ERR_NOMEM;
     memset(table, 0, cap * sizeof *table);
+    vertex_hashes(v, n, rep);
     for (i = 0; i < n; i++) {
         const double *p = v + 3 * i;
-        uint64_t h = mix64(bits_of(p[0]) ^ mix64(bits_of(p[1]) ^ mix64(bits_of(p[2]))));
-        size_t slot = (size_t)h & mask;
+        size_t slot = (size_t)rep[i] & mask;
         for (;;) {
             uint32_t e = table[slot];
             if (e == 0) {
