@@ -58,8 +58,11 @@ static int read_raw(const char *path, obj_mesh *m)
     return 0;
 }
 
-/* One run split in phases, with the library's internal steps. */
+/* One run split in phases, with the library's internal steps (as
+ * shapedb_describe does them: the fused pass for distinct moments, else
+ * samples stored, normalization, occupancy). */
 static size_t lumped_faces, lumped_samples;
+static int fused_run;
 
 static void phases_once(const obj_mesh *m, const shapedb_options *opt, double best[4], size_t *ns, size_t *nf)
 {
@@ -67,10 +70,12 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
     sdb_plan ref;
     sdb_occ_stats st;
     sdb_norm norm;
-    double t0, t1, t2, t3, t4, s, *qv, r2 = 0, *scratch, *cent, half[SHAPEDB_MAX_FRAMES];
+    double t0, t1, t2, t3, t4, s, *qv, r2 = 0, *scratch, *cent, half[SHAPEDB_MAX_FRAMES], axes[9], half0 = 0.0;
     double *pcent[SHAPEDB_MAX_FRAMES];
     uint8_t bits[SHAPEDB_MAX_FRAMES][4096], *pbits[SHAPEDB_MAX_FRAMES];
     size_t i, count[SHAPEDB_MAX_FRAMES];
+    int fused;
+    sdb_fused *F = NULL;
     t0 = now();
     if (sdb_prepare_solid(NULL, m->vertices, m->n_vertices, m->faces, m->n_faces, &solid) != SHAPEDB_OK)
         return;
@@ -84,18 +89,36 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
         if (q > r2)
             r2 = q;
     }
-    sdb_plan_init(NULL, qv, solid.n, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), &ref);
+    fused = opt->occupancy == SHAPEDB_OCC_SURFACE && opt->kind != SHAPEDB_MOMENT && opt->grid <= 10
+            && sdb_normalize_begin(&solid.mass, &norm, axes);
+    sdb_plan_init_ex(NULL, qv, solid.n, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), !fused, &ref);
     t2 = now();
-    sdb_normalize(&solid.mass, &ref, &norm);
-    t3 = now();
     scratch = malloc(SDB_SCRATCH_SLOTS * 4 * 32768 * sizeof *scratch);
     cent = malloc(SHAPEDB_MAX_FRAMES * 3 * 32768 * sizeof *cent);
+    if (fused) {
+        sdb_skew sk;
+        for (i = 0; i < solid.n; i++) {
+            int a;
+            for (a = 0; a < 3; a++) {
+                const double *q = qv + 3 * i;
+                double x = fabs(axes[3 * a] * q[0] + axes[3 * a + 1] * q[1] + axes[3 * a + 2] * q[2]);
+                if (x > half0)
+                    half0 = x;
+            }
+        }
+        sdb_fused_begin(&F, &ref, 1, SDB_LUMP_MARGIN, SDB_MIRROR_MARGIN, axes, half0, opt->grid, scratch);
+        sdb_skew_init(&sk, axes);
+        sdb_plan_stream(&ref, sdb_fused_skip(F), sdb_skew_sink, &sk, sdb_fused_sink, F);
+        sdb_normalize_flips(axes, &sk, &norm);
+    } else
+        sdb_normalize(&solid.mass, &ref, &norm);
+    t3 = now();
     for (i = 0; i < norm.n_frames; i++) {
         const double *R = norm.rot[i];
         size_t j;
         int a;
-        half[i] = 0.0; /* as shapedb_describe: the largest |coordinate| of a vertex in the frame */
-        for (j = 0; j < solid.n; j++)
+        half[i] = half0; /* as shapedb_describe: the largest |coordinate| of a vertex in the frame */
+        for (j = 0; !fused && j < solid.n; j++)
             for (a = 0; a < 3; a++) {
                 const double *q = qv + 3 * j;
                 double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
@@ -105,8 +128,11 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
         pbits[i] = bits[i];
         pcent[i] = cent + 3 * 32768 * i;
     }
-    sdb_occupancy_plan(&ref, 1, SDB_LUMP_MARGIN, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid, pbits,
-                       pcent, count, scratch, 1, &st);
+    if (fused)
+        sdb_fused_finish(F, (const double(*)[9])norm.rot, norm.n_frames, pbits, pcent, count, &st);
+    else
+        sdb_occupancy_plan(&ref, 1, SDB_LUMP_MARGIN, (const double(*)[9])norm.rot, half, norm.n_frames, opt->grid,
+                           pbits, pcent, count, scratch, 1, &st);
     t4 = now();
     if (t1 - t0 < best[0]) best[0] = t1 - t0;
     if (t2 - t1 < best[1]) best[1] = t2 - t1;
@@ -115,7 +141,9 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
     *ns = ref.total;
     lumped_faces = st.lumped_faces;
     lumped_samples = st.lumped_samples;
+    fused_run = fused;
     *nf = norm.n_frames;
+    sdb_fused_free(F);
     free(scratch);
     free(cent);
     free(qv);
@@ -129,10 +157,17 @@ static void phases(const obj_mesh *m, const shapedb_options *opt, size_t runs)
     size_t i, ns = 0, nf = 0;
     for (i = 0; i < runs; i++)
         phases_once(m, opt, best, &ns, &nf);
-    printf("  phases, min of %zu (ms): validate+clean+mass %.3f | samples (%zu, generated and stored) %.3f | "
-           "normalize (1 sample pass) %.3f | occupancy x%zu frames %.3f (faces added in one step: %zu, with %zu "
-           "samples)\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3], lumped_faces,
-           lumped_samples);
+    if (fused_run)
+        printf("  phases, min of %zu (ms): validate+clean+mass %.3f | plan (k, area per face; %zu samples) %.3f | "
+               "fused pass (vertex cells, face shortcut, generation + skewness + occupancy) %.3f | frames x%zu "
+               "(unsafe samples, mirrored cells) %.3f (faces added in one step: %zu, with %zu samples)\n",
+               runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3], lumped_faces,
+               lumped_samples);
+    else
+        printf("  phases, min of %zu (ms): validate+clean+mass %.3f | samples (%zu, generated and stored) %.3f | "
+               "normalize (1 sample pass) %.3f | occupancy x%zu frames %.3f (faces added in one step: %zu, with %zu "
+               "samples)\n", runs, 1e3 * best[0], ns, 1e3 * best[1], 1e3 * best[2], nf, 1e3 * best[3], lumped_faces,
+               lumped_samples);
 }
 
 int main(int argc, char **argv)
@@ -193,7 +228,8 @@ int main(int argc, char **argv)
     printf("faces=%zu kind=%s occupancy=%s grid=%d frames=%zu runs=%zu median_ms=%.4f min_ms=%.4f\n", m.n_faces,
            shapedb_kind_name(opt.kind), shapedb_occupancy_name(opt.occupancy), opt.grid, frames, runs,
            1e3 * times[runs / 2], 1e3 * times[0]);
-    phases(&m, &opt, runs < 5 ? 5 : runs);
+    if (!getenv("SHAPEDB_BENCH_NO_PHASES")) /* (for profiling describe alone) */
+        phases(&m, &opt, runs < 5 ? 5 : runs);
     free(times);
     obj_free(&m);
     return 0;

@@ -67,7 +67,8 @@ void shapedb_descriptor_free(shapedb_descriptor *d)
 }
 
 /* The sample plan of the solid mapped to q = s (p - c), for grid `grid`. */
-static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, sdb_plan *out)
+static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, int store,
+                      sdb_plan *out)
 {
     double r2max = 0.0;
     size_t i;
@@ -77,7 +78,7 @@ static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid
         if (r2 > r2max)
             r2max = r2;
     }
-    return sdb_plan_init(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), out);
+    return sdb_plan_init_ex(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), store, out);
 }
 
 int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
@@ -97,9 +98,10 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     const sdb_plan *pts;
     sdb_norm norm;
     shapedb_descriptor *d = NULL;
-    double *qv = NULL, *scratch = NULL, *cent = NULL, s;
+    double *qv = NULL, *scratch = NULL, *cent = NULL, s, axes[9], half0 = 0.0;
+    sdb_fused *F = NULL;
     size_t i, fi, ncell;
-    int rc;
+    int rc, fused;
 
     memset(&ref, 0, sizeof ref);
     memset(&fine, 0, sizeof fine);
@@ -132,16 +134,50 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         for (r = 0; r < 3; r++)
             qv[3 * i + r] = s * (solid.v[3 * i + r] - solid.mass.center[r]);
     }
-    rc = samples_of(ctx, qv, &solid, N_REF, &ref);
+    /* The fused pass (grid.c): distinct principal moments, surface rule on
+     * the samples of N_REF. The frames differ from the eigen frame by axis
+     * flips only, so the samples are generated, summed for the skewness and
+     * classified in one pass, never stored. */
+    ncell = (size_t)opt.grid * opt.grid * opt.grid;
+    fused = opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid <= N_REF
+            && !(flags & (SDB_NO_FUSED | SDB_NO_MIRROR)) && sdb_normalize_begin(&solid.mass, &norm, axes);
+    rc = samples_of(ctx, qv, &solid, N_REF, !fused, &ref);
     if (rc != SHAPEDB_OK)
         goto done;
-    sdb_normalize(&solid.mass, &ref, &norm);
     pts = &ref;
-    if (opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid > N_REF) {
-        rc = samples_of(ctx, qv, &solid, opt.grid, &fine);
-        if (rc != SHAPEDB_OK)
+    if (fused) {
+        sdb_skew sk;
+        for (i = 0; i < solid.n; i++) { /* the half side, as below: equal in every flip of axes */
+            const double *q = qv + 3 * i;
+            int a;
+            for (a = 0; a < 3; a++) {
+                double x = fabs(axes[3 * a] * q[0] + axes[3 * a + 1] * q[1] + axes[3 * a + 2] * q[2]);
+                if (x > half0)
+                    half0 = x;
+            }
+        }
+        scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
+        if (!scratch || sdb_fused_begin(&F, &ref, !(flags & SDB_NO_LUMP),
+                                        flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
+                                        flags & SDB_MIRROR_BROKEN ? 0.0 : SDB_MIRROR_MARGIN, axes, half0, opt.grid,
+                                        scratch) != SHAPEDB_OK) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
             goto done;
-        pts = &fine;
+        }
+        sdb_skew_init(&sk, axes);
+        if (sdb_plan_stream(&ref, sdb_fused_skip(F), sdb_skew_sink, &sk, sdb_fused_sink, F) != SHAPEDB_OK) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+            goto done;
+        }
+        sdb_normalize_flips(axes, &sk, &norm);
+    } else {
+        sdb_normalize(&solid.mass, &ref, &norm);
+        if (opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid > N_REF) {
+            rc = samples_of(ctx, qv, &solid, opt.grid, 1, &fine);
+            if (rc != SHAPEDB_OK)
+                goto done;
+            pts = &fine;
+        }
     }
 
     d = calloc(1, sizeof *d);
@@ -162,7 +198,6 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     d->degenerate = norm.degenerate;
     d->n_frames = norm.n_frames;
 
-    ncell = (size_t)opt.grid * opt.grid * opt.grid;
     for (fi = 0; fi < norm.n_frames; fi++)
         sdb_make_transform(norm.rot[fi], norm.scale, norm.center, d->frames[fi].T);
     if (opt.kind != SHAPEDB_MOMENT) {
@@ -170,7 +205,8 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         uint8_t *bits[SHAPEDB_MAX_FRAMES];
         double *cents[SHAPEDB_MAX_FRAMES];
         size_t count[SHAPEDB_MAX_FRAMES];
-        scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
+        if (!scratch)
+            scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
         cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
         if (!scratch || !cent) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
@@ -178,8 +214,8 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         }
         for (fi = 0; fi < norm.n_frames; fi++) {
             const double *R = norm.rot[fi];
-            half[fi] = 0.0; /* grid half side: the largest |coordinate| of a vertex */
-            for (i = 0; i < solid.n; i++) {
+            half[fi] = half0; /* grid half side: the largest |coordinate| of a vertex */
+            for (i = 0; !fused && i < solid.n; i++) {
                 const double *q = qv + 3 * i;
                 int a;
                 for (a = 0; a < 3; a++) {
@@ -197,7 +233,22 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         {
             const int mirror = !(flags & SDB_NO_MIRROR);
             size_t groups, unsafe;
-            if (opt.occupancy == SHAPEDB_OCC_SURFACE) {
+            if (fused) {
+                sdb_occ_stats st;
+                rc = sdb_fused_finish(F, (const double(*)[9])norm.rot, norm.n_frames, bits, cents, count, &st);
+                if (rc != SHAPEDB_OK) {
+                    rc = sdb_error(ctx, rc, rc == SHAPEDB_ERR_NOMEM ? "out of memory" : "internal: not a flip");
+                    goto done;
+                }
+                groups = st.groups;
+                unsafe = st.unsafe;
+                if (stats) {
+                    stats->lumped_faces = st.lumped_faces;
+                    stats->lumped_samples = st.lumped_samples;
+                    stats->fused = 1;
+                }
+            }
+            else if (opt.occupancy == SHAPEDB_OCC_SURFACE) {
                 sdb_occ_stats st;
                 const int lump = !(flags & SDB_NO_LUMP);
                 if (sdb_occupancy_plan(pts, lump, flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
@@ -255,6 +306,7 @@ done:
     shapedb_descriptor_free(d);
     sdb_plan_free(&ref);
     sdb_plan_free(&fine);
+    sdb_fused_free(F);
     free(qv);
     free(scratch);
     free(cent);

@@ -135,17 +135,16 @@ static void stats_init(stats *st, const double *axes, int na, const double *a, c
 }
 
 /* Skewness sums of q . axis for the na axes (rows of axes). */
-SDB_INLINE void skew_chunk(const chunkv *q, stats *st)
+SDB_INLINE void skew_chunk(const chunkv *q, const double *axes, int na, double (*m2)[SDB_LANES],
+                           double (*m3)[SDB_LANES])
 {
-    const double *axes = st->axes;
-    const int na = st->na;
     size_t i;
     int a, l;
 #if VEC_OPS
     sdb_vec S2[3], S3[3];
     for (a = 0; a < na; a++) {
-        memcpy(&S2[a], st->m2[a], sizeof S2[a]);
-        memcpy(&S3[a], st->m3[a], sizeof S3[a]);
+        memcpy(&S2[a], m2[a], sizeof S2[a]);
+        memcpy(&S3[a], m3[a], sizeof S3[a]);
     }
     for (i = 0; i < q->s; i += SDB_LANES) {
         sdb_vec X, Y, Z, Wv;
@@ -157,8 +156,8 @@ SDB_INLINE void skew_chunk(const chunkv *q, stats *st)
         }
     }
     for (a = 0; a < na; a++) {
-        memcpy(st->m2[a], &S2[a], sizeof st->m2[a]);
-        memcpy(st->m3[a], &S3[a], sizeof st->m3[a]);
+        memcpy(m2[a], &S2[a], sizeof m2[a]);
+        memcpy(m3[a], &S3[a], sizeof m3[a]);
     }
     (void)l;
 #else
@@ -169,8 +168,8 @@ SDB_INLINE void skew_chunk(const chunkv *q, stats *st)
             for (l = 0; l < SDB_LANES; l++) {
                 const double x = px[l] * axes[3 * a] + py[l] * axes[3 * a + 1] + pz[l] * axes[3 * a + 2];
                 const double wx2 = w[l] * x * x;
-                st->m2[a][l] += wx2;
-                st->m3[a][l] += wx2 * x;
+                m2[a][l] += wx2;
+                m3[a][l] += wx2 * x;
             }
     }
 #endif
@@ -257,9 +256,25 @@ static void stats_sink(void *arg, const double *x, const double *y, const double
     stats *st = arg;
     const chunkv q = {x, y, z, w, n};
     if (st->na)
-        skew_chunk(&q, st);
+        skew_chunk(&q, st->axes, st->na, st->m2, st->m3);
     if (st->harm)
         harmonic_chunk(&q, st);
+}
+
+void sdb_skew_init(sdb_skew *sk, const double axes[9])
+{
+    memset(sk, 0, sizeof *sk);
+    memcpy(sk->axes, axes, sizeof sk->axes);
+}
+
+/* The skewness sums of stats_sink with na = 3: the same operations, lanes
+ * and order. */
+SDB_CLONES
+void sdb_skew_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n)
+{
+    sdb_skew *sk = arg;
+    const chunkv q = {x, y, z, w, n};
+    skew_chunk(&q, sk->axes, 3, sk->m2, sk->m3);
 }
 
 /* One pass: skewness k[a] along the na axes; with a != NULL also the
@@ -284,11 +299,11 @@ static void sample_stats(const sdb_plan *q, const double *axes, int na, double *
     }
 }
 
-static void flip_frames(const double axes[9], const sdb_plan *q, sdb_norm *out)
+/* Rule 3a from the skewness k along the rows of axes. */
+static void flip_frames_k(const double axes[9], const double k[3], sdb_norm *out)
 {
-    double k[3], kt[3], score[4], best;
+    double kt[3], score[4], best;
     int canonical = 0, order[4], i, j, a, n = 0;
-    sample_stats(q, axes, 3, k, NULL, NULL, NULL);
     for (a = 0; a < 3; a++)
         kt[a] = fabs(k[a]) >= SKEW_TIE ? k[a] : 0.0;
     for (i = 0; i < 4; i++)
@@ -469,10 +484,28 @@ static void far_sink(void *arg, const double *x, const double *y, const double *
         }
 }
 
-void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out)
+static void flip_frames(const double axes[9], const sdb_plan *q, sdb_norm *out)
 {
-    double scale = pow(mass->volume, -1.0 / 3.0), s5 = pow(scale, 5.0), jn[9], w[3], vecs[9];
-    double e1[3], e2[3], e3[3], g12, g23;
+    double k[3];
+    sample_stats(q, axes, 3, k, NULL, NULL, NULL);
+    flip_frames_k(axes, k, out);
+}
+
+void sdb_normalize_flips(const double axes[9], const sdb_skew *sk, sdb_norm *out)
+{
+    double k[3];
+    int i;
+    for (i = 0; i < 3; i++)
+        k[i] = skew_value(lane_sum(sk->m2[i]), lane_sum(sk->m3[i]));
+    flip_frames_k(axes, k, out);
+    out->degenerate = SHAPEDB_DEGEN_NONE;
+}
+
+/* Scale, centre, moments and the eigenvectors (e1, e2 signed by g1) into
+ * out; returns the degeneracy class from the gaps. */
+static shapedb_degenerate principal(const shapedb_mass *mass, sdb_norm *out, double *e1, double *e2, double *e3)
+{
+    double scale = pow(mass->volume, -1.0 / 3.0), s5 = pow(scale, 5.0), jn[9], w[3], vecs[9], g12, g23;
     int i;
     memset(out, 0, sizeof *out);
     for (i = 0; i < 9; i++)
@@ -490,7 +523,32 @@ void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out)
     out->scale = scale;
     memcpy(out->center, mass->center, sizeof out->center);
     memcpy(out->moments, w, sizeof out->moments);
-    if (g12 < DEGENERATE_GAP && g23 < DEGENERATE_GAP) {
+    if (g12 < DEGENERATE_GAP && g23 < DEGENERATE_GAP)
+        return SHAPEDB_DEGEN_XYZ;
+    if (g23 < DEGENERATE_GAP)
+        return SHAPEDB_DEGEN_YZ;
+    if (g12 < DEGENERATE_GAP)
+        return SHAPEDB_DEGEN_XY;
+    return SHAPEDB_DEGEN_NONE;
+}
+
+int sdb_normalize_begin(const shapedb_mass *mass, sdb_norm *out, double axes[9])
+{
+    double e1[3], e2[3], e3[3];
+    if (principal(mass, out, e1, e2, e3) != SHAPEDB_DEGEN_NONE)
+        return 0;
+    cross3(e1, e2, e3);
+    memcpy(axes, e1, sizeof e1);
+    memcpy(axes + 3, e2, sizeof e2);
+    memcpy(axes + 6, e3, sizeof e3);
+    return 1;
+}
+
+void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out)
+{
+    double e1[3], e2[3], e3[3];
+    const shapedb_degenerate dg = principal(mass, out, e1, e2, e3);
+    if (dg == SHAPEDB_DEGEN_XYZ) {
         far_state st;
         double u[3], r;
         memset(&st, 0, sizeof st);
@@ -506,10 +564,10 @@ void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out)
         u[2] = st.p[2] / r;
         degenerate_frames(u, 1, q, 0, out);
         out->degenerate = SHAPEDB_DEGEN_XYZ;
-    } else if (g23 < DEGENERATE_GAP) {
+    } else if (dg == SHAPEDB_DEGEN_YZ) {
         degenerate_frames(e1, 1, q, 1, out);
         out->degenerate = SHAPEDB_DEGEN_YZ;
-    } else if (g12 < DEGENERATE_GAP) {
+    } else if (dg == SHAPEDB_DEGEN_XY) {
         signed_to(e3, G1); /* the unique axis: the third eigenvector itself */
         degenerate_frames(e3, 0, q, 1, out);
         out->degenerate = SHAPEDB_DEGEN_XY;

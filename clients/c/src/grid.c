@@ -63,7 +63,7 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes)
  * the full computation would. Bits are therefore identical to the full
  * per-frame computation; centroids agree within rounding (the order of
  * summation differs, ~1e-16). */
-#define MIRROR_MARGIN (1.0 / 262144.0)
+#define MIRROR_MARGIN SDB_MIRROR_MARGIN /* 2^-18 */
 
 /* d = (R q) / half per axis for a block of points (structure of arrays). */
 SDB_INLINE void project(const double *px, const double *py, const double *pz, const double *rot, size_t s,
@@ -87,7 +87,7 @@ SDB_INLINE void project(const double *px, const double *py, const double *pz, co
  * The operations and their order are grid.py's. With flag != NULL, the axes
  * in flagmask also mark unsafe samples (see the mirror shortcut). */
 SDB_INLINE void classify(const double *d, const double *sign, size_t s, int grid, double n2, int32_t *idx,
-                         double *loc, int flagmask, int32_t *flag)
+                         double *loc, int flagmask, int32_t *flag, double mm)
 {
     const double q20 = (double)(1L << QUANT_BITS);
     const int32_t top = grid - 1;
@@ -110,7 +110,7 @@ SDB_INLINE void classify(const double *d, const double *sign, size_t s, int grid
                 cc = cc > top ? top : cc;
                 ca[i] = cc;
                 u = t - (double)cc;
-                flag[i] |= ((cc > 0) & (u < MIRROR_MARGIN)) | ((cc < top) & (u > 1.0 - MIRROR_MARGIN));
+                flag[i] |= ((cc > 0) & (u < mm)) | ((cc < top) & (u > 1.0 - mm));
                 la[i] = u < 0.0 ? 0.0 : (u > 1.0 ? 1.0 : u);
             }
         } else {
@@ -195,7 +195,11 @@ typedef struct occ_group {
     uint8_t *safe_bits, **bits;
     double *scratch;
     size_t unsafe;
+    double mm;               /* the mirror margin (MIRROR_MARGIN; tests may break it) */
+    struct sdb_fused *store; /* not NULL: keep the unsafe samples there (frames not known yet) */
 } occ_group;
+
+static void fused_keep(struct sdb_fused *F, const double *xd, const double *xw, size_t ne);
 
 /* One block of at most BLOCK points (w may be NULL: weight 1). */
 SDB_CLONES
@@ -209,7 +213,7 @@ static void occ_block(void *arg, const double *px, const double *py, const doubl
     int32_t idx[BLOCK], flag[BLOCK];
     size_t g, i, ne = 0;
     project(px, py, pz, G->rot, nb, G->half, d);
-    classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL);
+    classify(d, one, nb, grid, n2, idx, loc, flagmask, flagmask ? flag : NULL, G->mm);
     accumulate(idx, loc, w, nb, flagmask ? flag : NULL, G->safe_bits, G->scratch);
     if (!flagmask)
         return;
@@ -224,8 +228,12 @@ static void occ_block(void *arg, const double *px, const double *py, const doubl
     if (!ne)
         return;
     G->unsafe += ne;
+    if (G->store) {
+        fused_keep(G->store, xd, xw, ne);
+        return;
+    }
     for (g = 0; g < G->ng; g++) {
-        classify(xd, G->signs[g], ne, grid, n2, idx, loc, 0, NULL);
+        classify(xd, G->signs[g], ne, grid, n2, idx, loc, 0, NULL, 0.0);
         accumulate(idx, loc, xw, ne, NULL, G->bits[g], G->scratch + 4 * ncell * (1 + g));
     }
 }
@@ -283,6 +291,33 @@ static void vertex_cells(const double *q, size_t n, const double *rot, double ha
             vu[3 * i + a] = u;
         }
         cell[i] = ok ? (c[0] * grid + c[1]) * grid + c[2] : -1;
+    }
+}
+
+/* The face shortcut for one group (base frame rot, half side half): marks
+ * skip[b] for the faces added in one step to the shared sums (slot 0 of
+ * scratch, safe_bits). */
+static void lump_faces(const sdb_plan *plan, const double *rot, double half, int grid, double margin, uint8_t *skip,
+                       int32_t *vcell, double *vu, double *scratch, uint8_t *safe_bits, sdb_occ_stats *st)
+{
+    size_t b;
+    int a;
+    vertex_cells(plan->v, plan->n, rot, half, grid, margin, vcell, vu);
+    for (b = 0; b < plan->m; b++) {
+        const int64_t *fb = plan->f + 3 * b;
+        const int32_t c = vcell[fb[0]];
+        /* (a face of one sample gains nothing from the shortcut) */
+        skip[b] = plan->k[b] > 1 && c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
+        if (skip[b]) {
+            const double A = plan->area[b], *u0 = vu + 3 * fb[0], *u1 = vu + 3 * fb[1], *u2 = vu + 3 * fb[2];
+            double *acc = scratch + 4 * (size_t)c;
+            acc[0] += A;
+            for (a = 0; a < 3; a++)
+                acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
+            safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
+            st->lumped_faces++;
+            st->lumped_samples += (size_t)plan->k[b] * plan->k[b];
+        }
     }
 }
 
@@ -383,6 +418,8 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
         G.bits = bits + first;
         G.scratch = scratch;
         G.unsafe = 0;
+        G.mm = MIRROR_MARGIN;
+        G.store = NULL;
         for (f = first + 1; f < last; f++)
             for (a = 0; a < 3; a++)
                 if (signs[f][a] < 0)
@@ -395,26 +432,8 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
             for (b = 0; b < s; b += BLOCK)
                 occ_block(&G, px + b, py + b, pz + b, w ? w + b : NULL, s - b < BLOCK ? s - b : BLOCK);
         } else {
-            if (skip) {
-                vertex_cells(plan->v, st->nv, G.rot, G.half, grid, margin, vcell, vu);
-                for (b = 0; b < plan->m; b++) {
-                    const int64_t *fb = plan->f + 3 * b;
-                    const int32_t c = vcell[fb[0]];
-                    /* (a face of one sample gains nothing from the shortcut) */
-                    skip[b] = plan->k[b] > 1 && c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
-                    if (skip[b]) {
-                        const double A = plan->area[b], *u0 = vu + 3 * fb[0], *u1 = vu + 3 * fb[1],
-                                     *u2 = vu + 3 * fb[2];
-                        double *acc = scratch + 4 * (size_t)c;
-                        acc[0] += A;
-                        for (a = 0; a < 3; a++)
-                            acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
-                        safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
-                        st->lumped_faces++;
-                        st->lumped_samples += (size_t)plan->k[b] * plan->k[b];
-                    }
-                }
-            }
+            if (skip)
+                lump_faces(plan, G.rot, G.half, grid, margin, skip, vcell, vu, scratch, safe_bits, st);
             sdb_plan_run(plan, skip, occ_block, &G);
         }
         st->unsafe += G.unsafe;
@@ -454,4 +473,190 @@ int sdb_occupancy_plan(const sdb_plan *plan, int lump, double margin, const doub
 {
     return occupancy_frames(NULL, NULL, NULL, NULL, 0, plan, lump, margin, rot, half, nf, grid, bits, centroids,
                             count, scratch, mirror, st);
+}
+
+/* The fused pass (descriptor.c, distinct principal moments, surface rule).
+ *
+ * With distinct moments every admissible frame is diag(D) E for one of the
+ * four proper flips D and the g1-signed eigen frame E (rows e1, e2,
+ * e1 x e2; rule 3a), and E is known from the mass properties, before any
+ * sample exists. So the samples are classified once, in E, while they are
+ * generated (sdb_plan_stream), as the group of a mirror shortcut whose base
+ * frame is E and whose members are all the flips; the frames are only
+ * chosen after the pass (the skewness sums are taken in the same pass).
+ * Exactness, point by point, against the full computation of frame
+ * R = diag(D) E:
+ * - centre and scale: the samples are the same points q = s (p - c) with
+ *   the same operations (sdb_plan_stream generates what sdb_plan_init
+ *   stores), and the grid is centred on the centre of mass in every frame;
+ * - the half side: max |(D_a e_a) . q| over vertices and axes; negating a
+ *   row negates each product and hence the sum exactly, and |.| removes the
+ *   sign, so it is bitwise E's (descriptor.c computes it once, from E);
+ * - the projection: d_a = (D_a e_a . q) / half is bitwise D_a times E's
+ *   d_a, for the same reason; the full computation's t = (1 d + 1) n / 2 and
+ *   this one's (D_a d_a^E + 1) n / 2 are then the same operations on the
+ *   same values, so unsafe samples classified with sign D (fused_finish)
+ *   get exactly the full computation's cell and local coordinate;
+ * - the quantization (2^-20) and the clamp to [0, n - 1] on both sides:
+ *   the mirror proof above covers them, whichever frame of the group is the
+ *   base: it relates the base's computed t to a flipped frame's, and does
+ *   not need the base to be admissible. Near the outer faces (cell 0 with
+ *   u < margin, or cell n - 1 with u > 1 - margin) no sample is flagged:
+ *   the flipped t' = n - t (within 2^-45) lies past the far face or within
+ *   a few ulps of it and clamps to n - 1 (resp. 0), the mirrored cell; the
+ *   local coordinates clip to 1 - clip(u);
+ * - safety: a sample is unsafe when it is near an interior boundary on any
+ *   axis (flagmask 7: every axis may be flipped), a superset of what the
+ *   per-group shortcut flags, so every sample that is mirrored is safe for
+ *   the flips that the chosen frames actually use;
+ * - the face shortcut: its proof (above) puts every sample of a lumped face
+ *   in one cell, 2^-17 from its faces on every axis, so safe for every
+ *   flip; the vertex cells are computed in E with E's half side.
+ * The unsafe samples are kept (their d and weight, in sample order) and
+ * classified per frame once the frames are known; each frame then reads
+ * the shared sums mirrored by D (combine) plus its own unsafe sums. Bits
+ * are identical to the full computation, centroids equal within rounding
+ * (sum w (1 - u) against sum w - sum w u, and the order of the sums). */
+struct sdb_fused {
+    occ_group G;
+    double axes[9];
+    int grid;
+    uint8_t safe_bits[(GRID_MAX * GRID_MAX * GRID_MAX + 7) / 8];
+    uint8_t *skip;
+    int32_t *vcell;
+    double *vu;
+    double *ub;      /* unsafe samples: blocks of BLOCK (d0, d1, d2, w) */
+    size_t un, ucap; /* samples kept, capacity (in samples) */
+    int nomem;
+    sdb_occ_stats st;
+};
+
+static void fused_keep(struct sdb_fused *F, const double *xd, const double *xw, size_t ne)
+{
+    size_t i;
+    if (F->nomem)
+        return;
+    if (F->un + ne > F->ucap) {
+        size_t cap = F->ucap ? 2 * F->ucap : 4 * BLOCK;
+        double *nb;
+        while (cap < F->un + ne)
+            cap *= 2;
+        nb = realloc(F->ub, 4 * cap * sizeof *nb); /* cap: a multiple of BLOCK */
+        if (!nb) {
+            F->nomem = 1;
+            return;
+        }
+        F->ub = nb;
+        F->ucap = cap;
+    }
+    for (i = 0; i < ne; i++) {
+        const size_t e = F->un + i;
+        double *blk = F->ub + 4 * BLOCK * (e / BLOCK);
+        const size_t j = e % BLOCK;
+        blk[j] = xd[i];
+        blk[BLOCK + j] = xd[BLOCK + i];
+        blk[2 * BLOCK + j] = xd[2 * BLOCK + i];
+        blk[3 * BLOCK + j] = xw[i];
+    }
+    F->un += ne;
+}
+
+void sdb_fused_free(sdb_fused *F)
+{
+    if (F) {
+        free(F->skip);
+        free(F->vcell);
+        free(F->vu);
+        free(F->ub);
+        free(F);
+    }
+}
+
+int sdb_fused_begin(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
+                    const double axes[9], double half, int grid, double *scratch)
+{
+    const size_t ncell = (size_t)grid * grid * grid;
+    sdb_fused *F = calloc(1, sizeof *F);
+    *out = NULL;
+    if (!F)
+        return SHAPEDB_ERR_NOMEM;
+    memcpy(F->axes, axes, sizeof F->axes);
+    F->grid = grid;
+    F->G.rot = F->axes;
+    F->G.half = half;
+    F->G.signs = NULL;
+    F->G.ng = 0;
+    F->G.flagmask = 7;
+    F->G.grid = grid;
+    F->G.safe_bits = F->safe_bits;
+    F->G.bits = NULL;
+    F->G.scratch = scratch;
+    F->G.mm = mirror_margin;
+    F->G.store = F;
+    memset(scratch, 0, 4 * ncell * sizeof *scratch);
+    if (plan && lump && plan->total >= 2 * plan->m) { /* as occupancy_frames */
+        const size_t nv = plan->n;
+        F->skip = malloc(plan->m ? plan->m : 1);
+        F->vcell = malloc((nv ? nv : 1) * sizeof *F->vcell);
+        F->vu = malloc(3 * (nv ? nv : 1) * sizeof *F->vu);
+        if (!F->skip || !F->vcell || !F->vu) {
+            sdb_fused_free(F);
+            return SHAPEDB_ERR_NOMEM;
+        }
+        F->st.nv = nv;
+        lump_faces(plan, F->axes, half, grid, margin, F->skip, F->vcell, F->vu, scratch, F->safe_bits, &F->st);
+    }
+    *out = F;
+    return SHAPEDB_OK;
+}
+
+const uint8_t *sdb_fused_skip(const sdb_fused *F)
+{
+    return F->skip;
+}
+
+void sdb_fused_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n)
+{
+    sdb_fused *F = arg;
+    occ_block(&F->G, x, y, z, w, n);
+}
+
+SDB_CLONES
+static void fused_unsafe(const sdb_fused *F, const double *sign, uint8_t *bits, double *extra)
+{
+    const int grid = F->grid;
+    const double n2 = (double)grid / 2.0;
+    double loc[3 * BLOCK];
+    int32_t idx[BLOCK];
+    size_t b;
+    for (b = 0; b < F->un; b += BLOCK) {
+        const double *blk = F->ub + 4 * b; /* block b / BLOCK */
+        const size_t ne = F->un - b < BLOCK ? F->un - b : BLOCK;
+        classify(blk, sign, ne, grid, n2, idx, loc, 0, NULL, 0.0);
+        accumulate(idx, loc, blk + 3 * BLOCK, ne, NULL, bits, extra);
+    }
+}
+
+int sdb_fused_finish(sdb_fused *F, const double (*rot)[9], size_t nf, uint8_t **bits, double **centroids,
+                     size_t *count, sdb_occ_stats *st)
+{
+    const size_t ncell = (size_t)F->grid * F->grid * F->grid, nbytes = shapedb_grid_bytes(F->grid);
+    double *extra = F->G.scratch + 4 * ncell;
+    size_t f;
+    if (F->nomem)
+        return SHAPEDB_ERR_NOMEM;
+    for (f = 0; f < nf; f++) {
+        double sign[3];
+        if (!sign_of(F->axes, rot[f], sign))
+            return SHAPEDB_ERR_ARG; /* not a flip of the eigen frame: cannot happen (rule 3a) */
+        memset(bits[f], 0, nbytes);
+        memset(extra, 0, 4 * ncell * sizeof *extra);
+        fused_unsafe(F, sign, bits[f], extra);
+        count[f] = combine(F->G.scratch, F->grid, sign, F->safe_bits, bits[f], extra,
+                           centroids ? centroids[f] : NULL);
+    }
+    *st = F->st;
+    st->groups = 1;
+    st->unsafe = F->G.unsafe;
+    return SHAPEDB_OK;
 }

@@ -91,9 +91,12 @@ typedef struct sdb_plan {
     double *wk;        /* per face: area / k^2 (the sample weight) */
     double *area;      /* per face: area */
     size_t *off;       /* m + 1 sample offsets */
-    double *x, *y, *z, *w; /* the samples (one allocation, owned by x) */
+    double *x, *y, *z, *w; /* the samples (one allocation with lat and rows, owned by x) */
+    double *lat, *rows; /* lattice tables (alpha, beta of k at lat + lat_off[k]); 2 kmax scratch */
+    size_t lat_off[SDB_LAT_K + 1];
     size_t total;      /* samples */
     uint32_t kmax;
+    int stored;        /* x, y, z, w hold the samples (else only sdb_plan_stream applies) */
 } sdb_plan;
 typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const double *z, const double *w,
                          size_t n);
@@ -101,7 +104,17 @@ typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const doub
 double sdb_spacing(double r_max, int grid);
 int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
                   sdb_plan *p);
+/* store = 0: the per-face plan only (k, weights, offsets, the limit check);
+ * the samples are then only available through sdb_plan_stream. */
+int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
+                     int store, sdb_plan *p);
 void sdb_plan_free(sdb_plan *p);
+/* Generate the samples on the fly, in protocol order: `all` receives every
+ * sample in the chunks sdb_plan_run(p, NULL, ...) would hand out (SDB_CHUNK
+ * each, the last one shorter: the same lanes), `sel` the samples of the
+ * faces with !skip[i] (skip may be NULL), in order, in blocks of at most
+ * SDB_CHUNK. Returns SHAPEDB_OK or SHAPEDB_ERR_NOMEM. */
+int sdb_plan_stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *aarg, sdb_sink sel, void *sarg);
 /* Faces with skip[i] != 0 are left out (skip may be NULL; then chunks are
  * SDB_CHUNK samples, the last one shorter). */
 void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *arg);
@@ -120,6 +133,20 @@ typedef struct sdb_norm {
 void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out);
 void sdb_make_transform(const double rot[9], double scale, const double center[3],
                         double T[16]);
+/* The normalization in two steps, for distinct principal moments (the fused
+ * pass of descriptor.c): sdb_normalize_begin fills scale, centre and moments
+ * and returns 1 with the axes (e1, e2 signed by g1, e3 = e1 x e2: rows) when
+ * no gap is below DEGENERATE_GAP, else 0 (use sdb_normalize). The skewness
+ * sums of the samples (sdb_skew_sink: the lanes and operations of
+ * sdb_normalize's pass) then give the frames: sdb_normalize_flips. */
+typedef struct sdb_skew {
+    double axes[9];
+    double m2[3][SDB_LANES], m3[3][SDB_LANES];
+} sdb_skew;
+int sdb_normalize_begin(const shapedb_mass *mass, sdb_norm *out, double axes[9]);
+void sdb_skew_init(sdb_skew *sk, const double axes[9]);
+void sdb_skew_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n);
+void sdb_normalize_flips(const double axes[9], const sdb_skew *sk, sdb_norm *out);
 
 /* ---- grid.c ---- */
 /* Occupancy of points (x, y, z: s coordinates each) with weights (NULL: plain mean) in nf frames:
@@ -156,6 +183,22 @@ int sdb_occupancy_plan(const sdb_plan *plan, int lump, double margin, const doub
                        size_t nf, int grid, uint8_t **bits, double **centroids, size_t *count, double *scratch,
                        int mirror, sdb_occ_stats *st);
 size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
+/* The fused pass (grid.c: proof there): occupancy in the eigen frame axes
+ * (half side half) as the mirror group of all its flips, fed by
+ * sdb_plan_stream (sink sdb_fused_sink, faces sdb_fused_skip left out: the
+ * face shortcut, applied by sdb_fused_begin when lump); sdb_fused_finish
+ * then gives each frame (a sign flip of axes) its bits, centroids and
+ * count. scratch: 2 x grid^3 x 4 doubles. mirror_margin: MIRROR_MARGIN
+ * (SDB_MIRROR_MARGIN; tests break it to show that the tests notice). */
+#define SDB_MIRROR_MARGIN (1.0 / 262144.0)
+typedef struct sdb_fused sdb_fused;
+int sdb_fused_begin(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
+                    const double axes[9], double half, int grid, double *scratch);
+const uint8_t *sdb_fused_skip(const sdb_fused *F);
+void sdb_fused_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n);
+int sdb_fused_finish(sdb_fused *F, const double (*rot)[9], size_t nf, uint8_t **bits, double **centroids,
+                     size_t *count, sdb_occ_stats *st);
+void sdb_fused_free(sdb_fused *F);
 
 /* ---- descriptor.c ---- */
 /* shapedb_describe with fast paths switchable (for the tests): flags
@@ -164,10 +207,13 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
 #define SDB_NO_MIRROR 1u
 #define SDB_NO_LUMP 2u     /* every sample one by one (no face shortcut) */
 #define SDB_LUMP_BROKEN 4u /* tests only: the face shortcut with margin 0 (unsound) */
+#define SDB_NO_FUSED 8u    /* the stored path even for distinct moments (samples stored, then read) */
+#define SDB_MIRROR_BROKEN 16u /* tests only: the fused pass with mirror margin 0 (unsound) */
 typedef struct sdb_describe_stats {
     size_t groups;  /* frame groups computed (frames - groups were mirrored) */
     size_t unsafe;  /* samples the mirror shortcut classified one by one */
     size_t lumped_faces, lumped_samples; /* faces (and their samples) added in one step, over the groups */
+    int fused;      /* the fused pass ran (distinct moments: generation, skewness, occupancy at once) */
 } sdb_describe_stats;
 int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
                     size_t n_faces, const shapedb_options *opt, unsigned flags, sdb_describe_stats *stats,

@@ -93,80 +93,93 @@ static void lattices(size_t kt, double *lat, size_t *lat_off)
     }
 }
 
-/* The samples of every face into p->x, y, z, w. rows: 2 kmax scratch. */
-SDB_CLONES
-static void generate(sdb_plan *p, const double *lat, const size_t *lat_off, double *rows)
+/* The samples of face i into X, Y, Z, W (k^2 each), with the operations of
+ * sampling.py: A + alpha (B - A), then + beta (C - A), as numpy adds them.
+ * rows: 2 kmax scratch for the faces of k > SDB_LAT_K, holding the
+ * coefficients of k = *krow. */
+SDB_INLINE void gen_face(const sdb_plan *p, size_t i, const double *lat, const size_t *lat_off, double *rows,
+                         size_t *krow, double *X, double *Y, double *Z, double *W)
 {
     const double *v = p->v;
     const int64_t *f = p->f;
-    double *X = p->x, *Y = p->y, *Z = p->z, *W = p->w;
     double *up = rows, *dn = rows + p->kmax;
-    const double third = lat[0]; /* k = 1: alpha = beta = (0 + 1/3) / 1 */
-    size_t i, krow = 0;
-    for (i = 0; i < p->m; i++) {
-        const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
-        const size_t k = p->k[i], o = p->off[i];
-        const double wk = p->wk[i];
-        const double a0 = a[0], a1 = a[1], a2 = a[2];
-        const double p0 = b[0] - a0, p1 = b[1] - a1, p2 = b[2] - a2;
-        const double q0 = c[0] - a0, q1 = c[1] - a1, q2 = c[2] - a2;
-        if (k == 1) {
-            /* A + alpha (B - A), then + beta (C - A), as numpy adds them. */
-            X[o] = (a0 + third * p0) + third * q0;
-            Y[o] = (a1 + third * p1) + third * q1;
-            Z[o] = (a2 + third * p2) + third * q2;
-            W[o] = wk;
-        } else if (k <= SDB_LAT_K) {
-            const size_t kk = k * k;
-            const double *al = lat + lat_off[k], *be = al + kk;
-            double *Xo = X + o, *Yo = Y + o, *Zo = Z + o, *Wo = W + o;
-            size_t j;
-            for (j = 0; j < kk; j++) {
-                Xo[j] = (a0 + al[j] * p0) + be[j] * q0;
-                Yo[j] = (a1 + al[j] * p1) + be[j] * q1;
-                Zo[j] = (a2 + al[j] * p2) + be[j] * q2;
-                Wo[j] = wk;
-            }
-        } else {
-            size_t ii, jj, s = o;
-            if (k != krow) {
-                const double dk = (double)k;
-                for (ii = 0; ii < k; ii++) {
-                    up[ii] = ((double)ii + 1.0 / 3.0) / dk;
-                    dn[ii] = ((double)ii + 2.0 / 3.0) / dk;
-                }
-                krow = k;
-            }
+    const double *a = v + 3 * f[3 * i], *b = v + 3 * f[3 * i + 1], *c = v + 3 * f[3 * i + 2];
+    const size_t k = p->k[i];
+    const double wk = p->wk[i];
+    const double a0 = a[0], a1 = a[1], a2 = a[2];
+    const double p0 = b[0] - a0, p1 = b[1] - a1, p2 = b[2] - a2;
+    const double q0 = c[0] - a0, q1 = c[1] - a1, q2 = c[2] - a2;
+    if (k == 1) {
+        const double third = lat[0]; /* k = 1: alpha = beta = (0 + 1/3) / 1 */
+        X[0] = (a0 + third * p0) + third * q0;
+        Y[0] = (a1 + third * p1) + third * q1;
+        Z[0] = (a2 + third * p2) + third * q2;
+        W[0] = wk;
+    } else if (k <= SDB_LAT_K) {
+        const size_t kk = k * k;
+        const double *al = lat + lat_off[k], *be = al + kk;
+        size_t j;
+        for (j = 0; j < kk; j++) {
+            X[j] = (a0 + al[j] * p0) + be[j] * q0;
+            Y[j] = (a1 + al[j] * p1) + be[j] * q1;
+            Z[j] = (a2 + al[j] * p2) + be[j] * q2;
+            W[j] = wk;
+        }
+    } else {
+        size_t ii, jj, s = 0;
+        if (k != *krow) {
+            const double dk = (double)k;
             for (ii = 0; ii < k; ii++) {
-                const double au = up[ii], ad = dn[ii];
-                const double pu0 = a0 + au * p0, pu1 = a1 + au * p1, pu2 = a2 + au * p2;
-                const double pd0 = a0 + ad * p0, pd1 = a1 + ad * p1, pd2 = a2 + ad * p2;
-                const size_t nr = k - ii; /* up samples; nr - 1 down samples between them */
-                for (jj = 0; jj < nr; jj++) {
-                    const double bu = up[jj];
-                    X[s] = pu0 + bu * q0;
-                    Y[s] = pu1 + bu * q1;
-                    Z[s] = pu2 + bu * q2;
+                up[ii] = ((double)ii + 1.0 / 3.0) / dk;
+                dn[ii] = ((double)ii + 2.0 / 3.0) / dk;
+            }
+            *krow = k;
+        }
+        for (ii = 0; ii < k; ii++) {
+            const double au = up[ii], ad = dn[ii];
+            const double pu0 = a0 + au * p0, pu1 = a1 + au * p1, pu2 = a2 + au * p2;
+            const double pd0 = a0 + ad * p0, pd1 = a1 + ad * p1, pd2 = a2 + ad * p2;
+            const size_t nr = k - ii; /* up samples; nr - 1 down samples between them */
+            for (jj = 0; jj < nr; jj++) {
+                const double bu = up[jj];
+                X[s] = pu0 + bu * q0;
+                Y[s] = pu1 + bu * q1;
+                Z[s] = pu2 + bu * q2;
+                W[s++] = wk;
+                if (jj + 1 < nr) {
+                    const double bd = dn[jj];
+                    X[s] = pd0 + bd * q0;
+                    Y[s] = pd1 + bd * q1;
+                    Z[s] = pd2 + bd * q2;
                     W[s++] = wk;
-                    if (jj + 1 < nr) {
-                        const double bd = dn[jj];
-                        X[s] = pd0 + bd * q0;
-                        Y[s] = pd1 + bd * q1;
-                        Z[s] = pd2 + bd * q2;
-                        W[s++] = wk;
-                    }
                 }
             }
         }
     }
 }
 
+/* The samples of every face into p->x, y, z, w. */
+SDB_CLONES
+static void generate(sdb_plan *p)
+{
+    size_t i, krow = 0;
+    for (i = 0; i < p->m; i++) {
+        const size_t o = p->off[i];
+        gen_face(p, i, p->lat, p->lat_off, p->rows, &krow, p->x + o, p->y + o, p->z + o, p->w + o);
+    }
+}
+
 int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
                   sdb_plan *p)
 {
+    return sdb_plan_init_ex(ctx, v, n, f, m, delta, 1, p);
+}
+
+int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
+                     int store, sdb_plan *p)
+{
     const size_t max = sdb_limits(ctx)->max_samples;
-    size_t i, total = 0, kmax = 0, kt, k, lat_n = 0, lat_off[SDB_LAT_K + 1];
-    double *lat;
+    size_t i, total = 0, kmax = 0, kt, k, lat_n = 0, ns;
     memset(p, 0, sizeof *p);
     p->v = v;
     p->n = n;
@@ -203,17 +216,22 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
         kt = 1;
     for (k = 1; k <= kt; k++)
         lat_n += 2 * k * k;
-    p->x = malloc((4 * (total ? total : 1) + lat_n + 2 * kmax) * sizeof *p->x);
+    ns = store ? 4 * (total ? total : 1) : 0;
+    p->x = malloc((ns + lat_n + 2 * kmax + 1) * sizeof *p->x);
     if (!p->x) {
         sdb_plan_free(p);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu samples)", total);
     }
-    p->y = p->x + total;
-    p->z = p->y + total;
-    p->w = p->z + total;
-    lat = p->w + (total ? total : 1);
-    lattices(kt, lat, lat_off);
-    generate(p, lat, lat_off, lat + lat_n);
+    p->lat = p->x + ns;
+    p->rows = p->lat + lat_n;
+    lattices(kt, p->lat, p->lat_off);
+    if (store) {
+        p->y = p->x + total;
+        p->z = p->y + total;
+        p->w = p->z + total;
+        p->stored = 1;
+        generate(p);
+    }
     return SHAPEDB_OK;
 }
 
@@ -264,4 +282,99 @@ void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *a
     }
     if (o)
         sink(arg, X, Y, Z, W, o);
+}
+
+/* The samples generated on the fly (a plan without storage; see internal.h).
+ * Every face is generated into B at its place in protocol order; B is handed
+ * to `all` in chunks of SDB_CHUNK (the last one shorter), exactly the chunks
+ * sdb_plan_run hands out from storage. The samples of the faces without
+ * skip are also copied into O, handed to `sel` in blocks of at most
+ * SDB_CHUNK. Faces of k > SDB_LAT_K (more than SDB_CHUNK samples) are
+ * generated into a temporary and copied in pieces. */
+typedef struct stream_buf {
+    double x[2 * SDB_CHUNK], y[2 * SDB_CHUNK], z[2 * SDB_CHUNK], w[2 * SDB_CHUNK];
+} stream_buf;
+
+SDB_INLINE void copy4(double *X, double *Y, double *Z, double *W, const double *x, const double *y, const double *z,
+                      const double *w, size_t c)
+{
+    size_t t;
+    for (t = 0; t < c; t++) {
+        X[t] = x[t];
+        Y[t] = y[t];
+        Z[t] = z[t];
+        W[t] = w[t];
+    }
+}
+
+SDB_CLONES
+static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *aarg, sdb_sink sel, void *sarg,
+                   stream_buf *B, stream_buf *O, double *big)
+{
+    size_t i, o = 0, oo = 0, krow = 0;
+    for (i = 0; i < p->m; i++) {
+        const size_t k = p->k[i], kk = k * k;
+        const int take = !skip || !skip[i];
+        if (kk <= SDB_CHUNK) { /* o < SDB_CHUNK: the face fits in B */
+            gen_face(p, i, p->lat, p->lat_off, p->rows, &krow, B->x + o, B->y + o, B->z + o, B->w + o);
+            if (take) {
+                if (oo + kk > SDB_CHUNK) {
+                    sel(sarg, O->x, O->y, O->z, O->w, oo);
+                    oo = 0;
+                }
+                copy4(O->x + oo, O->y + oo, O->z + oo, O->w + oo, B->x + o, B->y + o, B->z + o, B->w + o, kk);
+                oo += kk;
+            }
+            o += kk;
+            if (o >= SDB_CHUNK) {
+                all(aarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
+                o -= SDB_CHUNK;
+                copy4(B->x, B->y, B->z, B->w, B->x + SDB_CHUNK, B->y + SDB_CHUNK, B->z + SDB_CHUNK,
+                      B->w + SDB_CHUNK, o);
+            }
+        } else {
+            double *X = big, *Y = big + kk, *Z = Y + kk, *W = Z + kk;
+            size_t j;
+            gen_face(p, i, p->lat, p->lat_off, p->rows, &krow, X, Y, Z, W);
+            for (j = 0; j < kk;) {
+                const size_t c = kk - j < SDB_CHUNK - o ? kk - j : SDB_CHUNK - o;
+                copy4(B->x + o, B->y + o, B->z + o, B->w + o, X + j, Y + j, Z + j, W + j, c);
+                o += c;
+                j += c;
+                if (o == SDB_CHUNK) {
+                    all(aarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
+                    o = 0;
+                }
+            }
+            if (take) {
+                if (oo) {
+                    sel(sarg, O->x, O->y, O->z, O->w, oo);
+                    oo = 0;
+                }
+                for (j = 0; j < kk; j += SDB_CHUNK)
+                    sel(sarg, X + j, Y + j, Z + j, W + j, kk - j < SDB_CHUNK ? kk - j : SDB_CHUNK);
+            }
+        }
+    }
+    if (o)
+        all(aarg, B->x, B->y, B->z, B->w, o);
+    if (oo)
+        sel(sarg, O->x, O->y, O->z, O->w, oo);
+}
+
+int sdb_plan_stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *aarg, sdb_sink sel, void *sarg)
+{
+    stream_buf *buf = malloc(2 * sizeof *buf);
+    double *big = NULL;
+    if (p->kmax > SDB_LAT_K)
+        big = malloc(4 * (size_t)p->kmax * p->kmax * sizeof *big);
+    if (!buf || (p->kmax > SDB_LAT_K && !big)) {
+        free(buf);
+        free(big);
+        return SHAPEDB_ERR_NOMEM;
+    }
+    stream(p, skip, all, aarg, sel, sarg, buf, buf + 1, big);
+    free(buf);
+    free(big);
+    return SHAPEDB_OK;
 }

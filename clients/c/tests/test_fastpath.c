@@ -30,6 +30,7 @@ static double maxdiff(const double *a, const double *b, size_t n)
 }
 
 static size_t total_unsafe, total_mirrored, total_lumped, broken_mismatch;
+static size_t fused_runs, fused_unsafe, mirror_broken_runs, mirror_broken_mismatch, stored_runs;
 
 /* 1 when two descriptors differ beyond what the tests accept. */
 static int differs(const shapedb_descriptor *a, const shapedb_descriptor *b, int grid)
@@ -46,12 +47,16 @@ static int differs(const shapedb_descriptor *a, const shapedb_descriptor *b, int
     return 0;
 }
 
-/* Describe with and without the fast paths; everything must agree. */
+/* Describe with and without the fast paths; everything must agree. With
+ * distinct moments and grid <= 10 (surface rule), the default is the fused
+ * pass; it is compared with the full computation, and so is the stored path
+ * (SDB_NO_FUSED) and the fused pass with a broken mirror margin (0), which
+ * must be noticed somewhere. */
 static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupancy occ, size_t min_mirrored,
                     int want_unsafe)
 {
     shapedb_options opt;
-    shapedb_descriptor *fast = NULL, *full = NULL, *nolump = NULL, *broken = NULL;
+    shapedb_descriptor *fast = NULL, *full = NULL, *nolump = NULL, *broken = NULL, *stored = NULL, *mbroken = NULL;
     sdb_describe_stats st, st_full, st_x;
     size_t i;
     int rc1, rc2;
@@ -69,6 +74,21 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
         if (sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_LUMP_BROKEN, &st_x, &broken) == SHAPEDB_OK)
             broken_mismatch += (size_t)differs(broken, full, grid);
         total_lumped += st.lumped_faces;
+        CHECK(sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_FUSED, &st_x, &stored) == SHAPEDB_OK
+                  && !st_x.fused && !differs(stored, full, grid),
+              "%s grid %d: the stored path differs", name, grid);
+        stored_runs++;
+        if (rc2 == SHAPEDB_OK && full->degenerate == SHAPEDB_DEGEN_NONE && grid <= 10) {
+            CHECK(st.fused, "%s grid %d: distinct moments but no fused pass", name, grid);
+            fused_runs += (size_t)st.fused;
+            fused_unsafe += st.unsafe;
+            if (sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_MIRROR_BROKEN, &st_x, &mbroken)
+                == SHAPEDB_OK) {
+                mirror_broken_runs++;
+                mirror_broken_mismatch += (size_t)differs(mbroken, full, grid);
+            }
+        } else
+            CHECK(!st.fused, "%s grid %d: fused pass on a degenerate shape or a fine grid", name, grid);
     }
     CHECK(rc1 == SHAPEDB_OK && rc2 == SHAPEDB_OK, "%s: describe failed (%d, %d)", name, rc1, rc2);
     if (rc1 != SHAPEDB_OK || rc2 != SHAPEDB_OK)
@@ -94,14 +114,17 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
                   "%s grid %d frame %zu: centroids off by %g", name, grid, i,
                   maxdiff(a->centroids, b->centroids, 3 * a->n_occupied));
     }
-    fprintf(stderr, "  %-22s grid %2d %-7s frames %2zu, mirrored %2zu, unsafe samples %zu, faces in one step %zu\n",
-            name, grid, shapedb_occupancy_name(occ), full->n_frames, full->n_frames - st.groups, st.unsafe,
-            st.lumped_faces);
+    fprintf(stderr,
+            "  %-22s grid %2d %-7s frames %2zu, mirrored %2zu, unsafe samples %zu, faces in one step %zu%s\n", name,
+            grid, shapedb_occupancy_name(occ), full->n_frames, full->n_frames - st.groups, st.unsafe,
+            st.lumped_faces, st.fused ? ", fused" : "");
 done:
     shapedb_descriptor_free(fast);
     shapedb_descriptor_free(full);
     shapedb_descriptor_free(nolump);
     shapedb_descriptor_free(broken);
+    shapedb_descriptor_free(stored);
+    shapedb_descriptor_free(mbroken);
 }
 
 static void all_grids(const char *name, const tm_mesh *m, size_t min_mirrored, int want_unsafe)
@@ -194,7 +217,8 @@ static void synthetic(int grid, const double *rot0, uint64_t seed)
  * plane, in a frame and its three flips: samples generated from a plan,
  * with the face shortcut (margin `margin`) and without (one by one, every
  * frame in full). Returns the number of frames that differ. */
-static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, double margin, size_t *lumped)
+static size_t synthetic_faces_ex(int grid, const double *rot0, uint64_t seed, double margin, int fused, double mm,
+                                 size_t *lumped, size_t *unsafe)
 {
     static const double offs[] = {0.0, 1.0 / 2097152, -1.0 / 2097152, 1.0 / 65536, -1.0 / 65536, 1.0 / 32768,
                                   -1.0 / 32768, 1e-9, -1e-9, 3e-6, -3e-6, 0.25, 0.5, 0.75};
@@ -250,6 +274,36 @@ static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, doubl
     }
     if (sdb_plan_init(NULL, v, 3 * nf, fc, nf, 0.02, &plan) != SHAPEDB_OK)
         abort();
+    if (fused) {
+        /* mode 0: the fused pass with base frame rot0 (frames: its flips, in
+         * an order that does not start with rot0) */
+        static const int order[4] = {2, 0, 3, 1};
+        const double(*rp)[9] = (const double(*)[9])rot;
+        double rord[4][9];
+        uint8_t *bo[4];
+        double *co[4];
+        size_t co_n[4];
+        sdb_fused *F = NULL;
+        sdb_skew sk;
+        for (f = 0; f < 4; f++) {
+            memcpy(rord[f], rp[order[f]], sizeof rord[f]);
+        }
+        CHECK(sdb_fused_begin(&F, &plan, 1, margin, mm, rot0, half, grid, scratch) == SHAPEDB_OK, "fused begin");
+        sdb_skew_init(&sk, rot0);
+        CHECK(sdb_plan_stream(&plan, sdb_fused_skip(F), sdb_skew_sink, &sk, sdb_fused_sink, F) == SHAPEDB_OK,
+              "fused stream");
+        for (f = 0; f < 4; f++) {
+            bo[f] = bits[0][order[f]];
+            co[f] = cents[0][order[f]];
+        }
+        CHECK(sdb_fused_finish(F, (const double(*)[9])rord, 4, bo, co, co_n, &st[0]) == SHAPEDB_OK, "fused finish");
+        for (f = 0; f < 4; f++)
+            count[0][order[f]] = co_n[f];
+        sdb_fused_free(F);
+        CHECK(sdb_occupancy_plan(&plan, 0, 0.0, (const double(*)[9])rot, hv, 4, grid, bits[1], cents[1], count[1],
+                                 scratch, 0, &st[1]) == SHAPEDB_OK,
+              "synthetic faces grid %d: occupancy failed", grid);
+    } else
     for (mode = 0; mode < 2; mode++)
         CHECK(sdb_occupancy_plan(&plan, mode == 0, margin, (const double(*)[9])rot, hv, 4, grid, bits[mode],
                                  cents[mode], count[mode], scratch, mode == 0, &st[mode]) == SHAPEDB_OK,
@@ -258,6 +312,8 @@ static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, doubl
         bad += count[0][f] != count[1][f] || memcmp(bits[0][f], bits[1][f], shapedb_grid_bytes(grid)) != 0
                || maxdiff(cents[0][f], cents[1][f], 3 * count[0][f]) > CENT_TOL;
     *lumped = st[0].lumped_faces;
+    if (unsafe)
+        *unsafe = st[0].unsafe;
     sdb_plan_free(&plan);
     free(v);
     free(fc);
@@ -265,6 +321,11 @@ static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, doubl
     free(cent);
     free(bitbuf);
     return bad;
+}
+
+static size_t synthetic_faces(int grid, const double *rot0, uint64_t seed, double margin, size_t *lumped)
+{
+    return synthetic_faces_ex(grid, rot0, seed, margin, 0, 0.0, lumped, NULL);
 }
 
 static void synthetic_faces_all(void)
@@ -282,6 +343,37 @@ static void synthetic_faces_all(void)
     }
     CHECK(broken > 0, "synthetic faces: a margin of 0 went unnoticed");
     fprintf(stderr, "  synthetic faces with margin 0 (unsound): %zu frames differ (must be > 0)\n", broken);
+}
+
+/* The fused pass (base frame rot0, all four flips as frames) against every
+ * frame in full, on the synthetic triangles: many samples exactly on, and a
+ * quantum or less from, interior boundaries (triangles in boundary planes).
+ * With a mirror margin of 0, or a face-shortcut margin of 0, frames must
+ * differ. */
+static void synthetic_fused_all(void)
+{
+    static const double ident[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    static const double rot1[9] = {0.36, 0.48, -0.8, -0.8, 0.6, 0.0, 0.48, 0.64, 0.6};
+    static const int grids[] = {4, 5, 10};
+    size_t g, bad, lumped, unsafe, broken_m = 0, broken_l = 0;
+    for (g = 0; g < sizeof grids / sizeof *grids; g++) {
+        int r;
+        for (r = 0; r < 2; r++) {
+            const double *R = r ? rot1 : ident;
+            bad = synthetic_faces_ex(grids[g], R, 200 + g, SDB_LUMP_MARGIN, 1, SDB_MIRROR_MARGIN, &lumped, &unsafe);
+            CHECK(bad == 0, "synthetic fused grid %d: %zu frames differ", grids[g], bad);
+            CHECK(unsafe > 100, "synthetic fused grid %d: only %zu samples set aside", grids[g], unsafe);
+            CHECK(lumped > 20, "synthetic fused grid %d: only %zu faces in one step", grids[g], lumped);
+            fprintf(stderr, "  synthetic fused grid %2d%s: %zu in one step, %zu set aside, identical\n", grids[g],
+                    r ? " (rotated)" : "", lumped, unsafe);
+            broken_m += synthetic_faces_ex(grids[g], R, 200 + g, SDB_LUMP_MARGIN, 1, 0.0, &lumped, &unsafe);
+            broken_l += synthetic_faces_ex(grids[g], R, 200 + g, 0.0, 1, SDB_MIRROR_MARGIN, &lumped, &unsafe);
+        }
+    }
+    CHECK(broken_m > 0, "synthetic fused: a mirror margin of 0 went unnoticed");
+    CHECK(broken_l > 0, "synthetic fused: a face-shortcut margin of 0 went unnoticed");
+    fprintf(stderr, "  synthetic fused, mirror margin 0: %zu frames differ; face margin 0: %zu (both must be > 0)\n",
+            broken_m, broken_l);
 }
 
 int main(void)
@@ -326,17 +418,57 @@ int main(void)
     tm_pose(&m, q2, t);
     all_grids("ellipsoid posed", &m, 3, 0);
     tm_free(&m);
+    /* Fused-pass cases (distinct moments): a coarse box (12 faces: faces of
+     * k > 16 generated in pieces), rotated and not, a box whose samples sit on
+     * the mid-planes of odd and even grids, a rough (fragment-like) ovoid. */
+    tm_box(&m, 1.0, 2.0, 3.0, 1);
+    all_grids("box 1x2x3 coarse", &m, 3, 0);
+    tm_pose(&m, q2, t);
+    all_grids("box 1x2x3 coarse posed", &m, 3, 0);
+    tm_free(&m);
+    tm_box(&m, 1.5, 2.5, 3.5, 6);
+    all_grids("box 1.5x2.5x3.5", &m, 3, 0);
+    tm_free(&m);
+    /* a = c / 2: the faces x = +-a/2 lie on the interior planes t = 1, 3 of
+     * grid 4 (x / half = +-1/2): their samples are set aside. */
+    tm_box(&m, 1.0, 1.5, 2.0, 4);
+    all_grids("box 1x1.5x2", &m, 3, 0);
+    tm_free(&m);
+    {
+        uint64_t rs = 77;
+        size_t i;
+        tm_ovoid(&m, 40, 64, lop_pos, lop_neg);
+        for (i = 0; i < m.nv; i++) { /* radial noise: still closed and outward */
+            const double f = 1.0 + 0.08 * ((double)(tu_rand(&rs) % 1000) / 1000.0 - 0.5);
+            m.v[3 * i] *= f;
+            m.v[3 * i + 1] *= f;
+            m.v[3 * i + 2] *= f;
+        }
+        all_grids("rough ovoid", &m, 0, 0);
+        tm_pose(&m, q2, t);
+        all_grids("rough ovoid posed", &m, 0, 0);
+        tm_free(&m);
+    }
     tm_torus(&m, 1.0, 0.35, 60, 24);
     all_grids("torus", &m, 0, 0);
     tm_pose(&m, q1, t);
     all_grids("torus posed", &m, 0, 0);
     tm_free(&m);
     CHECK(total_unsafe > 1000, "the one-by-one path saw only %zu samples", total_unsafe);
+    CHECK(fused_runs >= 20, "the fused pass ran only %zu times", fused_runs);
+    CHECK(fused_unsafe > 100, "the fused pass set aside only %zu samples", fused_unsafe);
+    CHECK(mirror_broken_mismatch > 0, "the fused pass with mirror margin 0 went unnoticed (%zu runs)",
+          mirror_broken_runs);
+    fprintf(stderr, "  fused pass: %zu runs (stored path %zu), %zu samples set aside; with mirror margin 0, %zu of %zu "
+                    "differ (must be > 0)\n", fused_runs, stored_runs, fused_unsafe, mirror_broken_mismatch,
+            mirror_broken_runs);
     CHECK(total_lumped > 10000, "the face shortcut took only %zu faces", total_lumped);
     fprintf(stderr, "  total: %zu faces in one step; with margin 0, %zu meshes differ\n", total_lumped,
             broken_mismatch);
     fprintf(stderr, "face shortcut vs one by one (synthetic faces):\n");
     synthetic_faces_all();
+    fprintf(stderr, "fused pass vs full computation (synthetic faces):\n");
+    synthetic_fused_all();
     CHECK(total_mirrored > 50, "only %zu frames mirrored", total_mirrored);
     fprintf(stderr, "  total: %zu frames mirrored, %zu unsafe samples\n", total_mirrored, total_unsafe);
     return tu_finish("fastpath");
