@@ -91,7 +91,7 @@ static void phases_once(const obj_mesh *m, const shapedb_options *opt, double be
     }
     fused = opt->occupancy == SHAPEDB_OCC_SURFACE && opt->kind != SHAPEDB_MOMENT && opt->grid <= 10
             && sdb_normalize_begin(&solid.mass, &norm, axes);
-    sdb_plan_init_ex(NULL, qv, solid.n, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), !fused, &ref);
+    sdb_plan_init_ex(NULL, qv, solid.n, solid.f, solid.m, sdb_spacing(sqrt(r2), 10), !fused, NULL, &ref);
     t2 = now();
     scratch = malloc(SDB_SCRATCH_SLOTS * 4 * 32768 * sizeof *scratch);
     cent = malloc(SHAPEDB_MAX_FRAMES * 3 * 32768 * sizeof *cent);

@@ -67,7 +67,7 @@ void shapedb_descriptor_free(shapedb_descriptor *d)
 }
 
 /* The sample plan of the solid mapped to q = s (p - c), for grid `grid`. */
-static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, int store,
+static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, int store, void *mem,
                       sdb_plan *out)
 {
     double r2max = 0.0;
@@ -78,7 +78,8 @@ static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid
         if (r2 > r2max)
             r2max = r2;
     }
-    return sdb_plan_init_ex(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), store, out);
+    return sdb_plan_init_ex(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), store, mem,
+                            out);
 }
 
 int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
@@ -98,10 +99,10 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     const sdb_plan *pts;
     sdb_norm norm;
     shapedb_descriptor *d = NULL;
-    double *qv = NULL, *scratch = NULL, *cent = NULL, s, axes[9], half0 = 0.0;
+    double *qv = NULL, *scratch = NULL, *cent = NULL, *ws = NULL, s, axes[9], half0 = 0.0;
     sdb_fused *F = NULL;
-    size_t i, fi, ncell;
-    int rc, fused;
+    size_t i, fi, ncell, nplan, nfused;
+    int rc, fused = 0;
 
     memset(&ref, 0, sizeof ref);
     memset(&fine, 0, sizeof fine);
@@ -123,17 +124,6 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     if (rc != SHAPEDB_OK)
         return rc;
 
-    s = pow(solid.mass.volume, -1.0 / 3.0);
-    qv = malloc(3 * solid.n * sizeof *qv);
-    if (!qv) {
-        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
-        goto done;
-    }
-    for (i = 0; i < solid.n; i++) {
-        int r;
-        for (r = 0; r < 3; r++)
-            qv[3 * i + r] = s * (solid.v[3 * i + r] - solid.mass.center[r]);
-    }
     /* The fused pass (grid.c): distinct principal moments, surface rule on
      * the samples of N_REF. The frames differ from the eigen frame by axis
      * flips only, so the samples are generated, summed for the skewness and
@@ -141,7 +131,36 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     ncell = (size_t)opt.grid * opt.grid * opt.grid;
     fused = opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid <= N_REF
             && !(flags & (SDB_NO_FUSED | SDB_NO_MIRROR)) && sdb_normalize_begin(&solid.mass, &norm, axes);
-    rc = samples_of(ctx, qv, &solid, N_REF, !fused, &ref);
+    /* The fused pass takes one workspace for what lives until the end of
+     * the call: the vertices in q, the cell sums, the centroids of its (at
+     * most SDB_GROUP) frames, the per-face plan of N_REF and the vertex
+     * cells. Besides saving allocations, a block larger than the solid
+     * keeps glibc's adaptive thresholds (mmap threshold = the largest block
+     * freed, trim threshold twice that) above the heap's peak, so repeated
+     * calls reuse the heap instead of trimming it and faulting it back in
+     * (the stored path's sample storage, the largest block there, does the
+     * same; it keeps its separate allocations). */
+    nplan = fused ? (sdb_plan_face_bytes(solid.m) + sizeof(double) - 1) / sizeof(double) : 0;
+    nfused = fused ? (sdb_fused_bytes(solid.n, solid.m) + sizeof(double) - 1) / sizeof(double) : 0;
+    ws = malloc((3 * (solid.n ? solid.n : 1)
+                 + (fused ? SDB_SCRATCH_SLOTS * 4 * ncell + SDB_GROUP * 3 * ncell + nplan + nfused : 0))
+                * sizeof *ws);
+    if (!ws) {
+        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+        goto done;
+    }
+    qv = ws;
+    if (fused) {
+        scratch = qv + 3 * (solid.n ? solid.n : 1);
+        cent = scratch + SDB_SCRATCH_SLOTS * 4 * ncell;
+    }
+    s = pow(solid.mass.volume, -1.0 / 3.0);
+    for (i = 0; i < solid.n; i++) {
+        int r;
+        for (r = 0; r < 3; r++)
+            qv[3 * i + r] = s * (solid.v[3 * i + r] - solid.mass.center[r]);
+    }
+    rc = samples_of(ctx, qv, &solid, N_REF, !fused, fused ? cent + SDB_GROUP * 3 * ncell : NULL, &ref);
     if (rc != SHAPEDB_OK)
         goto done;
     pts = &ref;
@@ -156,11 +175,10 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
                     half0 = x;
             }
         }
-        scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
-        if (!scratch || sdb_fused_begin(&F, &ref, !(flags & SDB_NO_LUMP),
-                                        flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
-                                        flags & SDB_MIRROR_BROKEN ? 0.0 : SDB_MIRROR_MARGIN, axes, half0, opt.grid,
-                                        scratch) != SHAPEDB_OK) {
+        if (sdb_fused_begin_mem(&F, &ref, !(flags & SDB_NO_LUMP), flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
+                                flags & SDB_MIRROR_BROKEN ? 0.0 : SDB_MIRROR_MARGIN, axes, half0, opt.grid, scratch,
+                                cent + SDB_GROUP * 3 * ncell + nplan)
+            != SHAPEDB_OK) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
             goto done;
         }
@@ -173,7 +191,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     } else {
         sdb_normalize(&solid.mass, &ref, &norm);
         if (opt.kind != SHAPEDB_MOMENT && opt.occupancy == SHAPEDB_OCC_SURFACE && opt.grid > N_REF) {
-            rc = samples_of(ctx, qv, &solid, opt.grid, 1, &fine);
+            rc = samples_of(ctx, qv, &solid, opt.grid, 1, NULL, &fine);
             if (rc != SHAPEDB_OK)
                 goto done;
             pts = &fine;
@@ -205,9 +223,10 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         uint8_t *bits[SHAPEDB_MAX_FRAMES];
         double *cents[SHAPEDB_MAX_FRAMES];
         size_t count[SHAPEDB_MAX_FRAMES];
-        if (!scratch)
+        if (!fused) { /* (the fused pass has them in ws) */
             scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
-        cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
+            cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
+        }
         if (!scratch || !cent) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
             goto done;
@@ -307,9 +326,11 @@ done:
     sdb_plan_free(&ref);
     sdb_plan_free(&fine);
     sdb_fused_free(F);
-    free(qv);
-    free(scratch);
-    free(cent);
+    if (!fused) {
+        free(scratch);
+        free(cent);
+    }
+    free(ws); /* qv (fused: scratch, cent, the plan's per-face arrays, after sdb_plan_free) */
     sdb_solid_free(&solid);
     return rc;
 }

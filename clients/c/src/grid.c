@@ -300,25 +300,32 @@ static void vertex_cells(const double *q, size_t n, const double *rot, double ha
 static void lump_faces(const sdb_plan *plan, const double *rot, double half, int grid, double margin, uint8_t *skip,
                        int32_t *vcell, double *vu, double *scratch, uint8_t *safe_bits, sdb_occ_stats *st)
 {
-    size_t b;
+    const int64_t *fc = plan->f;
+    const size_t m = plan->m;
+    size_t b, nl = 0;
     int a;
     vertex_cells(plan->v, plan->n, rot, half, grid, margin, vcell, vu);
-    for (b = 0; b < plan->m; b++) {
-        const int64_t *fb = plan->f + 3 * b;
-        const int32_t c = vcell[fb[0]];
-        /* (a face of one sample gains nothing from the shortcut) */
-        skip[b] = plan->k[b] > 1 && c >= 0 && c == vcell[fb[1]] && c == vcell[fb[2]];
+    /* The test, branch-free (a face of one sample gains nothing from the
+     * shortcut); then the sums over the faces that pass it. */
+    for (b = 0; b < m; b++) {
+        const int32_t c = vcell[fc[3 * b]];
+        skip[b] = (uint8_t)((plan->k[b] > 1) & (c >= 0) & (c == vcell[fc[3 * b + 1]]) & (c == vcell[fc[3 * b + 2]]));
+    }
+    for (b = 0; b < m; b++) {
+        const int32_t c = vcell[fc[3 * b]];
         if (skip[b]) {
-            const double A = plan->area[b], *u0 = vu + 3 * fb[0], *u1 = vu + 3 * fb[1], *u2 = vu + 3 * fb[2];
+            const double A = plan->area[b], *u0 = vu + 3 * fc[3 * b], *u1 = vu + 3 * fc[3 * b + 1],
+                         *u2 = vu + 3 * fc[3 * b + 2];
             double *acc = scratch + 4 * (size_t)c;
             acc[0] += A;
             for (a = 0; a < 3; a++)
                 acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
             safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
+            nl += (size_t)plan->k[b] * plan->k[b];
             st->lumped_faces++;
-            st->lumped_samples += (size_t)plan->k[b] * plan->k[b];
         }
     }
+    st->lumped_samples += nl;
 }
 
 /* Frame g of a group: cell (i, j, k) reads the shared sums of the mirrored
@@ -525,6 +532,7 @@ struct sdb_fused {
     uint8_t *skip;
     int32_t *vcell;
     double *vu;
+    int borrowed;    /* skip, vcell, vu live in the caller's block */
     double *ub;      /* unsafe samples: blocks of BLOCK (d0, d1, d2, w) */
     size_t un, ucap; /* samples kept, capacity (in samples) */
     int nomem;
@@ -564,16 +572,30 @@ static void fused_keep(struct sdb_fused *F, const double *xd, const double *xw, 
 void sdb_fused_free(sdb_fused *F)
 {
     if (F) {
-        free(F->skip);
-        free(F->vcell);
-        free(F->vu);
+        if (!F->borrowed) {
+            free(F->skip);
+            free(F->vcell);
+            free(F->vu);
+        }
         free(F->ub);
         free(F);
     }
 }
 
+size_t sdb_fused_bytes(size_t n, size_t m)
+{
+    const size_t nv = n ? n : 1;
+    return 3 * nv * sizeof(double) + nv * sizeof(int32_t) + (m ? m : 1);
+}
+
 int sdb_fused_begin(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
                     const double axes[9], double half, int grid, double *scratch)
+{
+    return sdb_fused_begin_mem(out, plan, lump, margin, mirror_margin, axes, half, grid, scratch, NULL);
+}
+
+int sdb_fused_begin_mem(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
+                        const double axes[9], double half, int grid, double *scratch, void *mem)
 {
     const size_t ncell = (size_t)grid * grid * grid;
     sdb_fused *F = calloc(1, sizeof *F);
@@ -596,9 +618,16 @@ int sdb_fused_begin(sdb_fused **out, const sdb_plan *plan, int lump, double marg
     memset(scratch, 0, 4 * ncell * sizeof *scratch);
     if (plan && lump && plan->total >= 2 * plan->m) { /* as occupancy_frames */
         const size_t nv = plan->n;
-        F->skip = malloc(plan->m ? plan->m : 1);
-        F->vcell = malloc((nv ? nv : 1) * sizeof *F->vcell);
-        F->vu = malloc(3 * (nv ? nv : 1) * sizeof *F->vu);
+        if (mem) {
+            F->vu = mem;
+            F->vcell = (int32_t *)(void *)(F->vu + 3 * (nv ? nv : 1));
+            F->skip = (uint8_t *)(F->vcell + (nv ? nv : 1));
+            F->borrowed = 1;
+        } else {
+            F->skip = malloc(plan->m ? plan->m : 1);
+            F->vcell = malloc((nv ? nv : 1) * sizeof *F->vcell);
+            F->vu = malloc(3 * (nv ? nv : 1) * sizeof *F->vu);
+        }
         if (!F->skip || !F->vcell || !F->vu) {
             sdb_fused_free(F);
             return SHAPEDB_ERR_NOMEM;

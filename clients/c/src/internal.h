@@ -97,6 +97,7 @@ typedef struct sdb_plan {
     size_t total;      /* samples */
     uint32_t kmax;
     int stored;        /* x, y, z, w hold the samples (else only sdb_plan_stream applies) */
+    int borrowed;      /* k, wk, area, off live in the caller's block */
 } sdb_plan;
 typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const double *z, const double *w,
                          size_t n);
@@ -107,7 +108,10 @@ int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f,
 /* store = 0: the per-face plan only (k, weights, offsets, the limit check);
  * the samples are then only available through sdb_plan_stream. */
 int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
-                     int store, sdb_plan *p);
+                     int store, void *mem, sdb_plan *p);
+/* mem (may be NULL): a block of sdb_plan_face_bytes(m), aligned for double,
+ * that holds the per-face arrays (k, wk, area, off); it must outlive p. */
+size_t sdb_plan_face_bytes(size_t m);
 void sdb_plan_free(sdb_plan *p);
 /* Generate the samples on the fly, in protocol order: `all` receives every
  * sample in the chunks sdb_plan_run(p, NULL, ...) would hand out (SDB_CHUNK
@@ -194,6 +198,11 @@ size_t sdb_popcount(const uint8_t *bits, size_t nbytes);
 typedef struct sdb_fused sdb_fused;
 int sdb_fused_begin(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
                     const double axes[9], double half, int grid, double *scratch);
+/* The same with the per-vertex and per-face arrays of the face shortcut in
+ * mem (sdb_fused_bytes(vertices, faces), aligned for double; may be NULL). */
+size_t sdb_fused_bytes(size_t n, size_t m);
+int sdb_fused_begin_mem(sdb_fused **out, const sdb_plan *plan, int lump, double margin, double mirror_margin,
+                        const double axes[9], double half, int grid, double *scratch, void *mem);
 const uint8_t *sdb_fused_skip(const sdb_fused *F);
 void sdb_fused_sink(void *arg, const double *x, const double *y, const double *z, const double *w, size_t n);
 int sdb_fused_finish(sdb_fused *F, const double (*rot)[9], size_t nf, uint8_t **bits, double **centroids,

@@ -60,9 +60,11 @@ static void face_setup(const double *v, const int64_t *f, size_t m, double delta
 void sdb_plan_free(sdb_plan *p)
 {
     if (p) {
-        free(p->k);
-        free(p->wk);
-        free(p->off);
+        if (!p->borrowed) {
+            free(p->k);
+            free(p->wk);
+            free(p->off);
+        }
         free(p->x);
         memset(p, 0, sizeof *p);
     }
@@ -172,11 +174,17 @@ static void generate(sdb_plan *p)
 int sdb_plan_init(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
                   sdb_plan *p)
 {
-    return sdb_plan_init_ex(ctx, v, n, f, m, delta, 1, p);
+    return sdb_plan_init_ex(ctx, v, n, f, m, delta, 1, NULL, p);
+}
+
+size_t sdb_plan_face_bytes(size_t m)
+{
+    const size_t mm = m ? m : 1;
+    return 2 * mm * sizeof(double) + (m + 1) * sizeof(size_t) + mm * sizeof(uint32_t);
 }
 
 int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t *f, size_t m, double delta,
-                     int store, sdb_plan *p)
+                     int store, void *mem, sdb_plan *p)
 {
     const size_t max = sdb_limits(ctx)->max_samples;
     size_t i, total = 0, kmax = 0, kt, k, lat_n = 0, ns;
@@ -185,9 +193,16 @@ int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t 
     p->n = n;
     p->f = f;
     p->m = m;
-    p->k = malloc((m ? m : 1) * sizeof *p->k);
-    p->wk = malloc(2 * (m ? m : 1) * sizeof *p->wk);
-    p->off = malloc((m + 1) * sizeof *p->off);
+    if (mem) { /* the caller's block of sdb_plan_face_bytes(m) (aligned for double) */
+        p->wk = mem;
+        p->off = (size_t *)(void *)(p->wk + 2 * (m ? m : 1));
+        p->k = (uint32_t *)(void *)(p->off + m + 1);
+        p->borrowed = 1;
+    } else {
+        p->k = malloc((m ? m : 1) * sizeof *p->k);
+        p->wk = malloc(2 * (m ? m : 1) * sizeof *p->wk);
+        p->off = malloc((m + 1) * sizeof *p->off);
+    }
     if (!p->k || !p->wk || !p->off) {
         sdb_plan_free(p);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
