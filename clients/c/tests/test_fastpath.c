@@ -78,6 +78,14 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
                   && !st_x.fused && !differs(stored, full, grid),
               "%s grid %d: the stored path differs", name, grid);
         stored_runs++;
+        if (stored && rc2 == SHAPEDB_OK && stored->n_frames == full->n_frames) {
+            /* the frames too: the statistics of the fused pass, or taken while
+             * the samples are generated (pairs), are the same sums bit for bit */
+            size_t j;
+            for (j = 0; j < full->n_frames; j++)
+                CHECK(memcmp(stored->frames[j].T, full->frames[j].T, sizeof full->frames[j].T) == 0,
+                      "%s grid %d frame %zu: T of the stored path differs", name, grid, j);
+        }
         if (rc2 == SHAPEDB_OK && full->degenerate == SHAPEDB_DEGEN_NONE && grid <= 10) {
             CHECK(st.fused, "%s grid %d: distinct moments but no fused pass", name, grid);
             fused_runs += (size_t)st.fused;
