@@ -20,15 +20,18 @@ double sdb_spacing(double r_max, int grid)
     return 2.0 * r_max / (double)(SAMPLES_PER_CELL * (grid > N_REF ? grid : N_REF));
 }
 
-/* Per face, in lanes: kd[i] = ceil(e_max / delta) (not yet clamped) and the
- * area, with the operations of sampling.py. */
+/* Per face, in lanes, with the operations of sampling.py: k = ceil(e_max /
+ * delta) clamped to [1, 65537] (NaN -> 1; above 65536 the caller rejects
+ * the surface), the area and the sample weight area / k^2 (k^2 <= 2^34 is
+ * exact in double: the value of area / (double)(k * k)). */
 SDB_CLONES
-static void face_setup(const double *v, const int64_t *f, size_t m, double delta, double *kd, double *area)
+static void face_setup(const double *v, const int64_t *f, size_t m, double delta, uint32_t *kout, double *wk,
+                       double *area)
 {
     size_t i, l;
     for (i = 0; i < m; i += SDB_LANES) {
         double ax[SDB_LANES], ay[SDB_LANES], az[SDB_LANES], bx[SDB_LANES], by[SDB_LANES], bz[SDB_LANES];
-        double cx[SDB_LANES], cy[SDB_LANES], cz[SDB_LANES], ko[SDB_LANES], ar[SDB_LANES];
+        double cx[SDB_LANES], cy[SDB_LANES], cz[SDB_LANES], ko[SDB_LANES], ar[SDB_LANES], wl[SDB_LANES];
         const size_t nl = m - i < SDB_LANES ? m - i : SDB_LANES;
         for (l = 0; l < SDB_LANES; l++) {
             const size_t j = i + (l < nl ? l : 0);
@@ -47,11 +50,15 @@ static void face_setup(const double *v, const int64_t *f, size_t m, double delta
             const double c0 = e11 * e22 - e12 * e21, c1 = e12 * e20 - e10 * e22, c2 = e10 * e21 - e11 * e20;
             double em = l1 > l2 ? l1 : l2;
             em = em > l3 ? em : l3;
-            ko[l] = ceil(sqrt(em) / delta);
+            double kd = ceil(sqrt(em) / delta);
+            kd = !(kd >= 1.0) ? 1.0 : (kd > 65537.0 ? 65537.0 : kd);
+            ko[l] = kd;
             ar[l] = 0.5 * sqrt(c0 * c0 + c1 * c1 + c2 * c2);
+            wl[l] = ar[l] / (kd * kd);
         }
         for (l = 0; l < nl; l++) {
-            kd[i + l] = ko[l];
+            kout[i + l] = (uint32_t)ko[l];
+            wk[i + l] = wl[l];
             area[i + l] = ar[l];
         }
     }
@@ -208,20 +215,16 @@ int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t 
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
     }
     p->area = p->wk + m;
-    face_setup(v, f, m, delta, p->wk, p->area);
+    face_setup(v, f, m, delta, p->k, p->wk, p->area);
     for (i = 0; i < m; i++) {
-        /* p->wk holds ceil(e_max / delta) here */
-        const double kd = p->wk[i];
-        k = !(kd >= 1.0) ? 1 : kd > 1e9 ? (size_t)1000000000 : (size_t)kd;
+        k = p->k[i];
         p->off[i] = total;
         if (k > 65536 || (total += k * k) > max) {
             sdb_plan_free(p);
             return sdb_error(ctx, SHAPEDB_ERR_LIMIT, "the surface needs more than %zu samples (max_samples)", max);
         }
-        p->k[i] = (uint32_t)k;
         if (k > kmax)
             kmax = k;
-        p->wk[i] = p->area[i] / (double)(k * k);
     }
     p->off[m] = total;
     p->total = total;
@@ -329,7 +332,7 @@ static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *a
     size_t i, o = 0, oo = 0, krow = 0;
     for (i = 0; i < p->m; i++) {
         const size_t k = p->k[i], kk = k * k;
-        const int take = !skip || !skip[i];
+        const int take = skip && !skip[i]; /* (without skip, sel reads the chunks of B) */
         if (kk <= SDB_CHUNK) { /* o < SDB_CHUNK: the face fits in B */
             gen_face(p, i, p->lat, p->lat_off, p->rows, &krow, B->x + o, B->y + o, B->z + o, B->w + o);
             if (take) {
@@ -343,6 +346,8 @@ static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *a
             o += kk;
             if (o >= SDB_CHUNK) {
                 all(aarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
+                if (!skip)
+                    sel(sarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
                 o -= SDB_CHUNK;
                 copy4(B->x, B->y, B->z, B->w, B->x + SDB_CHUNK, B->y + SDB_CHUNK, B->z + SDB_CHUNK,
                       B->w + SDB_CHUNK, o);
@@ -358,6 +363,8 @@ static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *a
                 j += c;
                 if (o == SDB_CHUNK) {
                     all(aarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
+                    if (!skip)
+                        sel(sarg, B->x, B->y, B->z, B->w, SDB_CHUNK);
                     o = 0;
                 }
             }
@@ -371,8 +378,11 @@ static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *a
             }
         }
     }
-    if (o)
+    if (o) {
         all(aarg, B->x, B->y, B->z, B->w, o);
+        if (!skip)
+            sel(sarg, B->x, B->y, B->z, B->w, o);
+    }
     if (oo)
         sel(sarg, O->x, O->y, O->z, O->w, oo);
 }
