@@ -302,29 +302,47 @@ static void lump_faces(const sdb_plan *plan, const double *rot, double half, int
 {
     const int64_t *fc = plan->f;
     const size_t m = plan->m;
-    size_t b, nl = 0;
+    uint32_t *list = malloc((m ? m : 1) * sizeof *list); /* (without it: the same sums, with a branch) */
+    size_t b, nl = 0, nf = 0, j;
     int a;
     vertex_cells(plan->v, plan->n, rot, half, grid, margin, vcell, vu);
     /* The test, branch-free (a face of one sample gains nothing from the
-     * shortcut); then the sums over the faces that pass it. */
+     * shortcut), with the list of the faces that pass it; then their sums,
+     * in face order. */
     for (b = 0; b < m; b++) {
         const int32_t c = vcell[fc[3 * b]];
-        skip[b] = (uint8_t)((plan->k[b] > 1) & (c >= 0) & (c == vcell[fc[3 * b + 1]]) & (c == vcell[fc[3 * b + 2]]));
-    }
-    for (b = 0; b < m; b++) {
-        const int32_t c = vcell[fc[3 * b]];
-        if (skip[b]) {
-            const double A = plan->area[b], *u0 = vu + 3 * fc[3 * b], *u1 = vu + 3 * fc[3 * b + 1],
-                         *u2 = vu + 3 * fc[3 * b + 2];
-            double *acc = scratch + 4 * (size_t)c;
-            acc[0] += A;
-            for (a = 0; a < 3; a++)
-                acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
-            safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
-            nl += (size_t)plan->k[b] * plan->k[b];
-            st->lumped_faces++;
+        const int ok = (plan->k[b] > 1) & (c >= 0) & (c == vcell[fc[3 * b + 1]]) & (c == vcell[fc[3 * b + 2]]);
+        skip[b] = (uint8_t)ok;
+        if (list) {
+            list[nf] = (uint32_t)b;
+            nf += (size_t)ok;
         }
     }
+    for (j = 0, b = 0; list ? j < nf : b < m; list ? j++ : b++) {
+        size_t bb;
+        int32_t c;
+        const double *u0, *u1, *u2;
+        double A, *acc;
+        if (list)
+            bb = list[j];
+        else if (skip[b])
+            bb = b;
+        else
+            continue;
+        c = vcell[fc[3 * bb]];
+        A = plan->area[bb];
+        u0 = vu + 3 * fc[3 * bb];
+        u1 = vu + 3 * fc[3 * bb + 1];
+        u2 = vu + 3 * fc[3 * bb + 2];
+        acc = scratch + 4 * (size_t)c;
+        acc[0] += A;
+        for (a = 0; a < 3; a++)
+            acc[1 + a] += A * ((u0[a] + u1[a] + u2[a]) * (1.0 / 3.0));
+        safe_bits[c >> 3] |= (uint8_t)(1u << (c & 7));
+        nl += (size_t)plan->k[bb] * plan->k[bb];
+        st->lumped_faces++;
+    }
+    free(list);
     st->lumped_samples += nl;
 }
 
