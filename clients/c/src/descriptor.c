@@ -66,6 +66,61 @@ void shapedb_descriptor_free(shapedb_descriptor *d)
     free(d);
 }
 
+/* The largest |R_a . q| over the vertices and the three rows of R (the grid
+ * half side), and the largest |q|^2 (R NULL): maxima in SDB_LANES lanes,
+ * exact in any order. */
+SDB_CLONES
+static double vertex_max(const double *qv, size_t n, const double *R)
+{
+    double h[SDB_LANES], r = 0.0;
+    size_t i, l;
+    for (l = 0; l < SDB_LANES; l++)
+        h[l] = 0.0;
+    for (i = 0; i + SDB_LANES <= n; i += SDB_LANES)
+        for (l = 0; l < SDB_LANES; l++) {
+            const double *q = qv + 3 * (i + l);
+            double x;
+            if (R) {
+                const double x0 = fabs(R[0] * q[0] + R[1] * q[1] + R[2] * q[2]);
+                const double x1 = fabs(R[3] * q[0] + R[4] * q[1] + R[5] * q[2]);
+                const double x2 = fabs(R[6] * q[0] + R[7] * q[1] + R[8] * q[2]);
+                x = x0 > x1 ? x0 : x1;
+                x = x > x2 ? x : x2;
+            } else
+                x = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+            h[l] = x > h[l] ? x : h[l];
+        }
+    for (; i < n; i++) {
+        const double *q = qv + 3 * i;
+        double x;
+        if (R) {
+            const double x0 = fabs(R[0] * q[0] + R[1] * q[1] + R[2] * q[2]);
+            const double x1 = fabs(R[3] * q[0] + R[4] * q[1] + R[5] * q[2]);
+            const double x2 = fabs(R[6] * q[0] + R[7] * q[1] + R[8] * q[2]);
+            x = x0 > x1 ? x0 : x1;
+            x = x > x2 ? x : x2;
+        } else
+            x = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+        r = x > r ? x : r;
+    }
+    for (l = 0; l < SDB_LANES; l++)
+        r = h[l] > r ? h[l] : r;
+    return r;
+}
+
+/* 1 when every row of b is the row of a or its exact negation (a sign
+ * flip: the half sides are then equal bit for bit, see grid.c). */
+static int is_flip(const double *a, const double *b)
+{
+    int r;
+    for (r = 0; r < 3; r++) {
+        const double *x = a + 3 * r, *y = b + 3 * r;
+        if (!((x[0] == y[0] && x[1] == y[1] && x[2] == y[2]) || (x[0] == -y[0] && x[1] == -y[1] && x[2] == -y[2])))
+            return 0;
+    }
+    return 1;
+}
+
 /* The sample plan of the solid mapped to q = s (p - c), for grid `grid`. */
 static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, int store, void *mem,
                       sdb_plan *out)
@@ -166,15 +221,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     pts = &ref;
     if (fused) {
         sdb_skew sk;
-        for (i = 0; i < solid.n; i++) { /* the half side, as below: equal in every flip of axes */
-            const double *q = qv + 3 * i;
-            int a;
-            for (a = 0; a < 3; a++) {
-                double x = fabs(axes[3 * a] * q[0] + axes[3 * a + 1] * q[1] + axes[3 * a + 2] * q[2]);
-                if (x > half0)
-                    half0 = x;
-            }
-        }
+        half0 = vertex_max(qv, solid.n, axes); /* the half side, as below: equal in every flip of axes */
         if (sdb_fused_begin_mem(&F, &ref, !(flags & SDB_NO_LUMP), flags & SDB_LUMP_BROKEN ? 0.0 : SDB_LUMP_MARGIN,
                                 flags & SDB_MIRROR_BROKEN ? 0.0 : SDB_MIRROR_MARGIN, axes, half0, opt.grid, scratch,
                                 cent + SDB_GROUP * 3 * ncell + nplan)
@@ -232,17 +279,14 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
             goto done;
         }
         for (fi = 0; fi < norm.n_frames; fi++) {
-            const double *R = norm.rot[fi];
-            half[fi] = half0; /* grid half side: the largest |coordinate| of a vertex */
-            for (i = 0; !fused && i < solid.n; i++) {
-                const double *q = qv + 3 * i;
-                int a;
-                for (a = 0; a < 3; a++) {
-                    double x = fabs(R[3 * a] * q[0] + R[3 * a + 1] * q[1] + R[3 * a + 2] * q[2]);
-                    if (x > half[fi])
-                        half[fi] = x;
-                }
-            }
+            /* grid half side: the largest |coordinate| of a vertex (a flip of
+             * the previous frame has the same one, bit for bit) */
+            if (fused)
+                half[fi] = half0;
+            else if (fi > 0 && is_flip(norm.rot[fi - 1], norm.rot[fi]))
+                half[fi] = half[fi - 1];
+            else
+                half[fi] = vertex_max(qv, solid.n, norm.rot[fi]);
             if (!(bits[fi] = d->frames[fi].bits = malloc(shapedb_grid_bytes(opt.grid)))) {
                 rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
                 goto done;
