@@ -526,10 +526,13 @@ int sdb_occupancy_plan(const sdb_plan *plan, int lump, double margin, const doub
  *   the mirror proof above covers them, whichever frame of the group is the
  *   base: it relates the base's computed t to a flipped frame's, and does
  *   not need the base to be admissible. Near the outer faces (cell 0 with
- *   u < margin, or cell n - 1 with u > 1 - margin) no sample is flagged:
- *   the flipped t' = n - t (within 2^-45) lies past the far face or within
- *   a few ulps of it and clamps to n - 1 (resp. 0), the mirrored cell; the
- *   local coordinates clip to 1 - clip(u);
+ *   u < margin, t possibly below 0; or cell n - 1 with u > 1 - margin) no
+ *   sample is flagged, and none needs to be: the flipped t' = n - t (within
+ *   2^-45) lies within 2^-18 of the far face, on either side, so its
+ *   quantized cell is >= n - 1 and clamps to n - 1 (resp. t' < 2^-18 gives
+ *   floor(t' 2^20 + 0.5) < 5, cell 0): the mirrored cell. The local
+ *   coordinate u' = t' - cell' then clips to 1 - clip(u) within rounding
+ *   (an exact 1 - 0 where u clips to 0 and u' to 1);
  * - safety: a sample is unsafe when it is near an interior boundary on any
  *   axis (flagmask 7: every axis may be flipped), a superset of what the
  *   per-group shortcut flags, so every sample that is mirrored is safe for
