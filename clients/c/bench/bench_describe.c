@@ -178,6 +178,7 @@ int main(int argc, char **argv)
     double min_seconds = 0.5, *times, start;
     size_t runs = 0, cap = 1024, frames = 0;
     const char *path;
+    shapedb_ctx *ctx;
     size_t plen;
     if (argc < 2) {
         fprintf(stderr, "usage: shapedb_bench MESH [kind occupancy grid [min_seconds [OUT]]]\n");
@@ -199,11 +200,15 @@ int main(int argc, char **argv)
         return 1;
     }
     times = malloc(cap * sizeof *times);
+    /* One context for all runs, as an application would use it: its
+     * workspace is reused from call to call. SHAPEDB_BENCH_NO_CTX: no context
+     * (every call allocates its scratch). */
+    ctx = getenv("SHAPEDB_BENCH_NO_CTX") ? NULL : shapedb_ctx_new(NULL);
     start = now();
     while (runs < 3 || (now() - start < min_seconds && runs < cap)) {
         shapedb_descriptor *d = NULL;
         double t = now();
-        int rc = shapedb_describe(NULL, m.vertices, m.n_vertices, m.faces, m.n_faces, &opt, &d);
+        int rc = shapedb_describe(ctx, m.vertices, m.n_vertices, m.faces, m.n_faces, &opt, &d);
         times[runs++] = now() - t;
         if (rc != SHAPEDB_OK) {
             fprintf(stderr, "describe failed: %s\n", shapedb_status_name(rc));
@@ -231,6 +236,7 @@ int main(int argc, char **argv)
     if (!getenv("SHAPEDB_BENCH_NO_PHASES")) /* (for profiling describe alone) */
         phases(&m, &opt, runs < 5 ? 5 : runs);
     free(times);
+    shapedb_ctx_free(ctx);
     obj_free(&m);
     return 0;
 }

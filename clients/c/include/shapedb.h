@@ -24,7 +24,14 @@
  *   the blob is, never freed by itself, and its data may be unaligned (use
  *   shapedb_array_to_f64 / shapedb_array_to_i64 to copy out).
  * - Matrices are 4x4 doubles, row-major: T[4 * row + col].
- * - A context is not thread-safe; use one per thread.
+ * - A context is not thread-safe; use one per thread. Calls on one
+ *   context must not overlap.
+ * - The context keeps a scratch workspace between calls: shapedb_describe
+ *   and shapedb_mass_properties take their temporary buffers from it (one
+ *   block, grown to what the last call needed, at most 64 MiB; what a call
+ *   needs beyond that is allocated and freed within the call).
+ *   shapedb_ctx_free releases it. Nothing returned to the caller lives in
+ *   it. With a NULL context every call allocates and frees its own scratch.
  */
 #ifndef SHAPEDB_H
 #define SHAPEDB_H

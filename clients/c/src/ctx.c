@@ -55,12 +55,14 @@ shapedb_ctx *shapedb_ctx_new(const char *base_url)
 }
 
 void sdb_http_cleanup(shapedb_ctx *ctx); /* http.c */
+static void ws_release(sdb_ws *w);
 
 void shapedb_ctx_free(shapedb_ctx *ctx)
 {
     if (!ctx)
         return;
     sdb_http_cleanup(ctx);
+    ws_release(&ctx->ws);
     free(ctx->base_url);
     free(ctx);
 }
@@ -138,4 +140,103 @@ const char *shapedb_status_name(int status)
     case SHAPEDB_ERR_PROTOCOL: return "protocol";
     default: return "unknown";
     }
+}
+
+/* ---- the workspace ---- */
+#if defined(__SANITIZE_ADDRESS__)
+#include <sanitizer/asan_interface.h>
+#define WS_POISON(p, n) ASAN_POISON_MEMORY_REGION(p, n)
+#define WS_UNPOISON(p, n) ASAN_UNPOISON_MEMORY_REGION(p, n)
+#define WS_REDZONE 64 /* between blocks, poisoned: overruns stay visible to ASan */
+#else
+#define WS_POISON(p, n) ((void)(p), (void)(n))
+#define WS_UNPOISON(p, n) ((void)(p), (void)(n))
+#define WS_REDZONE 0
+#endif
+#define WS_ALIGN 64
+
+sdb_ws *sdb_ctx_ws(shapedb_ctx *ctx)
+{
+    return ctx && ctx->ws_on ? &ctx->ws : NULL;
+}
+
+void *sdb_ws_get(sdb_ws *w, size_t bytes)
+{
+    size_t need;
+    if (!w)
+        return malloc(bytes ? bytes : 1);
+    if (bytes > SIZE_MAX / 2)
+        return NULL;
+    need = (bytes + WS_REDZONE + WS_ALIGN - 1) / WS_ALIGN * WS_ALIGN;
+    w->want += need;
+    if (w->base && need <= w->cap - w->used) {
+        unsigned char *p = w->base + w->used;
+        w->used += need;
+        WS_UNPOISON(p, bytes);
+        return p;
+    }
+    {
+        /* the link word, padded to the alignment */
+        unsigned char *b = malloc(WS_ALIGN + (bytes ? bytes : 1));
+        if (!b)
+            return NULL;
+        memcpy(b, &w->extra, sizeof w->extra);
+        w->extra = b;
+        return b + WS_ALIGN;
+    }
+}
+
+void sdb_ws_put(sdb_ws *w, void *p)
+{
+    if (!w)
+        free(p);
+}
+
+void sdb_ws_begin(shapedb_ctx *ctx)
+{
+    sdb_ws *w;
+    if (!ctx)
+        return;
+    w = &ctx->ws;
+    if (w->grow > w->cap) {
+        /* a larger block (the last call needed more); malloc'ed memory is
+         * aligned to 16, the bump pointer keeps WS_ALIGN multiples of it */
+        free(w->base);
+        w->base = malloc(w->grow);
+        w->cap = w->base ? w->grow : 0;
+        if (w->base)
+            WS_POISON(w->base, w->cap);
+    }
+    w->used = 0;
+    w->want = 0;
+    w->extra = NULL;
+    ctx->ws_on = 1;
+}
+
+void sdb_ws_end(shapedb_ctx *ctx)
+{
+    sdb_ws *w;
+    if (!ctx || !ctx->ws_on)
+        return;
+    w = &ctx->ws;
+    while (w->extra) {
+        void *next;
+        memcpy(&next, w->extra, sizeof next);
+        free(w->extra);
+        w->extra = next;
+    }
+    if (w->want > w->cap && w->want <= SDB_WS_KEEP)
+        w->grow = w->want;
+    if (w->base)
+        WS_POISON(w->base, w->cap);
+    w->used = 0;
+    ctx->ws_on = 0;
+}
+
+static void ws_release(sdb_ws *w)
+{
+    if (w->base)
+        WS_UNPOISON(w->base, w->cap);
+    free(w->base);
+    memset(w, 0, sizeof *w);
 }

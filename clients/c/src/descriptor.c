@@ -144,10 +144,29 @@ int shapedb_describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices
     return sdb_describe_ex(ctx, vertices, n_vertices, faces, n_faces, opt_in, 0, NULL, out);
 }
 
+static int describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
+                    size_t n_faces, const shapedb_options *opt_in, unsigned flags, sdb_describe_stats *stats,
+                    shapedb_descriptor **out);
+
+/* The call's scratch comes from the context's workspace (ctx.c), kept
+ * between calls: no allocation, page fault or heap trim per call once it
+ * has grown to the mesh's size. */
 int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
                     size_t n_faces, const shapedb_options *opt_in, unsigned flags, sdb_describe_stats *stats,
                     shapedb_descriptor **out)
 {
+    int rc;
+    sdb_ws_begin(ctx);
+    rc = describe(ctx, vertices, n_vertices, faces, n_faces, opt_in, flags, stats, out);
+    sdb_ws_end(ctx);
+    return rc;
+}
+
+static int describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices, const int64_t *faces,
+                    size_t n_faces, const shapedb_options *opt_in, unsigned flags, sdb_describe_stats *stats,
+                    shapedb_descriptor **out)
+{
+    sdb_ws *W = sdb_ctx_ws(ctx); /* (NULL: malloc) */
     shapedb_options opt;
     sdb_solid solid;
     sdb_plan ref, fine;
@@ -197,7 +216,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
      * same; it keeps its separate allocations). */
     nplan = fused ? (sdb_plan_face_bytes(solid.m) + sizeof(double) - 1) / sizeof(double) : 0;
     nfused = fused ? (sdb_fused_bytes(solid.n, solid.m) + sizeof(double) - 1) / sizeof(double) : 0;
-    ws = malloc((3 * (solid.n ? solid.n : 1)
+    ws = sdb_ws_get(W, (3 * (solid.n ? solid.n : 1)
                  + (fused ? SDB_SCRATCH_SLOTS * 4 * ncell + SDB_GROUP * 3 * ncell + nplan + nfused : 0))
                 * sizeof *ws);
     if (!ws) {
@@ -271,8 +290,8 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
         double *cents[SHAPEDB_MAX_FRAMES];
         size_t count[SHAPEDB_MAX_FRAMES];
         if (!fused) { /* (the fused pass has them in ws) */
-            scratch = malloc(SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
-            cent = malloc(norm.n_frames * 3 * ncell * sizeof *cent);
+            scratch = sdb_ws_get(W, SDB_SCRATCH_SLOTS * 4 * ncell * sizeof *scratch);
+            cent = sdb_ws_get(W, norm.n_frames * 3 * ncell * sizeof *cent);
         }
         if (!scratch || !cent) {
             rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
@@ -328,7 +347,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
                 }
             }
             else {
-                double *vs = malloc(3 * solid.n * sizeof *vs); /* the vertices as structure of arrays */
+                double *vs = sdb_ws_get(W, 3 * solid.n * sizeof *vs); /* the vertices as structure of arrays */
                 if (!vs) {
                     rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
                     goto done;
@@ -341,7 +360,7 @@ int sdb_describe_ex(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
                 groups = sdb_occupancy_frames_ex(vs, vs + solid.n, vs + 2 * solid.n, NULL, solid.n,
                                                  (const double(*)[9])norm.rot, half, norm.n_frames, opt.grid, bits,
                                                  cents, count, scratch, mirror, &unsafe);
-                free(vs);
+                sdb_ws_put(W, vs);
             }
             if (stats) {
                 stats->groups = groups;
@@ -371,10 +390,10 @@ done:
     sdb_plan_free(&fine);
     sdb_fused_free(F);
     if (!fused) {
-        free(scratch);
-        free(cent);
+        sdb_ws_put(W, scratch);
+        sdb_ws_put(W, cent);
     }
-    free(ws); /* qv (fused: scratch, cent, the plan's per-face arrays, after sdb_plan_free) */
+    sdb_ws_put(W, ws); /* qv (fused: scratch, cent, the plan's per-face arrays, after sdb_plan_free) */
     sdb_solid_free(&solid);
     return rc;
 }

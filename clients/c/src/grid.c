@@ -302,7 +302,7 @@ static void lump_faces(const sdb_plan *plan, const double *rot, double half, int
 {
     const int64_t *fc = plan->f;
     const size_t m = plan->m;
-    uint32_t *list = malloc((m ? m : 1) * sizeof *list); /* (without it: the same sums, with a branch) */
+    uint32_t *list = sdb_ws_get(plan->ws, (m ? m : 1) * sizeof *list); /* (without it: the same sums, with a branch) */
     size_t b, nl = 0, nf = 0, j;
     int a;
     vertex_cells(plan->v, plan->n, rot, half, grid, margin, vcell, vu);
@@ -342,7 +342,7 @@ static void lump_faces(const sdb_plan *plan, const double *rot, double half, int
         nl += (size_t)plan->k[bb] * plan->k[bb];
         st->lumped_faces++;
     }
-    free(list);
+    sdb_ws_put(plan->ws, list);
     st->lumped_samples += nl;
 }
 
@@ -413,13 +413,13 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
      * samples are in such faces, the vertex cells are not worth computing. */
     if (plan && lump && plan->total >= 2 * plan->m) {
         const size_t nv = plan->n;
-        skip = malloc(plan->m ? plan->m : 1);
-        vcell = malloc((nv ? nv : 1) * sizeof *vcell);
-        vu = malloc(3 * (nv ? nv : 1) * sizeof *vu);
+        skip = sdb_ws_get(plan->ws, plan->m ? plan->m : 1);
+        vcell = sdb_ws_get(plan->ws, (nv ? nv : 1) * sizeof *vcell);
+        vu = sdb_ws_get(plan->ws, 3 * (nv ? nv : 1) * sizeof *vu);
         if (!skip || !vcell || !vu) {
-            free(skip);
-            free(vcell);
-            free(vu);
+            sdb_ws_put(plan->ws, skip);
+            sdb_ws_put(plan->ws, vcell);
+            sdb_ws_put(plan->ws, vu);
             return SHAPEDB_ERR_NOMEM;
         }
         st->nv = nv;
@@ -468,9 +468,11 @@ static int occupancy_frames(const double *px, const double *py, const double *pz
         st->groups++;
         first = last;
     }
-    free(skip);
-    free(vcell);
-    free(vu);
+    if (skip) {
+        sdb_ws_put(plan->ws, skip);
+        sdb_ws_put(plan->ws, vcell);
+        sdb_ws_put(plan->ws, vu);
+    }
     return SHAPEDB_OK;
 }
 

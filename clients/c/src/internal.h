@@ -9,6 +9,24 @@
 
 #define SHAPEDB_ERRSTR_LEN 256
 
+/* The context's workspace (ctx.c): scratch of one describe call, handed out
+ * by bumping a pointer through one block that the context keeps between
+ * calls. What does not fit is malloc'ed separately for this call; at the end
+ * of the call those blocks are freed and the kept block is regrown to the
+ * call's total, up to SDB_WS_KEEP. Nothing in it outlives the call. */
+#define SDB_WS_KEEP ((size_t)64 << 20)
+typedef struct sdb_ws {
+    unsigned char *base;
+    size_t cap, used;
+    void *extra;  /* this call's overflow blocks, linked through their first word */
+    size_t want;  /* bytes asked for in this call (with alignment) */
+    size_t grow;  /* the kept block's size from the next call on */
+} sdb_ws;
+/* w NULL: plain malloc / free. Otherwise sdb_ws_put does nothing (the
+ * memory returns at sdb_ws_end). Blocks are aligned to 64 bytes. */
+void *sdb_ws_get(sdb_ws *w, size_t bytes);
+void sdb_ws_put(sdb_ws *w, void *p);
+
 struct shapedb_ctx {
     int err;
     char errstr[SHAPEDB_ERRSTR_LEN];
@@ -17,7 +35,15 @@ struct shapedb_ctx {
     shapedb_limits limits;
     char *base_url;
     void *curl; /* CURL *, created on first request */
+    sdb_ws ws;
+    int ws_on;  /* between sdb_ws_begin and sdb_ws_end */
 };
+
+/* The context's workspace during a call (NULL outside one, or without ctx). */
+sdb_ws *sdb_ctx_ws(shapedb_ctx *ctx);
+/* Start and end a call's use of the workspace (ctx may be NULL). */
+void sdb_ws_begin(shapedb_ctx *ctx);
+void sdb_ws_end(shapedb_ctx *ctx);
 
 #if defined(__GNUC__)
 #define SHAPEDB_PRINTF(a, b) __attribute__((format(printf, a, b)))
@@ -60,6 +86,7 @@ typedef struct sdb_solid {
     size_t m;
     shapedb_mass mass;
     int closed, hull_fallback, inverted;
+    sdb_ws *ws;    /* v and f come from it (NULL: malloc) */
 } sdb_solid;
 
 int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
@@ -98,6 +125,7 @@ typedef struct sdb_plan {
     uint32_t kmax;
     int stored;        /* x, y, z, w hold the samples (else only sdb_plan_stream applies) */
     int borrowed;      /* k, wk, area, off live in the caller's block */
+    sdb_ws *ws;        /* the call's workspace (NULL: malloc), from the context */
 } sdb_plan;
 typedef void (*sdb_sink)(void *arg, const double *x, const double *y, const double *z, const double *w,
                          size_t n);

@@ -41,10 +41,10 @@ static void vertex_hashes(const double *v, size_t n, uint32_t *h)
 
 /* rep[i] = the lowest index whose coordinates equal vertex i's (==).
  * rep doubles as the hash scratch. */
-static int merge_vertices(const double *v, size_t n, uint32_t *rep)
+static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep)
 {
     size_t cap = pow2_at_least(2 * n + 1), mask = cap - 1, i;
-    uint32_t *table = malloc(cap * sizeof *table); /* index + 1, 0 = empty */
+    uint32_t *table = sdb_ws_get(W, cap * sizeof *table); /* index + 1, 0 = empty */
     if (!table)
         return SHAPEDB_ERR_NOMEM;
     memset(table, 0, cap * sizeof *table);
@@ -69,7 +69,7 @@ static int merge_vertices(const double *v, size_t n, uint32_t *rep)
             slot = (slot + 1) & mask;
         }
     }
-    free(table);
+    sdb_ws_put(W, table);
     return SHAPEDB_OK;
 }
 
@@ -81,17 +81,18 @@ static int merge_vertices(const double *v, size_t n, uint32_t *rep)
  * one a source, so the in- and out-degrees are equal by construction and one
  * counting sort of the corners by vertex yields both lists. O(edges).
  * Returns 1 closed, 0 open, -1 out of memory. */
-static int is_closed(const int64_t *f, size_t m, size_t n)
+static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n)
 {
-    uint32_t *start = calloc(n + 2, sizeof *start);
-    uint32_t *mark = malloc((n + 1) * sizeof *mark);
-    uint32_t *nb = malloc(6 * m * sizeof *nb); /* per corner: (next, previous) */
+    uint32_t *start = sdb_ws_get(W, (n + 2) * sizeof *start);
+    uint32_t *mark = sdb_ws_get(W, (n + 1) * sizeof *mark);
+    uint32_t *nb = sdb_ws_get(W, 6 * m * sizeof *nb); /* per corner: (next, previous) */
     size_t i;
     int closed = 1;
     if (!start || !mark || !nb) {
         closed = -1;
         goto done;
     }
+    memset(start, 0, (n + 2) * sizeof *start);
     for (i = 0; i < 3 * m; i++)
         start[f[i] + 2]++;
     for (i = 2; i <= n; i++)
@@ -127,9 +128,9 @@ static int is_closed(const int64_t *f, size_t m, size_t n)
             closed = 0;
     }
 done:
-    free(start);
-    free(mark);
-    free(nb);
+    sdb_ws_put(W, start);
+    sdb_ws_put(W, mark);
+    sdb_ws_put(W, nb);
     return closed;
 }
 
@@ -242,8 +243,8 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
 void sdb_solid_free(sdb_solid *s)
 {
     if (s) {
-        free(s->v);
-        free(s->f);
+        sdb_ws_put(s->ws, s->v);
+        sdb_ws_put(s->ws, s->f);
         s->v = NULL;
         s->f = NULL;
     }
@@ -281,6 +282,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                       const int64_t *faces, size_t nf, sdb_solid *out)
 {
     const shapedb_limits *lim = sdb_limits(ctx);
+    sdb_ws *W = sdb_ctx_ws(ctx); /* (NULL: malloc) */
     uint32_t *rep = NULL;
     int64_t *f = NULL, *newidx = NULL;
     double *v = NULL;
@@ -310,14 +312,14 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
 
     /* Cleaning: merge equal vertices, drop faces repeating a vertex, drop
      * unreferenced vertices (order of first appearance). */
-    rep = malloc(nv * sizeof *rep);
-    f = malloc(3 * nf * sizeof *f);
-    newidx = malloc(nv * sizeof *newidx);
+    rep = sdb_ws_get(W, nv * sizeof *rep);
+    f = sdb_ws_get(W, 3 * nf * sizeof *f);
+    newidx = sdb_ws_get(W, nv * sizeof *newidx);
     if (!rep || !f || !newidx) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
-    if (merge_vertices(vertices, nv, rep) != SHAPEDB_OK) {
+    if (merge_vertices(W, vertices, nv, rep) != SHAPEDB_OK) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
@@ -344,7 +346,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                        "only %zu non-degenerate faces; a closed surface needs at least 4", m);
         goto fail;
     }
-    v = malloc(3 * n * sizeof *v);
+    v = sdb_ws_get(W, 3 * n * sizeof *v);
     if (!v) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", n);
         goto fail;
@@ -352,12 +354,12 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     for (i = 0; i < nv; i++)
         if (newidx[i] >= 0)
             memcpy(v + 3 * newidx[i], vertices + 3 * i, 3 * sizeof *v);
-    free(rep);
-    free(newidx);
+    sdb_ws_put(W, rep);
+    sdb_ws_put(W, newidx);
     rep = NULL;
     newidx = NULL;
 
-    closed = is_closed(f, m, n);
+    closed = is_closed(W, f, m, n);
     if (closed < 0) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
         goto fail;
@@ -402,13 +404,14 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     out->n = n;
     out->f = f;
     out->m = m;
+    out->ws = W;
     return SHAPEDB_OK;
 
 fail:
-    free(rep);
-    free(newidx);
-    free(f);
-    free(v);
+    sdb_ws_put(W, rep);
+    sdb_ws_put(W, newidx);
+    sdb_ws_put(W, f);
+    sdb_ws_put(W, v);
     memset(out, 0, sizeof *out);
     return rc;
 }
@@ -420,11 +423,13 @@ int shapedb_mass_properties(shapedb_ctx *ctx, const double *vertices, size_t n_v
     int rc;
     if (!out)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "shapedb_mass_properties: out is NULL");
+    sdb_ws_begin(ctx);
     rc = sdb_prepare_solid(ctx, vertices, n_vertices, faces, n_faces, &s);
-    if (rc != SHAPEDB_OK)
-        return rc;
-    *out = s.mass;
-    sdb_solid_free(&s);
-    sdb_ok(ctx);
-    return SHAPEDB_OK;
+    if (rc == SHAPEDB_OK) {
+        *out = s.mass;
+        sdb_solid_free(&s);
+        sdb_ok(ctx);
+    }
+    sdb_ws_end(ctx);
+    return rc;
 }

@@ -68,11 +68,11 @@ void sdb_plan_free(sdb_plan *p)
 {
     if (p) {
         if (!p->borrowed) {
-            free(p->k);
-            free(p->wk);
-            free(p->off);
+            sdb_ws_put(p->ws, p->k);
+            sdb_ws_put(p->ws, p->wk);
+            sdb_ws_put(p->ws, p->off);
         }
-        free(p->x);
+        sdb_ws_put(p->ws, p->x);
         memset(p, 0, sizeof *p);
     }
 }
@@ -200,15 +200,16 @@ int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t 
     p->n = n;
     p->f = f;
     p->m = m;
+    p->ws = sdb_ctx_ws(ctx);
     if (mem) { /* the caller's block of sdb_plan_face_bytes(m) (aligned for double) */
         p->wk = mem;
         p->off = (size_t *)(void *)(p->wk + 2 * (m ? m : 1));
         p->k = (uint32_t *)(void *)(p->off + m + 1);
         p->borrowed = 1;
     } else {
-        p->k = malloc((m ? m : 1) * sizeof *p->k);
-        p->wk = malloc(2 * (m ? m : 1) * sizeof *p->wk);
-        p->off = malloc((m + 1) * sizeof *p->off);
+        p->k = sdb_ws_get(p->ws, (m ? m : 1) * sizeof *p->k);
+        p->wk = sdb_ws_get(p->ws, 2 * (m ? m : 1) * sizeof *p->wk);
+        p->off = sdb_ws_get(p->ws, (m + 1) * sizeof *p->off);
     }
     if (!p->k || !p->wk || !p->off) {
         sdb_plan_free(p);
@@ -235,7 +236,7 @@ int sdb_plan_init_ex(shapedb_ctx *ctx, const double *v, size_t n, const int64_t 
     for (k = 1; k <= kt; k++)
         lat_n += 2 * k * k;
     ns = store ? 4 * (total ? total : 1) : 0;
-    p->x = malloc((ns + lat_n + 2 * kmax + 1) * sizeof *p->x);
+    p->x = sdb_ws_get(p->ws, (ns + lat_n + 2 * kmax + 1) * sizeof *p->x);
     if (!p->x) {
         sdb_plan_free(p);
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu samples)", total);
@@ -389,17 +390,17 @@ static void stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *a
 
 int sdb_plan_stream(const sdb_plan *p, const uint8_t *skip, sdb_sink all, void *aarg, sdb_sink sel, void *sarg)
 {
-    stream_buf *buf = malloc(2 * sizeof *buf);
+    stream_buf *buf = sdb_ws_get(p->ws, 2 * sizeof *buf);
     double *big = NULL;
     if (p->kmax > SDB_LAT_K)
-        big = malloc(4 * (size_t)p->kmax * p->kmax * sizeof *big);
+        big = sdb_ws_get(p->ws, 4 * (size_t)p->kmax * p->kmax * sizeof *big);
     if (!buf || (p->kmax > SDB_LAT_K && !big)) {
-        free(buf);
-        free(big);
+        sdb_ws_put(p->ws, buf);
+        sdb_ws_put(p->ws, big);
         return SHAPEDB_ERR_NOMEM;
     }
     stream(p, skip, all, aarg, sel, sarg, buf, buf + 1, big);
-    free(buf);
-    free(big);
+    sdb_ws_put(p->ws, buf);
+    sdb_ws_put(p->ws, big);
     return SHAPEDB_OK;
 }

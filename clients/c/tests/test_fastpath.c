@@ -52,6 +52,11 @@ static int differs(const shapedb_descriptor *a, const shapedb_descriptor *b, int
  * pass; it is compared with the full computation, and so is the stored path
  * (SDB_NO_FUSED) and the fused pass with a broken mirror margin (0), which
  * must be noticed somewhere. */
+/* One context for the fast calls (its workspace grows and is reused from
+ * mesh to mesh, under ASan too); the full computation runs without one
+ * (plain malloc). */
+static shapedb_ctx *g_ctx;
+
 static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupancy occ, size_t min_mirrored,
                     int want_unsafe)
 {
@@ -63,18 +68,18 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
     shapedb_options_default(&opt);
     opt.grid = grid;
     opt.occupancy = occ;
-    rc1 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, 0, &st, &fast);
+    rc1 = sdb_describe_ex(g_ctx, m->v, m->nv, m->f, m->nf, &opt, 0, &st, &fast);
     rc2 = sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_MIRROR | SDB_NO_LUMP, &st_full, &full);
     CHECK(st_full.lumped_faces == 0, "%s: the full computation lumped faces", name);
     if (occ == SHAPEDB_OCC_SURFACE) {
         /* each shortcut alone, and the shortcut with a broken margin */
-        CHECK(sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_LUMP, &st_x, &nolump) == SHAPEDB_OK
+        CHECK(sdb_describe_ex(g_ctx, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_LUMP, &st_x, &nolump) == SHAPEDB_OK
                   && !differs(nolump, full, grid),
               "%s grid %d: the mirror shortcut alone differs", name, grid);
-        if (sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_LUMP_BROKEN, &st_x, &broken) == SHAPEDB_OK)
+        if (sdb_describe_ex(g_ctx, m->v, m->nv, m->f, m->nf, &opt, SDB_LUMP_BROKEN, &st_x, &broken) == SHAPEDB_OK)
             broken_mismatch += (size_t)differs(broken, full, grid);
         total_lumped += st.lumped_faces;
-        CHECK(sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_FUSED, &st_x, &stored) == SHAPEDB_OK
+        CHECK(sdb_describe_ex(g_ctx, m->v, m->nv, m->f, m->nf, &opt, SDB_NO_FUSED, &st_x, &stored) == SHAPEDB_OK
                   && !st_x.fused && !differs(stored, full, grid),
               "%s grid %d: the stored path differs", name, grid);
         stored_runs++;
@@ -90,7 +95,7 @@ static void compare(const char *name, const tm_mesh *m, int grid, shapedb_occupa
             CHECK(st.fused, "%s grid %d: distinct moments but no fused pass", name, grid);
             fused_runs += (size_t)st.fused;
             fused_unsafe += st.unsafe;
-            if (sdb_describe_ex(NULL, m->v, m->nv, m->f, m->nf, &opt, SDB_MIRROR_BROKEN, &st_x, &mbroken)
+            if (sdb_describe_ex(g_ctx, m->v, m->nv, m->f, m->nf, &opt, SDB_MIRROR_BROKEN, &st_x, &mbroken)
                 == SHAPEDB_OK) {
                 mirror_broken_runs++;
                 mirror_broken_mismatch += (size_t)differs(mbroken, full, grid);
@@ -393,6 +398,7 @@ int main(void)
 
     static const double ident[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
     static const double rot1[9] = {0.36, 0.48, -0.8, -0.8, 0.6, 0.0, 0.48, 0.64, 0.6};
+    g_ctx = shapedb_ctx_new(NULL);
     fprintf(stderr, "mirror shortcut vs full computation:\n");
     synthetic(4, ident, 1);
     synthetic(10, ident, 2);
@@ -479,5 +485,6 @@ int main(void)
     synthetic_fused_all();
     CHECK(total_mirrored > 50, "only %zu frames mirrored", total_mirrored);
     fprintf(stderr, "  total: %zu frames mirrored, %zu unsafe samples\n", total_mirrored, total_unsafe);
+    shapedb_ctx_free(g_ctx);
     return tu_finish("fastpath");
 }
