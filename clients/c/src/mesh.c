@@ -80,21 +80,21 @@ static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep)
  * gives its vertex one of each: the next corner is a target, the previous
  * one a source, so the in- and out-degrees are equal by construction and one
  * counting sort of the corners by vertex yields both lists. O(edges).
+ * start: n + 2 entries, start[v + 2] = the number of corners of v (counted
+ * by the caller while it filtered the faces), start[0] = start[1] = 0; used
+ * as scratch. Vertices without corners are allowed (closedness does not
+ * depend on the numbering, so the caller checks before renumbering).
  * Returns 1 closed, 0 open, -1 out of memory. */
-static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n)
+static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n, uint32_t *start)
 {
-    uint32_t *start = sdb_ws_get(W, (n + 2) * sizeof *start);
     uint32_t *mark = sdb_ws_get(W, (n + 1) * sizeof *mark);
     uint32_t *nb = sdb_ws_get(W, 6 * m * sizeof *nb); /* per corner: (next, previous) */
     size_t i;
     int closed = 1;
-    if (!start || !mark || !nb) {
+    if (!mark || !nb) {
         closed = -1;
         goto done;
     }
-    memset(start, 0, (n + 2) * sizeof *start);
-    for (i = 0; i < 3 * m; i++)
-        start[f[i] + 2]++;
     for (i = 2; i <= n; i++)
         start[i] += start[i - 1];
     /* start[v + 1] is the fill position of v; after filling, the corners of
@@ -128,7 +128,6 @@ static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n)
             closed = 0;
     }
 done:
-    sdb_ws_put(W, start);
     sdb_ws_put(W, mark);
     sdb_ws_put(W, nb);
     return closed;
@@ -243,7 +242,8 @@ void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass 
 void sdb_solid_free(sdb_solid *s)
 {
     if (s) {
-        sdb_ws_put(s->ws, s->v);
+        if (!s->v_borrowed)
+            sdb_ws_put(s->ws, s->v);
         sdb_ws_put(s->ws, s->f);
         s->v = NULL;
         s->f = NULL;
@@ -283,8 +283,8 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
 {
     const shapedb_limits *lim = sdb_limits(ctx);
     sdb_ws *W = sdb_ctx_ws(ctx); /* (NULL: malloc) */
-    uint32_t *rep = NULL;
-    int64_t *f = NULL, *newidx = NULL;
+    uint32_t *rep = NULL, *deg = NULL;
+    int64_t *f = NULL;
     double *v = NULL;
     size_t i, m = 0, n = 0, r;
     int rc, closed;
@@ -311,11 +311,18 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     }
 
     /* Cleaning: merge equal vertices, drop faces repeating a vertex, drop
-     * unreferenced vertices (order of first appearance). */
+     * unreferenced vertices (the others keep their order). One pass maps
+     * and filters the faces (branch-free: every face is written, the count
+     * advances for the kept ones) and counts the corners of each vertex,
+     * which marks the referenced ones and is the closedness check's counting
+     * sort; the check runs before renumbering (it does not depend on the
+     * numbering). When every vertex is referenced (then none was merged),
+     * the numbering is the identity: the faces are final and the solid
+     * borrows the caller's vertices. */
     rep = sdb_ws_get(W, nv * sizeof *rep);
     f = sdb_ws_get(W, 3 * nf * sizeof *f);
-    newidx = sdb_ws_get(W, nv * sizeof *newidx);
-    if (!rep || !f || !newidx) {
+    deg = sdb_ws_get(W, (nv + 2) * sizeof *deg);
+    if (!rep || !f || !deg) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
@@ -323,43 +330,42 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
+    memset(deg, 0, (nv + 2) * sizeof *deg);
     for (i = 0; i < nf; i++) {
-        int64_t a = rep[faces[3 * i]], b = rep[faces[3 * i + 1]], c = rep[faces[3 * i + 2]];
-        if (a != b && b != c && a != c) {
-            f[3 * m] = a;
-            f[3 * m + 1] = b;
-            f[3 * m + 2] = c;
-            m++;
-        }
+        const uint32_t a = rep[faces[3 * i]], b = rep[faces[3 * i + 1]], c = rep[faces[3 * i + 2]];
+        const uint32_t keep = (a != b) & (b != c) & (a != c);
+        f[3 * m] = a;
+        f[3 * m + 1] = b;
+        f[3 * m + 2] = c;
+        deg[a + 2] += keep;
+        deg[b + 2] += keep;
+        deg[c + 2] += keep;
+        m += keep;
     }
-    for (i = 0; i < nv; i++)
-        newidx[i] = -1;
-    for (i = 0; i < 3 * m; i++)
-        newidx[f[i]] = 0;
-    for (i = 0; i < nv; i++)
-        if (newidx[i] == 0)
-            newidx[i] = (int64_t)n++;
-    for (i = 0; i < 3 * m; i++)
-        f[i] = newidx[f[i]];
     if (m < 4) {
         rc = sdb_error(ctx, SHAPEDB_ERR_DEGENERATE,
                        "only %zu non-degenerate faces; a closed surface needs at least 4", m);
         goto fail;
     }
-    v = sdb_ws_get(W, 3 * n * sizeof *v);
-    if (!v) {
-        rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", n);
-        goto fail;
-    }
     for (i = 0; i < nv; i++)
-        if (newidx[i] >= 0)
-            memcpy(v + 3 * newidx[i], vertices + 3 * i, 3 * sizeof *v);
-    sdb_ws_put(W, rep);
-    sdb_ws_put(W, newidx);
-    rep = NULL;
-    newidx = NULL;
-
-    closed = is_closed(W, f, m, n);
+        n += deg[i + 2] != 0;
+    if (n < nv) {
+        /* the new index of each referenced vertex, in rep (free now) */
+        uint32_t next = 0;
+        for (i = 0; i < nv; i++) {
+            rep[i] = next;
+            next += deg[i + 2] != 0;
+        }
+        v = sdb_ws_get(W, 3 * n * sizeof *v);
+        if (!v) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", n);
+            goto fail;
+        }
+        for (i = 0; i < nv; i++)
+            if (deg[i + 2])
+                memcpy(v + 3 * rep[i], vertices + 3 * i, 3 * sizeof *v);
+    }
+    closed = is_closed(W, f, m, nv, deg);
     if (closed < 0) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
         goto fail;
@@ -369,6 +375,16 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                        "the mesh is not closed: some edge is not shared by exactly two opposite faces");
         goto fail;
     }
+    if (n < nv)
+        for (i = 0; i < 3 * m; i++)
+            f[i] = rep[f[i]];
+    else
+        v = (double *)(uintptr_t)vertices; /* borrowed: never written, not freed */
+    out->v_borrowed = n == nv;
+    sdb_ws_put(W, rep);
+    sdb_ws_put(W, deg);
+    rep = NULL;
+    deg = NULL;
     out->closed = 1;
     {
         double lo[3], hi[3], d2 = 0.0, diag;
@@ -409,9 +425,10 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
 
 fail:
     sdb_ws_put(W, rep);
-    sdb_ws_put(W, newidx);
+    sdb_ws_put(W, deg);
     sdb_ws_put(W, f);
-    sdb_ws_put(W, v);
+    if (!out->v_borrowed)
+        sdb_ws_put(W, v);
     memset(out, 0, sizeof *out);
     return rc;
 }

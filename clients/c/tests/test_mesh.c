@@ -151,7 +151,37 @@ int main(void)
         CHECK(a->n_frames == b->n_frames, "soup frames");
         CHECK(shapedb_distance(ctx, b, a, &d, &fr) == SHAPEDB_OK && d < 1e-12, "soup == cube (%g)", d);
     }
-    fprintf(stderr, "  inverted cube, STL soup with -0.0: ok\n");
+    shapedb_descriptor_free(b);
+    b = NULL;
+    /* Unreferenced vertices (first, between, last: far away) and a face
+     * repeating a vertex: dropped, the others renumbered in order. */
+    {
+        static const double FAR[3] = {50.0, -40.0, 30.0};
+        size_t k = 0;
+        int r;
+        for (i = 0; i < 11; i++) {
+            const int fake = i == 0 || i == 5 || i == 10;
+            for (r = 0; r < 3; r++)
+                v[3 * i + r] = fake ? FAR[r] * (double)(i + 1) : CUBE_V[3 * k + r];
+            k += !fake;
+        }
+        for (i = 0; i < 36; i++) {
+            const int64_t c = CUBE_F[i];
+            f[i] = c + 1 + (c >= 4); /* old index of cube vertex c */
+        }
+        f[36] = f[0];
+        f[37] = f[0];
+        f[38] = f[1];
+        CHECK(shapedb_describe(ctx, v, 11, f, 13, NULL, &b) == SHAPEDB_OK, "unreferenced: %s", shapedb_errstr(ctx));
+        if (a && b) {
+            CHECK(a->n_frames == b->n_frames && fabs(a->volume - b->volume) < 1e-15, "unreferenced frames/volume");
+            for (i = 0; i < a->n_frames && i < b->n_frames; i++)
+                CHECK(memcmp(a->frames[i].bits, b->frames[i].bits, shapedb_grid_bytes(a->grid)) == 0
+                          && a->frames[i].n_occupied == b->frames[i].n_occupied,
+                      "unreferenced: frame %zu bits", i);
+        }
+    }
+    fprintf(stderr, "  inverted cube, STL soup with -0.0, unreferenced vertices: ok\n");
     shapedb_descriptor_free(a);
     shapedb_descriptor_free(b);
 
