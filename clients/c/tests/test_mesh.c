@@ -181,7 +181,43 @@ int main(void)
                       "unreferenced: frame %zu bits", i);
         }
     }
-    fprintf(stderr, "  inverted cube, STL soup with -0.0, unreferenced vertices: ok\n");
+    /* Double cones (apex degree k): the closedness check's slot paths
+     * (k <= 8, k <= 12) and its counting sort (k > 12), closed and open. */
+    {
+        static const size_t KS[] = {6, 10, 14, 20};
+        size_t t;
+        for (t = 0; t < 4; t++) {
+            const size_t k = KS[t];
+            double cv[3 * 22];
+            int64_t cf[3 * 40];
+            shapedb_mass mp;
+            for (i = 0; i < k; i++) {
+                cv[3 * i] = cos(6.283185307179586 * (double)i / (double)k);
+                cv[3 * i + 1] = sin(6.283185307179586 * (double)i / (double)k);
+                cv[3 * i + 2] = 0.0;
+            }
+            cv[3 * k] = cv[3 * k + 1] = cv[3 * k + 3] = cv[3 * k + 4] = 0.0;
+            cv[3 * k + 2] = 1.0;
+            cv[3 * k + 5] = -1.0;
+            for (i = 0; i < k; i++) {
+                cf[6 * i] = (int64_t)i;
+                cf[6 * i + 1] = (int64_t)((i + 1) % k);
+                cf[6 * i + 2] = (int64_t)k;
+                cf[6 * i + 3] = (int64_t)((i + 1) % k);
+                cf[6 * i + 4] = (int64_t)i;
+                cf[6 * i + 5] = (int64_t)k + 1;
+            }
+            CHECK(shapedb_mass_properties(ctx, cv, k + 2, cf, 2 * k, &mp) == SHAPEDB_OK && mp.volume > 0,
+                  "double cone %zu: %s", k, shapedb_errstr(ctx));
+            CHECK(shapedb_mass_properties(ctx, cv, k + 2, cf, 2 * k - 1, &mp) == SHAPEDB_ERR_NOT_WATERTIGHT,
+                  "double cone %zu, a face missing: open", k);
+            cf[3] = 0; /* one face of the lower fan flipped: the same corners, open */
+            cf[4] = 1;
+            CHECK(shapedb_mass_properties(ctx, cv, k + 2, cf, 2 * k, &mp) == SHAPEDB_ERR_NOT_WATERTIGHT,
+                  "double cone %zu, a face flipped: open", k);
+        }
+    }
+    fprintf(stderr, "  inverted cube, STL soup with -0.0, unreferenced vertices, double cones: ok\n");
     shapedb_descriptor_free(a);
     shapedb_descriptor_free(b);
 
