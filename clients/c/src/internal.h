@@ -88,6 +88,7 @@ typedef struct sdb_solid {
     int closed, hull_fallback, inverted;
     sdb_ws *ws;    /* v and f come from it (NULL: malloc) */
     int v_borrowed; /* v is the caller's vertex array (nothing was merged or dropped): read only */
+    int f_borrowed; /* f is the caller's face array (nothing merged, no face dropped, not inverted): read only */
 } sdb_solid;
 
 int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,

@@ -39,15 +39,17 @@ static void vertex_hashes(const double *v, size_t n, uint32_t *h)
     }
 }
 
-/* rep[i] = the lowest index whose coordinates equal vertex i's (==).
- * rep doubles as the hash scratch. */
-static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep)
+/* rep[i] = the lowest index whose coordinates equal vertex i's (==);
+ * *merged = the number of vertices with rep[i] != i. rep doubles as the
+ * hash scratch. */
+static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep, size_t *merged)
 {
     size_t cap = pow2_at_least(2 * n + 1), mask = cap - 1, i;
     uint32_t *table = sdb_ws_get(W, cap * sizeof *table); /* index + 1, 0 = empty */
     if (!table)
         return SHAPEDB_ERR_NOMEM;
     memset(table, 0, cap * sizeof *table);
+    *merged = 0;
     vertex_hashes(v, n, rep);
     for (i = 0; i < n; i++) {
         const double *p = v + 3 * i;
@@ -63,6 +65,7 @@ static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep)
                 const double *q = v + 3 * (size_t)(e - 1);
                 if (q[0] == p[0] && q[1] == p[1] && q[2] == p[2]) {
                     rep[i] = e - 1;
+                    ++*merged;
                     break;
                 }
             }
@@ -304,7 +307,8 @@ void sdb_solid_free(sdb_solid *s)
     if (s) {
         if (!s->v_borrowed)
             sdb_ws_put(s->ws, s->v);
-        sdb_ws_put(s->ws, s->f);
+        if (!s->f_borrowed)
+            sdb_ws_put(s->ws, s->f);
         s->v = NULL;
         s->f = NULL;
     }
@@ -346,7 +350,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     uint32_t *rep = NULL, *deg = NULL;
     int64_t *f = NULL;
     double *v = NULL;
-    size_t i, m = 0, n = 0, r;
+    size_t i, m = 0, n = 0, r, merged = 0;
     int rc, closed;
 
     memset(out, 0, sizeof *out);
@@ -386,12 +390,33 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
-    if (merge_vertices(W, vertices, nv, rep) != SHAPEDB_OK) {
+    if (merge_vertices(W, vertices, nv, rep, &merged) != SHAPEDB_OK) {
         rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu vertices)", nv);
         goto fail;
     }
     memset(deg, 0, (nv + 2) * sizeof *deg);
-    for (i = 0; i < nf; i++) {
+    if (!merged) {
+        /* rep is the identity: count only; when no face repeats a vertex
+         * either, the solid borrows the caller's faces (copied only if an
+         * inverted mesh must be reversed) */
+        for (i = 0; i < nf; i++) {
+            const uint32_t a = (uint32_t)faces[3 * i], b = (uint32_t)faces[3 * i + 1], c = (uint32_t)faces[3 * i + 2];
+            const uint32_t keep = (a != b) & (b != c) & (a != c);
+            deg[a + 2] += keep;
+            deg[b + 2] += keep;
+            deg[c + 2] += keep;
+            m += keep;
+        }
+        if (m == nf) {
+            sdb_ws_put(W, f);
+            f = (int64_t *)(uintptr_t)faces;
+            out->f_borrowed = 1;
+        } else {
+            memset(deg, 0, (nv + 2) * sizeof *deg);
+            m = 0;
+        }
+    }
+    for (i = 0; i < nf && !out->f_borrowed; i++) {
         const uint32_t a = rep[faces[3 * i]], b = rep[faces[3 * i + 1]], c = rep[faces[3 * i + 2]];
         const uint32_t keep = (a != b) & (b != c) & (a != c);
         f[3 * m] = a;
@@ -435,9 +460,21 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                        "the mesh is not closed: some edge is not shared by exactly two opposite faces");
         goto fail;
     }
-    if (n < nv)
-        for (i = 0; i < 3 * m; i++)
-            f[i] = rep[f[i]];
+    if (n < nv) {
+        if (out->f_borrowed) { /* unreferenced vertices: the renumbered faces need their own array */
+            int64_t *g = sdb_ws_get(W, 3 * m * sizeof *g);
+            if (!g) {
+                rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
+                goto fail;
+            }
+            for (i = 0; i < 3 * m; i++)
+                g[i] = rep[f[i]];
+            f = g;
+            out->f_borrowed = 0;
+        } else
+            for (i = 0; i < 3 * m; i++)
+                f[i] = rep[f[i]];
+    }
     else
         v = (double *)(uintptr_t)vertices; /* borrowed: never written, not freed */
     out->v_borrowed = n == nv;
@@ -462,11 +499,25 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         mass_sums(v, f, m, sums);
         mass_finish(v, sums, 1.0, &out->mass);
         if (out->mass.volume < 0) {
-            for (i = 0; i < m; i++) {
-                int64_t t = f[3 * i];
-                f[3 * i] = f[3 * i + 2];
-                f[3 * i + 2] = t;
-            }
+            if (out->f_borrowed) {
+                int64_t *g = sdb_ws_get(W, 3 * m * sizeof *g);
+                if (!g) {
+                    rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory (%zu faces)", m);
+                    goto fail;
+                }
+                for (i = 0; i < m; i++) {
+                    g[3 * i] = f[3 * i + 2];
+                    g[3 * i + 1] = f[3 * i + 1];
+                    g[3 * i + 2] = f[3 * i];
+                }
+                f = g;
+                out->f_borrowed = 0;
+            } else
+                for (i = 0; i < m; i++) {
+                    int64_t t = f[3 * i];
+                    f[3 * i] = f[3 * i + 2];
+                    f[3 * i + 2] = t;
+                }
             out->inverted = 1;
             mass_finish(v, sums, -1.0, &out->mass); /* the reversed faces' sums, without a second pass */
         }
@@ -486,7 +537,8 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
 fail:
     sdb_ws_put(W, rep);
     sdb_ws_put(W, deg);
-    sdb_ws_put(W, f);
+    if (!out->f_borrowed)
+        sdb_ws_put(W, f);
     if (!out->v_borrowed)
         sdb_ws_put(W, v);
     memset(out, 0, sizeof *out);

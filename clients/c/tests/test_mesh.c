@@ -135,6 +135,8 @@ int main(void)
         f[3 * i + 2] = CUBE_F[3 * i];
     }
     CHECK(shapedb_describe(ctx, CUBE_V, 8, f, 12, NULL, &b) == SHAPEDB_OK, "inverted cube");
+    for (i = 0; i < 12; i++)
+        CHECK(f[3 * i] == CUBE_F[3 * i + 2] && f[3 * i + 2] == CUBE_F[3 * i], "inverted cube: the faces changed");
     CHECK(b && b->inverted && fabs(b->volume - 1.0) < 1e-15, "inverted flag, positive volume");
     shapedb_descriptor_free(b);
     b = NULL;
@@ -172,13 +174,37 @@ int main(void)
         f[36] = f[0];
         f[37] = f[0];
         f[38] = f[1];
-        CHECK(shapedb_describe(ctx, v, 11, f, 13, NULL, &b) == SHAPEDB_OK, "unreferenced: %s", shapedb_errstr(ctx));
-        if (a && b) {
-            CHECK(a->n_frames == b->n_frames && fabs(a->volume - b->volume) < 1e-15, "unreferenced frames/volume");
-            for (i = 0; i < a->n_frames && i < b->n_frames; i++)
-                CHECK(memcmp(a->frames[i].bits, b->frames[i].bits, shapedb_grid_bytes(a->grid)) == 0
-                          && a->frames[i].n_occupied == b->frames[i].n_occupied,
-                      "unreferenced: frame %zu bits", i);
+        for (k = 0; k < 4; k++) {
+            /* 13 faces (one repeats a vertex) or 12 (the faces are then
+             * borrowed, and copied to be renumbered); each also reversed
+             * (inverted: copied to be reversed). The caller's arrays are
+             * never written. */
+            const size_t nfk = k & 1 ? 12 : 13;
+            int64_t keep[3 * 13];
+            double keepv[3 * 11];
+            if (k == 2)
+                for (i = 0; i < 13; i++) {
+                    const int64_t t = f[3 * i];
+                    f[3 * i] = f[3 * i + 2];
+                    f[3 * i + 2] = t;
+                }
+            memcpy(keep, f, sizeof keep);
+            memcpy(keepv, v, sizeof keepv);
+            CHECK(shapedb_describe(ctx, v, 11, f, nfk, NULL, &b) == SHAPEDB_OK, "unreferenced %zu: %s", k,
+                  shapedb_errstr(ctx));
+            CHECK(memcmp(keep, f, sizeof keep) == 0 && memcmp(keepv, v, sizeof keepv) == 0,
+                  "unreferenced %zu: the caller's arrays changed", k);
+            if (a && b) {
+                CHECK(a->n_frames == b->n_frames && fabs(a->volume - b->volume) < 1e-15
+                          && b->inverted == (k >= 2),
+                      "unreferenced %zu: frames/volume/inverted", k);
+                for (i = 0; i < a->n_frames && i < b->n_frames; i++)
+                    CHECK(memcmp(a->frames[i].bits, b->frames[i].bits, shapedb_grid_bytes(a->grid)) == 0
+                              && a->frames[i].n_occupied == b->frames[i].n_occupied,
+                          "unreferenced %zu: frame %zu bits", k, i);
+            }
+            shapedb_descriptor_free(b);
+            b = NULL;
         }
     }
     /* Double cones (apex degree k): the closedness check's slot paths
