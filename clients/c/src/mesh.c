@@ -88,53 +88,6 @@ static int merge_vertices(sdb_ws *W, const double *v, size_t n, uint32_t *rep, s
  * as scratch. Vertices without corners are allowed (closedness does not
  * depend on the numbering, so the caller checks before renumbering).
  * Returns 1 closed, 0 open, -1 out of memory. */
-/* The same check when no vertex has more than w corners (w a constant
- * after inlining): each vertex gets w target and w source slots, filled in
- * face order (no prefix sums), and the check runs over all w slots
- * branch-free; a slot past the degree d reads the spare vertex n instead:
- * as a target it is marked but never counted as a repeat, as a source it
- * is always found (slots past d exist only when d < w, and then the
- * targets' padding has marked n). A vertex of no corner passes. */
-SDB_INLINE int closed_slots(sdb_ws *W, const int64_t *f, size_t m, size_t n, const uint32_t *deg, uint32_t w,
-                            uint32_t *mark)
-{
-    uint32_t *slot = sdb_ws_get(W, 2 * (size_t)w * (n ? n : 1) * sizeof *slot);
-    uint32_t *fill = sdb_ws_get(W, (n ? n : 1) * sizeof *fill);
-    size_t i;
-    uint32_t bad = 0;
-    if (!slot || !fill)
-        return -1;
-    memset(fill, 0, n * sizeof *fill);
-    for (i = 0; i < m; i++) {
-        const uint32_t a = (uint32_t)f[3 * i], b = (uint32_t)f[3 * i + 1], c = (uint32_t)f[3 * i + 2];
-        uint32_t *sa = slot + 2 * (size_t)w * a + fill[a]++, *sb = slot + 2 * (size_t)w * b + fill[b]++,
-                 *sc = slot + 2 * (size_t)w * c + fill[c]++;
-        sa[0] = b;
-        sa[w] = c;
-        sb[0] = c;
-        sb[w] = a;
-        sc[0] = a;
-        sc[w] = b;
-    }
-    for (i = 0; i <= n; i++)
-        mark[i] = UINT32_MAX;
-    for (i = 0; i < n; i++) {
-        const uint32_t v = (uint32_t)i, d = deg[i];
-        const uint32_t *t = slot + 2 * (size_t)w * i, *src = t + w;
-        uint32_t j;
-        for (j = 0; j < w; j++) {
-            const uint32_t x = j < d ? t[j] : (uint32_t)n;
-            bad |= (mark[x] == v) & (j < d); /* the directed edge (v, x) repeats */
-            mark[x] = v;
-        }
-        for (j = 0; j < w; j++)
-            bad |= mark[j < d ? src[j] : (uint32_t)n] != v; /* a source that is not a target */
-    }
-    sdb_ws_put(W, slot);
-    sdb_ws_put(W, fill);
-    return !bad;
-}
-
 static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n, uint32_t *start)
 {
     uint32_t *mark = sdb_ws_get(W, (n + 1) * sizeof *mark);
@@ -144,19 +97,6 @@ static int is_closed(sdb_ws *W, const int64_t *f, size_t m, size_t n, uint32_t *
     if (!mark || !nb) {
         closed = -1;
         goto done;
-    }
-    {
-        uint32_t dmax = 0;
-        for (i = 0; i < n; i++)
-            dmax = start[i + 2] > dmax ? start[i + 2] : dmax;
-        if (dmax <= 8) {
-            closed = closed_slots(W, f, m, n, start + 2, 8, mark);
-            goto done;
-        }
-        if (dmax <= 12) {
-            closed = closed_slots(W, f, m, n, start + 2, 12, mark);
-            goto done;
-        }
     }
     for (i = 2; i <= n; i++)
         start[i] += start[i - 1];

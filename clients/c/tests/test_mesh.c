@@ -207,8 +207,7 @@ int main(void)
             b = NULL;
         }
     }
-    /* Double cones (apex degree k): the closedness check's slot paths
-     * (k <= 8, k <= 12) and its counting sort (k > 12), closed and open. */
+    /* Double cones (apex degree k = 6 .. 20), closed and open. */
     {
         static const size_t KS[] = {6, 10, 14, 20};
         size_t t;
