@@ -282,6 +282,40 @@ static void index_range(const int64_t *x, size_t n, int64_t *lo_out, int64_t *hi
     *hi_out = hi;
 }
 
+/* The bounding box of n points, in lanes over the flat coordinates (8
+ * points = 24 lanes; lane j holds coordinate j mod 3): min and max are
+ * exact in any order (finite values; -0.0 and 0.0 give the same extent). */
+#define BOX_LANES (3 * SDB_LANES)
+SDB_CLONES
+static void bounds(const double *v, size_t n, double lo[3], double hi[3])
+{
+    double l[BOX_LANES], h[BOX_LANES];
+    size_t i, j;
+    int r;
+    for (j = 0; j < BOX_LANES; j++)
+        l[j] = h[j] = v[j % 3];
+    for (i = 0; i + BOX_LANES <= 3 * n; i += BOX_LANES)
+        for (j = 0; j < BOX_LANES; j++) {
+            const double x = v[i + j];
+            l[j] = x < l[j] ? x : l[j];
+            h[j] = x > h[j] ? x : h[j];
+        }
+    for (; i < 3 * n; i++) {
+        const double x = v[i];
+        j = i % 3;
+        l[j] = x < l[j] ? x : l[j];
+        h[j] = x > h[j] ? x : h[j];
+    }
+    for (r = 0; r < 3; r++) {
+        lo[r] = l[r];
+        hi[r] = h[r];
+        for (j = (size_t)r + 3; j < BOX_LANES; j += 3) {
+            lo[r] = l[j] < lo[r] ? l[j] : lo[r];
+            hi[r] = h[j] > hi[r] ? h[j] : hi[r];
+        }
+    }
+}
+
 int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                       const int64_t *faces, size_t nf, sdb_solid *out)
 {
@@ -425,13 +459,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     out->closed = 1;
     {
         double lo[3], hi[3], d2 = 0.0, diag;
-        for (r = 0; r < 3; r++)
-            lo[r] = hi[r] = v[r];
-        for (i = 1; i < n; i++)
-            for (r = 0; r < 3; r++) {
-                if (v[3 * i + r] < lo[r]) lo[r] = v[3 * i + r];
-                if (v[3 * i + r] > hi[r]) hi[r] = v[3 * i + r];
-            }
+        bounds(v, n, lo, hi);
         for (r = 0; r < 3; r++)
             d2 += (hi[r] - lo[r]) * (hi[r] - lo[r]);
         diag = sqrt(d2);
