@@ -125,14 +125,7 @@ static int is_flip(const double *a, const double *b)
 static int samples_of(shapedb_ctx *ctx, const double *qv, const sdb_solid *solid, int grid, int store, void *mem,
                       sdb_plan *out)
 {
-    double r2max = 0.0;
-    size_t i;
-    for (i = 0; i < solid->n; i++) {
-        const double *p = qv + 3 * i;
-        double r2 = p[0] * p[0] + p[1] * p[1] + p[2] * p[2];
-        if (r2 > r2max)
-            r2max = r2;
-    }
+    const double r2max = vertex_max(qv, solid->n, NULL); /* the largest |q|^2, in lanes */
     return sdb_plan_init_ex(ctx, qv, solid->n, solid->f, solid->m, sdb_spacing(sqrt(r2max), grid), store, mem,
                             out);
 }
