@@ -35,9 +35,6 @@ SQRT3 = math.sqrt(3.0)
 #: comparison, and it keeps buckets whose bound *equals* the best, which may
 #: hold a tie with a lower id.
 BOUND_SLACK = 1e-12
-#: Relative margin of :func:`improved_upper_bound` over the largest possible
-#: centroid term (1, or ``1 + 2 CENTROID_RANGE_TOL`` for tolerated centroids).
-UPPER_MARGIN = 1e-5
 
 
 def voxel_distance(a, b, common) -> np.ndarray:
@@ -66,20 +63,6 @@ def improved_occupancy_bound(a, b, common) -> np.ndarray:
     common = np.asarray(common, dtype=np.int64)
     xor = (a + b - 2 * common).astype(np.float64)
     return (xor + 0.0 / SQRT3) / np.maximum(a + b, 1)
-
-
-def improved_upper_bound(a, b, common) -> np.ndarray:
-    """An upper bound on eq. 6 from counts: each centroid term is at most 1.
-
-    Centroids lie in ``[0, 1]^3`` up to ``CENTROID_RANGE_TOL``, so a term
-    ``|u1 - u2| / sqrt(3)`` is at most ``1 + 2e-6``; ``UPPER_MARGIN`` covers
-    that and the rounding of ``S``.
-    """
-    a = np.asarray(a, dtype=np.int64)
-    b = np.asarray(b, dtype=np.int64)
-    common = np.asarray(common, dtype=np.int64)
-    xor = (a + b - 2 * common).astype(np.float64)
-    return (xor + common * (1.0 + UPPER_MARGIN)) / np.maximum(a + b, 1)
 
 
 def voxel_count_bound(a, b) -> np.ndarray:

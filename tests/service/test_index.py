@@ -31,7 +31,6 @@ from service.index import bitops
 from service.index.distance import (
     improved_count_bound,
     improved_occupancy_bound,
-    improved_upper_bound,
     voxel_count_bound,
 )
 
@@ -316,11 +315,10 @@ def test_bounds_are_lower_bounds(n, p, q, coarse, seed):
     assert 0.0 <= v <= 1.0 and 0.0 <= w <= 1.0 + 1e-15
     assert float(voxel_count_bound(a, b)) <= v
     assert float(improved_count_bound(a, b)) <= float(improved_occupancy_bound(a, b, c)) <= w
-    assert w <= float(improved_upper_bound(a, b, c))
 
 
 def test_improved_pruning_survives_extreme_centroids():
-    """Centroid terms of exactly 1 (opposite cell corners) sit at the upper bound."""
+    """Centroid terms of exactly 1 (opposite cell corners): the largest a pair can add; still exact."""
     n = 4
     flags = np.zeros((2, n ** 3), dtype=bool)
     flags[0, :20] = True                     # same cells as the query, far centroids
