@@ -215,6 +215,46 @@ static inline void topk_offer(TopK *t, double d, int64_t id, int frame)
     t->frame[i] = frame;
 }
 
+/* Room for min(k, n) candidates (at least 1); 0, or -1 with MemoryError set. */
+static int topk_alloc(TopK *t, int k, Py_ssize_t n)
+{
+    const Py_ssize_t cap = k < n ? k : (n > 0 ? n : 1);
+    t->k = (int)cap;
+    t->m = 0;
+    t->d = malloc(sizeof(double) * (size_t)cap);
+    t->id = malloc(sizeof(int64_t) * (size_t)cap);
+    t->frame = malloc(sizeof(int) * (size_t)cap);
+    if (t->d == NULL || t->id == NULL || t->frame == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    return 0;
+}
+
+static void topk_free(TopK *t)
+{
+    free(t->d);
+    free(t->id);
+    free(t->frame);
+}
+
+/* The held candidates as a new list of (entry_id, distance, frame), or NULL. */
+static PyObject *topk_hits(const TopK *t)
+{
+    PyObject *hits = PyList_New(t->m);
+    if (hits == NULL)
+        return NULL;
+    for (int i = 0; i < t->m; i++) {
+        PyObject *h = Py_BuildValue("(Ldi)", (long long)t->id[i], t->d[i], t->frame[i]);
+        if (h == NULL) {
+            Py_DECREF(hits);
+            return NULL;
+        }
+        PyList_SET_ITEM(hits, i, h);
+    }
+    return hits;
+}
+
 /* ----------------------------------------------------------------- search */
 
 typedef struct {
@@ -597,15 +637,8 @@ static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
     }
     if (read_query(self, bits_seq, cents_seq, &q) < 0)
         goto done;
-    Py_ssize_t cap = k < self->n ? k : (self->n > 0 ? self->n : 1);
-    top.k = (int)cap;
-    top.d = malloc(sizeof(double) * (size_t)cap);
-    top.id = malloc(sizeof(int64_t) * (size_t)cap);
-    top.frame = malloc(sizeof(int) * (size_t)cap);
-    if (top.d == NULL || top.id == NULL || top.frame == NULL) {
-        PyErr_NoMemory();
+    if (topk_alloc(&top, k, self->n) < 0)
         goto done;
-    }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = run_search(self, &q, exact, radius, &top, &st);
@@ -614,17 +647,9 @@ static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
         PyErr_NoMemory();
         goto done;
     }
-    PyObject *hits = PyList_New(top.m);
+    PyObject *hits = topk_hits(&top);
     if (hits == NULL)
         goto done;
-    for (int i = 0; i < top.m; i++) {
-        PyObject *h = Py_BuildValue("(Ldi)", (long long)top.id[i], top.d[i], top.frame[i]);
-        if (h == NULL) {
-            Py_DECREF(hits);
-            goto done;
-        }
-        PyList_SET_ITEM(hits, i, h);
-    }
     result = Py_BuildValue("(Nnnn)", hits, st.visited, st.scanned, st.terms);
 done:
     Py_DECREF(bits_seq);
@@ -632,9 +657,7 @@ done:
     free(q.words);
     free(q.row);
     free(q.coords);
-    free(top.d);
-    free(top.id);
-    free(top.frame);
+    topk_free(&top);
     return result;
 }
 
@@ -805,42 +828,31 @@ static PyObject *MomentScan_search(MomentScan *self, PyObject *args)
     PyObject *result = NULL;
     const Py_ssize_t nf = qv.len / 24;
     double q[3 * MAX_FRAMES];
-    Py_ssize_t cap = k < self->n ? k : (self->n > 0 ? self->n : 1), scanned = 0;
-    TopK top = {(int)cap, 0, NULL, NULL, NULL};
+    Py_ssize_t scanned = 0;
+    TopK top = {0, 0, NULL, NULL, NULL};
     unsigned char *seen = NULL;
     if (qv.itemsize != 8 || qv.len != nf * 24 || nf < 1 || nf > MAX_FRAMES) {
         PyErr_Format(PyExc_ValueError, "a moment query must be (F, 3) float64 with 1..%d rows", MAX_FRAMES);
         goto done;
     }
     memcpy(q, qv.buf, (size_t)qv.len);
-    top.d = malloc(sizeof(double) * (size_t)cap);
-    top.id = malloc(sizeof(int64_t) * (size_t)cap);
-    top.frame = malloc(sizeof(int) * (size_t)cap);
+    if (topk_alloc(&top, k, self->n) < 0)
+        goto done;
     seen = calloc((size_t)(self->n > 0 ? self->n : 1), 1);
-    if (top.d == NULL || top.id == NULL || top.frame == NULL || seen == NULL) {
+    if (seen == NULL) {
         PyErr_NoMemory();
         goto done;
     }
     Py_BEGIN_ALLOW_THREADS
     moment_run(self, q, (int)nf, &top, seen, &scanned);
     Py_END_ALLOW_THREADS
-    PyObject *hits = PyList_New(top.m);
+    PyObject *hits = topk_hits(&top);
     if (hits == NULL)
         goto done;
-    for (int i = 0; i < top.m; i++) {
-        PyObject *h = Py_BuildValue("(Ldi)", (long long)top.id[i], top.d[i], top.frame[i]);
-        if (h == NULL) {
-            Py_DECREF(hits);
-            goto done;
-        }
-        PyList_SET_ITEM(hits, i, h);
-    }
     result = Py_BuildValue("(Nn)", hits, scanned);
 done:
     PyBuffer_Release(&qv);
-    free(top.d);
-    free(top.id);
-    free(top.frame);
+    topk_free(&top);
     free(seen);
     return result;
 }
