@@ -66,6 +66,18 @@ void shapedb_descriptor_free(shapedb_descriptor *d)
     free(d);
 }
 
+/* One vertex's term of vertex_max: max_a |R_a . q|, or |q|^2 when R is NULL. */
+SDB_INLINE double vertex_term(const double *q, const double *R)
+{
+    if (!R)
+        return q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+    const double x0 = fabs(R[0] * q[0] + R[1] * q[1] + R[2] * q[2]);
+    const double x1 = fabs(R[3] * q[0] + R[4] * q[1] + R[5] * q[2]);
+    const double x2 = fabs(R[6] * q[0] + R[7] * q[1] + R[8] * q[2]);
+    const double x = x0 > x1 ? x0 : x1;
+    return x > x2 ? x : x2;
+}
+
 /* The largest |R_a . q| over the vertices and the three rows of R (the grid
  * half side), and the largest |q|^2 (R NULL): maxima in SDB_LANES lanes,
  * exact in any order. */
@@ -78,29 +90,11 @@ static double vertex_max(const double *qv, size_t n, const double *R)
         h[l] = 0.0;
     for (i = 0; i + SDB_LANES <= n; i += SDB_LANES)
         for (l = 0; l < SDB_LANES; l++) {
-            const double *q = qv + 3 * (i + l);
-            double x;
-            if (R) {
-                const double x0 = fabs(R[0] * q[0] + R[1] * q[1] + R[2] * q[2]);
-                const double x1 = fabs(R[3] * q[0] + R[4] * q[1] + R[5] * q[2]);
-                const double x2 = fabs(R[6] * q[0] + R[7] * q[1] + R[8] * q[2]);
-                x = x0 > x1 ? x0 : x1;
-                x = x > x2 ? x : x2;
-            } else
-                x = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+            const double x = vertex_term(qv + 3 * (i + l), R);
             h[l] = x > h[l] ? x : h[l];
         }
     for (; i < n; i++) {
-        const double *q = qv + 3 * i;
-        double x;
-        if (R) {
-            const double x0 = fabs(R[0] * q[0] + R[1] * q[1] + R[2] * q[2]);
-            const double x1 = fabs(R[3] * q[0] + R[4] * q[1] + R[5] * q[2]);
-            const double x2 = fabs(R[6] * q[0] + R[7] * q[1] + R[8] * q[2]);
-            x = x0 > x1 ? x0 : x1;
-            x = x > x2 ? x : x2;
-        } else
-            x = q[0] * q[0] + q[1] * q[1] + q[2] * q[2];
+        const double x = vertex_term(qv + 3 * i, R);
         r = x > r ? x : r;
     }
     for (l = 0; l < SDB_LANES; l++)
