@@ -44,15 +44,24 @@ def make_transform(rotation, scale, center):
 
 
 def invert_transform(t):
-    """Inverse of a similarity T = [[s R, b], [0, 1]], as (4, 4) float64."""
+    """Inverse of a similarity T = [[s R, b], [0, 1]], as (4, 4) float64.
+
+    The arithmetic is fixed, element by element and left to right (no BLAS
+    product, whose order and fused multiply-adds vary): with ``sr = T[:3, :3]``
+    and ``b = T[:3, 3]``, ``s2 = (a*a + b*b) + c*c`` over row 0 of ``sr``,
+    ``inv[:3, :3] = sr.T / s2`` and
+    ``inv[:3, 3] = -((sr[0] b0 + sr[1] b1) + sr[2] b2) / s2``. The C client
+    (``shapedb_invert_transform``) and the service's compiled match path
+    compute the same operations, so all three agree bit for bit.
+    """
     sr = t[:3, :3]
     a, b, c = sr[0].tolist()
-    s2 = a * a + b * b + c * c  # s^2, the sequential sum np.sum(sr[0] * sr[0]) does for 3 terms
-    srt = sr.T
+    s2 = a * a + b * b + c * c
+    v = t[:3, 3]
     inv = np.zeros((4, 4))
     inv[3, 3] = 1.0
-    np.divide(srt, s2, out=inv[:3, :3])
-    inv[:3, 3] = -(srt @ t[:3, 3]) / s2
+    np.divide(sr.T, s2, out=inv[:3, :3])
+    inv[:3, 3] = -(sr[0] * v[0] + sr[1] * v[1] + sr[2] * v[2]) / s2
     return inv
 
 
