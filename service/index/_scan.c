@@ -30,18 +30,13 @@
  * views) until the object is freed; the caller must not write to them. The
  * query buffers are read (copied) before the GIL is released.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
+#include "_scan.h"
 
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
-/* Limits, the same as service/index/validate.py (checked again in
- * VoxelScan_new: grid 4..32, frames 1..MAX_FRAMES, k 1..MAX_K). */
-#define MAX_FRAMES 16
-#define MAX_K 100000
 
 #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
 #define POPCNT_CLONES __attribute__((target_clones("popcnt", "default")))
@@ -49,24 +44,7 @@
 #define POPCNT_CLONES
 #endif
 
-enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CELLS, B_CENTS, B_ROWOFF, N_BUFS };
 
-typedef struct {
-    PyObject_HEAD
-    Py_buffer view[N_BUFS];
-    int held[N_BUFS];
-    int grid, n_cells, n_bytes, n_words, improved;
-    Py_ssize_t n, n_buckets;
-    double sqrt3, slack;
-    const uint64_t *words;      /* (n, n_words) entry-major, bucket order */
-    const int64_t *counts;      /* (n,) occupied cells of each entry */
-    const int64_t *ids;         /* (n,) entry id of each position */
-    const int64_t *bcounts;     /* (K,) occupied-cell count of each bucket, increasing */
-    const int64_t *bstarts;     /* (K + 1,) first position of each bucket */
-    const uint16_t *cells;      /* (T,) improved: cell of each centroid row, increasing per entry */
-    const float *cents;         /* (T, 3) improved: cell-local centroids */
-    const int64_t *row_off;     /* (n + 1,) improved: rows of position j */
-} VoxelScan;
 
 /* ---------------------------------------------------------------- helpers */
 
@@ -180,12 +158,6 @@ fail:
 
 /* ------------------------------------------------------------------ top k */
 
-typedef struct {
-    int k, m;
-    double *d;
-    int64_t *id;
-    int *frame;
-} TopK;
 
 static inline double topk_threshold(const TopK *t)
 {
@@ -215,8 +187,7 @@ static inline void topk_offer(TopK *t, double d, int64_t id, int frame)
     t->frame[i] = frame;
 }
 
-/* Room for min(k, n) candidates (at least 1); 0, or -1 with MemoryError set. */
-static int topk_alloc(TopK *t, int k, Py_ssize_t n)
+int topk_alloc(TopK *t, int k, Py_ssize_t n)
 {
     const Py_ssize_t cap = k < n ? k : (n > 0 ? n : 1);
     t->k = (int)cap;
@@ -224,14 +195,10 @@ static int topk_alloc(TopK *t, int k, Py_ssize_t n)
     t->d = malloc(sizeof(double) * (size_t)cap);
     t->id = malloc(sizeof(int64_t) * (size_t)cap);
     t->frame = malloc(sizeof(int) * (size_t)cap);
-    if (t->d == NULL || t->id == NULL || t->frame == NULL) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    return 0;
+    return t->d == NULL || t->id == NULL || t->frame == NULL ? -1 : 0;
 }
 
-static void topk_free(TopK *t)
+void topk_free(TopK *t)
 {
     free(t->d);
     free(t->id);
@@ -257,17 +224,7 @@ static PyObject *topk_hits(const TopK *t)
 
 /* ----------------------------------------------------------------- search */
 
-typedef struct {
-    int n_frames;
-    uint64_t *words;  /* (F, W) */
-    int64_t qa[MAX_FRAMES];
-    int32_t *row;     /* improved: (F, n_cells) row of the frame's centroid at a cell, or -1 */
-    double *coords;   /* improved: (sum qa, 3) */
-} Query;
 
-typedef struct {
-    Py_ssize_t visited, scanned, terms;
-} Stats;
 
 static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
 {
@@ -468,7 +425,7 @@ static Py_ssize_t next_bucket(Visitor *v, const TopK *top)
 /* Run the search; returns 0, or -1 when out of memory (the GIL is not held).
  * Each round is one bucket, or a slice of ROUND entries of a larger one, so
  * that every bound test sees the k-th best of all the buckets before it. */
-static int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK *top, Stats *st)
+int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK *top, Stats *st)
 {
     const Py_ssize_t K = x->n_buckets;
     const int nf = q->n_frames;
@@ -518,16 +475,63 @@ static int run_search(const VoxelScan *x, const Query *q, int exact, long radius
     return 0;
 }
 
+int query_begin(const VoxelScan *x, int nf, Query *q)
+{
+    q->n_frames = nf;
+    q->words = calloc((size_t)nf * x->n_words, sizeof(uint64_t));
+    return q->words == NULL ? -1 : 0;
+}
+
+void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *by)
+{
+    const int nb = x->n_bytes, w = x->n_words;
+    uint64_t *qw = q->words + (size_t)f * w;
+    for (int i = 0; i < nb; i++)
+        qw[i / 8] |= (uint64_t)by[i] << (8 * (i % 8));
+    int64_t a = 0;
+    for (int i = 0; i < w; i++)
+        a += __builtin_popcountll(qw[i]);
+    q->qa[f] = a;
+}
+
+int query_rows(const VoxelScan *x, Query *q)
+{
+    const int nf = q->n_frames, nc = x->n_cells, w = x->n_words;
+    int64_t total = 0;
+    for (int f = 0; f < nf; f++)
+        total += q->qa[f];
+    q->row = malloc(sizeof(int32_t) * (size_t)nf * nc);
+    q->coords = malloc(sizeof(double) * 3 * (size_t)(total > 0 ? total : 1));
+    if (q->row == NULL || q->coords == NULL)
+        return -1;
+    int64_t o = 0;
+    for (int f = 0; f < nf; f++) {
+        int32_t *row = q->row + (size_t)f * nc;
+        const uint64_t *qw = q->words + (size_t)f * w;
+        for (int cell = 0; cell < nc; cell++)
+            row[cell] = (qw[cell / 64] >> (cell % 64)) & 1u ? (int32_t)(o++) : -1;
+    }
+    return 0;
+}
+
+void query_free(Query *q)
+{
+    free(q->words);
+    free(q->row);
+    free(q->coords);
+    q->words = NULL;
+    q->row = NULL;
+    q->coords = NULL;
+}
+
 /* Read the query frames (bits; improved: centroids) into q; -1 with an exception set. */
 static int read_query(const VoxelScan *x, PyObject *bits_seq, PyObject *cents_seq, Query *q)
 {
-    const int nb = x->n_bytes, w = x->n_words, nc = x->n_cells;
+    const int nb = x->n_bytes, nc = x->n_cells;
     const int used = nc % 8;
     const unsigned pad = used ? (0xFFu << used) & 0xFFu : 0u;
     Py_ssize_t nf = PySequence_Fast_GET_SIZE(bits_seq);
-    q->n_frames = (int)nf;
-    q->words = calloc((size_t)nf * w, sizeof(uint64_t));
-    if (q->words == NULL) {
+    if (query_begin(x, (int)nf, q) < 0) {
         PyErr_NoMemory();
         return -1;
     }
@@ -547,23 +551,12 @@ static int read_query(const VoxelScan *x, PyObject *bits_seq, PyObject *cents_se
             PyBuffer_Release(&v);
             return -1;
         }
-        uint64_t *qw = q->words + (size_t)f * w;
-        for (int i = 0; i < nb; i++)
-            qw[i / 8] |= (uint64_t)by[i] << (8 * (i % 8));
+        query_bits(x, q, (int)f, by);
         PyBuffer_Release(&v);
-        int64_t a = 0;
-        for (int i = 0; i < w; i++)
-            a += __builtin_popcountll(qw[i]);
-        q->qa[f] = a;
     }
     if (!x->improved)
         return 0;
-    int64_t total = 0;
-    for (Py_ssize_t f = 0; f < nf; f++)
-        total += q->qa[f];
-    q->row = malloc(sizeof(int32_t) * (size_t)nf * nc);
-    q->coords = malloc(sizeof(double) * 3 * (size_t)(total > 0 ? total : 1));
-    if (q->row == NULL || q->coords == NULL) {
+    if (query_rows(x, q) < 0) {
         PyErr_NoMemory();
         return -1;
     }
@@ -586,11 +579,8 @@ static int read_query(const VoxelScan *x, PyObject *bits_seq, PyObject *cents_se
         }
         for (int64_t i = 0; i < 3 * a; i++)
             q->coords[3 * o + i] = is_f8 ? ((const double *)v.buf)[i] : (double)((const float *)v.buf)[i];
+        o += a;
         PyBuffer_Release(&v);
-        int32_t *row = q->row + (size_t)f * nc;
-        const uint64_t *qw = q->words + (size_t)f * w;
-        for (int cell = 0; cell < nc; cell++)
-            row[cell] = (qw[cell / 64] >> (cell % 64)) & 1u ? (int32_t)(o++) : -1;
     }
     return 0;
 }
@@ -637,8 +627,10 @@ static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
     }
     if (read_query(self, bits_seq, cents_seq, &q) < 0)
         goto done;
-    if (topk_alloc(&top, k, self->n) < 0)
+    if (topk_alloc(&top, k, self->n) < 0) {
+        PyErr_NoMemory();
         goto done;
+    }
     int rc;
     Py_BEGIN_ALLOW_THREADS
     rc = run_search(self, &q, exact, radius, &top, &st);
@@ -654,9 +646,7 @@ static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
 done:
     Py_DECREF(bits_seq);
     Py_XDECREF(cents_seq);
-    free(q.words);
-    free(q.row);
-    free(q.coords);
+    query_free(&q);
     topk_free(&top);
     return result;
 }
@@ -666,7 +656,7 @@ static PyMethodDef VoxelScan_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject VoxelScanType = {
+PyTypeObject VoxelScanType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "service.index._scan.VoxelScan",
     .tp_basicsize = sizeof(VoxelScan),
@@ -685,15 +675,6 @@ static PyTypeObject VoxelScanType = {
  * k-th best + slack. Frames: 2F cursors, the next entry is the one under the
  * cursor of least gap^2; a visited entry is evaluated for every frame (its
  * minimum, lowest frame on ties) and offered once. */
-typedef struct {
-    PyObject_HEAD
-    Py_buffer vm, vx, vids;
-    int held;
-    Py_ssize_t n;
-    double slack;
-    const double *m, *x;
-    const int64_t *ids;
-} MomentScan;
 
 static void MomentScan_dealloc(MomentScan *self)
 {
@@ -746,7 +727,7 @@ fail:
     return NULL;
 }
 
-static void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigned char *seen,
+void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigned char *seen,
                        Py_ssize_t *scanned)
 {
     const Py_ssize_t n = x->n;
@@ -836,8 +817,10 @@ static PyObject *MomentScan_search(MomentScan *self, PyObject *args)
         goto done;
     }
     memcpy(q, qv.buf, (size_t)qv.len);
-    if (topk_alloc(&top, k, self->n) < 0)
+    if (topk_alloc(&top, k, self->n) < 0) {
+        PyErr_NoMemory();
         goto done;
+    }
     seen = calloc((size_t)(self->n > 0 ? self->n : 1), 1);
     if (seen == NULL) {
         PyErr_NoMemory();
@@ -862,7 +845,7 @@ static PyMethodDef MomentScan_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyTypeObject MomentScanType = {
+PyTypeObject MomentScanType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "service.index._scan.MomentScan",
     .tp_basicsize = sizeof(MomentScan),
@@ -879,7 +862,7 @@ static struct PyModuleDef scan_module = {
 
 PyMODINIT_FUNC PyInit__scan(void)
 {
-    if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0)
+    if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0 || PyType_Ready(&FastMatchType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&scan_module);
     if (m == NULL)
@@ -893,6 +876,12 @@ PyMODINIT_FUNC PyInit__scan(void)
     Py_INCREF(&MomentScanType);
     if (PyModule_AddObject(m, "MomentScan", (PyObject *)&MomentScanType) < 0) {
         Py_DECREF(&MomentScanType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&FastMatchType);
+    if (PyModule_AddObject(m, "FastMatch", (PyObject *)&FastMatchType) < 0) {
+        Py_DECREF(&FastMatchType);
         Py_DECREF(m);
         return NULL;
     }

@@ -50,6 +50,11 @@ class MomentIndex:
         return int(self._ids.size)
 
     @property
+    def scan(self) -> MomentScan:
+        """The compiled scan over this index's sorted arrays (service/index/_scan.c; FastMatch calls it)."""
+        return self._scan
+
+    @property
     def nbytes(self) -> int:
         """Bytes of the arrays held."""
         return int(self._ids.nbytes + self._m.nbytes + self._x.nbytes)

@@ -149,6 +149,11 @@ class VoxelIndex:
         return self._bucket_sizes.copy()
 
     @property
+    def scan(self) -> VoxelScan:
+        """The compiled scan over this index's arrays (service/index/_scan.c; FastMatch calls it)."""
+        return self._scan
+
+    @property
     def nbytes(self) -> int:
         """Bytes of the arrays this index holds (descriptors, ids, bucket tables)."""
         held = [self._words, self._ids, self._entry_counts, self._bucket_counts, self._bucket_starts,

@@ -1,0 +1,1010 @@
+/*
+ * FastMatch: the compiled path of POST /v1/match for its common request, a
+ * precomputed descriptor in a msgpack body, answered in the normalized frame
+ * in msgpack. service/fastmatch.py decides when it may be tried.
+ *
+ * It only ever accepts. match(body, max_k, radius) returns None unless the
+ * Python path (service.matching.parse_request -> run -> codecs.dumps: the
+ * MatchRequest model, the SDK's descriptor_from_wire, the index search)
+ * answers the body with a 200; then it returns the response the Python path
+ * builds, byte for byte, up to its last field (see below), with the same
+ * search (the scans of _scan.c, called directly). None is also the answer to
+ * anything unusual that Python may accept (extra keys, base64 text, nested
+ * flags, a str8 header where a fixstr would do is fine, ...): the caller then
+ * runs the Python path, which answers or raises its typed error. Accepted:
+ *
+ *   request map, each key at most once: descriptor (map, required), kind,
+ *     occupancy (nil or a name), mode ("exact" | "paper"), radius (nil or
+ *     0..32768), k (1..max_k), include_physics (bool), frame ("normalized"),
+ *     open_mesh ("hull" | "reject"); nothing after it;
+ *   descriptor map: protocol 1, kind, grid (the database's), occupancy
+ *     (default "surface"), volume and scale (finite > 0), center and moments
+ *     (3 finite numbers; 0 <= m0 <= m1 <= m2), flags (at most 15 ASCII keys
+ *     to nil, bool, integer, float or ASCII string), frames (1..16 maps of T
+ *     and, by kind, bits and centroids, as typed arrays {dtype, shape, data}
+ *     with bin data: T <f8 [4, 4] finite; bits |u1 [B], padding clear, at
+ *     least one cell; centroids <f8 [count, 3] in [0, 1]).
+ *
+ * The response: the 14-entry map of matching.run(), in its order, with
+ * msgpack-python's encodings (smallest int form, float64, fixstr/str8..,
+ * bin); with include_physics it ends with the key "physics", and the caller
+ * appends the payload (a bin) read from the store. T_inv is shapedb.geometry.invert_transform's
+ * arithmetic, operation for operation (compiled with -ffp-contract=off).
+ * tests/service/test_fastmatch.py checks the equality against the Python path.
+ *
+ * Buffers: the body is read in place (the caller's bytes object, kept alive
+ * by the call) without the GIL; the scans, row ids and strings given to the
+ * constructor are referenced until the object is freed.
+ */
+#include "_scan.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "FastMatch reads little-endian typed-array data in place"
+#endif
+
+#define N_KINDS 3
+#define N_OCCS 2
+#define MAX_FLAGS 15
+#define MAX_DEPTH 8
+#define MAX_RADIUS 32768
+#define NAME_MAX_LEN 31
+
+enum { K_MOMENT, K_VOXEL, K_IMPROVED };
+
+typedef struct {
+    PyObject *scan; /* VoxelScan or MomentScan, or NULL: no index for this (kind, occupancy) */
+    PyObject *name; /* the variant's name (str), as the metrics label it */
+    Py_buffer rows; /* (n,) int64: index row -> entry id */
+    int kind;       /* the variant's kind (K_*) */
+} Variant;
+
+typedef struct {
+    PyObject_HEAD
+    int grid, n_bytes, surface;
+    char kinds[N_KINDS][NAME_MAX_LEN + 1];
+    char occs[N_OCCS][NAME_MAX_LEN + 1];
+    Variant var[N_KINDS * N_OCCS]; /* by the descriptor's (kind, occupancy) */
+    PyObject *dbref;               /* bytes: the msgpack of {"name", "version"} */
+    PyObject *mode_name[2];        /* "paper", "exact" */
+} FastMatch;
+
+/* ------------------------------------------------------------ msgpack reader */
+
+typedef struct {
+    const uint8_t *p, *e;
+} Rd;
+
+enum { V_NIL, V_FALSE, V_TRUE, V_UINT, V_NINT, V_FLOAT, V_STR, V_BIN, V_ARR, V_MAP };
+
+typedef struct {
+    int t;
+    uint64_t u;       /* V_UINT */
+    int64_t i;        /* V_NINT (< 0) */
+    double f;         /* V_FLOAT (float32 widened) */
+    const uint8_t *s; /* V_STR, V_BIN */
+    uint32_t n;       /* V_STR, V_BIN bytes; V_ARR, V_MAP elements */
+} Val;
+
+static uint64_t be(const uint8_t *p, int n)
+{
+    uint64_t x = 0;
+    for (int i = 0; i < n; i++)
+        x = (x << 8) | p[i];
+    return x;
+}
+
+/* One header (and a str's or bin's bytes); -1 on truncation or an ext type. */
+static int rd(Rd *r, Val *v)
+{
+    if (r->p >= r->e)
+        return -1;
+    const uint8_t b = *r->p++;
+    int len = 0; /* bytes of a length or value that follow */
+    if (b <= 0x7f) {
+        v->t = V_UINT;
+        v->u = b;
+        return 0;
+    }
+    if (b >= 0xe0) {
+        v->t = V_NINT;
+        v->i = (int8_t)b;
+        return 0;
+    }
+    if ((b & 0xf0) == 0x80 || (b & 0xf0) == 0x90) {
+        v->t = (b & 0xf0) == 0x80 ? V_MAP : V_ARR;
+        v->n = b & 0x0f;
+        goto count;
+    }
+    if ((b & 0xe0) == 0xa0) {
+        v->t = V_STR;
+        v->n = b & 0x1f;
+        goto bytes;
+    }
+    switch (b) {
+    case 0xc0: v->t = V_NIL; return 0;
+    case 0xc2: v->t = V_FALSE; return 0;
+    case 0xc3: v->t = V_TRUE; return 0;
+    case 0xc4: case 0xc5: case 0xc6: v->t = V_BIN; len = 1 << (b - 0xc4); break;
+    case 0xd9: case 0xda: case 0xdb: v->t = V_STR; len = 1 << (b - 0xd9); break;
+    case 0xdc: case 0xdd: v->t = V_ARR; len = 2 << (b - 0xdc); break;
+    case 0xde: case 0xdf: v->t = V_MAP; len = 2 << (b - 0xde); break;
+    case 0xca: case 0xcb: {
+        const int w = b == 0xca ? 4 : 8;
+        if (r->e - r->p < w)
+            return -1;
+        const uint64_t x = be(r->p, w);
+        r->p += w;
+        v->t = V_FLOAT;
+        if (w == 4) {
+            const uint32_t x32 = (uint32_t)x;
+            float f;
+            memcpy(&f, &x32, 4);
+            v->f = f;
+        } else {
+            memcpy(&v->f, &x, 8);
+        }
+        return 0;
+    }
+    case 0xcc: case 0xcd: case 0xce: case 0xcf: {
+        const int w = 1 << (b - 0xcc);
+        if (r->e - r->p < w)
+            return -1;
+        v->t = V_UINT;
+        v->u = be(r->p, w);
+        r->p += w;
+        return 0;
+    }
+    case 0xd0: case 0xd1: case 0xd2: case 0xd3: {
+        const int w = 1 << (b - 0xd0);
+        if (r->e - r->p < w)
+            return -1;
+        uint64_t x = be(r->p, w);
+        r->p += w;
+        if (w < 8 && (x >> (8 * w - 1)) & 1)
+            x |= ~(uint64_t)0 << (8 * w); /* sign-extend */
+        const int64_t s = (int64_t)x;
+        if (s >= 0) {
+            v->t = V_UINT;
+            v->u = (uint64_t)s;
+        } else {
+            v->t = V_NINT;
+            v->i = s;
+        }
+        return 0;
+    }
+    default:
+        return -1; /* 0xc1 (never used), ext types */
+    }
+    if (r->e - r->p < len)
+        return -1;
+    v->n = (uint32_t)be(r->p, len);
+    r->p += len;
+    if (v->t == V_ARR || v->t == V_MAP)
+        goto count;
+bytes:
+    if ((uint64_t)(r->e - r->p) < v->n)
+        return -1;
+    v->s = r->p;
+    r->p += v->n;
+    return 0;
+count: /* every element needs at least one byte */
+    if ((uint64_t)(r->e - r->p) < (uint64_t)v->n * (v->t == V_MAP ? 2 : 1))
+        return -1;
+    return 0;
+}
+
+/* Skip one whole value (nesting at most MAX_DEPTH); -1 on malformed input. */
+static int skip(Rd *r, int depth)
+{
+    Val v;
+    if (depth > MAX_DEPTH || rd(r, &v) < 0)
+        return -1;
+    if (v.t == V_ARR || v.t == V_MAP) {
+        const uint64_t n = (uint64_t)v.n * (v.t == V_MAP ? 2 : 1);
+        for (uint64_t i = 0; i < n; i++)
+            if (skip(r, depth + 1) < 0)
+                return -1;
+    }
+    return 0;
+}
+
+static int str_is(const Val *v, const char *lit)
+{
+    const size_t n = strlen(lit);
+    return v->t == V_STR && v->n == n && memcmp(v->s, lit, n) == 0;
+}
+
+static int ascii(const Val *v)
+{
+    for (uint32_t i = 0; i < v->n; i++)
+        if (v->s[i] >= 0x80)
+            return 0;
+    return 1;
+}
+
+/* The value of a map at r (n pairs, keys among names[0..m)): pos[i] is where
+ * names[i]'s value starts (NULL if absent). -1 on an unknown, non-str or
+ * repeated key, or malformed input. */
+static int fields(Rd *r, uint32_t n, const char *const *names, int m, const uint8_t **pos)
+{
+    for (int i = 0; i < m; i++)
+        pos[i] = NULL;
+    for (uint32_t j = 0; j < n; j++) {
+        Val key;
+        if (rd(r, &key) < 0 || key.t != V_STR)
+            return -1;
+        int i = 0;
+        while (i < m && !str_is(&key, names[i]))
+            i++;
+        if (i == m || pos[i] != NULL)
+            return -1;
+        pos[i] = r->p;
+        if (skip(r, 1) < 0)
+            return -1;
+    }
+    return 0;
+}
+
+/* The value at pos (within [.., e)): a reader positioned there, and its header. */
+static int at(const uint8_t *pos, const uint8_t *e, Rd *r, Val *v)
+{
+    r->p = pos;
+    r->e = e;
+    return rd(r, v);
+}
+
+static int number(const Val *v, double *x)
+{
+    switch (v->t) {
+    case V_UINT: *x = (double)v->u; return 0;
+    case V_NINT: *x = (double)v->i; return 0;
+    case V_FLOAT: *x = v->f; return 0;
+    default: return -1;
+    }
+}
+
+static int integer(const Val *v, int64_t lo, int64_t hi, int64_t *x)
+{
+    if (v->t == V_UINT && v->u <= (uint64_t)INT64_MAX)
+        *x = (int64_t)v->u;
+    else if (v->t == V_NINT)
+        *x = v->i;
+    else
+        return -1;
+    return *x >= lo && *x <= hi ? 0 : -1;
+}
+
+/* A list of 3 finite numbers. */
+static int vector3(const uint8_t *pos, const uint8_t *e, double out[3])
+{
+    Rd r;
+    Val v;
+    if (at(pos, e, &r, &v) < 0 || v.t != V_ARR || v.n != 3)
+        return -1;
+    for (int i = 0; i < 3; i++)
+        if (rd(&r, &v) < 0 || number(&v, &out[i]) < 0 || !isfinite(out[i]))
+            return -1;
+    return 0;
+}
+
+/* A typed array {dtype, shape, data} of exactly this dtype, shape (ndim dims)
+ * and nbytes of bin data: its data, or NULL. */
+static const uint8_t *typed(const uint8_t *pos, const uint8_t *e, const char *dtype, int ndim,
+                            const int64_t *shape, uint64_t nbytes)
+{
+    static const char *const names[] = {"dtype", "shape", "data"};
+    const uint8_t *p[3];
+    Rd r;
+    Val v;
+    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || v.n != 3 || fields(&r, 3, names, 3, p) < 0)
+        return NULL;
+    if (at(p[0], e, &r, &v) < 0 || !str_is(&v, dtype))
+        return NULL;
+    if (at(p[1], e, &r, &v) < 0 || v.t != V_ARR || v.n != (uint32_t)ndim)
+        return NULL;
+    for (int i = 0; i < ndim; i++) {
+        int64_t d;
+        if (rd(&r, &v) < 0 || integer(&v, shape[i], shape[i], &d) < 0)
+            return NULL;
+    }
+    if (at(p[2], e, &r, &v) < 0 || v.t != V_BIN || v.n != nbytes)
+        return NULL;
+    return v.s;
+}
+
+/* ------------------------------------------------------------------ request */
+
+typedef struct {
+    int kind, occ, nf, exact, include_physics;
+    int64_t k, radius;
+    double scale, moments[3];
+    const uint8_t *T[MAX_FRAMES], *bits[MAX_FRAMES], *cents[MAX_FRAMES];
+    int64_t count[MAX_FRAMES];
+    int nflags;
+    Val fkey[MAX_FLAGS], fval[MAX_FLAGS];
+} Req;
+
+static int name_of(const Val *v, const char (*names)[NAME_MAX_LEN + 1], int m)
+{
+    for (int i = 0; i < m; i++)
+        if (str_is(v, names[i]))
+            return i;
+    return -1;
+}
+
+static int parse_flags(const uint8_t *pos, const uint8_t *e, Req *q)
+{
+    Rd r;
+    Val m;
+    if (at(pos, e, &r, &m) < 0 || m.t != V_MAP || m.n > MAX_FLAGS)
+        return -1;
+    q->nflags = (int)m.n;
+    for (int i = 0; i < q->nflags; i++) {
+        Val *key = &q->fkey[i], *val = &q->fval[i];
+        if (rd(&r, key) < 0 || key->t != V_STR || !ascii(key) || rd(&r, val) < 0)
+            return -1;
+        for (int j = 0; j < i; j++)
+            if (q->fkey[j].n == key->n && memcmp(q->fkey[j].s, key->s, key->n) == 0)
+                return -1;
+        if (val->t == V_STR ? !ascii(val) : (val->t == V_BIN || val->t == V_ARR || val->t == V_MAP))
+            return -1;
+    }
+    return 0;
+}
+
+static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
+{
+    static const char *const names[] = {"T", "bits", "centroids"};
+    static const int64_t shape_t[2] = {4, 4};
+    const int cells = fm->grid * fm->grid * fm->grid, nb = fm->n_bytes;
+    const unsigned pad = cells % 8 ? (0xFFu << (cells % 8)) & 0xFFu : 0u;
+    const int64_t shape_b[1] = {nb};
+    Rd r;
+    Val a;
+    if (at(pos, e, &r, &a) < 0 || a.t != V_ARR || a.n < 1 || a.n > MAX_FRAMES)
+        return -1;
+    q->nf = (int)a.n;
+    for (int f = 0; f < q->nf; f++) {
+        const uint8_t *p[3];
+        Val m;
+        if (rd(&r, &m) < 0 || m.t != V_MAP || fields(&r, m.n, names, 3, p) < 0 || p[0] == NULL)
+            return -1;
+        const uint8_t *t = typed(p[0], e, "<f8", 2, shape_t, 128);
+        if (t == NULL)
+            return -1;
+        double T[16];
+        memcpy(T, t, sizeof T);
+        for (int i = 0; i < 16; i++)
+            if (!isfinite(T[i]))
+                return -1;
+        q->T[f] = t;
+        if (q->kind == K_MOMENT) {
+            if (p[1] != NULL || p[2] != NULL)
+                return -1;
+            continue;
+        }
+        const uint8_t *b = p[1] ? typed(p[1], e, "|u1", 1, shape_b, (uint64_t)nb) : NULL;
+        if (b == NULL || (pad && (b[nb - 1] & pad)))
+            return -1;
+        int64_t count = 0;
+        for (int i = 0; i < nb; i++)
+            count += __builtin_popcount(b[i]);
+        if (count == 0)
+            return -1;
+        q->bits[f] = b;
+        q->count[f] = count;
+        if (q->kind == K_VOXEL) {
+            if (p[2] != NULL)
+                return -1;
+            continue;
+        }
+        const int64_t shape_c[2] = {count, 3};
+        const uint8_t *c = p[2] ? typed(p[2], e, "<f8", 2, shape_c, 24 * (uint64_t)count) : NULL;
+        if (c == NULL)
+            return -1;
+        for (int64_t i = 0; i < 3 * count; i++) {
+            double x;
+            memcpy(&x, c + 8 * i, 8);
+            if (!(x >= 0.0 && x <= 1.0)) /* NaN fails too */
+                return -1;
+        }
+        q->cents[f] = c;
+    }
+    return 0;
+}
+
+static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
+{
+    enum { PROTOCOL, KIND, GRID, OCC, VOLUME, CENTER, SCALE, MOMENTS, FLAGS, FRAMES, N };
+    static const char *const names[N] = {"protocol", "kind",    "grid",    "occupancy", "volume",
+                                         "center",   "scale",   "moments", "flags",     "frames"};
+    const uint8_t *p[N];
+    Rd r;
+    Val v;
+    int64_t x;
+    double volume, center[3];
+    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, names, N, p) < 0)
+        return -1;
+    if (!p[PROTOCOL] || at(p[PROTOCOL], e, &r, &v) < 0 || integer(&v, 1, 1, &x) < 0)
+        return -1;
+    if (!p[KIND] || at(p[KIND], e, &r, &v) < 0 || (q->kind = name_of(&v, fm->kinds, N_KINDS)) < 0)
+        return -1;
+    if (!p[GRID] || at(p[GRID], e, &r, &v) < 0 || integer(&v, fm->grid, fm->grid, &x) < 0)
+        return -1;
+    q->occ = fm->surface;
+    if (p[OCC] && (at(p[OCC], e, &r, &v) < 0 || (q->occ = name_of(&v, fm->occs, N_OCCS)) < 0))
+        return -1;
+    if (!p[VOLUME] || at(p[VOLUME], e, &r, &v) < 0 || number(&v, &volume) < 0 || !isfinite(volume)
+        || !(volume > 0))
+        return -1;
+    if (!p[SCALE] || at(p[SCALE], e, &r, &v) < 0 || number(&v, &q->scale) < 0 || !isfinite(q->scale)
+        || !(q->scale > 0))
+        return -1;
+    if (!p[CENTER] || vector3(p[CENTER], e, center) < 0 || !p[MOMENTS] || vector3(p[MOMENTS], e, q->moments) < 0)
+        return -1;
+    if (!(0.0 <= q->moments[0] && q->moments[0] <= q->moments[1] && q->moments[1] <= q->moments[2]))
+        return -1;
+    q->nflags = 0;
+    if (p[FLAGS] && parse_flags(p[FLAGS], e, q) < 0)
+        return -1;
+    return p[FRAMES] ? parse_frames(fm, p[FRAMES], e, q) : -1;
+}
+
+/* 0 and q filled: a request the Python path answers (up to the search); -1: not shown here. */
+static int parse_request(const FastMatch *fm, const uint8_t *buf, Py_ssize_t len, int64_t max_k,
+                         int64_t default_radius, Req *q)
+{
+    enum { DESC, KIND, OCC, MODE, RADIUS, K, PHYSICS, FRAME, OPEN_MESH, N };
+    static const char *const names[N] = {"descriptor", "kind", "occupancy", "mode", "radius",
+                                         "k", "include_physics", "frame", "open_mesh"};
+    const uint8_t *p[N], *e = buf + len;
+    Rd r = {buf, e};
+    Val v;
+    if (rd(&r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, names, N, p) < 0 || r.p != e)
+        return -1;
+    int kind = -1, occ = -1;
+    if (p[KIND] && (at(p[KIND], e, &r, &v) < 0 || (v.t != V_NIL && (kind = name_of(&v, fm->kinds, N_KINDS)) < 0)))
+        return -1;
+    if (p[OCC] && (at(p[OCC], e, &r, &v) < 0 || (v.t != V_NIL && (occ = name_of(&v, fm->occs, N_OCCS)) < 0)))
+        return -1;
+    q->exact = 1;
+    if (p[MODE]) {
+        if (at(p[MODE], e, &r, &v) < 0 || !(str_is(&v, "exact") || str_is(&v, "paper")))
+            return -1;
+        q->exact = str_is(&v, "exact");
+    }
+    q->radius = default_radius;
+    if (p[RADIUS] && (at(p[RADIUS], e, &r, &v) < 0 || (v.t != V_NIL && integer(&v, 0, MAX_RADIUS, &q->radius) < 0)))
+        return -1;
+    q->k = 1;
+    if (p[K] && (at(p[K], e, &r, &v) < 0 || integer(&v, 1, max_k < MAX_K ? max_k : MAX_K, &q->k) < 0))
+        return -1;
+    q->include_physics = 1;
+    if (p[PHYSICS]) {
+        if (at(p[PHYSICS], e, &r, &v) < 0 || (v.t != V_TRUE && v.t != V_FALSE))
+            return -1;
+        q->include_physics = v.t == V_TRUE;
+    }
+    if (p[FRAME] && (at(p[FRAME], e, &r, &v) < 0 || !str_is(&v, "normalized")))
+        return -1;
+    if (p[OPEN_MESH] && (at(p[OPEN_MESH], e, &r, &v) < 0 || !(str_is(&v, "hull") || str_is(&v, "reject"))))
+        return -1;
+    if (!p[DESC] || parse_descriptor(fm, p[DESC], e, q) < 0)
+        return -1;
+    return (kind >= 0 && kind != q->kind) || (occ >= 0 && occ != q->occ) ? -1 : 0;
+}
+
+/* ------------------------------------------------------------ msgpack writer */
+
+typedef struct {
+    uint8_t *b;
+    size_t n, cap;
+    int oom;
+} Wr;
+
+static uint8_t *w_room(Wr *w, size_t k)
+{
+    if (w->oom)
+        return NULL;
+    if (w->n + k > w->cap) {
+        size_t cap = w->cap ? w->cap : 1024;
+        while (cap < w->n + k)
+            cap *= 2;
+        uint8_t *nb = realloc(w->b, cap);
+        if (nb == NULL) {
+            w->oom = 1;
+            return NULL;
+        }
+        w->b = nb;
+        w->cap = cap;
+    }
+    uint8_t *at = w->b + w->n;
+    w->n += k;
+    return at;
+}
+
+static void w_be(Wr *w, uint8_t head, uint64_t x, int bytes)
+{
+    uint8_t *p = w_room(w, 1 + (size_t)bytes);
+    if (p == NULL)
+        return;
+    p[0] = head;
+    for (int i = 0; i < bytes; i++)
+        p[1 + i] = (uint8_t)(x >> (8 * (bytes - 1 - i)));
+}
+
+/* Headers as msgpack-python writes them (use_bin_type=True). */
+static void w_len(Wr *w, uint64_t n, uint8_t fix, uint64_t fixmax, uint8_t h8, uint8_t h16, uint8_t h32)
+{
+    if (n <= fixmax)
+        w_be(w, (uint8_t)(fix | n), 0, 0);
+    else if (h8 && n < 0x100)
+        w_be(w, h8, n, 1);
+    else if (n < 0x10000)
+        w_be(w, h16, n, 2);
+    else
+        w_be(w, h32, n, 4);
+}
+
+static void w_map(Wr *w, uint64_t n) { w_len(w, n, 0x80, 15, 0, 0xde, 0xdf); }
+static void w_arr(Wr *w, uint64_t n) { w_len(w, n, 0x90, 15, 0, 0xdc, 0xdd); }
+
+static void w_strn(Wr *w, const uint8_t *s, size_t n)
+{
+    w_len(w, n, 0xa0, 31, 0xd9, 0xda, 0xdb);
+    uint8_t *p = w_room(w, n);
+    if (p != NULL)
+        memcpy(p, s, n);
+}
+
+static void w_str(Wr *w, const char *s) { w_strn(w, (const uint8_t *)s, strlen(s)); }
+
+static void w_bin(Wr *w, const uint8_t *s, size_t n)
+{
+    if (n < 0x100)
+        w_be(w, 0xc4, n, 1);
+    else if (n < 0x10000)
+        w_be(w, 0xc5, n, 2);
+    else
+        w_be(w, 0xc6, n, 4);
+    uint8_t *p = w_room(w, n);
+    if (p != NULL)
+        memcpy(p, s, n);
+}
+
+static void w_uint(Wr *w, uint64_t x)
+{
+    if (x < 0x80)
+        w_be(w, (uint8_t)x, 0, 0);
+    else if (x < 0x100)
+        w_be(w, 0xcc, x, 1);
+    else if (x < 0x10000)
+        w_be(w, 0xcd, x, 2);
+    else if (x < 0x100000000ull)
+        w_be(w, 0xce, x, 4);
+    else
+        w_be(w, 0xcf, x, 8);
+}
+
+static void w_int(Wr *w, int64_t x)
+{
+    if (x >= 0)
+        w_uint(w, (uint64_t)x);
+    else if (x >= -32)
+        w_be(w, (uint8_t)x, 0, 0);
+    else if (x >= -128)
+        w_be(w, 0xd0, (uint64_t)x & 0xff, 1);
+    else if (x >= -32768)
+        w_be(w, 0xd1, (uint64_t)x & 0xffff, 2);
+    else if (x >= -2147483648ll)
+        w_be(w, 0xd2, (uint64_t)x & 0xffffffffu, 4);
+    else
+        w_be(w, 0xd3, (uint64_t)x, 8);
+}
+
+static void w_f64(Wr *w, double d)
+{
+    uint64_t x;
+    memcpy(&x, &d, 8);
+    w_be(w, 0xcb, x, 8);
+}
+
+static void w_val(Wr *w, const Val *v)
+{
+    switch (v->t) {
+    case V_NIL: w_be(w, 0xc0, 0, 0); break;
+    case V_FALSE: w_be(w, 0xc2, 0, 0); break;
+    case V_TRUE: w_be(w, 0xc3, 0, 0); break;
+    case V_UINT: w_uint(w, v->u); break;
+    case V_NINT: w_int(w, v->i); break;
+    case V_FLOAT: w_f64(w, v->f); break;
+    case V_STR: w_strn(w, v->s, v->n); break;
+    default: w->oom = 1; /* not reached: parse_flags admits scalars only */
+    }
+}
+
+/* {"dtype": "<f8", "shape": [4, 4], "data": 128 bytes} */
+static void w_matrix(Wr *w, const uint8_t *data)
+{
+    w_map(w, 3);
+    w_str(w, "dtype");
+    w_str(w, "<f8");
+    w_str(w, "shape");
+    w_arr(w, 2);
+    w_uint(w, 4);
+    w_uint(w, 4);
+    w_str(w, "data");
+    w_bin(w, data, 128);
+}
+
+/* shapedb.geometry.invert_transform, operation for operation. */
+static void invert_similarity(const double t[16], double inv[16])
+{
+    const double a = t[0], b = t[1], c = t[2];
+    const double s2 = a * a + b * b + c * c;
+    for (int i = 0; i < 3; i++) {
+        for (int j = 0; j < 3; j++)
+            inv[4 * i + j] = t[4 * j + i] / s2;
+        const double acc = t[i] * t[3] + t[4 + i] * t[7] + t[8 + i] * t[11];
+        inv[4 * i + 3] = -acc / s2;
+    }
+    inv[12] = inv[13] = inv[14] = 0.0;
+    inv[15] = 1.0;
+}
+
+/* ------------------------------------------------------------------- match */
+
+typedef struct {
+    Wr out;
+    int64_t entry_id;
+    int64_t micros;
+    int mode_exact, variant;
+} Answer;
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+enum { DECLINE = 1, NOMEM = -1 };
+
+/* Search and encode an accepted request (no Python calls: runs without the GIL). */
+static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_t dbref_len, Answer *ans)
+{
+    const int vi = q->kind * N_OCCS + q->occ;
+    const Variant *var = &fm->var[vi];
+    TopK top = {0, 0, NULL, NULL, NULL};
+    Stats st = {0, 0, 0};
+    Query qu = {0};
+    int rc = 0;
+    int64_t t0 = 0, t1 = 0;
+    Py_ssize_t n_index;
+    if (var->scan == NULL)
+        return DECLINE;
+    if (var->kind == K_MOMENT) {
+        const MomentScan *ms = (const MomentScan *)var->scan;
+        unsigned char *seen = calloc((size_t)(ms->n > 0 ? ms->n : 1), 1);
+        n_index = ms->n;
+        if (seen == NULL || topk_alloc(&top, (int)q->k, n_index) < 0) {
+            free(seen);
+            rc = NOMEM;
+            goto done;
+        }
+        t0 = now_ns();
+        moment_run(ms, q->moments, 1, &top, seen, &st.scanned);
+        t1 = now_ns();
+        st.visited = 1;
+        free(seen);
+    } else {
+        const VoxelScan *vs = (const VoxelScan *)var->scan;
+        n_index = vs->n;
+        t0 = now_ns();
+        if (query_begin(vs, q->nf, &qu) < 0 || topk_alloc(&top, (int)q->k, n_index) < 0) {
+            rc = NOMEM;
+            goto done;
+        }
+        for (int f = 0; f < q->nf; f++)
+            query_bits(vs, &qu, f, q->bits[f]);
+        if (vs->improved) {
+            if (query_rows(vs, &qu) < 0) {
+                rc = NOMEM;
+                goto done;
+            }
+            int64_t o = 0;
+            for (int f = 0; f < q->nf; f++) {
+                memcpy(qu.coords + 3 * o, q->cents[f], 24 * (size_t)q->count[f]);
+                o += q->count[f];
+            }
+        }
+        if (run_search(vs, &qu, q->exact, (long)q->radius, &top, &st) < 0) {
+            rc = NOMEM;
+            goto done;
+        }
+        t1 = now_ns();
+    }
+    if (top.m == 0) { /* paper mode, empty window: the Python path's NoMatch */
+        rc = DECLINE;
+        goto done;
+    }
+    const int64_t *rows = var->rows.buf;
+    const Py_ssize_t n_rows = var->rows.len / 8;
+    for (int i = 0; i < top.m; i++)
+        if (top.id[i] < 0 || top.id[i] >= n_rows) {
+            rc = DECLINE;
+            goto done;
+        }
+    ans->entry_id = rows[top.id[0]];
+    ans->micros = (t1 - t0) / 1000;
+    ans->mode_exact = var->kind == K_MOMENT ? 1 : q->exact;
+    ans->variant = vi;
+
+    Wr *w = &ans->out;
+    const int frame = top.frame[0];
+    double T[16], inv[16];
+    memcpy(T, q->T[frame], sizeof T);
+    invert_similarity(T, inv);
+    char ref[64];
+    w_map(w, 14);
+    w_str(w, "entry_id");
+    w_int(w, ans->entry_id);
+    w_str(w, "distance");
+    w_f64(w, top.d[0]);
+    w_str(w, "kind");
+    w_str(w, fm->kinds[var->kind]);
+    w_str(w, "occupancy");
+    w_str(w, fm->occs[q->occ]);
+    w_str(w, "frame");
+    w_int(w, frame);
+    w_str(w, "T");
+    w_matrix(w, q->T[frame]);
+    w_str(w, "T_inv");
+    w_matrix(w, (const uint8_t *)inv);
+    w_str(w, "scale");
+    w_f64(w, q->scale);
+    w_str(w, "flags");
+    w_map(w, (uint64_t)q->nflags);
+    for (int i = 0; i < q->nflags; i++) {
+        w_val(w, &q->fkey[i]);
+        w_val(w, &q->fval[i]);
+    }
+    w_str(w, "database");
+    uint8_t *p = w_room(w, dbref_len);
+    if (p != NULL)
+        memcpy(p, dbref, dbref_len);
+    w_str(w, "search");
+    w_map(w, 4);
+    w_str(w, "mode");
+    w_str(w, ans->mode_exact ? "exact" : "paper");
+    w_str(w, "buckets_visited");
+    w_int(w, st.visited);
+    w_str(w, "entries_scanned");
+    w_int(w, st.scanned);
+    w_str(w, "micros");
+    w_int(w, ans->micros);
+    w_str(w, "hits");
+    w_arr(w, (uint64_t)top.m);
+    for (int i = 0; i < top.m; i++) {
+        const int64_t eid = rows[top.id[i]];
+        w_map(w, 4);
+        w_str(w, "entry_id");
+        w_int(w, eid);
+        w_str(w, "distance");
+        w_f64(w, top.d[i]);
+        w_str(w, "frame");
+        w_int(w, top.frame[i]);
+        w_str(w, "physics_ref");
+        snprintf(ref, sizeof ref, "/v1/entries/%lld/physics", (long long)eid);
+        w_str(w, ref);
+    }
+    w_str(w, "physics_frame");
+    w_str(w, "normalized");
+    if (q->include_physics) {
+        w_str(w, "physics"); /* the caller appends the payload (bin) */
+    } else {
+        w_str(w, "physics_ref");
+        snprintf(ref, sizeof ref, "/v1/entries/%lld/physics", (long long)ans->entry_id);
+        w_str(w, ref);
+    }
+    if (w->oom)
+        rc = NOMEM;
+done:
+    query_free(&qu);
+    topk_free(&top);
+    return rc;
+}
+
+PyDoc_STRVAR(match_doc,
+             "match(body, max_k, radius) -> None | (entry_id, head, variant, mode, micros, include_physics)\n\n"
+             "body: bytes, a msgpack POST /v1/match body; max_k: the largest k served; radius: the paper\n"
+             "mode's default radius. None: not a request answered here (run the Python path). head: the\n"
+             "response's msgpack; with include_physics it ends with the key \"physics\", and the caller\n"
+             "appends the payload blob as a msgpack bin. variant: its name; mode: the search mode\n"
+             "reported; micros: the search time.");
+
+static PyObject *FastMatch_match(FastMatch *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "match(body: bytes, max_k: int, radius: int)");
+        return NULL;
+    }
+    const long long max_k = PyLong_AsLongLong(args[1]), radius = PyLong_AsLongLong(args[2]);
+    if (PyErr_Occurred())
+        return NULL;
+    const uint8_t *buf = (const uint8_t *)PyBytes_AS_STRING(args[0]);
+    const Py_ssize_t len = PyBytes_GET_SIZE(args[0]);
+    const uint8_t *dbref = (const uint8_t *)PyBytes_AS_STRING(self->dbref);
+    const size_t dbref_len = (size_t)PyBytes_GET_SIZE(self->dbref);
+    Req q;
+    Answer ans = {{NULL, 0, 0, 0}, 0, 0, 0, 0};
+    int rc;
+    Py_BEGIN_ALLOW_THREADS
+    rc = parse_request(self, buf, len, max_k, radius, &q) < 0 ? DECLINE : answer(self, &q, dbref, dbref_len, &ans);
+    Py_END_ALLOW_THREADS
+    PyObject *result = NULL;
+    if (rc == DECLINE) {
+        result = Py_None;
+        Py_INCREF(result);
+    } else if (rc == NOMEM) {
+        PyErr_NoMemory();
+    } else {
+        result = Py_BuildValue("(Ly#OOLO)", (long long)ans.entry_id, (const char *)ans.out.b,
+                               (Py_ssize_t)ans.out.n, self->var[ans.variant].name, self->mode_name[ans.mode_exact],
+                               (long long)ans.micros, q.include_physics ? Py_True : Py_False);
+    }
+    free(ans.out.b);
+    return result;
+}
+
+/* ------------------------------------------------------------ construction */
+
+static int copy_names(PyObject *seq, int m, char (*out)[NAME_MAX_LEN + 1], const char *what)
+{
+    if (!PyTuple_Check(seq) || PyTuple_GET_SIZE(seq) != m) {
+        PyErr_Format(PyExc_ValueError, "%s must be a tuple of %d names", what, m);
+        return -1;
+    }
+    for (int i = 0; i < m; i++) {
+        Py_ssize_t n;
+        const char *s = PyUnicode_Check(PyTuple_GET_ITEM(seq, i))
+                            ? PyUnicode_AsUTF8AndSize(PyTuple_GET_ITEM(seq, i), &n) : NULL;
+        if (s == NULL || n < 1 || n > NAME_MAX_LEN || (Py_ssize_t)strlen(s) != n) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "%s[%d] must be a name of 1..%d ASCII characters", what, i,
+                         NAME_MAX_LEN);
+            return -1;
+        }
+        for (Py_ssize_t j = 0; j < n; j++)
+            if ((unsigned char)s[j] >= 0x80) {
+                PyErr_Format(PyExc_ValueError, "%s[%d] must be ASCII", what, i);
+                return -1;
+            }
+        memcpy(out[i], s, (size_t)n + 1);
+    }
+    return 0;
+}
+
+static void FastMatch_dealloc(FastMatch *self)
+{
+    for (int i = 0; i < N_KINDS * N_OCCS; i++) {
+        Variant *v = &self->var[i];
+        if (v->scan != NULL)
+            PyBuffer_Release(&v->rows);
+        Py_XDECREF(v->scan);
+        Py_XDECREF(v->name);
+    }
+    Py_XDECREF(self->dbref);
+    Py_XDECREF(self->mode_name[0]);
+    Py_XDECREF(self->mode_name[1]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* variants[kind * 2 + occupancy]: None, or (scan, row_ids, variant kind index, name). */
+static int set_variant(FastMatch *self, int slot, PyObject *item)
+{
+    PyObject *scan, *rows, *name;
+    int kind;
+    if (item == Py_None)
+        return 0;
+    if (!PyArg_ParseTuple(item, "OOiU", &scan, &rows, &kind, &name))
+        return -1;
+    const int is_moment = PyObject_TypeCheck(scan, &MomentScanType);
+    if (kind < 0 || kind >= N_KINDS || (kind == K_MOMENT) != is_moment
+        || (!is_moment && (!PyObject_TypeCheck(scan, &VoxelScanType)
+                           || ((const VoxelScan *)scan)->improved != (kind == K_IMPROVED)
+                           || ((const VoxelScan *)scan)->grid != self->grid))) {
+        PyErr_Format(PyExc_ValueError, "variants[%d]: a scan of its kind on grid %d expected", slot, self->grid);
+        return -1;
+    }
+    Variant *v = &self->var[slot];
+    if (PyObject_GetBuffer(rows, &v->rows, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+        return -1;
+    v->scan = scan;
+    Py_INCREF(scan);
+    v->name = name;
+    Py_INCREF(name);
+    v->kind = kind;
+    const Py_ssize_t n = is_moment ? ((const MomentScan *)scan)->n : ((const VoxelScan *)scan)->n;
+    const int64_t *ids = is_moment ? ((const MomentScan *)scan)->ids : ((const VoxelScan *)scan)->ids;
+    if (v->rows.itemsize != 8 || v->rows.len != 8 * n) {
+        PyErr_Format(PyExc_ValueError, "variants[%d]: row_ids must be (%zd,) int64", slot, n);
+        return -1;
+    }
+    for (Py_ssize_t j = 0; j < n; j++)
+        if (ids[j] < 0 || ids[j] >= n) {
+            PyErr_Format(PyExc_ValueError, "variants[%d]: the scan's ids are not rows 0..%zd", slot, n - 1);
+            return -1;
+        }
+    return 0;
+}
+
+static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
+{
+    static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", NULL};
+    int grid;
+    PyObject *kinds, *occs, *variants, *dbref;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOS", kwlist, &grid, &kinds, &occs, &variants, &dbref))
+        return NULL;
+    if (grid < 4 || grid > 32)
+        return PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
+    FastMatch *self = (FastMatch *)type->tp_alloc(type, 0);
+    if (self == NULL)
+        return NULL;
+    self->grid = grid;
+    self->n_bytes = (grid * grid * grid + 7) / 8;
+    self->dbref = dbref;
+    Py_INCREF(dbref);
+    self->mode_name[0] = PyUnicode_InternFromString("paper");
+    self->mode_name[1] = PyUnicode_InternFromString("exact");
+    if (self->mode_name[0] == NULL || self->mode_name[1] == NULL)
+        goto fail;
+    if (copy_names(kinds, N_KINDS, self->kinds, "kinds") < 0 || copy_names(occs, N_OCCS, self->occs, "occupancies") < 0)
+        goto fail;
+    if (strcmp(self->kinds[K_MOMENT], "moment") || strcmp(self->kinds[K_VOXEL], "voxel")
+        || strcmp(self->kinds[K_IMPROVED], "improved_voxel")) {
+        PyErr_SetString(PyExc_ValueError, "kinds must be (moment, voxel, improved_voxel)");
+        goto fail;
+    }
+    self->surface = -1;
+    for (int i = 0; i < N_OCCS; i++)
+        if (strcmp(self->occs[i], "surface") == 0)
+            self->surface = i;
+    if (self->surface < 0) {
+        PyErr_SetString(PyExc_ValueError, "occupancies must include surface (the descriptor's default)");
+        goto fail;
+    }
+    if (!PyTuple_Check(variants) || PyTuple_GET_SIZE(variants) != N_KINDS * N_OCCS) {
+        PyErr_Format(PyExc_ValueError, "variants must be a tuple of %d items", N_KINDS * N_OCCS);
+        goto fail;
+    }
+    for (int i = 0; i < N_KINDS * N_OCCS; i++)
+        if (set_variant(self, i, PyTuple_GET_ITEM(variants, i)) < 0)
+            goto fail;
+    return (PyObject *)self;
+fail:
+    Py_DECREF(self);
+    return NULL;
+}
+
+static PyMethodDef FastMatch_methods[] = {
+    {"match", (PyCFunction)(void (*)(void))FastMatch_match, METH_FASTCALL, match_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+PyTypeObject FastMatchType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "service.index._scan.FastMatch",
+    .tp_basicsize = sizeof(FastMatch),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database): the compiled path of a msgpack\n"
+              "descriptor query (see service/fastmatch.py).",
+    .tp_new = FastMatch_new,
+    .tp_dealloc = (destructor)FastMatch_dealloc,
+    .tp_methods = FastMatch_methods,
+};
