@@ -105,9 +105,7 @@ def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
 
 
 def variant_of(db: LoadedDatabase, kind: str, occupancy: str) -> VariantIndex:
-    v = db.indexes.get(f"{kind}/{occupancy}")
-    if v is None and kind == "moment":  # moments do not depend on the occupancy rule
-        v = next((x for x in db.indexes.values() if x.kind == "moment"), None)
+    v = db.variant(kind, occupancy)
     if v is None:
         raise VariantUnavailable(f"the database has no {kind}/{occupancy} index; it has {sorted(db.indexes)}")
     return v

@@ -38,6 +38,8 @@ class Settings(BaseSettings):
         size LMDB's reader table (``max_readers``), shared by all processes.
     poll_interval : seconds between two checks of the pointer file.
     bench_routes : enable ``GET /v1/_empty`` (bench/bench_http.py's baseline).
+    fast_path : answer msgpack descriptor queries with the compiled path
+        (service/fastmatch.py; same responses); false: always the Python path.
     """
 
     model_config = SettingsConfigDict(env_prefix="SHAPEDB_", extra="forbid", frozen=True)
@@ -57,6 +59,7 @@ class Settings(BaseSettings):
     threads: int = Field(40, ge=1, le=256)
     poll_interval: float = Field(0.5, gt=0.0, le=60.0)
     bench_routes: bool = False
+    fast_path: bool = True
 
     @field_validator("admin_token", mode="before")
     @classmethod

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from service import fastmatch
 from service.index import MomentIndex, VoxelIndex
 from service.store import DatabaseReader
 from service.store import layout
@@ -123,12 +124,21 @@ class LoadedDatabase:
         self.ref = {"name": self.name, "version": self.version}
         self.grid = int(m.get("grid"))
         self.entries = int(len(next(iter(self.indexes.values())).row_ids))
+        #: The compiled path of msgpack descriptor queries (service/fastmatch.py).
+        self.fast = fastmatch.build(self)
         self.load_seconds = time.perf_counter() - t0
         self.loaded_at = time.time()
         self._refs = 0
         self._retired = False
         self._closed = False
         self._lock = threading.Lock()
+
+    def variant(self, kind: str, occupancy: str) -> VariantIndex | None:
+        """The index that answers descriptors of ``kind``/``occupancy`` (moments: any occupancy)."""
+        v = self.indexes.get(f"{kind}/{occupancy}")
+        if v is None and kind == "moment":  # moments do not depend on the occupancy rule
+            v = next((x for x in self.indexes.values() if x.kind == "moment"), None)
+        return v
 
     @property
     def descriptor_ram_bytes(self) -> int:

@@ -6,8 +6,9 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from service import matching
-from service.codecs import MESH_FILE_TYPES, MSGPACK, JSON, decode_body, dumps, media_type, read_body, wants_msgpack
+from service import fastmatch, matching
+from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, is_msgpack, media_type, read_body,
+                            wants_msgpack)
 from service.deps import CtxDep
 from service.errors import BatchTooLarge, InvalidRequest, NotReady, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
@@ -64,6 +65,10 @@ async def _match(request: Request, db, settings, metrics) -> Response:
     else:
         if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
+        if settings.fast_path and is_msgpack(mt) and wants_msgpack(request):
+            body = fastmatch.respond(db, raw, settings, metrics.observe_search)
+            if body is not None:  # else the Python path below answers, or raises the typed error
+                return Response(body, media_type=MSGPACK)
         obj = decode_body(raw, mt)
 
         def work():

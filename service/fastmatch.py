@@ -1,0 +1,48 @@
+"""The compiled path of POST /v1/match for its common request (service/index/_fastmatch.c).
+
+A precomputed descriptor in a msgpack body, answered in the normalized frame
+in msgpack, is what game servers and the thin clients send for every
+fragment. Its Python path (decode, the MatchRequest model, the SDK's
+descriptor validation, the search, the response tree and its encoding) costs
+several times the HTTP layer itself; the compiled path does the same work in
+one call without the GIL.
+
+It only ever accepts: :meth:`FastMatch.match` returns None for anything it
+does not show valid, and the route then runs the Python path, which answers
+or raises its typed error. When it accepts, its response is the Python path's,
+byte for byte, except the measured ``search.micros``
+(tests/service/test_fastmatch.py). ``SHAPEDB_FAST_PATH=false`` turns it off.
+"""
+
+from __future__ import annotations
+
+import msgpack
+
+from service.index._scan import FastMatch
+from shapedb.geometry.descriptor import KINDS
+from shapedb.geometry.grid import OCCUPANCY_RULES
+
+
+def build(db) -> FastMatch:
+    """The FastMatch of a :class:`service.state.LoadedDatabase` (its indexes, grid and name)."""
+    variants = []
+    for kind in KINDS:
+        for occ in OCCUPANCY_RULES:
+            vi = db.variant(kind, occ)
+            variants.append(None if vi is None else (vi.index.scan, vi.row_ids, KINDS.index(vi.kind), vi.variant))
+    return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True))
+
+
+def respond(db, raw: bytes, settings, observe) -> bytes | None:
+    """The msgpack response to body ``raw``, or None: run the Python path.
+
+    ``observe(variant, mode, micros)`` records the search, as for the Python path.
+    """
+    got = db.fast.match(raw, settings.max_k, settings.search_radius)
+    if got is None:
+        return None
+    entry_id, head, variant, mode, micros, include_physics = got
+    observe(variant, mode, micros)
+    if include_physics:  # head ends with the key "physics"
+        return head + msgpack.packb(db.reader.payload_bytes(entry_id), use_bin_type=True)
+    return head
