@@ -12,6 +12,9 @@ is not what is measured), each for ``--seconds`` after a one-second warm-up.
 The query is a precomputed msgpack descriptor (``include_physics=false`` by
 default: the search path; ``--physics`` adds the payload blob).
 
+``--python-path`` serves with ``SHAPEDB_FAST_PATH=false`` (every match
+through the Python path, for comparison).
+
 Prints requests/s, p50 and p99 latency of each, and the ratios of match to
 both baselines (the target, >= 0.8, is against ``GET /v1/_empty``). Bounded: at most ``--seconds`` per phase and
 ``--max-requests`` per phase. Not a test.
@@ -130,6 +133,8 @@ def main(argv=None) -> int:
     ap.add_argument("--physics", action="store_true", help="include the physics blob in match responses")
     ap.add_argument("--no-pin", dest="pin", action="store_false",
                     help="do not pin the server (1 worker) to the last CPU and this load generator to the others")
+    ap.add_argument("--python-path", action="store_true",
+                    help="serve with SHAPEDB_FAST_PATH=false: every match through the Python path")
     ap.add_argument("--kind", default="improved_voxel", choices=["moment", "voxel", "improved_voxel"],
                     help="descriptor kind of the query (moment: a cheap search, isolates the HTTP layer)")
     args = ap.parse_args(argv)
@@ -141,6 +146,7 @@ def main(argv=None) -> int:
 
     port = free_port()
     env = dict(os.environ, SHAPEDB_BENCH_ROUTES="1", SHAPEDB_LOG_LEVEL="WARNING")
+    env["SHAPEDB_FAST_PATH"] = "false" if args.python_path else "true"
     env.pop("SHAPEDB_DB_ROOT", None)
     env.pop("SHAPEDB_ADMIN_TOKEN", None)
     cpus = sorted(os.sched_getaffinity(0))
@@ -172,7 +178,8 @@ def main(argv=None) -> int:
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
               f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
               f"{' (server pinned to one, load generator to the rest)' if pin else ''}, "
-              f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B")
+              f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B, "
+              f"{'Python' if args.python_path else 'compiled'} match path")
         results = {}
         for name, raw in phases.items():
             asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))  # warm-up
