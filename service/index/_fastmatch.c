@@ -213,6 +213,17 @@ static int skip(Rd *r, int depth)
     return 0;
 }
 
+/* Set bits of each byte value (no popcnt instruction is assumed here). */
+static const uint8_t POPCOUNT8[256] = {
+#define B2(n) n, n + 1, n + 1, n + 2
+#define B4(n) B2(n), B2(n + 1), B2(n + 1), B2(n + 2)
+#define B6(n) B4(n), B4(n + 1), B4(n + 1), B4(n + 2)
+    B6(0), B6(1), B6(1), B6(2)
+#undef B2
+#undef B4
+#undef B6
+};
+
 static int str_is(const Val *v, const char *lit)
 {
     const size_t n = strlen(lit);
@@ -393,7 +404,7 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
             return -1;
         int64_t count = 0;
         for (int i = 0; i < nb; i++)
-            count += __builtin_popcount(b[i]);
+            count += POPCOUNT8[b[i]];
         if (count == 0)
             return -1;
         q->bits[f] = b;

@@ -39,7 +39,9 @@
 
 
 #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
-#define POPCNT_CLONES __attribute__((target_clones("popcnt", "default")))
+/* x86-64-v3 (AVX2) for the vectorized square roots; no FMA is ever formed
+ * (-ffp-contract=off), so every clone computes the same bits. */
+#define POPCNT_CLONES __attribute__((target_clones("arch=x86-64-v3", "popcnt", "default")))
 #else
 #define POPCNT_CLONES
 #endif
@@ -234,6 +236,10 @@ static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
     return c;
 }
 
+/* Rows of a pair's centroid sum per step: their square roots are taken together,
+ * then the partial sum is tested against the bound. */
+#define CHUNK 16
+
 /* Most entries evaluated per round (the scratch arrays are ROUND x frames). */
 #define ROUND 256
 
@@ -255,21 +261,39 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
         const int64_t ab = q->qa[f] + b;
         const double xr = (double)(ab - 2 * com[f]), den = (double)(ab > 1 ? ab : 1);
         double sum = 0.0;
+        int abandoned = 0;
         if (com[f] > 0) {
             const int32_t *row = q->row + (size_t)f * nc;
-            for (int64_t r = r0; r < r1; r++) {
-                const int32_t qr = row[x->cells[r]];
-                if (qr < 0)
-                    continue;
-                const double *qc = q->coords + 3 * (size_t)qr;
-                const float *ec = x->cents + 3 * (size_t)r;
-                const double dx = qc[0] - (double)ec[0];
-                const double dy = qc[1] - (double)ec[1];
-                const double dz = qc[2] - (double)ec[2];
-                sum += sqrt(dx * dx + dy * dy + dz * dz);
+            for (int64_t r = r0; r < r1 && !abandoned; r += CHUNK) {
+                const int m = r1 - r < CHUNK ? (int)(r1 - r) : CHUNK;
+                double t[CHUNK], keep[CHUNK];
+                /* Branch-free: a cell the query lacks reads the query's row 0 (there is
+                 * one: com[f] > 0) and adds +0.0, which leaves the sum's bits as they are. */
+                for (int i = 0; i < m; i++) {
+                    const int32_t qr = row[x->cells[r + i]];
+                    const double *qc = q->coords + 3 * (size_t)(qr & ~(qr >> 31));
+                    const float *ec = x->cents + 3 * (size_t)(r + i);
+                    const double dx = qc[0] - (double)ec[0];
+                    const double dy = qc[1] - (double)ec[1];
+                    const double dz = qc[2] - (double)ec[2];
+                    t[i] = dx * dx + dy * dy + dz * dz;
+                    keep[i] = (double)(qr >= 0);
+                }
+                for (int i = 0; i < m; i++) /* independent square roots: vectorized */
+                    t[i] = sqrt(t[i]);
+                for (int i = 0; i < m; i++) /* the sum itself stays sequential */
+                    sum += t[i] * keep[i];
+                /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
+                 * terms never decreases, nor does d as a function of it (every step is
+                 * a correctly rounded, monotone operation): once d of the partial sum
+                 * rules the pair out, so does the full d. */
+                const double partial = (xr + sum / sqrt3) / den;
+                abandoned = partial > thr || partial >= best;
             }
         }
         st->terms++;
+        if (abandoned)
+            continue;
         const double d = (xr + sum / sqrt3) / den;
         if (d < best) {
             best = d;
@@ -504,12 +528,14 @@ int query_rows(const VoxelScan *x, Query *q)
     q->coords = malloc(sizeof(double) * 3 * (size_t)(total > 0 ? total : 1));
     if (q->row == NULL || q->coords == NULL)
         return -1;
-    int64_t o = 0;
+    int32_t o = 0;
+    memset(q->row, 0xff, sizeof(int32_t) * (size_t)nf * nc); /* -1: no centroid at the cell */
     for (int f = 0; f < nf; f++) {
         int32_t *row = q->row + (size_t)f * nc;
         const uint64_t *qw = q->words + (size_t)f * w;
-        for (int cell = 0; cell < nc; cell++)
-            row[cell] = (qw[cell / 64] >> (cell % 64)) & 1u ? (int32_t)(o++) : -1;
+        for (int i = 0; i < w; i++)
+            for (uint64_t bits = qw[i]; bits; bits &= bits - 1) /* set cells, increasing */
+                row[64 * i + __builtin_ctzll(bits)] = o++;
     }
     return 0;
 }
