@@ -8,16 +8,20 @@ carrying the query, which a descriptor query cannot avoid). It drives the
 three with the same closed-loop
 load: ``--concurrency`` keep-alive connections from a small asyncio HTTP/1.1
 client (raw sockets, much cheaper per request than httpx, so that the client
-is not what is measured), each for ``--seconds`` after a one-second warm-up.
+is not what is measured), after a one-second warm-up each, in ``--rounds``
+rounds that run the three phases back to back for ``--seconds`` each (a slow
+spell of the machine then weighs on all three; each ratio is taken within a
+round and its median over rounds reported, with its range).
 The query is a precomputed msgpack descriptor (``include_physics=false`` by
 default: the search path; ``--physics`` adds the payload blob).
 
 ``--python-path`` serves with ``SHAPEDB_FAST_PATH=false`` (every match
 through the Python path, for comparison).
 
-Prints requests/s, p50 and p99 latency of each, and the ratios of match to
-both baselines (the target, >= 0.8, is against ``GET /v1/_empty``). Bounded: at most ``--seconds`` per phase and
-``--max-requests`` per phase. Not a test.
+Prints requests/s, p50 and p99 latency of each (medians over rounds), and
+the ratios of match to both baselines (the target, >= 0.8, is against ``GET
+/v1/_empty``). Bounded: ``--seconds`` and ``--max-requests`` per phase and
+round. Not a test.
 
     .venv/bin/python bench/bench_http.py --db data/tiny
 """
@@ -126,7 +130,8 @@ def query_body(grid: int, physics: bool, kind: str) -> bytes:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--db", default=None, help="database directory (default: the tests' tiny database)")
-    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--seconds", type=float, default=2.0, help="per phase and round")
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--concurrency", type=int, default=16)
     ap.add_argument("--max-requests", type=int, default=500_000)
     ap.add_argument("--workers", type=int, default=1)
@@ -176,27 +181,39 @@ def main(argv=None) -> int:
                   "body": request_bytes("POST", "/v1/_empty", body),
                   "match": request_bytes("POST", "/v1/match", body)}
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
-              f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
+              f"concurrency {args.concurrency}, {args.rounds} rounds of {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
               f"{' (server pinned to one, load generator to the rest)' if pin else ''}, "
               f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B, "
               f"{'Python' if args.python_path else 'compiled'} match path")
-        results = {}
-        for name, raw in phases.items():
-            asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))  # warm-up
-            cpu0 = server_cpu_seconds(proc.pid)
-            results[name] = r = asyncio.run(drive(port, raw, args.seconds, args.concurrency, args.max_requests))
-            r["cpu_us"] = 1e6 * (server_cpu_seconds(proc.pid) - cpu0) / max(r["requests"], 1)
-            print(f"{name:>6}: {r['rps']:8.0f} req/s  p50 {r['p50_ms']:6.2f} ms  p99 {r['p99_ms']:6.2f} ms  "
-                  f"server CPU {r['cpu_us']:5.0f} µs/request  ({r['requests']} requests, {r['errors']} errors)")
-        ratio = results["match"]["rps"] / results["empty"]["rps"]
-        carried = results["match"]["rps"] / results["body"]["rps"]
-        print(f" ratio: match/empty throughput = {ratio:.2f} (target >= 0.80); "
-              f"match/body (same body, dropped) = {carried:.2f}")
-        # Server CPU per request does not depend on what else the machine runs
-        # (the load generator shares the 2 cores): the throughput ratio a
-        # server-bound run would show.
-        print(f" server CPU ratio: empty/match = {results['empty']['cpu_us'] / results['match']['cpu_us']:.2f}, "
-              f"body/match = {results['body']['cpu_us'] / results['match']['cpu_us']:.2f}")
+        for raw in phases.values():  # warm-up
+            asyncio.run(drive(port, raw, 1.0, args.concurrency, args.max_requests))
+        # Rounds, each running the three phases back to back: a slow spell of
+        # this shared machine then weighs on all three, and the ratio is taken
+        # within each round (its median reported), not across minutes.
+        rounds = {name: [] for name in phases}
+        for _ in range(args.rounds):
+            for name, raw in phases.items():
+                cpu0 = server_cpu_seconds(proc.pid)
+                r = asyncio.run(drive(port, raw, args.seconds, args.concurrency, args.max_requests))
+                r["cpu_us"] = 1e6 * (server_cpu_seconds(proc.pid) - cpu0) / max(r["requests"], 1)
+                rounds[name].append(r)
+        for name, rs in rounds.items():
+            med = lambda key: float(np.median([r[key] for r in rs]))  # noqa: E731
+            print(f"{name:>6}: {med('rps'):8.0f} req/s  p50 {med('p50_ms'):6.2f} ms  p99 {med('p99_ms'):6.2f} ms  "
+                  f"server CPU {med('cpu_us'):5.0f} µs/request  (medians of {len(rs)} rounds; "
+                  f"{sum(r['requests'] for r in rs)} requests, {sum(r['errors'] for r in rs)} errors)")
+
+        def ratio(a, b, key="rps"):
+            per_round = [ra[key] / rb[key] for ra, rb in zip(rounds[a], rounds[b])]
+            return float(np.median(per_round)), min(per_round), max(per_round)
+
+        for label, (a, b, key) in {"match/empty throughput": ("match", "empty", "rps"),
+                                   "match/body throughput (same body, dropped)": ("match", "body", "rps"),
+                                   "server CPU empty/match": ("empty", "match", "cpu_us"),
+                                   "server CPU body/match": ("body", "match", "cpu_us")}.items():
+            med, lo, hi = ratio(a, b, key)
+            target = " (target >= 0.80)" if label.startswith("match/empty") else ""
+            print(f" ratio {label} = {med:.2f}{target}, rounds {lo:.2f}..{hi:.2f}")
     finally:
         proc.terminate()
         proc.wait(30)

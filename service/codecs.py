@@ -19,6 +19,7 @@ import msgpack
 import numpy as np
 from fastapi import Request
 from fastapi.responses import Response
+from starlette.requests import ClientDisconnect
 
 from service.errors import BodyTooLarge, MalformedBody, UnsupportedMediaType
 
@@ -72,13 +73,20 @@ async def read_body(request: Request, limit: int) -> bytes:
             raise MalformedBody("Content-Length is not an integer") from None
         if n > limit:
             raise BodyTooLarge(f"body of {n} bytes is over the limit of {limit}")
-    chunks, size = [], 0
-    async for chunk in request.stream():
+    # The ASGI messages themselves, as Request.stream() reads them, without its
+    # async generator (a per-request cost of the same order as a search).
+    chunks, size, receive = [], 0, request.receive
+    while True:
+        message = await receive()
+        if message["type"] != "http.request":  # http.disconnect: the client has gone
+            raise ClientDisconnect()
+        chunk = message.get("body", b"")
         size += len(chunk)
         if size > limit:
             raise BodyTooLarge(f"body is over the limit of {limit} bytes")
         chunks.append(chunk)
-    return b"".join(chunks)
+        if not message.get("more_body", False):
+            return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
 def _no_constants(name):
