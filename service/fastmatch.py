@@ -18,9 +18,13 @@ from __future__ import annotations
 
 import msgpack
 
+from service.codecs import MSGPACK, decode_body, dumps
 from service.index._scan import FastMatch
 from shapedb.geometry.descriptor import KINDS
 from shapedb.geometry.grid import OCCUPANCY_RULES
+
+_BATCH_HEAD = b"\x82" + msgpack.packb("database")  # a 2-entry map: database, results
+_RESULTS = msgpack.packb("results")
 
 
 def build(db) -> FastMatch:
@@ -33,16 +37,47 @@ def build(db) -> FastMatch:
     return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True))
 
 
-def respond(db, raw: bytes, settings, observe) -> bytes | None:
-    """The msgpack response to body ``raw``, or None: run the Python path.
-
-    ``observe(variant, mode, micros)`` records the search, as for the Python path.
-    """
-    got = db.fast.match(raw, settings.max_k, settings.search_radius)
-    if got is None:
-        return None
+def _finish(db, got, observe) -> bytes:
     entry_id, head, variant, mode, micros, include_physics = got
     observe(variant, mode, micros)
     if include_physics:  # head ends with the key "physics"
         return head + msgpack.packb(db.reader.payload_bytes(entry_id), use_bin_type=True)
     return head
+
+
+def respond(db, raw: bytes, settings, observe) -> bytes | None:
+    """The msgpack response to the POST /v1/match body ``raw``, or None: run the Python path.
+
+    ``observe(variant, mode, micros)`` records the search, as for the Python path.
+    """
+    got = db.fast.match(raw, settings.max_k, settings.search_radius)
+    return None if got is None else _finish(db, got, observe)
+
+
+def respond_batch(db, raw: bytes, settings, observe, fallback) -> bytes | None:
+    """The msgpack response to the POST /v1/match/batch body ``raw``, or None: run the Python path.
+
+    Queries the compiled path declines are answered by ``fallback(query)``
+    (the route's own per-query function: a response tree or a typed error
+    tree), from the body decoded as the Python path decodes it, so a body it
+    refuses as a whole (e.g. invalid UTF-8 in a declined query) raises the
+    same error. The response is ``{"database", "results"}`` in msgpack.
+    """
+    got = db.fast.match_batch(raw, settings.max_k, settings.search_radius, settings.max_batch)
+    if got is None:
+        return None
+    queries = None
+    parts = [_BATCH_HEAD, msgpack.packb(db.ref, use_bin_type=True), _RESULTS, _array_header(len(got))]
+    for i, item in enumerate(got):
+        if item is None:
+            if queries is None:
+                queries = decode_body(raw, MSGPACK)["queries"]
+            parts.append(dumps(fallback(queries[i]), True))
+        else:
+            parts.append(_finish(db, item, observe))
+    return b"".join(parts)
+
+
+def _array_header(n: int) -> bytes:
+    packer = msgpack.Packer()
+    return packer.pack_array_header(n)

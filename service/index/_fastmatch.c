@@ -839,17 +839,9 @@ PyDoc_STRVAR(match_doc,
              "appends the payload blob as a msgpack bin. variant: its name; mode: the search mode\n"
              "reported; micros: the search time.");
 
-static PyObject *FastMatch_match(FastMatch *self, PyObject *const *args, Py_ssize_t nargs)
+/* One request at buf[0..len): its answer tuple, None (declined), or NULL (MemoryError). */
+static PyObject *match_one(FastMatch *self, const uint8_t *buf, Py_ssize_t len, int64_t max_k, int64_t radius)
 {
-    if (nargs != 3 || !PyBytes_Check(args[0])) {
-        PyErr_SetString(PyExc_TypeError, "match(body: bytes, max_k: int, radius: int)");
-        return NULL;
-    }
-    const long long max_k = PyLong_AsLongLong(args[1]), radius = PyLong_AsLongLong(args[2]);
-    if (PyErr_Occurred())
-        return NULL;
-    const uint8_t *buf = (const uint8_t *)PyBytes_AS_STRING(args[0]);
-    const Py_ssize_t len = PyBytes_GET_SIZE(args[0]);
     const uint8_t *dbref = (const uint8_t *)PyBytes_AS_STRING(self->dbref);
     const size_t dbref_len = (size_t)PyBytes_GET_SIZE(self->dbref);
     Req q;
@@ -871,6 +863,71 @@ static PyObject *FastMatch_match(FastMatch *self, PyObject *const *args, Py_ssiz
     }
     free(ans.out.b);
     return result;
+}
+
+static int limits(PyObject *const *args, long long *max_k, long long *radius)
+{
+    *max_k = PyLong_AsLongLong(args[1]);
+    *radius = PyLong_AsLongLong(args[2]);
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static PyObject *FastMatch_match(FastMatch *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    long long max_k, radius;
+    if (nargs != 3 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "match(body: bytes, max_k: int, radius: int)");
+        return NULL;
+    }
+    if (limits(args, &max_k, &radius) < 0)
+        return NULL;
+    return match_one(self, (const uint8_t *)PyBytes_AS_STRING(args[0]), PyBytes_GET_SIZE(args[0]), max_k, radius);
+}
+
+PyDoc_STRVAR(match_batch_doc,
+             "match_batch(body, max_k, radius, max_batch) -> None | list\n\n"
+             "body: a msgpack POST /v1/match/batch body, {\"queries\": [...]} with at most max_batch\n"
+             "queries. None: not a batch answered here (run the Python path). Otherwise one item per\n"
+             "query, in order: what match() returns for that query's bytes (its tuple, or None: answer\n"
+             "that query with the Python path).");
+
+static PyObject *FastMatch_match_batch(FastMatch *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    static const char *const names[] = {"queries"};
+    long long max_k, radius, max_batch;
+    if (nargs != 4 || !PyBytes_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "match_batch(body: bytes, max_k: int, radius: int, max_batch: int)");
+        return NULL;
+    }
+    if (limits(args, &max_k, &radius) < 0)
+        return NULL;
+    max_batch = PyLong_AsLongLong(args[3]);
+    if (PyErr_Occurred())
+        return NULL;
+    const uint8_t *buf = (const uint8_t *)PyBytes_AS_STRING(args[0]), *e = buf + PyBytes_GET_SIZE(args[0]);
+    const uint8_t *pos[1];
+    Rd r = {buf, e};
+    Val v;
+    if (rd(&r, &v) < 0 || v.t != V_MAP || v.n != 1 || fields(&r, 1, names, 1, pos) < 0 || r.p != e
+        || at(pos[0], e, &r, &v) < 0 || v.t != V_ARR || (long long)v.n > max_batch)
+        Py_RETURN_NONE;
+    PyObject *out = PyList_New(v.n);
+    if (out == NULL)
+        return NULL;
+    for (uint32_t i = 0; i < v.n; i++) {
+        const uint8_t *start = r.p;
+        if (skip(&r, 1) < 0) { /* not reached: fields() has skipped the whole array */
+            Py_DECREF(out);
+            Py_RETURN_NONE;
+        }
+        PyObject *item = match_one(self, start, r.p - start, max_k, radius);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, item);
+    }
+    return out;
 }
 
 /* ------------------------------------------------------------ construction */
@@ -1005,6 +1062,7 @@ fail:
 
 static PyMethodDef FastMatch_methods[] = {
     {"match", (PyCFunction)(void (*)(void))FastMatch_match, METH_FASTCALL, match_doc},
+    {"match_batch", (PyCFunction)(void (*)(void))FastMatch_match_batch, METH_FASTCALL, match_batch_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -85,20 +85,29 @@ async def match_batch(request: Request, ctx: CtxDep):
     if mt in MESH_FILE_TYPES or mt == OCTET:
         raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
     raw = await read_body(request, settings.max_body_bytes)
+    if settings.fast_path and is_msgpack(mt) and wants_msgpack(request):
+        def fast():
+            return fastmatch.respond_batch(db, raw, settings, metrics.observe_search,
+                                           lambda item: _batch_item(db, item, settings, metrics))
+        body = await run_in_threadpool(fast)
+        if body is not None:  # else the whole batch takes the Python path below
+            return Response(body, media_type=MSGPACK)
     req = BatchRequest.model_validate(decode_body(raw, mt))
     if len(req.queries) > settings.max_batch:
         raise BatchTooLarge(f"{len(req.queries)} queries, over the limit of {settings.max_batch}")
 
-    def one(item):
-        try:
-            return matching.run(db, matching.parse_request(item, db, settings), settings, metrics.observe_search)
-        except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
-            status, body = error_body(exc)
-            if status >= 500:
-                log.error("batch item failed", exc_info=exc)
-            body["status"] = status
-            return body
-
     def work():
-        return {"database": db.ref, "results": [one(q) for q in req.queries]}
+        return {"database": db.ref, "results": [_batch_item(db, q, settings, metrics) for q in req.queries]}
     return await _respond(request, work)
+
+
+def _batch_item(db, item, settings, metrics) -> dict:
+    """The response tree of one batch query, or its typed error ``{"error": {...}, "status": int}``."""
+    try:
+        return matching.run(db, matching.parse_request(item, db, settings), settings, metrics.observe_search)
+    except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
+        status, body = error_body(exc)
+        if status >= 500:
+            log.error("batch item failed", exc_info=exc)
+        body["status"] = status
+        return body

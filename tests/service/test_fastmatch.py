@@ -405,3 +405,59 @@ def test_build_checks_its_inputs(db):
         FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80")
     with pytest.raises(ValueError):
         FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80")
+
+
+# -------------------------------------------------------------------- batch
+
+class _Metrics:
+    @staticmethod
+    def observe_search(*args):
+        pass
+
+
+def test_batch_equals_python_path(db, descriptors):
+    """Answered, declined-but-valid, refused and mesh queries in one batch: the Python path's bytes."""
+    from service.routers.match import _batch_item
+
+    good = [descriptors[k] for k in [("box", "improved_voxel", "surface"), ("torus", "voxel", "nodes"),
+                                     ("sphere", "moment", "surface")]]
+    nan_frames = [dict(good[0]["frames"][0], T={**good[0]["frames"][0]["T"], "data": b"\xff" * 128})]
+    box_v, box_f = reference_shapes()["box"]
+    queries = [
+        {"descriptor": good[0], "include_physics": False, "k": 3},
+        {"descriptor": good[1]},                                  # with the physics blob
+        {"descriptor": {**good[2], "comment": "extra key"}},      # valid, declined: Python path
+        {"descriptor": {**good[0], "frames": nan_frames}},        # refused: a typed error in its slot
+        {"mesh": {"vertices": box_v.tolist(), "faces": box_f.tolist()}, "include_physics": False},
+        {"descriptor": good[2], "mode": "paper", "include_physics": False},
+    ]
+    raw = msgpack.packb({"queries": queries}, use_bin_type=True)
+    fast = fastmatch.respond_batch(db, raw, SETTINGS, lambda *a: None,
+                                   lambda item: _batch_item(db, item, SETTINGS, _Metrics))
+    assert fast is not None
+    ref = {"database": db.ref, "results": [_batch_item(db, q, SETTINGS, _Metrics) for q in queries]}
+    got = msgpack.unpackb(fast, raw=False)
+    assert [("error" in r) for r in got["results"]] == [False, False, False, True, False, False]
+    for g, r in zip(got["results"], ref["results"]):
+        if "search" in r:
+            r["search"]["micros"] = g["search"]["micros"]
+    assert fast == dumps(ref, True)
+    # every answered slot is what a single query answers
+    for q, g in zip(queries, got["results"]):
+        if "error" not in g:
+            status, single = python_path(db, msgpack.packb(q, use_bin_type=True))
+            single["search"]["micros"] = g["search"]["micros"]
+            assert status == 200 and g == msgpack.unpackb(dumps(single, True))
+
+
+def test_batch_shapes_left_to_the_python_path(db, descriptors):
+    from service.routers.match import _batch_item
+
+    one = {"descriptor": descriptors["box", "voxel", "surface"]}
+    fallback = lambda item: _batch_item(db, item, SETTINGS, _Metrics)  # noqa: E731
+    for req in ({"queries": [one] * (SETTINGS.max_batch + 1)}, {"queries": [one], "extra": 1}, {"queries": one},
+                [one]):
+        raw = msgpack.packb(req, use_bin_type=True)
+        assert fastmatch.respond_batch(db, raw, SETTINGS, lambda *a: None, fallback) is None
+    empty = fastmatch.respond_batch(db, msgpack.packb({"queries": []}), SETTINGS, lambda *a: None, fallback)
+    assert msgpack.unpackb(empty) == {"database": db.ref, "results": []}
