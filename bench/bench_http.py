@@ -15,7 +15,8 @@ round and its median over rounds reported, with its range).
 The query is a precomputed msgpack descriptor (``include_physics=false`` by
 default: the search path; ``--physics`` adds the payload blob).
 
-``--python-path`` serves with ``SHAPEDB_FAST_PATH=false`` (every match
+``--batch N`` adds a phase posting the query N times in one
+``/v1/match/batch`` request. ``--python-path`` serves with ``SHAPEDB_FAST_PATH=false`` (every match
 through the Python path, for comparison).
 
 Prints requests/s, p50 and p99 latency of each (medians over rounds), and
@@ -115,7 +116,8 @@ async def drive(port: int, raw: bytes, seconds: float, concurrency: int, max_req
             "p99_ms": 1e3 * float(np.percentile(a, 99)), "errors": errors}
 
 
-def query_body(grid: int, physics: bool, kind: str) -> bytes:
+def query(grid: int, physics: bool, kind: str) -> dict:
+    """The benchmark's query: the descriptor of a 2 x 1.1 x 0.6 box (4 admissible frames)."""
     import trimesh
 
     from shapedb.geometry import describe
@@ -123,8 +125,11 @@ def query_body(grid: int, physics: bool, kind: str) -> bytes:
 
     m = trimesh.creation.box((2.0, 1.1, 0.6))
     d = describe(np.asarray(m.vertices), np.asarray(m.faces), grid=grid, kind=kind)
-    return msgpack.packb({"descriptor": descriptor_to_wire(d, True), "include_physics": physics},
-                         use_bin_type=True)
+    return {"descriptor": descriptor_to_wire(d, True), "include_physics": physics}
+
+
+def query_body(grid: int, physics: bool, kind: str) -> bytes:
+    return msgpack.packb(query(grid, physics, kind), use_bin_type=True)
 
 
 def main(argv=None) -> int:
@@ -138,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("--physics", action="store_true", help="include the physics blob in match responses")
     ap.add_argument("--no-pin", dest="pin", action="store_false",
                     help="do not pin the server (1 worker) to the last CPU and this load generator to the others")
+    ap.add_argument("--batch", type=int, default=0, metavar="N",
+                    help="add a phase: the query N times in one POST /v1/match/batch")
     ap.add_argument("--python-path", action="store_true",
                     help="serve with SHAPEDB_FAST_PATH=false: every match through the Python path")
     ap.add_argument("--kind", default="improved_voxel", choices=["moment", "voxel", "improved_voxel"],
@@ -180,6 +187,9 @@ def main(argv=None) -> int:
         phases = {"empty": request_bytes("GET", "/v1/_empty"),
                   "body": request_bytes("POST", "/v1/_empty", body),
                   "match": request_bytes("POST", "/v1/match", body)}
+        if args.batch:  # the same query args.batch times in one POST /v1/match/batch
+            phases["batch"] = request_bytes("POST", "/v1/match/batch", msgpack.packb(
+                {"queries": [query(info["grid"], args.physics, args.kind)] * args.batch}, use_bin_type=True))
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
               f"concurrency {args.concurrency}, {args.rounds} rounds of {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
               f"{' (server pinned to one, load generator to the rest)' if pin else ''}, "
@@ -214,6 +224,10 @@ def main(argv=None) -> int:
             med, lo, hi = ratio(a, b, key)
             target = " (target >= 0.80)" if label.startswith("match/empty") else ""
             print(f" ratio {label} = {med:.2f}{target}, rounds {lo:.2f}..{hi:.2f}")
+        if args.batch:
+            med, lo, hi = ratio("batch", "match")
+            print(f" batch of {args.batch}: {args.batch * med:.2f} queries per single-query request time "
+                  f"(rounds {args.batch * lo:.2f}..{args.batch * hi:.2f})")
     finally:
         proc.terminate()
         proc.wait(30)

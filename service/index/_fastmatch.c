@@ -32,6 +32,10 @@
  * arithmetic, operation for operation (compiled with -ffp-contract=off).
  * tests/service/test_fastmatch.py checks the equality against the Python path.
  *
+ * match_batch(body, max_k, radius, max_batch) does the same for each query of
+ * a {"queries": [...]} body (None for the whole body if it is not exactly
+ * that, within max_batch; None in a query's slot for a query declined).
+ *
  * Buffers: the body is read in place (the caller's bytes object, kept alive
  * by the call) without the GIL; the scans, row ids and strings given to the
  * constructor are referenced until the object is freed.
