@@ -435,10 +435,11 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
 
 void shapedb_invert_transform(const double T[16], double inv[16])
 {
-    double s2 = T[0] * T[0] + T[1] * T[1] + T[2] * T[2];
+    double s2;
     int r, c;
     if (!T || !inv)
         return;
+    s2 = T[0] * T[0] + T[1] * T[1] + T[2] * T[2];
     for (r = 0; r < 3; r++) {
         double acc = 0.0;
         for (c = 0; c < 3; c++) {
