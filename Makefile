@@ -7,7 +7,7 @@ DB     ?= data/demo
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test venv test-python test-c db clean
+.PHONY: run test venv test-python test-c test-asan db clean
 
 $(VENV)/.installed: pyproject.toml setup.py clients/python/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,9 +37,15 @@ run: db
 test: $(VENV)/.installed $(VENV)/.scan
 	$(MAKE) test-c
 	SHAPEDB_REQUIRE_C=1 $(MAKE) test-python
+	$(MAKE) test-asan
 
 test-python: $(VENV)/.installed $(VENV)/.scan
 	$(PY) -m pytest -q
+
+# The service's compiled extension parses request bodies: its tests again,
+# against an AddressSanitizer + UBSan build (tests/service/run-asan.sh).
+test-asan: $(VENV)/.installed
+	bash tests/service/run-asan.sh $(abspath $(PY))
 
 test-c:
 	bash clients/c/install-deps.sh
