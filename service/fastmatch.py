@@ -20,6 +20,7 @@ import msgpack
 
 from service.codecs import MSGPACK, decode_body, dumps
 from service.index._scan import FastMatch
+from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
 from shapedb.geometry.grid import OCCUPANCY_RULES
 
@@ -34,7 +35,8 @@ def build(db) -> FastMatch:
         for occ in OCCUPANCY_RULES:
             vi = db.variant(kind, occ)
             variants.append(None if vi is None else (vi.index.scan, vi.row_ids, KINDS.index(vi.kind), vi.variant))
-    return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True))
+    return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True),
+                     PHYSICS_REF.encode("ascii"))
 
 
 def _finish(db, got, observe) -> bytes:

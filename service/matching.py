@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.errors import GridMismatch, InvalidRequest, MeshTooLarge, NoMatch, VariantUnavailable
-from service.schemas import MatchOptions, MatchRequest
+from service.schemas import MatchOptions, MatchRequest, physics_ref
 from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.errors import MeshShapeError, WireError
@@ -133,10 +133,6 @@ def search(db: LoadedDatabase, q: Query, settings: Settings):
 def _arr(x, dtype=None) -> dict:
     """A typed array ``{dtype, shape, data}`` with raw bytes (:class:`service.schemas.TypedArray`)."""
     return encode_array(np.asarray(x, dtype=dtype), binary=True)
-
-
-def physics_ref(entry_id: int) -> str:
-    return f"/v1/entries/{entry_id}/physics"
 
 
 def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:

@@ -82,6 +82,15 @@ class LoadRequest(_Strict):
 
 # ----------------------------------------------------------------- responses
 
+#: ``physics_ref`` of a response: the route serving the entry's physics blob
+#: (``GET /v1/entries/{id}/physics``).
+PHYSICS_REF = "/v1/entries/{}/physics"
+
+
+def physics_ref(entry_id: int) -> str:
+    return PHYSICS_REF.format(entry_id)
+
+
 class TypedArray(BaseModel):
     """``{dtype, shape, data}``: raw bytes in msgpack, base64 text in JSON."""
 

@@ -74,6 +74,7 @@ typedef struct {
     char occs[N_OCCS][NAME_MAX_LEN + 1];
     Variant var[N_KINDS * N_OCCS]; /* by the descriptor's (kind, occupancy) */
     PyObject *dbref;               /* bytes: the msgpack of {"name", "version"} */
+    char ref_head[64], ref_tail[64]; /* physics_ref = head + entry id + tail */
     PyObject *mode_name[2];        /* "paper", "exact" */
 } FastMatch;
 
@@ -765,7 +766,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
     double T[16], inv[16];
     memcpy(T, q->T[frame], sizeof T);
     invert_similarity(T, inv);
-    char ref[64];
+    char ref[160];
     w_map(w, 14);
     w_str(w, "entry_id");
     w_int(w, ans->entry_id);
@@ -815,7 +816,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
         w_str(w, "frame");
         w_int(w, top.frame[i]);
         w_str(w, "physics_ref");
-        snprintf(ref, sizeof ref, "/v1/entries/%lld/physics", (long long)eid);
+        snprintf(ref, sizeof ref, "%s%lld%s", fm->ref_head, (long long)eid, fm->ref_tail);
         w_str(w, ref);
     }
     w_str(w, "physics_frame");
@@ -824,7 +825,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
         w_str(w, "physics"); /* the caller appends the payload (bin) */
     } else {
         w_str(w, "physics_ref");
-        snprintf(ref, sizeof ref, "/v1/entries/%lld/physics", (long long)ans->entry_id);
+        snprintf(ref, sizeof ref, "%s%lld%s", fm->ref_head, (long long)ans->entry_id, fm->ref_tail);
         w_str(w, ref);
     }
     if (w->oom)
@@ -1018,18 +1019,32 @@ static int set_variant(FastMatch *self, int slot, PyObject *item)
 
 static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
-    static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", NULL};
+    static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", "physics_ref", NULL};
     int grid;
     PyObject *kinds, *occs, *variants, *dbref;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOS", kwlist, &grid, &kinds, &occs, &variants, &dbref))
+    const char *ref;
+    Py_ssize_t ref_len;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#", kwlist, &grid, &kinds, &occs, &variants, &dbref, &ref,
+                                     &ref_len))
         return NULL;
     if (grid < 4 || grid > 32)
         return PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
+    const char *hole = strstr(ref, "{}");
+    if (hole == NULL || (Py_ssize_t)strlen(ref) != ref_len || hole - ref >= 64 || strlen(hole + 2) >= 64
+        || strstr(hole + 2, "{}") != NULL)
+        return PyErr_Format(PyExc_ValueError, "physics_ref must be an ASCII pattern with one {} (under 64 bytes "
+                            "each side), got %s", ref);
+    for (Py_ssize_t i = 0; i < ref_len; i++)
+        if ((unsigned char)ref[i] >= 0x80)
+            return PyErr_Format(PyExc_ValueError, "physics_ref must be ASCII");
     FastMatch *self = (FastMatch *)type->tp_alloc(type, 0);
     if (self == NULL)
         return NULL;
     self->grid = grid;
     self->n_bytes = (grid * grid * grid + 7) / 8;
+    memcpy(self->ref_head, ref, (size_t)(hole - ref));
+    self->ref_head[hole - ref] = '\0';
+    strcpy(self->ref_tail, hole + 2);
     self->dbref = dbref;
     Py_INCREF(dbref);
     self->mode_name[0] = PyUnicode_InternFromString("paper");
@@ -1075,8 +1090,8 @@ PyTypeObject FastMatchType = {
     .tp_name = "service.index._scan.FastMatch",
     .tp_basicsize = sizeof(FastMatch),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database): the compiled path of a msgpack\n"
-              "descriptor query (see service/fastmatch.py).",
+    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref): the compiled path of a\n"
+              "msgpack descriptor query (see service/fastmatch.py).",
     .tp_new = FastMatch_new,
     .tp_dealloc = (destructor)FastMatch_dealloc,
     .tp_methods = FastMatch_methods,

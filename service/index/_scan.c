@@ -41,9 +41,9 @@
 #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
 /* x86-64-v3 (AVX2) for the vectorized square roots; no FMA is ever formed
  * (-ffp-contract=off), so every clone computes the same bits. */
-#define POPCNT_CLONES __attribute__((target_clones("arch=x86-64-v3", "popcnt", "default")))
+#define SCAN_CLONES __attribute__((target_clones("arch=x86-64-v3", "popcnt", "default")))
 #else
-#define POPCNT_CLONES
+#define SCAN_CLONES
 #endif
 
 
@@ -309,8 +309,8 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
  * |A and Q_f| and occupancy bound (low, com: ROUND * frames scratch), then the
  * entry holding the least bound (typically the best match: it tightens the
  * k-th best before the others are evaluated), then the others.
- * Cloned for CPUs with POPCNT (and_count inlines into each clone). */
-POPCNT_CLONES
+ * Cloned for x86-64-v3 (AVX2) and for POPCNT CPUs (and_count inlines into each clone). */
+SCAN_CLONES
 static void scan_round(const VoxelScan *x, const Query *q, const Py_ssize_t *pos, int m, TopK *top, Stats *st,
                        double *low, int64_t *com)
 {

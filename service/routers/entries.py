@@ -9,6 +9,7 @@ from fastapi.responses import Response
 
 from service.codecs import MSGPACK, encode_response
 from service.deps import DbDep, EntryId
+from service.schemas import physics_ref
 
 router = APIRouter(prefix="/v1/entries", tags=["entries"])
 
@@ -29,7 +30,7 @@ def _etag_matches(header: str | None, etag: str) -> bool:
 def entry(entry_id: EntryId, db: DbDep, request: Request):
     meta = db.reader.meta(entry_id)
     return encode_response(request, {"entry_id": entry_id, "database": {"name": db.name, "version": db.version},
-                                     "meta": meta, "physics_ref": f"/v1/entries/{entry_id}/physics"})
+                                     "meta": meta, "physics_ref": physics_ref(entry_id)})
 
 
 @router.get("/{entry_id}/physics", response_class=Response,

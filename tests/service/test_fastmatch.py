@@ -395,16 +395,20 @@ def test_build_checks_its_inputs(db):
     vi = db.indexes["voxel/surface"]
     good = (vi.index.scan, vi.row_ids, 1, vi.variant)
     kinds, occs = ("moment", "voxel", "improved_voxel"), ("surface", "nodes")
-    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80")
+    ref = b"/v1/entries/{}/physics"
+    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref)
     with pytest.raises(ValueError):  # a voxel scan offered as improved
-        FastMatch(db.grid, kinds, occs, (None, None, None, None, (vi.index.scan, vi.row_ids, 2, "x"), None), b"\x80")
+        FastMatch(db.grid, kinds, occs, (None, None, None, None, (vi.index.scan, vi.row_ids, 2, "x"), None),
+                  b"\x80", ref)
     with pytest.raises(ValueError):  # row ids of another length
         FastMatch(db.grid, kinds, occs, (None, None, (vi.index.scan, vi.row_ids[:-1], 1, "x"), None, None, None),
-                  b"\x80")
+                  b"\x80", ref)
     with pytest.raises(ValueError):  # another grid
-        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80")
+        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80", ref)
     with pytest.raises(ValueError):
-        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80")
+        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80", ref)
+    with pytest.raises(ValueError):  # no place for the id
+        FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", b"/v1/entries/physics")
 
 
 # -------------------------------------------------------------------- batch
