@@ -18,7 +18,7 @@ import os
 import anyio
 from fastapi import FastAPI
 
-from service.errors import DatabaseRefused, LoadConflict, install_handlers
+from service.errors import DatabaseRefused, LastResortMiddleware, LoadConflict, install_handlers
 from service.metrics import Metrics, MetricsMiddleware
 from service.routers import ROUTERS
 from service.settings import Settings
@@ -117,6 +117,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     for router in ROUTERS:
         app.include_router(router)
+    app.add_middleware(LastResortMiddleware)  # inside the metrics: they count its 500s
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
 

@@ -160,4 +160,38 @@ def install_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ValidationError, handle)
     app.add_exception_handler(ShapedbError, handle)
     # Last resort: the process never crashes and the body keeps its shape.
+    # (Starlette re-raises what reaches this handler, and uvicorn then closes
+    # the connection; LastResortMiddleware answers first, so it does not.)
     app.add_exception_handler(Exception, handle)
+
+
+class LastResortMiddleware:
+    """Pure ASGI: an exception no handler took (a bug) becomes the typed 500, and the
+    keep-alive connection stays open (Starlette's server-error handler answers too,
+    but re-raises, and uvicorn then drops the connection under the client)."""
+
+    def __init__(self, app) -> None:
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def send_wrapper(message):
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, send_wrapper)
+        except Exception as exc:
+            if started:  # too late to answer: let the server log it and close
+                raise
+            from service.codecs import encode_response
+
+            log.error("request %s %s failed", scope.get("method"), scope.get("path"), exc_info=exc)
+            status, body = error_body(exc)
+            await encode_response(Request(scope), body, status=status)(scope, receive, send)
