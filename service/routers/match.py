@@ -1,4 +1,4 @@
-"""POST /v1/match (mesh, mesh file or descriptor) and POST /v1/match/batch."""
+"""POST /v1/match (mesh, mesh file or descriptor), POST /v1/match/batch, and the benchmark's baselines."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from service import fastmatch, matching
 from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, is_msgpack, media_type, read_body,
                             wants_msgpack)
 from service.deps import CtxDep
-from service.errors import BatchTooLarge, InvalidRequest, NotReady, UnsupportedMediaType, error_body, log
+from service.errors import BatchTooLarge, InvalidRequest, NotFound, NotReady, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
 
@@ -35,6 +35,22 @@ def _cheap(obj) -> bool:
     return isinstance(obj, dict) and "mesh" not in obj and obj.get("frame", "normalized") == "normalized"
 
 
+# The benchmark's baselines (bench/bench_http.py; 404 unless SHAPEDB_BENCH_ROUTES=1).
+# They live in this router because FastAPI routes linearly, each route ahead
+# of the one requested at a cost (about 9 µs each on the 2-core machine, and
+# more for a whole included router): GET /v1/_empty, the target's baseline,
+# comes first, one route ahead of /v1/match, so that it is never routed at
+# more cost than the query; POST /v1/_empty comes right after /v1/match. Both
+# read the settings as /v1/match does (from app.state, no dependency injection).
+
+@router.get("/_empty", include_in_schema=False)
+async def empty(request: Request):
+    """The benchmark's baseline: same app, same middleware, no work (SHAPEDB_BENCH_ROUTES=1)."""
+    if not request.app.state.settings.bench_routes:
+        raise NotFound("not found")
+    return Response(b"\x80", media_type=MSGPACK)
+
+
 @router.post("/match", response_model=MatchResponse,
              openapi_extra={"requestBody": {"content": {JSON: {}, MSGPACK: {}, **{t: {} for t in MESH_FILE_TYPES},
                                                         OCTET: {}}}})
@@ -47,6 +63,16 @@ async def match(request: Request):
         if db is None:
             raise NotReady("no database is loaded yet")
         return await _match(request, db, state.settings, state.metrics)
+
+
+@router.post("/_empty", include_in_schema=False)
+async def empty_post(request: Request):
+    """The benchmark's transport baseline: reads the body (as /v1/match does), no other work."""
+    settings = request.app.state.settings
+    if not settings.bench_routes:
+        raise NotFound("not found")
+    await read_body(request, settings.max_body_bytes)
+    return Response(b"\x80", media_type=MSGPACK)
 
 
 async def _match(request: Request, db, settings, metrics) -> Response:
