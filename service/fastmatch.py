@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import msgpack
 
-from service.codecs import MSGPACK, decode_body, dumps
+from service.codecs import MSGPACK, decode_body, dumps, is_msgpack, wants_msgpack
 from service.index._scan import FastMatch
 from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
@@ -37,6 +37,12 @@ def build(db) -> FastMatch:
             variants.append(None if vi is None else (vi.index.scan, vi.row_ids, KINDS.index(vi.kind), vi.variant))
     return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True),
                      PHYSICS_REF.encode("ascii"))
+
+
+def applies(request, media_type: str, settings) -> bool:
+    """Whether a body of ``media_type`` may be offered to the compiled path: it is on,
+    the body is msgpack, and so is the response the client asks for."""
+    return settings.fast_path and is_msgpack(media_type) and wants_msgpack(request)
 
 
 def _finish(db, got, observe) -> bytes:

@@ -7,8 +7,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from service import fastmatch, matching
-from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, is_msgpack, media_type, read_body,
-                            wants_msgpack)
+from service.codecs import JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, media_type, read_body, wants_msgpack
 from service.deps import CtxDep
 from service.errors import BatchTooLarge, InvalidRequest, NotFound, NotReady, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
@@ -91,7 +90,7 @@ async def _match(request: Request, db, settings, metrics) -> Response:
     else:
         if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
-        if settings.fast_path and is_msgpack(mt) and wants_msgpack(request):
+        if fastmatch.applies(request, mt, settings):
             body = fastmatch.respond(db, raw, settings, metrics.observe_search)
             if body is not None:  # else the Python path below answers, or raises the typed error
                 return Response(body, media_type=MSGPACK)
@@ -111,7 +110,7 @@ async def match_batch(request: Request, ctx: CtxDep):
     if mt in MESH_FILE_TYPES or mt == OCTET:
         raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
     raw = await read_body(request, settings.max_body_bytes)
-    if settings.fast_path and is_msgpack(mt) and wants_msgpack(request):
+    if fastmatch.applies(request, mt, settings):
         def fast():
             return fastmatch.respond_batch(db, raw, settings, metrics.observe_search,
                                            lambda item: _batch_item(db, item, settings, metrics))
