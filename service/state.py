@@ -14,7 +14,6 @@ database's entry ids, which may have gaps (failed shapes).
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import threading
@@ -206,6 +205,28 @@ class LoadStatus:
         return dict(self.__dict__)
 
 
+class Lease:
+    """``with state.lease() as db``: the current database (or None), held until the block exits.
+
+    A class rather than a generator context manager: it is taken once per request.
+    """
+
+    __slots__ = ("_state", "_db")
+
+    def __init__(self, state: DatabaseState) -> None:
+        self._state = state
+        self._db = None
+
+    def __enter__(self) -> LoadedDatabase | None:
+        self._db = self._state._get()
+        return self._db
+
+    def __exit__(self, *exc) -> None:
+        db, self._db = self._db, None
+        if db is not None:
+            db._release()
+
+
 @dataclass
 class DatabaseState:
     """The current database of this worker and the swap protocol."""
@@ -219,22 +240,17 @@ class DatabaseState:
 
     def _get(self) -> LoadedDatabase | None:
         while True:
-            with self._lock:
-                db = self.current
+            # One attribute read (atomic): swap() publishes the new database
+            # before it retires the old one, so a reader that took the old one
+            # either acquires it before the retire (and the close waits for
+            # it) or fails to, and reads again.
+            db = self.current
             if db is None or db._acquire():
                 return db
-            # Retired between the read and the acquire: the swap has already
-            # published the new one; read again.
 
-    @contextlib.contextmanager
-    def lease(self):
+    def lease(self) -> Lease:
         """The current database, held until the block exits (``None`` if none is loaded)."""
-        db = self._get()
-        try:
-            yield db
-        finally:
-            if db is not None:
-                db._release()
+        return Lease(self)
 
     def swap(self, new: LoadedDatabase) -> LoadedDatabase | None:
         """Make ``new`` current; the old one closes after its last lease."""
