@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+from typing import NamedTuple
 
 import msgpack
 import numpy as np
@@ -53,19 +54,59 @@ def is_msgpack(mt: str) -> bool:
 def wants_msgpack(request: Request) -> bool:
     """Response encoding: msgpack when Accept asks for it, or, with no usable
     Accept, when the request body was msgpack."""
-    accept = request.headers.get("accept", "")
+    return accepts_msgpack(request.headers.get("accept", ""), media_type(request.headers.get("content-type")))
+
+
+def accepts_msgpack(accept: str, body_type: str) -> bool:
+    """:func:`wants_msgpack` from the Accept header and the body's bare media type."""
     for part in accept.split(","):
         mt = media_type(part)
         if is_msgpack(mt):
             return True
         if mt in (JSON, "application/*+json"):
             return False
-    return is_msgpack(media_type(request.headers.get("content-type")))
+    return is_msgpack(body_type)
+
+
+class Head(NamedTuple):
+    """What the body routes read of a request's headers, in one pass (:func:`request_head`)."""
+
+    media_type: str  #: bare Content-Type, lower case ('' if absent)
+    accept: str  #: the Accept header ('' if absent)
+    content_length: str | None  #: the Content-Length header as sent, or None
+
+    @property
+    def wants_msgpack(self) -> bool:
+        return accepts_msgpack(self.accept, self.media_type)
+
+
+def request_head(scope) -> Head:
+    """Content-Type, Accept and Content-Length of an ASGI HTTP scope (the first of each,
+    as ``request.headers.get`` reads them), without building a Headers object."""
+    ctype = accept = length = None
+    for key, value in scope["headers"]:
+        if key == b"content-type":
+            if ctype is None:
+                ctype = value
+        elif key == b"accept":
+            if accept is None:
+                accept = value
+        elif key == b"content-length":
+            if length is None:
+                length = value
+    return Head(media_type(ctype.decode("latin-1")) if ctype is not None else "",
+                accept.decode("latin-1") if accept is not None else "",
+                length.decode("latin-1") if length is not None else None)
 
 
 async def read_body(request: Request, limit: int) -> bytes:
     """The request body, at most ``limit`` bytes (413 beyond, without reading the rest)."""
-    declared = request.headers.get("content-length")
+    return await receive_body(request.receive, limit, request.headers.get("content-length"))
+
+
+async def receive_body(receive, limit: int, declared: str | None) -> bytes:
+    """The body from the ASGI ``receive``, at most ``limit`` bytes (413 beyond, without
+    reading the rest); ``declared``: the Content-Length header, or None."""
     if declared is not None:
         try:
             n = int(declared)
@@ -75,7 +116,7 @@ async def read_body(request: Request, limit: int) -> bytes:
             raise BodyTooLarge(f"body of {n} bytes is over the limit of {limit}")
     # The ASGI messages themselves, as Request.stream() reads them, without its
     # async generator (a per-request cost of the same order as a search).
-    chunks, size, receive = [], 0, request.receive
+    chunks, size = [], 0
     while True:
         message = await receive()
         if message["type"] != "http.request":  # http.disconnect: the client has gone

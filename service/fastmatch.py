@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import msgpack
 
-from service.codecs import MSGPACK, decode_body, dumps, is_msgpack, wants_msgpack
+from service.codecs import MSGPACK, decode_body, dumps, is_msgpack
 from service.index._scan import FastMatch
 from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
@@ -39,10 +39,11 @@ def build(db) -> FastMatch:
                      PHYSICS_REF.encode("ascii"))
 
 
-def applies(request, media_type: str, settings) -> bool:
-    """Whether a body of ``media_type`` may be offered to the compiled path: it is on,
-    the body is msgpack, and so is the response the client asks for."""
-    return settings.fast_path and is_msgpack(media_type) and wants_msgpack(request)
+def applies(head, settings) -> bool:
+    """Whether the body of a request of :class:`service.codecs.Head` ``head`` may be offered
+    to the compiled path: it is on, the body is msgpack, and so is the response the client
+    asks for."""
+    return settings.fast_path and is_msgpack(head.media_type) and head.wants_msgpack
 
 
 def _finish(db, got, observe) -> bytes:

@@ -7,7 +7,8 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from service import fastmatch, matching
-from service.codecs import JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, media_type, read_body, wants_msgpack
+from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, receive_body, request_head,
+                            wants_msgpack)
 from service.deps import CtxDep
 from service.errors import BatchTooLarge, InvalidRequest, NotFound, NotReady, UnsupportedMediaType, error_body, log
 from service.schemas import BatchRequest, FileQuery, MatchResponse
@@ -66,17 +67,19 @@ async def match(request: Request):
 
 @router.post("/_empty", include_in_schema=False)
 async def empty_post(request: Request):
-    """The benchmark's transport baseline: reads the body (as /v1/match does), no other work."""
+    """The benchmark's transport baseline: reads the headers and the body as /v1/match does, no other work."""
     settings = request.app.state.settings
     if not settings.bench_routes:
         raise NotFound("not found")
-    await read_body(request, settings.max_body_bytes)
+    head = request_head(request.scope)
+    await receive_body(request.receive, settings.max_body_bytes, head.content_length)
     return Response(b"\x80", media_type=MSGPACK)
 
 
 async def _match(request: Request, db, settings, metrics) -> Response:
-    mt = media_type(request.headers.get("content-type"))
-    raw = await read_body(request, settings.max_body_bytes)
+    head = request_head(request.scope)
+    mt = head.media_type
+    raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
     if mt in MESH_FILE_TYPES or mt == OCTET:
         opts = FileQuery.model_validate(dict(request.query_params))
         ftype = MESH_FILE_TYPES.get(mt) or opts.format
@@ -90,7 +93,7 @@ async def _match(request: Request, db, settings, metrics) -> Response:
     else:
         if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
-        if fastmatch.applies(request, mt, settings):
+        if fastmatch.applies(head, settings):
             body = fastmatch.respond(db, raw, settings, metrics.observe_search)
             if body is not None:  # else the Python path below answers, or raises the typed error
                 return Response(body, media_type=MSGPACK)
@@ -106,11 +109,12 @@ async def _match(request: Request, db, settings, metrics) -> Response:
 async def match_batch(request: Request, ctx: CtxDep):
     """Queries in order; a bad query gives ``{"error": {...}, "status": int}`` in its slot."""
     db, settings, metrics = ctx.db, ctx.settings, ctx.metrics
-    mt = media_type(request.headers.get("content-type"))
+    head = request_head(request.scope)
+    mt = head.media_type
     if mt in MESH_FILE_TYPES or mt == OCTET:
         raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
-    raw = await read_body(request, settings.max_body_bytes)
-    if fastmatch.applies(request, mt, settings):
+    raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
+    if fastmatch.applies(head, settings):
         def fast():
             return fastmatch.respond_batch(db, raw, settings, metrics.observe_search,
                                            lambda item: _batch_item(db, item, settings, metrics))
