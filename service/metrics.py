@@ -9,11 +9,70 @@ from __future__ import annotations
 import os
 import time
 
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+import bisect
+import threading
+from collections.abc import Sequence
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, generate_latest
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
+from prometheus_client.metrics_core import HistogramMetricFamily
+from prometheus_client.utils import floatToGoString
 
 LATENCY_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 SEARCH_BUCKETS = (1e-5, 2.5e-5, 5e-5, 1e-4, 2.5e-4, 5e-4, 1e-3, 2.5e-3, 5e-3, 0.01, 0.025, 0.05, 0.1, 0.5, 1.0)
+
+
+class LabelledHistogram:
+    """A Prometheus histogram with labels, for the request path: one bisect and one lock
+    per observation (``prometheus_client.Histogram`` takes a lock per bucket it updates,
+    and ``labels()`` validates on every call: several microseconds per request here).
+
+    Exposed as ``prometheus_client.Histogram`` exposes it: ``<name>_bucket`` (cumulative,
+    ``le`` as Prometheus formats it, ``+Inf`` last), ``<name>_count`` and ``<name>_sum``
+    per label set (no ``_created`` series). An observation ``v`` counts in every bucket
+    whose bound is ``>= v``.
+    """
+
+    def __init__(self, name: str, documentation: str, labelnames: Sequence[str], buckets: Sequence[float],
+                 registry: CollectorRegistry) -> None:
+        bounds = [float(b) for b in buckets]
+        if bounds != sorted(set(bounds)) or not bounds:
+            raise ValueError(f"histogram buckets must be strictly increasing, got {list(buckets)}")
+        if bounds[-1] != float("inf"):
+            bounds.append(float("inf"))
+        self.name, self.documentation, self.labelnames = name, documentation, tuple(labelnames)
+        self._bounds = bounds
+        self._le = [floatToGoString(b) for b in bounds]
+        self._series: dict[tuple, list] = {}  # label values -> [per-bucket counts..., sum]
+        self._lock = threading.Lock()
+        registry.register(self)
+
+    def observe(self, labels: tuple, value: float) -> None:
+        """Count ``value`` under the label values ``labels`` (a tuple of str, in labelnames order)."""
+        i = bisect.bisect_left(self._bounds, value)
+        with self._lock:
+            series = self._series.get(labels)
+            if series is None:
+                if len(labels) != len(self.labelnames):
+                    raise ValueError(f"{self.name}: {len(self.labelnames)} label values expected, got {labels!r}")
+                series = self._series[labels] = [0] * len(self._bounds) + [0.0]
+            series[i] += 1
+            series[-1] += value
+
+    def collect(self):
+        family = HistogramMetricFamily(self.name, self.documentation, labels=self.labelnames)
+        with self._lock:
+            snapshot = [(labels, list(series)) for labels, series in self._series.items()]
+        for labels, series in snapshot:
+            running, buckets = 0, []
+            for le, n in zip(self._le, series):
+                running += n
+                buckets.append((le, running))
+            family.add_metric(list(labels), buckets, series[-1])
+        yield family
+
+    def describe(self):
+        yield HistogramMetricFamily(self.name, self.documentation, labels=self.labelnames)
 
 
 class Metrics:
@@ -25,11 +84,12 @@ class Metrics:
         r = self.registry = CollectorRegistry(auto_describe=True)
         self.requests = Counter("shapedb_http_requests_total", "HTTP requests by route template and status",
                                 ["method", "route", "status"], registry=r)
-        self.latency = Histogram("shapedb_http_request_duration_seconds", "HTTP request latency by route template",
-                                 ["method", "route"], buckets=LATENCY_BUCKETS, registry=r)
+        self.latency = LabelledHistogram("shapedb_http_request_duration_seconds",
+                                         "HTTP request latency by route template", ["method", "route"],
+                                         LATENCY_BUCKETS, r)
         self.in_flight = Gauge("shapedb_http_requests_in_flight", "Requests being served", registry=r)
-        self.search = Histogram("shapedb_search_seconds", "Index search time per query",
-                                ["variant", "mode"], buckets=SEARCH_BUCKETS, registry=r)
+        self.search = LabelledHistogram("shapedb_search_seconds", "Index search time per query",
+                                        ["variant", "mode"], SEARCH_BUCKETS, r)
         self.database = Gauge("shapedb_database_info", "The database served (value 1): name and version",
                               ["name", "version"], registry=r)
         self.entries = Gauge("shapedb_database_entries", "Entries of the database served", registry=r)
@@ -52,11 +112,11 @@ class Metrics:
         return child
 
     def observe_search(self, variant: str, mode: str, micros: int) -> None:
-        self._child(self.search, variant, mode).observe(micros * 1e-6)
+        self.search.observe((variant, mode), micros * 1e-6)
 
     def observe_request(self, method: str, route: str, status: int, seconds: float) -> None:
         """One HTTP request: its latency by route template, and its count by status."""
-        self._child(self.latency, method, route).observe(seconds)
+        self.latency.observe((method, route), seconds)
         self._child(self.requests, method, route, str(status)).inc()
 
     def set_database(self, db) -> None:
