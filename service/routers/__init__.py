@@ -2,8 +2,8 @@
 
 from service.routers import admin, entries, health, info, match, metrics
 
-# Tried in this order (FastAPI routes linearly, each route ahead at a cost):
-# the hot path first.
+# Tried in this order (service.app.add_routes: one flat list, each route ahead
+# at a cost): the hot path first.
 ROUTERS = (match.router, entries.router, info.router, health.router, admin.router, metrics.router)
 
 __all__ = ["ROUTERS"]

@@ -36,12 +36,13 @@ def _cheap(obj) -> bool:
 
 
 # The benchmark's baselines (bench/bench_http.py; 404 unless SHAPEDB_BENCH_ROUTES=1).
-# They live in this router because FastAPI routes linearly, each route ahead
-# of the one requested at a cost (about 9 µs each on the 2-core machine, and
-# more for a whole included router): GET /v1/_empty, the target's baseline,
-# comes first, one route ahead of /v1/match, so that it is never routed at
-# more cost than the query; POST /v1/_empty comes right after /v1/match. Both
-# read the settings as /v1/match does (from app.state, no dependency injection).
+# They live in this router because routing is linear (the app's routes are
+# one flat list, service.app.add_routes), each route ahead of the one
+# requested at a cost: GET /v1/_empty, the target's baseline, comes first,
+# one route ahead of /v1/match, so that it is never routed at more cost than
+# the query; POST /v1/_empty comes right after /v1/match. Both read the
+# settings as /v1/match does (from app.state, no dependency injection), and
+# POST /v1/_empty reads the headers and the body as /v1/match does.
 
 @router.get("/_empty", include_in_schema=False)
 async def empty(request: Request):
