@@ -130,6 +130,19 @@ async def receive_body(receive, limit: int, declared: str | None) -> bytes:
             return chunks[0] if len(chunks) == 1 else b"".join(chunks)
 
 
+def bin_header(n: int) -> bytes:
+    """The msgpack header of a bin value of ``n`` bytes (bin 8, 16 or 32, as msgpack packs it)."""
+    if n < 0:
+        raise ValueError(f"a bin value has a length >= 0, got {n}")
+    if n < 1 << 8:
+        return bytes((0xC4, n))
+    if n < 1 << 16:
+        return b"\xc5" + n.to_bytes(2, "big")
+    if n < 1 << 32:
+        return b"\xc6" + n.to_bytes(4, "big")
+    raise ValueError(f"a msgpack bin value holds at most 2**32 - 1 bytes, got {n}")
+
+
 def _no_constants(name):
     raise ValueError(f"{name} is not a number in JSON")
 

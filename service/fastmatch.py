@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import msgpack
 
-from service.codecs import MSGPACK, decode_body, dumps, is_msgpack
+from service.codecs import MSGPACK, bin_header, decode_body, dumps, is_msgpack
 from service.index._scan import FastMatch
 from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
@@ -49,8 +49,8 @@ def applies(head, settings) -> bool:
 def _finish(db, got, observe) -> bytes:
     entry_id, head, variant, mode, micros, include_physics = got
     observe(variant, mode, micros)
-    if include_physics:  # head ends with the key "physics"
-        return head + msgpack.packb(db.reader.payload_bytes(entry_id), use_bin_type=True)
+    if include_physics:  # head ends with the key "physics": its value, the blob as one bin
+        return db.reader.with_payload(entry_id, lambda blob: b"".join((head, bin_header(len(blob)), blob)))
     return head
 
 

@@ -86,6 +86,19 @@ class DatabaseReader:
         """The raw msgpack payload blob (bytes) of an entry."""
         return self._get(layout.DB_PAYLOADS, entry_id)
 
+    def with_payload(self, entry_id, use):
+        """``use(view)`` for the raw payload blob of an entry, and its result.
+
+        ``view`` is a read-only memoryview into the LMDB map, valid during the
+        call only (``use`` must copy what it keeps): the blob is not copied out
+        of the map first.
+        """
+        with self.env.begin(db=self._dbs[layout.DB_PAYLOADS], buffers=True) as txn:
+            view = txn.get(layout.encode_id(entry_id))
+            if view is None:
+                raise EntryNotFoundError(f"no entry {entry_id} in {self._manifest.get('name')}")
+            return use(view)
+
     def payload(self, entry_id):
         """The decoded payload (dict of typed-array maps)."""
         return _unpack(self.payload_bytes(entry_id), f"payload {entry_id}")

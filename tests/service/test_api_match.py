@@ -286,6 +286,15 @@ def test_physics_normalized_is_the_raw_blob(http, reader):
     assert "physics_ref" not in out
 
 
+def test_reader_with_payload_reads_the_blob_in_place(reader):
+    from service.store import EntryNotFoundError
+
+    for entry_id, _ in list(reader.iter_descriptors())[:5]:
+        assert reader.with_payload(entry_id, bytes) == reader.payload_bytes(entry_id)
+    with pytest.raises(EntryNotFoundError):
+        reader.with_payload(10**9, bytes)
+
+
 def test_frame_query_physics_and_link(http, reader):
     density = 2700.0
     ids = [i for i, _ in reader.iter_descriptors()]

@@ -59,3 +59,13 @@ def test_receive_body_joins_chunks_and_enforces_the_limit():
         asyncio.run(receive_body(_receive(chunks), 10, "4x"))
     with pytest.raises(ClientDisconnect):
         asyncio.run(receive_body(_receive([{"type": "http.disconnect"}]), 10, None))
+
+
+@pytest.mark.parametrize("n", [0, 1, 255, 256, 65535, 65536, 124812])
+def test_bin_header_is_msgpacks(n):
+    import msgpack
+
+    from service.codecs import bin_header
+
+    data = bytes(range(256)) * (n // 256) + bytes(n % 256)
+    assert bin_header(n) + data == msgpack.packb(data, use_bin_type=True)
