@@ -75,6 +75,7 @@ typedef struct {
     Variant var[N_KINDS * N_OCCS]; /* by the descriptor's (kind, occupancy) */
     PyObject *dbref;               /* bytes: the msgpack of {"name", "version"} */
     char ref_head[64], ref_tail[64]; /* physics_ref = head + entry id + tail */
+    double sim_tol;                  /* the SDK's SIMILARITY_TOL */
     PyObject *mode_name[2];        /* "paper", "exact" */
 } FastMatch;
 
@@ -373,6 +374,24 @@ static int parse_flags(const uint8_t *pos, const uint8_t *e, Req *q)
     return 0;
 }
 
+/* Whether the finite T (row-major) is a similarity: the SDK's similarity_mask
+ * (shapedb/geometry/frames.py), the same IEEE operations in the same order. */
+static int is_similarity(const double t[16], double tol)
+{
+    const double s2 = (t[0] * t[0] + t[1] * t[1]) + t[2] * t[2];
+    if (!(s2 > 0.0 && s2 < INFINITY) || t[12] != 0.0 || t[13] != 0.0 || t[14] != 0.0 || t[15] != 1.0)
+        return 0;
+    const double limit = tol * s2;
+    for (int i = 0; i < 3; i++)
+        for (int j = i; j < 3; j++) {
+            const double *a = t + 4 * i, *b = t + 4 * j;
+            const double g = (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2];
+            if (!(fabs(i == j ? g - s2 : g) <= limit))
+                return 0;
+        }
+    return 1;
+}
+
 static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
 {
     static const char *const names[] = {"T", "bits", "centroids"};
@@ -398,6 +417,8 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
         for (int i = 0; i < 16; i++)
             if (!isfinite(T[i]))
                 return -1;
+        if (!is_similarity(T, fm->sim_tol))
+            return -1;
         q->T[f] = t;
         if (q->kind == K_MOMENT) {
             if (p[1] != NULL || p[2] != NULL)
@@ -1019,16 +1040,20 @@ static int set_variant(FastMatch *self, int slot, PyObject *item)
 
 static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
-    static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", "physics_ref", NULL};
+    static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", "physics_ref",
+                             "similarity_tol", NULL};
     int grid;
     PyObject *kinds, *occs, *variants, *dbref;
     const char *ref;
     Py_ssize_t ref_len;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#", kwlist, &grid, &kinds, &occs, &variants, &dbref, &ref,
-                                     &ref_len))
+    double sim_tol;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#d", kwlist, &grid, &kinds, &occs, &variants, &dbref, &ref,
+                                     &ref_len, &sim_tol))
         return NULL;
     if (grid < 4 || grid > 32)
         return PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
+    if (!(sim_tol >= 0.0 && sim_tol < 1.0))
+        return PyErr_Format(PyExc_ValueError, "similarity_tol must be a number in [0, 1)");
     const char *hole = strstr(ref, "{}");
     if (hole == NULL || (Py_ssize_t)strlen(ref) != ref_len || hole - ref >= 64 || strlen(hole + 2) >= 64
         || strstr(hole + 2, "{}") != NULL)
@@ -1042,6 +1067,7 @@ static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
         return NULL;
     self->grid = grid;
     self->n_bytes = (grid * grid * grid + 7) / 8;
+    self->sim_tol = sim_tol;
     memcpy(self->ref_head, ref, (size_t)(hole - ref));
     self->ref_head[hole - ref] = '\0';
     strcpy(self->ref_tail, hole + 2);

@@ -9,6 +9,8 @@ import trimesh
 
 from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry import describe, distance
+from shapedb.geometry.frames import similarity_mask
+from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import decode_array, descriptor_from_wire, descriptor_to_wire, encode_array
 
 BOX = trimesh.creation.box((2.0, 1.0, 0.5))
@@ -94,3 +96,58 @@ def test_descriptor_rejects_padding_bits():
     w["frames"][0]["bits"]["data"] = bytes(bits)
     with pytest.raises(DescriptorError, match="padding"):
         descriptor_from_wire(w)
+
+
+def _t(m, b=(0.1, -2.0, 3.0), last=(0.0, 0.0, 0.0, 1.0)):
+    t = np.zeros((4, 4))
+    t[:3, :3], t[:3, 3], t[3] = m, b, last
+    return t
+
+
+def _rotation(seed):
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    return q * np.sign(np.diag(r))  # orthogonal, det +-1
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_similarity_mask_accepts_scaled_rotations_and_reflections(seed):
+    rng = np.random.default_rng(seed)
+    s = 10.0 ** rng.uniform(-6, 6)
+    ts = np.stack([_t(s * _rotation(seed)), _t(s * _rotation(seed) * [1, -1, 1]), _t(s * np.eye(3))])
+    assert similarity_mask(ts).all()
+
+
+@pytest.mark.parametrize("what,t", [
+    ("zero block", _t(np.zeros((3, 3)))),
+    ("rank 2", _t(np.diag([1.0, 1.0, 0.0]))),
+    ("non-uniform scale", _t(np.diag([1.0, 1.0, 1.0 + 1e-4]))),
+    ("shear", _t(np.array([[1.0, 1e-4, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]))),
+    ("projective last row", _t(np.eye(3), last=(0.0, 0.0, 1e-9, 1.0))),
+    ("last row scaled", _t(np.eye(3), last=(0.0, 0.0, 0.0, 2.0))),
+    ("overflowing scale", _t(1e200 * np.eye(3))),
+])
+def test_similarity_mask_refuses(what, t):
+    assert not similarity_mask(t[None])[0], what
+
+
+def test_similarity_tolerance_is_relative_to_the_scale():
+    """A deviation just inside SIMILARITY_TOL * s2 passes, one well outside fails, at any scale."""
+    for s in (1e-3, 1.0, 1e3):
+        inside = s * np.diag([1.0, 1.0, np.sqrt(1 + 0.5 * SIMILARITY_TOL)])
+        outside = s * np.diag([1.0, 1.0, np.sqrt(1 + 2.0 * SIMILARITY_TOL)])
+        assert similarity_mask(_t(inside)[None])[0] and not similarity_mask(_t(outside)[None])[0]
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_descriptor_rejects_a_frame_that_is_not_a_similarity(binary):
+    """Both decoders (the fast one declines, the checked one raises) refuse it, in any frame."""
+    d = describe(BOX.vertices, BOX.faces, kind="improved_voxel")
+    for f in range(len(d.frames)):
+        w = descriptor_to_wire(d, binary)
+        t = decode_array(w["frames"][f]["T"]).copy()
+        t[0, 1] += 1e-3 * abs(t[0, 0])  # a shear
+        w["frames"][f]["T"] = encode_array(t, binary)
+        if binary:
+            w = msgpack.unpackb(msgpack.packb(w))
+        with pytest.raises(DescriptorError, match=rf"frames\[{f}\]\.T is not a similarity"):
+            descriptor_from_wire(w)

@@ -82,6 +82,9 @@ def bad_bodies(binary):
     v, f = box()
     d = wire_desc(binary)
     short_bits = dict(d, frames=[dict(d["frames"][0], bits=encode_array(np.zeros(3, np.uint8), binary))])
+    sheared = np.eye(4)
+    sheared[0, 1] = 0.5
+    shear_t = dict(d, frames=[dict(d["frames"][0], T=encode_array(sheared, binary))])
     flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
     big_v = np.random.default_rng(0).normal(size=(3001, 3))
     return [
@@ -133,6 +136,7 @@ def bad_bodies(binary):
         ("descriptor unknown kind", {"descriptor": dict(d, kind="spectral")}, 422, "invalid_descriptor"),
         ("descriptor bits length", {"descriptor": short_bits}, 422, "invalid_encoding"),
         ("descriptor no frames", {"descriptor": dict(d, frames=[])}, 422, "invalid_descriptor"),
+        ("descriptor T not a similarity", {"descriptor": shear_t}, 422, "invalid_descriptor"),
         ("descriptor nan volume", {"descriptor": dict(d, volume=float("nan"))} if binary else
          {"descriptor": dict(d, volume="NaN")}, 422, "invalid_descriptor"),
         ("descriptor grid 8", {"descriptor": wire_desc(binary, grid=8)}, 422, "grid_mismatch"),

@@ -28,6 +28,7 @@ from service.index import MomentIndex, VoxelIndex
 from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.geometry import describe
+from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import descriptor_to_wire
 from test_api_support import tiny_db
 from tests.conftest import reference_shapes
@@ -197,6 +198,14 @@ def _mutations(desc):
     yield "short T", {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "data": f0["T"]["data"][:-8]}}]}}
     yield "T shape", {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "shape": [16]}}]}}
     yield "T dtype", {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "dtype": "<f4"}}]}}
+    t0 = np.frombuffer(f0["T"]["data"], "<f8").reshape(4, 4)
+    for what, change in (("T shear", lambda t: t.__setitem__((0, 1), t[0, 1] + 1e-3 * abs(t[0, 0]))),
+                         ("T zero block", lambda t: t.__setitem__((slice(0, 3), slice(0, 3)), 0.0)),
+                         ("T non-uniform scale", lambda t: t.__setitem__(2, t[2] * 1.001)),
+                         ("T last row", lambda t: t.__setitem__((3, 3), 2.0))):
+        t = t0.copy()
+        change(t)
+        yield what, {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "data": t.tobytes()}}]}}
     yield "no frames", {"descriptor": {**desc, "frames": []}}
     yield "17 frames", {"descriptor": {**desc, "frames": [f0] * 17}}
     yield "grid", {"descriptor": {**desc, "grid": desc["grid"] + 1}}
@@ -259,6 +268,24 @@ def test_refused_bodies_are_declined(db, descriptors, kind):
         status, err = python_path(db, raw)
         assert 400 <= status < 500, f"{label}: the reference accepts it, the case tests nothing"
         assert fast_path(db, raw) is None, f"{label}: answered by the compiled path"
+
+
+@pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
+def test_similarity_decided_as_the_python_path_decides(db, descriptors, kind):
+    """T scaled along one row by sqrt(1 + x * SIMILARITY_TOL), x around 1 (the tolerance's edge):
+    the compiled path answers exactly when the Python path does, with its bytes."""
+    desc = descriptors["box", kind, "surface"]
+    f0 = desc["frames"][0]
+    t0 = np.frombuffer(f0["T"]["data"], "<f8").reshape(4, 4)
+    seen = set()
+    for x in (0.0, 0.5, 0.999, 0.9999999, 1.0, 1.0000001, 1.001, 2.0, -0.5, -1.0000001, -2.0):
+        t = t0.copy()
+        t[1, :3] *= np.sqrt(1.0 + x * SIMILARITY_TOL)
+        raw = msgpack.packb({"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "data": t.tobytes()}}]},
+                             "include_physics": False}, use_bin_type=True)
+        seen.add(python_path(db, raw)[0])
+        assert_same(db, raw)  # answered and equal where the Python path answers, declined where it refuses
+    assert seen == {200, 422}  # both sides of the edge are tried
 
 
 @pytest.mark.parametrize("kind", ["voxel", "improved_voxel"])
@@ -396,19 +423,23 @@ def test_build_checks_its_inputs(db):
     good = (vi.index.scan, vi.row_ids, 1, vi.variant)
     kinds, occs = ("moment", "voxel", "improved_voxel"), ("surface", "nodes")
     ref = b"/v1/entries/{}/physics"
-    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref)
+    TOL = SIMILARITY_TOL
+    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, TOL)
     with pytest.raises(ValueError):  # a voxel scan offered as improved
         FastMatch(db.grid, kinds, occs, (None, None, None, None, (vi.index.scan, vi.row_ids, 2, "x"), None),
-                  b"\x80", ref)
+                  b"\x80", ref, TOL)
     with pytest.raises(ValueError):  # row ids of another length
         FastMatch(db.grid, kinds, occs, (None, None, (vi.index.scan, vi.row_ids[:-1], 1, "x"), None, None, None),
-                  b"\x80", ref)
+                  b"\x80", ref, TOL)
     with pytest.raises(ValueError):  # another grid
-        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80", ref)
+        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, TOL)
     with pytest.raises(ValueError):
-        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80", ref)
+        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80", ref, TOL)
     with pytest.raises(ValueError):  # no place for the id
-        FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", b"/v1/entries/physics")
+        FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", b"/v1/entries/physics", TOL)
+    for bad in (-1e-6, 1.0, float("nan")):
+        with pytest.raises(ValueError, match="similarity_tol"):
+            FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, bad)
 
 
 # -------------------------------------------------------------------- batch

@@ -13,6 +13,7 @@ import numpy as np
 
 from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
+from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
 from shapedb.geometry.tolerances import GRID_MAX, GRID_MIN
 
@@ -152,6 +153,9 @@ def _descriptor_checked(obj, max_frames):
         if not isinstance(fr, dict) or "T" not in fr:
             raise DescriptorError(f"frames[{i}] must be an object with T")
         T = _finite(decode_array(fr["T"], f"frames[{i}].T", "<f8", (4, 4)), f"frames[{i}].T")
+        if not similarity_mask(T[None])[0]:
+            raise DescriptorError(f"frames[{i}].T is not a similarity: the rows of its 3x3 block must be "
+                                  f"orthogonal and of equal nonzero norm, its last row 0 0 0 1")
         bits = cent = None
         if kind != "moment":
             if "bits" not in fr:
@@ -264,7 +268,7 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
                 return None
             b_raw.append(b)
     ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
-    if not np.isfinite(ts).all():
+    if not np.isfinite(ts).all() or not similarity_mask(ts).all():
         return None
     if not voxel:
         frames = tuple(Frame(ts[i]) for i in range(n))

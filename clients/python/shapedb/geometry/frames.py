@@ -65,6 +65,32 @@ def invert_transform(t):
     return inv
 
 
+def similarity_mask(ts):
+    """Which of the transforms ``ts`` ((n, 4, 4) float64, finite) are similarities, as (n,) bool.
+
+    ``T = [[M, b], [0, 0, 0, 1]]`` is one when its last row is exactly
+    ``0 0 0 1`` and the rows of ``M`` are orthogonal and of equal squared
+    norm: with ``s2 = (M00*M00 + M01*M01) + M02*M02`` (as in
+    :func:`invert_transform`) and ``g_ij = (Mi0*Mj0 + Mi1*Mj1) + Mi2*Mj2``,
+    ``0 < s2 < inf`` and ``|g_ij - s2 [i == j]| <= SIMILARITY_TOL * s2`` for
+    ``i <= j``. Element-wise IEEE operations in this order: the C client and
+    the service's compiled match path decide the same.
+    """
+    ts = np.asarray(ts, dtype=np.float64)
+    if ts.ndim != 3 or ts.shape[1:] != (4, 4):
+        raise ValueError(f"transforms must be (n, 4, 4) float64, got shape {ts.shape}")
+    m = ts[:, :3, :3]
+    s2 = (m[:, 0, 0] * m[:, 0, 0] + m[:, 0, 1] * m[:, 0, 1]) + m[:, 0, 2] * m[:, 0, 2]
+    ok = (s2 > 0.0) & (s2 < np.inf)
+    ok &= (ts[:, 3, 0] == 0.0) & (ts[:, 3, 1] == 0.0) & (ts[:, 3, 2] == 0.0) & (ts[:, 3, 3] == 1.0)
+    limit = tol.SIMILARITY_TOL * s2
+    for i in range(3):
+        for j in range(i, 3):
+            g = (m[:, i, 0] * m[:, j, 0] + m[:, i, 1] * m[:, j, 1]) + m[:, i, 2] * m[:, j, 2]
+            ok &= np.abs(g - s2) <= limit if i == j else np.abs(g) <= limit
+    return ok
+
+
 def _skew(x, w):
     """Skewness per column of x (s, d) with weights w (s,)."""
     m2 = (w[:, None] * x * x).sum(axis=0)

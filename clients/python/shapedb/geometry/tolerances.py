@@ -30,6 +30,9 @@ GRID_MIN = 4
 GRID_MAX = 32
 #: Distances within this of the minimum tie; the lowest frame index wins.
 FRAME_TIE = 1e-12
+#: A frame's T is a similarity when its 3x3 block's rows are orthogonal and of
+#: equal squared norm s2 within this times s2 (and its last row is 0 0 0 1).
+SIMILARITY_TOL = 1e-6
 #: Maximum number of admissible frames of a query.
 MAX_FRAMES = 16
 #: Generic directions for deterministic sign choices.
