@@ -433,6 +433,24 @@ void sdb_make_transform(const double rot[9], double scale, const double center[3
     T[15] = 1.0;
 }
 
+int sdb_is_similarity(const double T[16])
+{
+    const double s2 = (T[0] * T[0] + T[1] * T[1]) + T[2] * T[2];
+    double limit;
+    int i, j;
+    if (!(s2 > 0.0 && s2 < INFINITY) || T[12] != 0.0 || T[13] != 0.0 || T[14] != 0.0 || T[15] != 1.0)
+        return 0;
+    limit = SIMILARITY_TOL * s2;
+    for (i = 0; i < 3; i++)
+        for (j = i; j < 3; j++) {
+            const double *a = T + 4 * i, *b = T + 4 * j;
+            const double g = (a[0] * b[0] + a[1] * b[1]) + a[2] * b[2];
+            if (!(fabs(i == j ? g - s2 : g) <= limit))
+                return 0;
+        }
+    return 1;
+}
+
 void shapedb_invert_transform(const double T[16], double inv[16])
 {
     double s2;

@@ -167,6 +167,10 @@ typedef struct sdb_norm {
 void sdb_normalize(const shapedb_mass *mass, const sdb_plan *q, sdb_norm *out);
 void sdb_make_transform(const double rot[9], double scale, const double center[3],
                         double T[16]);
+/* 1 if the finite T (row-major) is a similarity within SIMILARITY_TOL: its last
+ * row 0 0 0 1, the rows of its 3x3 block orthogonal and of equal nonzero squared
+ * norm s2 (docs/descriptors.md, section 5; the SDK's similarity_mask). */
+int sdb_is_similarity(const double T[16]);
 /* The normalization in two steps, for distinct principal moments (the fused
  * pass of descriptor.c): sdb_normalize_begin fills scale, centre and moments
  * and returns 1 with the axes (e1, e2 signed by g1, e3 = e1 x e2: rows) when

@@ -24,6 +24,9 @@
 #define N_REF 10
 /* Fixed-point bits of the quantized cell coordinate. */
 #define QUANT_BITS 20
+/* A frame's T is a similarity when its 3x3 block's rows are orthogonal and of
+ * equal squared norm s2 within this times s2 (and its last row is 0 0 0 1). */
+#define SIMILARITY_TOL 1e-6
 /* Default and allowed grid sizes. */
 #define DEFAULT_GRID 10
 #define GRID_MIN 4

@@ -176,6 +176,9 @@ static int decode_frame(shapedb_ctx *ctx, const msgpack_object *fo, size_t i, sh
         if (!isfinite(fr->T[k]))
             return DERR("%s holds NaN or infinite values", name);
     }
+    if (!sdb_is_similarity(fr->T))
+        return DERR("%s is not a similarity: the rows of its 3x3 block must be orthogonal and of equal nonzero "
+                    "norm, its last row 0 0 0 1", name);
     if (d->kind == SHAPEDB_MOMENT)
         return SHAPEDB_OK;
     snprintf(name, sizeof name, "frames[%zu].bits", i);

@@ -353,6 +353,35 @@ static void m_T_nan(msgpack_object *r, msgpack_zone *z)
     sdb_store_f64((uint8_t *)copy + 40, NAN);
     d->via.bin.ptr = copy;
 }
+/* T[k] += delta (row-major), in frame 0. */
+static void t_add(msgpack_object *r, msgpack_zone *z, int k, double delta)
+{
+    msgpack_object *d = get(get(frame0(r), "T"), "data");
+    char *copy = msgpack_zone_malloc(z, d->via.bin.size);
+    memcpy(copy, d->via.bin.ptr, d->via.bin.size);
+    sdb_store_f64((uint8_t *)copy + 8 * k, sdb_load_f64((const uint8_t *)copy + 8 * k) + delta);
+    d->via.bin.ptr = copy;
+}
+static void m_T_shear(msgpack_object *r, msgpack_zone *z) { t_add(r, z, 1, 1e-3); }
+static void m_T_last_row(msgpack_object *r, msgpack_zone *z) { t_add(r, z, 14, 1e-9); }
+static void m_T_scale_row(msgpack_object *r, msgpack_zone *z)
+{
+    msgpack_object *d = get(get(frame0(r), "T"), "data");
+    char *copy = msgpack_zone_malloc(z, d->via.bin.size);
+    int k;
+    memcpy(copy, d->via.bin.ptr, d->via.bin.size);
+    for (k = 8; k < 11; k++) /* row 2 of the 3x3 block, 0.1 % longer */
+        sdb_store_f64((uint8_t *)copy + 8 * k, 1.001 * sdb_load_f64((const uint8_t *)copy + 8 * k));
+    d->via.bin.ptr = copy;
+}
+static void m_T_zero(msgpack_object *r, msgpack_zone *z)
+{
+    msgpack_object *d = get(get(frame0(r), "T"), "data");
+    char *copy = msgpack_zone_malloc(z, d->via.bin.size);
+    memcpy(copy, d->via.bin.ptr, d->via.bin.size);
+    memset(copy, 0, 8 * 11); /* the 3x3 block and the translation */
+    d->via.bin.ptr = copy;
+}
 static void m_T_extra_key(msgpack_object *r, msgpack_zone *z)
 {
     msgpack_object *t = get(frame0(r), "T");
@@ -462,6 +491,10 @@ static void structured(shapedb_ctx *ctx, const uint8_t *b, size_t n)
         {"T data short", m_T_short, 0},
         {"T data as str", m_T_data_str, SHAPEDB_ERR_ENCODING},
         {"T with NaN", m_T_nan, SHAPEDB_ERR_DESCRIPTOR},
+        {"T sheared", m_T_shear, SHAPEDB_ERR_DESCRIPTOR},
+        {"T last row not 0 0 0 1", m_T_last_row, SHAPEDB_ERR_DESCRIPTOR},
+        {"T scaled along one row", m_T_scale_row, SHAPEDB_ERR_DESCRIPTOR},
+        {"T 3x3 block zero", m_T_zero, SHAPEDB_ERR_DESCRIPTOR},
         {"T extra key", m_T_extra_key, SHAPEDB_ERR_ENCODING},
         {"bits missing", m_bits_missing, SHAPEDB_ERR_DESCRIPTOR},
         {"bits empty", m_bits_zero, SHAPEDB_ERR_DESCRIPTOR},
