@@ -459,11 +459,11 @@ void shapedb_invert_transform(const double T[16], double inv[16])
         return;
     s2 = T[0] * T[0] + T[1] * T[1] + T[2] * T[2];
     for (r = 0; r < 3; r++) {
-        double acc = 0.0;
-        for (c = 0; c < 3; c++) {
+        /* (p0 + p1) + p2, as the SDK and the service evaluate it (not 0.0 + p0 + ...,
+         * which turns a -0.0 p0 into +0.0 and can flip the sign of a zero result). */
+        const double acc = (T[r] * T[3] + T[4 + r] * T[7]) + T[8 + r] * T[11];
+        for (c = 0; c < 3; c++)
             inv[4 * r + c] = T[4 * c + r] / s2;
-            acc += T[4 * c + r] * T[4 * c + 3];
-        }
         inv[4 * r + 3] = -acc / s2;
     }
     inv[12] = inv[13] = inv[14] = 0.0;

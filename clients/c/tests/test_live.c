@@ -34,6 +34,10 @@ static void check_result(const char *name, const shapedb_result *r)
         }
     for (i = 0; i < 16; i++)
         CHECK(fabs(prod[i] - (i % 5 == 0 ? 1.0 : 0.0)) < 1e-9, "%s: T T_inv is not the identity", name);
+    /* The server's T_inv (the SDK's or its compiled path's invert_transform) is this
+     * client's, bit for bit: the same operations in the same order. */
+    shapedb_invert_transform(r->T, prod);
+    CHECK(memcmp(prod, r->T_inv, sizeof prod) == 0, "%s: the server's T_inv differs from shapedb_invert_transform", name);
 }
 
 int main(int argc, char **argv)
