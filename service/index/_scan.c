@@ -39,8 +39,9 @@
 
 
 #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
-/* x86-64-v3 (AVX2) for the vectorized square roots; no FMA is ever formed
- * (-ffp-contract=off), so every clone computes the same bits. */
+/* x86-64-v3 (AVX2, POPCNT) for the popcounts and whatever the compiler
+ * vectorizes; no FMA is ever formed (-ffp-contract=off), so every clone
+ * computes the same bits. */
 #define SCAN_CLONES __attribute__((target_clones("arch=x86-64-v3", "popcnt", "default")))
 #else
 #define SCAN_CLONES
@@ -236,8 +237,7 @@ static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
     return c;
 }
 
-/* Rows of a pair's centroid sum per step: their square roots are taken together,
- * then the partial sum is tested against the bound. */
+/* Rows of a pair's centroid sum between two early-abandon tests. */
 #define CHUNK 16
 
 /* Most entries evaluated per round (the scratch arrays are ROUND x frames). */
@@ -266,9 +266,10 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
             const int32_t *row = q->row + (size_t)f * nc;
             for (int64_t r = r0; r < r1 && !abandoned; r += CHUNK) {
                 const int m = r1 - r < CHUNK ? (int)(r1 - r) : CHUNK;
-                double t[CHUNK], keep[CHUNK];
                 /* Branch-free: a cell the query lacks reads the query's row 0 (there is
-                 * one: com[f] > 0) and adds +0.0, which leaves the sum's bits as they are. */
+                 * one: com[f] > 0) and adds +0.0, which leaves the sum's bits as they are.
+                 * One pass, no scratch arrays: the square roots of successive rows are
+                 * independent and overlap in the pipeline; only the sum is sequential. */
                 for (int i = 0; i < m; i++) {
                     const int32_t qr = row[x->cells[r + i]];
                     const double *qc = q->coords + 3 * (size_t)(qr & ~(qr >> 31));
@@ -276,13 +277,8 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
                     const double dx = qc[0] - (double)ec[0];
                     const double dy = qc[1] - (double)ec[1];
                     const double dz = qc[2] - (double)ec[2];
-                    t[i] = dx * dx + dy * dy + dz * dz;
-                    keep[i] = (double)(qr >= 0);
+                    sum += sqrt(dx * dx + dy * dy + dz * dz) * (double)(qr >= 0);
                 }
-                for (int i = 0; i < m; i++) /* independent square roots: vectorized */
-                    t[i] = sqrt(t[i]);
-                for (int i = 0; i < m; i++) /* the sum itself stays sequential */
-                    sum += t[i] * keep[i];
                 /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
                  * terms never decreases, nor does d as a function of it (every step is
                  * a correctly rounded, monotone operation): once d of the partial sum
