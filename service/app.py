@@ -98,7 +98,9 @@ def add_routes(app: FastAPI, routers) -> None:
     """
     docs = list(app.router.routes)  # /openapi.json, /docs, /docs/oauth2-redirect, /redoc
     app.router.routes[:] = [route for router in routers for route in router.routes] + docs
-    app.router._mark_routes_changed()  # what include_router does after changing the routes
+    mark = getattr(app.router, "_mark_routes_changed", None)  # FastAPI 0.16x caches route versions;
+    if mark is not None:                                        # include_router calls it after a change
+        mark()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
