@@ -4,6 +4,7 @@ Implements ``docs/descriptors.md``, section 3, including the two rules the
 paper leaves open: axis signs (3a) and equal principal moments (3b).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,16 +80,17 @@ def similarity_mask(ts):
     ts = np.asarray(ts, dtype=np.float64)
     if ts.ndim != 3 or ts.shape[1:] != (4, 4):
         raise ValueError(f"transforms must be (n, 4, 4) float64, got shape {ts.shape}")
-    m = ts[:, :3, :3]
-    s2 = (m[:, 0, 0] * m[:, 0, 0] + m[:, 0, 1] * m[:, 0, 1]) + m[:, 0, 2] * m[:, 0, 2]
-    ok = (s2 > 0.0) & (s2 < np.inf)
-    ok &= (ts[:, 3, 0] == 0.0) & (ts[:, 3, 1] == 0.0) & (ts[:, 3, 2] == 0.0) & (ts[:, 3, 3] == 1.0)
-    limit = tol.SIMILARITY_TOL * s2
-    for i in range(3):
-        for j in range(i, 3):
-            g = (m[:, i, 0] * m[:, j, 0] + m[:, i, 1] * m[:, j, 1]) + m[:, i, 2] * m[:, j, 2]
-            ok &= np.abs(g - s2) <= limit if i == j else np.abs(g) <= limit
-    return ok
+    # Python floats: the same IEEE operations as numpy's, at a tenth of the cost
+    # for a few 4x4 matrices (every descriptor query decodes up to 16).
+    out = np.zeros(len(ts), dtype=bool)
+    for k, ((a0, a1, a2, _), (b0, b1, b2, _), (c0, c1, c2, _), last) in enumerate(ts.tolist()):
+        s2 = a0 * a0 + a1 * a1 + a2 * a2
+        limit = tol.SIMILARITY_TOL * s2
+        out[k] = (0.0 < s2 < math.inf and last == [0.0, 0.0, 0.0, 1.0]
+                  and abs(a0 * b0 + a1 * b1 + a2 * b2) <= limit and abs(a0 * c0 + a1 * c1 + a2 * c2) <= limit
+                  and abs(b0 * b0 + b1 * b1 + b2 * b2 - s2) <= limit and abs(b0 * c0 + b1 * c1 + b2 * c2) <= limit
+                  and abs(c0 * c0 + c1 * c1 + c2 * c2 - s2) <= limit)
+    return out
 
 
 def _skew(x, w):
