@@ -6,11 +6,10 @@ the worker that answered (label ``pid`` on ``shapedb_worker_info``).
 
 from __future__ import annotations
 
-import os
-import time
-
 import bisect
+import os
 import threading
+import time
 from collections.abc import Sequence
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, generate_latest
