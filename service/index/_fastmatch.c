@@ -1116,8 +1116,8 @@ PyTypeObject FastMatchType = {
     .tp_name = "service.index._scan.FastMatch",
     .tp_basicsize = sizeof(FastMatch),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref): the compiled path of a\n"
-              "msgpack descriptor query (see service/fastmatch.py).",
+    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref, similarity_tol): the\n"
+              "compiled path of a msgpack descriptor query (see service/fastmatch.py).",
     .tp_new = FastMatch_new,
     .tp_dealloc = (destructor)FastMatch_dealloc,
     .tp_methods = FastMatch_methods,
