@@ -144,6 +144,15 @@ def error_body(exc: BaseException) -> tuple[int, dict]:
     return status, {"error": {"code": code, "message": msg}}
 
 
+def error_headers(exc: BaseException, status: int) -> dict | None:
+    """Headers an error response must carry: the exception's own (Starlette's 405 names
+    the allowed methods in ``Allow``, RFC 9110 15.5.6), and a Bearer challenge with a 401."""
+    headers = dict(getattr(exc, "headers", None) or {}) if isinstance(exc, StarletteHTTPException) else {}
+    if status == 401:
+        headers["WWW-Authenticate"] = "Bearer"
+    return headers or None
+
+
 def install_handlers(app: FastAPI) -> None:
     """Route every exception through :func:`error_status` and the response codec."""
     from service.codecs import encode_response
@@ -152,8 +161,7 @@ def install_handlers(app: FastAPI) -> None:
         status, body = error_body(exc)
         if status >= 500:
             log.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
-        headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-        return encode_response(request, body, status=status, headers=headers)
+        return encode_response(request, body, status=status, headers=error_headers(exc, status))
 
     app.add_exception_handler(StarletteHTTPException, handle)
     app.add_exception_handler(RequestValidationError, handle)
