@@ -18,6 +18,7 @@ import os
 import anyio
 from fastapi import FastAPI
 
+from service import openapi
 from service.errors import DatabaseRefused, LastResortMiddleware, LoadConflict, install_handlers
 from service.metrics import Metrics, MetricsMiddleware
 from service.routers import ROUTERS
@@ -134,6 +135,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.metrics = Metrics()
     install_handlers(app)
     add_routes(app, ROUTERS)
+    openapi.install(app)
     app.add_middleware(LastResortMiddleware)  # inside the metrics: they count its 500s
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app

@@ -16,9 +16,10 @@ import time
 from fastapi import APIRouter, Request
 from starlette.concurrency import run_in_threadpool
 
-from service.codecs import decode_body, encode_response, media_type, read_body
+from service.codecs import JSON, MSGPACK, decode_body, encode_response, media_type, read_body
 from service.deps import AdminDep, MetricsDep, SettingsDep, StateDep
 from service.errors import DatabaseRefused, LoadConflict, PathForbidden, log
+from service.openapi import errors, msgpack_too, request_body
 from service.schemas import LoadRequest
 from service.state import LoadStatus, load_database, write_pointer
 
@@ -49,7 +50,10 @@ def _load(state, settings, metrics, path):
     return db
 
 
-@router.post("/databases/load")
+@router.post("/databases/load", responses={**msgpack_too(), 202: {"description": "Load started (wait=false)",
+                                                                     "content": {JSON: {}, MSGPACK: {}}},
+                                            **errors(400, 401, 403, 404, 409, 413, 415, 422)},
+             openapi_extra=request_body(LoadRequest))
 async def load(request: Request, _: AdminDep, settings: SettingsDep, state: StateDep, metrics: MetricsDep):
     raw = await read_body(request, 64 * 1024)
     req = LoadRequest.model_validate(decode_body(raw, media_type(request.headers.get("content-type"))))
@@ -80,6 +84,6 @@ async def load(request: Request, _: AdminDep, settings: SettingsDep, state: Stat
     return encode_response(request, out, status=202)
 
 
-@router.get("/databases/status")
+@router.get("/databases/status", responses={**msgpack_too(), **errors(401, 403, 404)})
 async def status(request: Request, _: AdminDep, state: StateDep):
     return encode_response(request, _status(state))

@@ -9,6 +9,7 @@ from fastapi.responses import Response
 
 from service.codecs import MSGPACK, encode_response
 from service.deps import DbDep, EntryId
+from service.openapi import errors, msgpack_too
 from service.schemas import physics_ref
 
 router = APIRouter(prefix="/v1/entries", tags=["entries"])
@@ -26,7 +27,7 @@ def _etag_matches(header: str | None, etag: str) -> bool:
 
 # Sync handlers: FastAPI runs them in the threadpool, so LMDB page faults do
 # not stall the event loop.
-@router.get("/{entry_id}")
+@router.get("/{entry_id}", responses={**msgpack_too(), **errors(404, 422, 503)})
 def entry(entry_id: EntryId, db: DbDep, request: Request):
     meta = db.reader.meta(entry_id)
     return encode_response(request, {"entry_id": entry_id, "database": {"name": db.name, "version": db.version},
@@ -34,7 +35,7 @@ def entry(entry_id: EntryId, db: DbDep, request: Request):
 
 
 @router.get("/{entry_id}/physics", response_class=Response,
-            responses={200: {"content": {MSGPACK: {}}}, 304: {"description": "not modified"}})
+            responses={200: {"content": {MSGPACK: {}}}, 304: {"description": "not modified"}, **errors(404, 422, 503)})
 def physics(entry_id: EntryId, db: DbDep, request: Request):
     meta = db.reader.meta(entry_id)
     sha = meta.get("payload_sha256") if isinstance(meta, dict) else None

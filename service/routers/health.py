@@ -7,16 +7,17 @@ from fastapi import APIRouter, Request
 from service.codecs import encode_response
 from service.deps import StateDep
 from service.errors import NotReady
+from service.openapi import errors, msgpack_too
 
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz")
+@router.get("/healthz", responses=msgpack_too())
 async def healthz(request: Request):
     return encode_response(request, {"status": "ok"})
 
 
-@router.get("/readyz")
+@router.get("/readyz", responses={**msgpack_too(), **errors(503)})
 async def readyz(request: Request, state: StateDep):
     db = state.current
     if db is None:

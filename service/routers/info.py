@@ -8,12 +8,13 @@ from fastapi import APIRouter, Request
 
 from service.codecs import encode_response
 from service.deps import DbDep, SettingsDep, StateDep
+from service.openapi import errors, msgpack_too
 from service.schemas import DatabaseRef, InfoResponse, VariantInfo
 
 router = APIRouter(prefix="/v1", tags=["info"])
 
 
-@router.get("/info", response_model=InfoResponse)
+@router.get("/info", response_model=InfoResponse, responses={**msgpack_too(InfoResponse), **errors(503)})
 async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateDep):
     root = settings.db_root
     path = os.path.relpath(db.path, root) if root is not None and db.path.startswith(str(root) + os.sep) else db.path

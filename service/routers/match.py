@@ -11,7 +11,8 @@ from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, 
                             wants_msgpack)
 from service.deps import CtxDep
 from service.errors import BatchTooLarge, InvalidRequest, NotFound, NotReady, UnsupportedMediaType, error_body, log
-from service.schemas import BatchRequest, FileQuery, MatchResponse
+from service.openapi import errors, msgpack_too, request_body
+from service.schemas import BatchRequest, FileQuery, MatchRequest, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
 
 router = APIRouter(prefix="/v1", tags=["match"])
@@ -52,9 +53,8 @@ async def empty(request: Request):
     return Response(b"\x80", media_type=MSGPACK)
 
 
-@router.post("/match", response_model=MatchResponse,
-             openapi_extra={"requestBody": {"content": {JSON: {}, MSGPACK: {}, **{t: {} for t in MESH_FILE_TYPES},
-                                                        OCTET: {}}}})
+@router.post("/match", response_model=MatchResponse, responses={**msgpack_too(MatchResponse), **errors(400, 404, 413, 415, 422, 503)},
+             openapi_extra=request_body(MatchRequest, (*MESH_FILE_TYPES, OCTET), FileQuery))
 async def match(request: Request):
     # The database is leased here rather than through a dependency (CtxDep):
     # same lease, same 503, without FastAPI's per-request dependency machinery
@@ -106,7 +106,8 @@ async def _match(request: Request, db, settings, metrics) -> Response:
     return await _respond(request, work)
 
 
-@router.post("/match/batch")
+@router.post("/match/batch", responses={**msgpack_too(), **errors(400, 413, 415, 422, 503)},
+             openapi_extra=request_body(BatchRequest))
 async def match_batch(request: Request, ctx: CtxDep):
     """Queries in order; a bad query gives ``{"error": {...}, "status": int}`` in its slot."""
     db, settings, metrics = ctx.db, ctx.settings, ctx.metrics
