@@ -15,6 +15,8 @@ check in detail.
 
 from __future__ import annotations
 
+import base64
+
 import msgpack
 import pytest
 import schemathesis
@@ -22,7 +24,7 @@ from hypothesis import HealthCheck, settings
 from schemathesis.checks import positive_data_acceptance
 
 from service.app import create_app
-from service.codecs import MESH_FILE_TYPES, MSGPACK_TYPES
+from service.codecs import MESH_FILE_TYPES, MSGPACK, MSGPACK_TYPES
 from service.settings import Settings
 from test_api_support import Server, make_root
 from tests.liveserver import TOKEN
@@ -44,6 +46,23 @@ def _schema():
 @schemathesis.serializer(*MSGPACK_TYPES)
 def _msgpack(ctx, value):
     return msgpack.packb(value, use_bin_type=True)
+
+
+@schemathesis.deserializer(MSGPACK)
+def _msgpack_response(ctx, response):
+    """A msgpack response as the JSON form of the same response (docs/api.md: same keys,
+    raw bytes where JSON has base64 text), so both are held to the one response schema."""
+    return _as_json_tree(msgpack.unpackb(response.content))
+
+
+def _as_json_tree(obj):
+    if isinstance(obj, bytes):
+        return base64.b64encode(obj).decode("ascii")
+    if isinstance(obj, dict):
+        return {k: _as_json_tree(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_as_json_tree(v) for v in obj]
+    return obj
 
 
 for _t in MESH_FILE_TYPES:  # opaque bytes, as application/octet-stream
