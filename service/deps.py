@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
+from pydantic import BeforeValidator
 
 from service.errors import AdminDisabled, Forbidden, NotReady, Unauthorized
 from service.metrics import Metrics
@@ -87,4 +88,16 @@ MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 DbDep = Annotated[LoadedDatabase, Depends(lease_db)]
 CtxDep = Annotated[Ctx, Depends(lease_ctx)]
 AdminDep = Annotated[None, Depends(require_admin)]
-EntryId = Annotated[int, Path(ge=0, le=2**63 - 1, description="entry id of the database")]
+
+
+def _decimal_id(value):
+    """An entry id in a path is written in decimal digits only: ``7``, not ``+7``, ``7.0``
+    or ``1e3`` (which the lax int parsing of path parameters would also read as integers),
+    so that one entry has one URL."""
+    if isinstance(value, str) and not (value.isascii() and value.isdigit()):
+        raise ValueError("an entry id is written in decimal digits")
+    return value
+
+
+EntryId = Annotated[int, BeforeValidator(_decimal_id),
+                    Path(ge=0, le=2**63 - 1, description="entry id of the database (decimal digits)")]

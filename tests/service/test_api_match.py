@@ -382,7 +382,7 @@ def test_unknown_entries(http, reader):
     for path in (f"/v1/entries/{missing}", f"/v1/entries/{missing}/physics", "/v1/entries/99999999999"):
         r = http.get(path)
         assert r.status_code == 404 and r.json()["error"]["code"] == "entry_not_found"
-    for bad in ("-1", "abc", str(2**64), "1.5"):
+    for bad in ("-1", "abc", str(2**64), "1.5", "+0", "0.0", "1e1", "%2B0.0", "0x1", "%EF%BC%91"):
         r = http.get(f"/v1/entries/{bad}")
         assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
 
