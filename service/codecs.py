@@ -59,6 +59,8 @@ def wants_msgpack(request: Request) -> bool:
 
 def accepts_msgpack(accept: str, body_type: str) -> bool:
     """:func:`wants_msgpack` from the Accept header and the body's bare media type."""
+    if accept == MSGPACK:  # what the SDKs send: the loop below gives the same
+        return True
     for part in accept.split(","):
         mt = media_type(part)
         if is_msgpack(mt):

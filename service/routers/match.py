@@ -53,7 +53,8 @@ async def empty(request: Request):
     return Response(b"\x80", media_type=MSGPACK)
 
 
-@router.post("/match", response_model=MatchResponse, responses={**msgpack_too(MatchResponse), **errors(400, 404, 413, 415, 422, 503)},
+@router.post("/match", response_model=MatchResponse,
+             responses={**msgpack_too(MatchResponse), **errors(400, 404, 413, 415, 422, 503)},
              openapi_extra=request_body(MatchRequest, (*MESH_FILE_TYPES, OCTET), FileQuery))
 async def match(request: Request):
     # The database is leased here rather than through a dependency (CtxDep):
@@ -63,7 +64,16 @@ async def match(request: Request):
     with state.db.lease() as db:
         if db is None:
             raise NotReady("no database is loaded yet")
-        return await _match(request, db, state.settings, state.metrics)
+        settings = state.settings
+        head = request_head(request.scope)
+        raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
+        # The compiled path first, in this coroutine (a msgpack body without a query
+        # string: a mesh file or query options go to _match, which answers or refuses).
+        if fastmatch.applies(head, settings) and not request.scope.get("query_string"):
+            body = fastmatch.respond(db, raw, settings, state.metrics.observe_search)
+            if body is not None:  # else the Python path below answers, or raises the typed error
+                return Response(body, media_type=MSGPACK)
+        return await _match(request, db, head, raw, settings, state.metrics)
 
 
 @router.post("/_empty", include_in_schema=False)
@@ -77,10 +87,9 @@ async def empty_post(request: Request):
     return Response(b"\x80", media_type=MSGPACK)
 
 
-async def _match(request: Request, db, settings, metrics) -> Response:
-    head = request_head(request.scope)
+async def _match(request: Request, db, head, raw: bytes, settings, metrics) -> Response:
+    """The Python path of POST /v1/match (``head``: :func:`request_head`, ``raw``: the body)."""
     mt = head.media_type
-    raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
     if mt in MESH_FILE_TYPES or mt == OCTET:
         opts = FileQuery.model_validate(dict(request.query_params))
         ftype = MESH_FILE_TYPES.get(mt) or opts.format
@@ -94,10 +103,6 @@ async def _match(request: Request, db, settings, metrics) -> Response:
     else:
         if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
-        if fastmatch.applies(head, settings):
-            body = fastmatch.respond(db, raw, settings, metrics.observe_search)
-            if body is not None:  # else the Python path below answers, or raises the typed error
-                return Response(body, media_type=MSGPACK)
         obj = decode_body(raw, mt)
 
         def work():
