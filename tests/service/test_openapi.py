@@ -20,7 +20,7 @@ import base64
 import msgpack
 import pytest
 import schemathesis
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, reject, settings
 from schemathesis.checks import positive_data_acceptance
 
 from service.app import create_app
@@ -45,7 +45,10 @@ def _schema():
 
 @schemathesis.serializer(*MSGPACK_TYPES)
 def _msgpack(ctx, value):
-    return msgpack.packb(value, use_bin_type=True)
+    try:
+        return msgpack.packb(value, use_bin_type=True)
+    except OverflowError:  # an integer beyond 64 bits: msgpack cannot carry it, no request to send
+        reject()
 
 
 @schemathesis.deserializer(MSGPACK)
