@@ -29,8 +29,11 @@ ERROR_STATUS = {
 }
 
 
+_REF = "#/components/schemas/{model}"
+
+
 def _ref(model: type[BaseModel] | None) -> dict:
-    return {} if model is None else {"$ref": f"#/components/schemas/{model.__name__}"}
+    return {} if model is None else {"$ref": _REF.format(model=model.__name__)}
 
 
 def errors(*statuses: int) -> dict:
@@ -68,19 +71,29 @@ def request_body(model: type[BaseModel], binary_types: tuple[str, ...] = (),
 
 
 def install(app) -> None:
-    """Add the models named by :func:`request_body` to the app's schema components."""
-    from service.schemas import BatchRequest, LoadRequest, MatchRequest
+    """Add the request models that :func:`request_body` names (by ``$ref``) to the app's
+    schema components, from :mod:`service.schemas`."""
+    from service import schemas as models
 
     generate = app.openapi
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            schemas = generate().setdefault("components", {}).setdefault("schemas", {})
-            for model in (MatchRequest, BatchRequest, LoadRequest):
-                js = model.model_json_schema(ref_template="#/components/schemas/{model}")
-                for name, sub in js.pop("$defs", {}).items():
-                    schemas.setdefault(name, sub)
-                schemas[model.__name__] = js
+            doc = generate()
+            components = doc.setdefault("components", {}).setdefault("schemas", {})
+            for name in sorted(_body_refs(doc) - components.keys()):
+                js = getattr(models, name).model_json_schema(ref_template=_REF)
+                for sub_name, sub in js.pop("$defs", {}).items():
+                    components.setdefault(sub_name, sub)
+                components[name] = js
         return app.openapi_schema
 
     app.openapi = openapi
+
+
+def _body_refs(doc: dict) -> set[str]:
+    """Names of the component schemas the request bodies of ``doc`` refer to."""
+    return {media["schema"]["$ref"].rsplit("/", 1)[1]
+            for ops in doc.get("paths", {}).values() for op in ops.values()
+            for media in op.get("requestBody", {}).get("content", {}).values()
+            if "$ref" in media.get("schema", {})}
