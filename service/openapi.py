@@ -46,10 +46,10 @@ def errors(*statuses: int) -> dict:
                 "content": {MSGPACK: {"schema": _ref(ErrorResponse)}}} for s in statuses}
 
 
-def msgpack_too(model: type[BaseModel] | None = None, status: int = 200) -> dict:
-    """``responses=`` entry: the ``status`` response also comes in msgpack (``model``'s
-    fields, typed arrays as raw bytes), when the client asks for it."""
-    return {status: {"content": {MSGPACK: {"schema": _ref(model)}}}}
+def msgpack_too(model: type[BaseModel] | None = None) -> dict:
+    """``responses=`` entry: the 200 response also comes in msgpack (``model``'s fields,
+    typed arrays as raw bytes), when the client asks for it."""
+    return {200: {"content": {MSGPACK: {"schema": _ref(model)}}}}
 
 
 def request_body(model: type[BaseModel], binary_types: tuple[str, ...] = (),
