@@ -42,6 +42,9 @@ MAX_DRAWS = 200
 DEFAULT_SPREAD_REL = 0.35
 """Default Gaussian spread around an impact point, relative to the bounding-box diagonal."""
 
+IMPACT_DEPTH = 0.9
+"""An impact point of :func:`impact_point` lies this fraction of the way from the centroid to the surface."""
+
 
 class FractureError(BuilderError):
     """The solid cannot be fractured as asked (degenerate solid, seeds not found, qhull failure)."""
@@ -124,6 +127,39 @@ def fracture_seeds(vertices: np.ndarray, n_pieces: int, seed: int = 0, impact=No
                 return np.asarray(chosen)
     raise FractureError(f"found only {len(chosen)} of {n_pieces} seeds inside the solid "
                         f"(impact {impact}, spread {spread})")
+
+
+def impact_point(vertices: np.ndarray, seed: int, depth: float = IMPACT_DEPTH) -> np.ndarray:
+    """A seeded point just under the surface of the convex hull of ``vertices``.
+
+    A direction is drawn uniformly on the sphere from ``numpy.random.default_rng(seed)``;
+    the point is ``depth`` of the way from the vertices' centroid to the hull's
+    boundary along it.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    seed : int
+    depth : float in (0, 1)
+
+    Returns
+    -------
+    (3,) float64, strictly inside the hull
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (n, 3), got {v.shape}")
+    if not 0.0 < depth < 1.0:
+        raise ValueError(f"depth must be in (0, 1), got {depth}")
+    normals, offsets = solid_halfspaces(v)
+    centre = v.mean(axis=0)
+    u = np.random.default_rng(seed).standard_normal(3)
+    u /= np.linalg.norm(u)
+    # distance from the centre to each facet plane along u (planes the ray leaves through)
+    along = normals @ u
+    gap = -(normals @ centre + offsets)
+    reach = float(np.min(gap[along > 0] / along[along > 0]))
+    return centre + depth * reach * u
 
 
 def _merge_points(points: np.ndarray, tol: float) -> np.ndarray:

@@ -9,7 +9,7 @@ import os
 
 from builder.collision import COACD_THRESHOLD
 from builder.pipeline import VARIANTS
-from builder.shapes import FAMILIES, PRESETS, family_params, user_mesh_files
+from builder.shapes import FAMILIES, family_specs, user_mesh_files
 from service.store import layout
 from shapedb.wire import PROTOCOL
 
@@ -54,11 +54,10 @@ def build_key(preset, options, from_meshes=None, limit=None):
 
 def families_summary(preset, limit=None, user_count=0):
     """``families`` of the manifest: name -> {description, params, count} (counts of tasks)."""
-    k = PRESETS[preset]
     out = {}
     left = limit
     for fam in FAMILIES:
-        n = len(family_params(fam, k))
+        n = len(family_specs(fam, preset))
         if left is not None:
             n = min(n, left)
             left -= n

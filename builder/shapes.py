@@ -1,10 +1,15 @@
 """The shape families of the database and the deterministic task list of a preset.
 
-Six families (``docs/shapes.md``), after the paper's section 3.1: each base
-shape is scaled along the axes its symmetry leaves free, with the aspect
+Six grid families (``docs/shapes.md``), after the paper's section 3.1: each
+base shape is scaled along the axes its symmetry leaves free, with the aspect
 ratios on a geometric grid. Every surface is generated with trimesh at a
 fixed resolution (independent of the parameters) and is closed and
 outward-oriented.
+
+Three fragment families, for the paper's fracture application: the convex
+Voronoi cells (``builder.fracture``) of a slab, a beam and a ball, at several
+cell counts, with uniform and impact-clustered seeds, drawn from seeded
+generators (:data:`FRAGMENT_PLANS`).
 
 A task is ``(id, family, params, name, vertices, faces)``; its id is its
 position in the list, so the list of a preset never changes between runs
@@ -13,6 +18,7 @@ position in the list, so the list of a preset never changes between runs
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -161,12 +167,145 @@ def tube(t, h):
     return _scaled(_revolved(profile), (1.0, 1.0, 1.0))
 
 
+# ------------------------------------------------------------- fragment families
+
+PLATE_HALF_EXTENTS = (1.0, 0.75, 0.08)
+"""The slab the ``fragment_plate`` family breaks (bench/queries.py breaks another one)."""
+
+BEAM_HALF_EXTENTS = (1.0, 0.1, 0.07)
+"""The beam the ``fragment_beam`` family breaks (bench/queries.py breaks another one)."""
+
+FRAGMENT_MIN_VOLUME_REL = 0.02
+"""A kept cell has at least this times the mean cell volume (solid volume / cell count)."""
+
+FRAGMENT_MIN_AXIS_RATIO = 0.05
+"""A kept cell's smallest principal radius of gyration is at least this times its largest."""
+
+FRAGMENT_SOLIDS = ("plate", "beam", "ball")
+"""The convex solids that fragment families break, in task order."""
+
+
+def fracture_solid(kind):
+    """The convex solid of a fragment family.
+
+    ``plate``: box of half-extents :data:`PLATE_HALF_EXTENTS`; ``beam``: box of
+    half-extents :data:`BEAM_HALF_EXTENTS`; ``ball``: unit icosphere
+    (:data:`SPHERE_SUBDIVISIONS`, 1280 faces).
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    """
+    import trimesh.creation
+
+    if kind == "plate" or kind == "beam":
+        half = PLATE_HALF_EXTENTS if kind == "plate" else BEAM_HALF_EXTENTS
+        m = trimesh.creation.box(extents=2.0 * np.asarray(half))
+    elif kind == "ball":
+        m = trimesh.creation.icosphere(subdivisions=SPHERE_SUBDIVISIONS)
+    else:
+        raise ShapeSpecError(f"unknown fracture solid {kind!r}; known: {list(FRAGMENT_SOLIDS)}")
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def cell_axis_ratio(mass):
+    """Smallest over largest principal radius of gyration of a MassProperties (float in [0, 1])."""
+    inertia = np.asarray(mass.inertia, dtype=np.float64)
+    second = np.trace(inertia) / 2.0 - np.linalg.eigvalsh(inertia)   # principal second moments
+    radii = np.sqrt(np.clip(second, 0.0, None))
+    return float(radii.min() / radii.max()) if radii.max() > 0 else 0.0
+
+
+def _admissible(vertices, faces, mean_volume):
+    from shapedb.geometry import surface_mass_properties
+
+    mass = surface_mass_properties(vertices, faces)
+    return mass.volume >= FRAGMENT_MIN_VOLUME_REL * mean_volume and cell_axis_ratio(mass) >= FRAGMENT_MIN_AXIS_RATIO
+
+
+@functools.lru_cache(maxsize=64)
+def fracture_cells(kind, n_cells, seed, impact):
+    """The Voronoi cells of one fracture and the indices of the admissible ones.
+
+    Parameters
+    ----------
+    kind : str, one of FRAGMENT_SOLIDS
+    n_cells : int, seeds of the fracture
+    seed : int, seed of the fracture's generators
+    impact : bool, seeds clustered around :func:`builder.fracture.impact_point`
+        (drawn from ``default_rng((seed, 1))``) instead of uniform
+
+    Returns
+    -------
+    cells : tuple of n_cells (vertices (n_i, 3) float64, faces (m_i, 3) int64), read-only
+    kept : tuple of int, cells of at least FRAGMENT_MIN_VOLUME_REL times the mean volume
+        and FRAGMENT_MIN_AXIS_RATIO, in index order
+    """
+    from builder.fracture import impact_point, voronoi_fracture
+    from shapedb.geometry import surface_mass_properties
+
+    v, f = fracture_solid(kind)
+    point = impact_point(v, (seed, 1)) if impact else None
+    cells = voronoi_fracture(v, f, n_cells, seed=seed, impact=point)
+    for cv, cf in cells:
+        cv.flags.writeable = False
+        cf.flags.writeable = False
+    mean_volume = surface_mass_properties(v, f).volume / n_cells
+    kept = tuple(i for i, (cv, cf) in enumerate(cells) if _admissible(cv, cf, mean_volume))
+    return tuple(cells), kept
+
+
+def _as_count(value, name):
+    x = float(value)
+    if not x.is_integer() or x < 0:
+        raise ShapeSpecError(f"fragment parameter {name} must be a non-negative integer, got {value!r}")
+    return int(x)
+
+
+def _fragment_maker(kind):
+    def make(n, seed, impact, cell):
+        """One admissible Voronoi cell of the fracture (n, seed, impact) of the solid."""
+        n, seed, impact, cell = (_as_count(x, k) for x, k in ((n, "n"), (seed, "seed"), (impact, "impact"),
+                                                               (cell, "cell")))
+        if n < 1 or impact > 1:
+            raise ShapeSpecError(f"fragment needs n >= 1 and impact 0 or 1, got n={n}, impact={impact}")
+        cells, kept = fracture_cells(kind, n, seed, bool(impact))
+        if cell not in kept:
+            raise ShapeSpecError(f"cell {cell} of the {kind} fracture (n={n}, seed={seed}, impact={impact}) "
+                                 f"is not an admissible cell; admissible: {list(kept)}")
+        cv, cf = cells[cell]
+        return np.array(cv, dtype=np.float64), np.array(cf, dtype=np.int64)
+
+    make.__name__ = f"fragment_{kind}"
+    return make
+
+
+FRAGMENT_PLANS = {
+    "tiny": (("plate", 4, 1004, 0, 3), ("beam", 4, 1004, 0, 2), ("ball", 8, 1058, 1, 3)),
+    "demo": tuple((solid, n, seed, impact, take) for solid in FRAGMENT_SOLIDS
+                  for n, seed, impact, take in ((4, 1004, 0, 4), (8, 1008, 0, 8), (16, 1066, 1, 10),
+                                                (32, 1082, 1, 10))),
+    "paper": tuple((solid, n, seed, impact, n) for solid in FRAGMENT_SOLIDS
+                   for n, seed, impact in ((4, 1004, 0), (4, 1104, 0), (8, 1008, 0), (8, 1108, 0),
+                                           (16, 1016, 0), (16, 1066, 1), (32, 1082, 1), (32, 1182, 1))),
+}
+"""Fractures of each preset: (solid, cell count, seed, impact 0/1, cells kept).
+
+The first ``take`` admissible cells (by index) of each fracture become tasks.
+Seeds are 1000 and above; bench/queries.py breaks other solids with seeds
+below 1000, so no query is a database entry.
+"""
+
+
 @dataclass(frozen=True)
 class Family:
-    """A shape family: generator, parameter names and how its grid is swept.
+    """A shape family: generator, parameter names and how its members are chosen.
 
-    grid : "triangle" (both ratios in [RATIO_MIN, 1], second <= first: k(k+1)/2 shapes)
-        or "rect" (first parameter k values, second ceil(k/2) values over its range)
+    grid : "triangle" (both ratios in [RATIO_MIN, 1], second <= first: k(k+1)/2 shapes),
+        "rect" (first parameter k values, second ceil(k/2) values over its range)
+        or "fracture" (the cells of the preset's FRAGMENT_PLANS for ``solid``)
+    solid : str, the fractured solid of a "fracture" family ("" otherwise)
     """
 
     name: str
@@ -175,9 +314,10 @@ class Family:
     make: object
     grid: str
     ranges: tuple
+    solid: str = ""
 
 
-FAMILIES = (
+GRID_FAMILIES = (
     Family("ellipsoid", "ellipsoid, semi-axes (1, b, c), c <= b <= 1 (the paper's ball)",
            ("b", "c"), ellipsoid, "triangle", ((RATIO_MIN, 1.0), (RATIO_MIN, 1.0))),
     Family("box", "box, half-extents (1, b, c), c <= b <= 1 (the paper's plate and beam)",
@@ -191,9 +331,21 @@ FAMILIES = (
     Family("tube", "hollow cylinder, outer radius 1, inner radius t, half-length h (non-convex)",
            ("t", "h"), tube, "rect", (TUBE_INNER_RANGE, LENGTH_RANGE)),
 )
+_FRAGMENT_DESCRIPTIONS = {
+    "plate": "convex Voronoi cell of a slab, half-extents (1, 0.75, 0.08)",
+    "beam": "convex Voronoi cell of a beam, half-extents (1, 0.1, 0.07)",
+    "ball": "convex Voronoi cell of a unit ball (icosphere, 1280 faces)",
+}
+FRAGMENT_FAMILIES = tuple(
+    Family(f"fragment_{kind}", _FRAGMENT_DESCRIPTIONS[kind] + ": n cells, seed, impact 0/1, cell index",
+           ("n", "seed", "impact", "cell"), _fragment_maker(kind), "fracture", (), kind)
+    for kind in FRAGMENT_SOLIDS)
+FAMILIES = GRID_FAMILIES + FRAGMENT_FAMILIES
+"""Every family, in task order."""
 FAMILY_BY_NAME = {f.name: f for f in FAMILIES}
 
-#: Values per axis (k) of each preset: triangle families give k(k+1)/2 shapes, rect k*ceil(k/2).
+#: Values per axis (k) of each preset's grid families: triangle families give k(k+1)/2 shapes,
+#: rect k*ceil(k/2). The fragment families follow FRAGMENT_PLANS.
 PRESETS = {"tiny": 4, "demo": 13, "paper": 39}
 
 
@@ -204,6 +356,9 @@ def family_params(family, k):
     -------
     list of dict name -> float (rounded to 6 decimals so names and keys are stable)
     """
+    if family.grid == "fracture":
+        raise ShapeSpecError(f"family {family.name} has no grid: its members follow FRAGMENT_PLANS "
+                             "(family_specs)")
     (lo1, hi1), (lo2, hi2) = family.ranges
     n1, n2 = family.params
     out = []
@@ -221,6 +376,39 @@ def family_params(family, k):
     else:
         raise ShapeSpecError(f"unknown grid kind {family.grid!r} of family {family.name}")
     return out
+
+
+def fragment_params(family, preset):
+    """Parameter dicts of a fragment family in a preset, in FRAGMENT_PLANS order.
+
+    Returns
+    -------
+    list of dict with float values ``n``, ``seed``, ``impact``, ``cell``
+
+    Raises
+    ------
+    ShapeSpecError if a fracture has fewer admissible cells than its plan keeps.
+    """
+    out = []
+    for solid, n, seed, impact, take in FRAGMENT_PLANS[preset]:
+        if solid != family.solid:
+            continue
+        _, kept = fracture_cells(solid, n, seed, bool(impact))
+        if len(kept) < take:
+            raise ShapeSpecError(f"the {solid} fracture (n={n}, seed={seed}, impact={impact}) has only "
+                                 f"{len(kept)} admissible cells, the plan keeps {take}")
+        out += [{"n": float(n), "seed": float(seed), "impact": float(impact), "cell": float(c)}
+                for c in kept[:take]]
+    return out
+
+
+def family_specs(family, preset):
+    """Parameter dicts of any family in a preset, in task order (list of dict name -> float)."""
+    if preset not in PRESETS:
+        raise ShapeSpecError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
+    if family.grid == "fracture":
+        return fragment_params(family, preset)
+    return family_params(family, PRESETS[preset])
 
 
 def shape_name(family, params):
@@ -253,8 +441,7 @@ def preset_specs(preset):
     """
     if preset not in PRESETS:
         raise ShapeSpecError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
-    k = PRESETS[preset]
-    return [(fam.name, p) for fam in FAMILIES for p in family_params(fam, k)]
+    return [(fam.name, p) for fam in FAMILIES for p in family_specs(fam, preset)]
 
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")

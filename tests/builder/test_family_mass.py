@@ -5,14 +5,14 @@ import pytest
 
 from builder.masscheck import check_mass, envelope_bounds
 from builder.pipeline import BuildOptions
-from builder.shapes import FAMILIES, family_params, make_shape
+from builder.shapes import FAMILIES, GRID_FAMILIES, family_params, family_specs, make_shape
 from builder.tetra import tetrahedralize
 from shapedb.geometry import prepare_solid, tet_mass_properties
 
 
 @pytest.mark.parametrize("family", FAMILIES, ids=[f.name for f in FAMILIES])
 def test_tet_mass_matches_surface(family):
-    params = family_params(family, 3)[1]
+    params = (family_specs(family, "tiny") if family.grid == "fracture" else family_params(family, 3))[1]
     v, f = make_shape(family.name, params)
     solid = prepare_solid(v, f, open_mesh="reject")
     assert solid.closed and not solid.inverted
@@ -40,10 +40,10 @@ def test_check_mass_rejects_a_lost_half():
                    envelope_bounds(solid.vertices, solid.faces, solid.mass, 2e-3))
 
 
-def test_every_family_generates_closed_meshes_of_fixed_resolution():
+def test_every_grid_family_generates_closed_meshes_of_fixed_resolution():
     from builder.shapes import axial_rings
 
-    for fam in FAMILIES:
+    for fam in GRID_FAMILIES:
         sizes = {}
         for params in family_params(fam, 3):
             v, f = make_shape(fam.name, params)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from builder.fracture import FractureError, fracture_seeds, voronoi_fracture
+from builder.fracture import FractureError, fracture_seeds, impact_point, solid_halfspaces, voronoi_fracture
 from shapedb.geometry import is_closed, prepare_solid
 
 
@@ -94,3 +94,26 @@ def test_bad_input():
         voronoi_fracture(v[:, :2], f, 3)
     with pytest.raises(FractureError):
         voronoi_fracture(v, f, 5, impact=[50.0, 50.0, 50.0], spread=0.01)
+
+
+@pytest.mark.parametrize("name", sorted(SOLIDS))
+def test_impact_point_lies_under_the_surface(name):
+    v, _ = SOLIDS[name]
+    normals, offsets = solid_halfspaces(v)
+    centre = v.mean(axis=0)
+    for seed in range(20):
+        p = impact_point(v, seed, depth=0.9)
+        np.testing.assert_array_equal(p, impact_point(v, seed, depth=0.9))
+        # 0.9 of the way out: the point at depth 1 is on the boundary (largest plane value 0)
+        edge = centre + (p - centre) / 0.9
+        assert abs(np.max(normals @ edge + offsets)) <= 1e-12 * np.ptp(v)
+        assert np.max(normals @ p + offsets) < 0
+    assert not np.array_equal(impact_point(v, 1), impact_point(v, 2))
+
+
+def test_impact_point_bad_input():
+    v, _ = SOLIDS["ball"]
+    with pytest.raises(ValueError, match="depth"):
+        impact_point(v, 0, depth=1.0)
+    with pytest.raises(ValueError, match="shape"):
+        impact_point(v[:, :2], 0)
