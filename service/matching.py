@@ -22,7 +22,7 @@ from service.schemas import MatchOptions, MatchRequest, physics_ref
 from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.errors import MeshShapeError, WireError
-from shapedb.geometry import describe, invert_transform
+from shapedb.geometry import describe, invert_transform, query_mass
 from shapedb.link import link_points
 from shapedb.payload import decode_physics, encode_physics
 from shapedb.wire import decode_array, descriptor_from_wire, encode_array
@@ -135,6 +135,12 @@ def _arr(x, dtype=None) -> dict:
     return encode_array(np.asarray(x, dtype=dtype), binary=True)
 
 
+def query_mass_tree(d) -> dict:
+    """``query_mass`` of a response: the query's own volume, centre and inertia (unit density, its frame)."""
+    m = query_mass(d)
+    return {"volume": float(m.volume), "center": _arr(m.center, np.float64), "inertia": _arr(m.inertia, np.float64)}
+
+
 def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
     """The response tree of one validated query (see docs/api.md, POST /v1/match).
 
@@ -160,7 +166,7 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
     out = {
         "entry_id": entry_id, "distance": best["distance"], "kind": vi.kind, "occupancy": d.occupancy,
         "frame": frame, "T": _arr(T), "T_inv": _arr(invert_transform(T)), "scale": float(d.scale),
-        "flags": dict(d.flags), "database": db.ref,
+        "query_mass": query_mass_tree(d), "flags": dict(d.flags), "database": db.ref,
         "search": {"mode": mode, "buckets_visited": st.buckets_visited, "entries_scanned": st.entries_scanned,
                    "micros": micros},
         "hits": hits, "physics_frame": o.frame,

@@ -126,6 +126,14 @@ class LinkOut(BaseModel):
     inside: TypedArray
 
 
+class QueryMassOut(BaseModel):
+    """The query's own mass properties: unit density, in the query's frame (docs/api.md)."""
+
+    volume: float
+    center: TypedArray
+    inertia: TypedArray
+
+
 class MatchResponse(BaseModel):
     entry_id: int
     distance: float
@@ -135,6 +143,7 @@ class MatchResponse(BaseModel):
     T: TypedArray
     T_inv: TypedArray
     scale: float
+    query_mass: QueryMassOut
     flags: dict
     database: DatabaseRef
     search: SearchInfo

@@ -19,13 +19,14 @@
  *     open_mesh ("hull" | "reject"); nothing after it;
  *   descriptor map: protocol 1, kind, grid (the database's), occupancy
  *     (default "surface"), volume and scale (finite > 0), center and moments
- *     (3 finite numbers; 0 <= m0 <= m1 <= m2), flags (at most 15 ASCII keys
+ *     (3 finite numbers; 0 <= m0 <= m1 <= m2), inertia (optional: <f8 [3, 3]
+ *     finite, exactly symmetric), genus (optional: 0..2^31-1), flags (at most 15 ASCII keys
  *     to nil, bool, integer, float or ASCII string), frames (1..16 maps of T
  *     and, by kind, bits and centroids, as typed arrays {dtype, shape, data}
  *     with bin data: T <f8 [4, 4] finite; bits |u1 [B], padding clear, at
  *     least one cell; centroids <f8 [count, 3] in [0, 1]).
  *
- * The response: the 14-entry map of matching.run(), in its order, with
+ * The response: the 15-entry map of matching.run(), in its order, with
  * msgpack-python's encodings (smallest int form, float64, fixstr/str8..,
  * bin); with include_physics it ends with the key "physics", and the caller
  * appends the payload (a bin) read from the store. T_inv is shapedb.geometry.invert_transform's
@@ -339,7 +340,9 @@ static const uint8_t *typed(const uint8_t *pos, const uint8_t *e, const char *dt
 typedef struct {
     int kind, occ, nf, exact, include_physics;
     int64_t k, radius;
-    double scale, moments[3];
+    int64_t genus; /* the descriptor's genus, -1 when absent (unknown) */
+    double scale, moments[3], volume, center[3];
+    const uint8_t *inertia; /* the descriptor's exact inertia (72 bytes, <f8 3x3), or NULL */
     const uint8_t *T[MAX_FRAMES], *bits[MAX_FRAMES], *cents[MAX_FRAMES];
     int64_t count[MAX_FRAMES];
     int nflags;
@@ -455,16 +458,30 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
     return 0;
 }
 
+/* The optional exact inertia: <f8 [3, 3], finite and exactly symmetric (the SDK's wire._inertia). */
+static const uint8_t *parse_inertia(const uint8_t *pos, const uint8_t *e)
+{
+    static const int64_t shape[2] = {3, 3};
+    const uint8_t *data = typed(pos, e, "<f8", 2, shape, 72);
+    double j[9];
+    if (data == NULL)
+        return NULL;
+    memcpy(j, data, sizeof j);
+    for (int i = 0; i < 9; i++)
+        if (!isfinite(j[i]))
+            return NULL;
+    return j[1] == j[3] && j[2] == j[6] && j[5] == j[7] ? data : NULL;
+}
+
 static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
 {
-    enum { PROTOCOL, KIND, GRID, OCC, VOLUME, CENTER, SCALE, MOMENTS, FLAGS, FRAMES, N };
-    static const char *const names[N] = {"protocol", "kind",    "grid",    "occupancy", "volume",
-                                         "center",   "scale",   "moments", "flags",     "frames"};
+    enum { PROTOCOL, KIND, GRID, OCC, VOLUME, CENTER, SCALE, MOMENTS, INERTIA, GENUS, FLAGS, FRAMES, N };
+    static const char *const names[N] = {"protocol", "kind",    "grid",    "occupancy", "volume",  "center",
+                                         "scale",    "moments", "inertia", "genus",     "flags",   "frames"};
     const uint8_t *p[N];
     Rd r;
     Val v;
     int64_t x;
-    double volume, center[3];
     if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, names, N, p) < 0)
         return -1;
     if (!p[PROTOCOL] || at(p[PROTOCOL], e, &r, &v) < 0 || integer(&v, 1, 1, &x) < 0)
@@ -476,13 +493,19 @@ static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8
     q->occ = fm->surface;
     if (p[OCC] && (at(p[OCC], e, &r, &v) < 0 || (q->occ = name_of(&v, fm->occs, N_OCCS)) < 0))
         return -1;
-    if (!p[VOLUME] || at(p[VOLUME], e, &r, &v) < 0 || number(&v, &volume) < 0 || !isfinite(volume)
-        || !(volume > 0))
+    if (!p[VOLUME] || at(p[VOLUME], e, &r, &v) < 0 || number(&v, &q->volume) < 0 || !isfinite(q->volume)
+        || !(q->volume > 0))
         return -1;
     if (!p[SCALE] || at(p[SCALE], e, &r, &v) < 0 || number(&v, &q->scale) < 0 || !isfinite(q->scale)
         || !(q->scale > 0))
         return -1;
-    if (!p[CENTER] || vector3(p[CENTER], e, center) < 0 || !p[MOMENTS] || vector3(p[MOMENTS], e, q->moments) < 0)
+    if (!p[CENTER] || vector3(p[CENTER], e, q->center) < 0 || !p[MOMENTS] || vector3(p[MOMENTS], e, q->moments) < 0)
+        return -1;
+    q->inertia = NULL;
+    if (p[INERTIA] && (q->inertia = parse_inertia(p[INERTIA], e)) == NULL)
+        return -1;
+    q->genus = -1;
+    if (p[GENUS] && (at(p[GENUS], e, &r, &v) < 0 || integer(&v, 0, INT32_MAX, &q->genus) < 0))
         return -1;
     if (!(0.0 <= q->moments[0] && q->moments[0] <= q->moments[1] && q->moments[1] <= q->moments[2]))
         return -1;
@@ -665,18 +688,53 @@ static void w_val(Wr *w, const Val *v)
     }
 }
 
-/* {"dtype": "<f8", "shape": [4, 4], "data": 128 bytes} */
-static void w_matrix(Wr *w, const uint8_t *data)
+/* {"dtype": "<f8", "shape": [n] or [n, n], "data": 8 n^ndim bytes} */
+static void w_f8(Wr *w, const uint8_t *data, int ndim, int n)
 {
     w_map(w, 3);
     w_str(w, "dtype");
     w_str(w, "<f8");
     w_str(w, "shape");
-    w_arr(w, 2);
-    w_uint(w, 4);
-    w_uint(w, 4);
+    w_arr(w, (uint64_t)ndim);
+    for (int i = 0; i < ndim; i++)
+        w_uint(w, (uint64_t)n);
     w_str(w, "data");
-    w_bin(w, data, 128);
+    w_bin(w, data, (size_t)(ndim == 1 ? 8 * n : 8 * n * n));
+}
+
+/* {"dtype": "<f8", "shape": [4, 4], "data": 128 bytes} */
+static void w_matrix(Wr *w, const uint8_t *data) { w_f8(w, data, 2, 4); }
+
+/* shapedb.geometry.moments_inertia, operation for operation: the inertia that
+ * the moments and the frame T (row-major 4x4) imply, L the descriptor's scale. */
+static void moments_inertia(const double m[3], const double t[16], double scale, double out[9])
+{
+    const double sc2 = scale * scale, sc7 = sc2 * sc2 * sc2 * scale;
+    for (int i = 0; i < 3; i++)
+        for (int j = i; j < 3; j++) {
+            const double v = (t[i] * m[0] * t[j] + t[4 + i] * m[1] * t[4 + j] + t[8 + i] * m[2] * t[8 + j]) * sc7;
+            out[3 * i + j] = out[3 * j + i] = v;
+        }
+}
+
+/* "query_mass": {"volume", "center" <f8 [3], "inertia" <f8 [3, 3]} (matching.query_mass_tree). */
+static void w_query_mass(Wr *w, const Req *q)
+{
+    double j[9], T0[16];
+    if (q->inertia != NULL) {
+        memcpy(j, q->inertia, sizeof j);
+    } else {
+        memcpy(T0, q->T[0], sizeof T0);
+        moments_inertia(q->moments, T0, q->scale, j);
+    }
+    w_str(w, "query_mass");
+    w_map(w, 3);
+    w_str(w, "volume");
+    w_f64(w, q->volume);
+    w_str(w, "center");
+    w_f8(w, (const uint8_t *)q->center, 1, 3);
+    w_str(w, "inertia");
+    w_f8(w, (const uint8_t *)j, 2, 3);
 }
 
 /* shapedb.geometry.invert_transform, operation for operation. */
@@ -735,8 +793,13 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
             goto done;
         }
         t0 = now_ns();
-        moment_run(ms, q->moments, 1, &top, seen, &st.scanned);
+        const int mrc = moment_run(ms, q->moments, 1, (int32_t)q->genus, &top, seen, &st.scanned);
         t1 = now_ns();
+        if (mrc < 0) {
+            free(seen);
+            rc = NOMEM;
+            goto done;
+        }
         st.visited = 1;
         free(seen);
     } else {
@@ -760,7 +823,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
                 o += q->count[f];
             }
         }
-        if (run_search(vs, &qu, q->exact, (long)q->radius, &top, &st) < 0) {
+        if (run_search(vs, &qu, q->exact, (long)q->radius, (int32_t)q->genus, &top, &st) < 0) {
             rc = NOMEM;
             goto done;
         }
@@ -788,7 +851,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
     memcpy(T, q->T[frame], sizeof T);
     invert_similarity(T, inv);
     char ref[160];
-    w_map(w, 14);
+    w_map(w, 15);
     w_str(w, "entry_id");
     w_int(w, ans->entry_id);
     w_str(w, "distance");
@@ -805,6 +868,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
     w_matrix(w, (const uint8_t *)inv);
     w_str(w, "scale");
     w_f64(w, q->scale);
+    w_query_mass(w, q);
     w_str(w, "flags");
     w_map(w, (uint64_t)q->nflags);
     for (int i = 0; i < q->nflags; i++) {

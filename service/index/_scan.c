@@ -80,13 +80,14 @@ static void VoxelScan_dealloc(VoxelScan *self)
 static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
     static char *kwlist[] = {"grid", "words", "counts", "ids", "bucket_counts", "bucket_starts",
-                             "cells", "cents", "row_off", "sqrt3", "slack", NULL};
+                             "cells", "cents", "row_off", "sqrt3", "slack", "genus", NULL};
     int grid;
     PyObject *o[N_BUFS];
     double sqrt3, slack;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOOOOOOdd", kwlist, &grid, &o[B_WORDS], &o[B_COUNTS],
+    o[B_GENUS] = Py_None;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOOOOOOdd|O", kwlist, &grid, &o[B_WORDS], &o[B_COUNTS],
                                      &o[B_IDS], &o[B_BCOUNTS], &o[B_BSTARTS], &o[B_CELLS], &o[B_CENTS],
-                                     &o[B_ROWOFF], &sqrt3, &slack))
+                                     &o[B_ROWOFF], &sqrt3, &slack, &o[B_GENUS]))
         return NULL;
     if (grid < 4 || grid > 32) {
         PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
@@ -112,6 +113,16 @@ static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
     self->n_buckets = self->view[B_BCOUNTS].len / 8;
     if (get_view(self, B_BSTARTS, o[B_BSTARTS], 8, self->n_buckets + 1, "bucket_starts") < 0)
         goto fail;
+    if (o[B_GENUS] != Py_None) {
+        if (get_view(self, B_GENUS, o[B_GENUS], 4, self->n, "genus") < 0)
+            goto fail;
+        self->genus = self->view[B_GENUS].buf;
+        for (Py_ssize_t e = 0; e < self->n; e++)
+            if (self->genus[e] < -1) {
+                PyErr_SetString(PyExc_ValueError, "genus must be -1 (unknown) or >= 0");
+                goto fail;
+            }
+    }
     self->words = self->view[B_WORDS].buf;
     self->counts = self->view[B_COUNTS].buf;
     self->ids = self->view[B_IDS].buf;
@@ -442,10 +453,52 @@ static Py_ssize_t next_bucket(Visitor *v, const TopK *top)
     return j;
 }
 
-/* Run the search; returns 0, or -1 when out of memory (the GIL is not held).
+/* Whether the entry at position p takes part in pass `pass` (0: the entries
+ * matching the query's genus qg, 1: the others); see _scan.h. */
+static inline int topo_accepts(const int32_t *genus, Py_ssize_t p, int32_t qg, int pass)
+{
+    if (genus == NULL || qg < 0)
+        return pass == 0;
+    const int match = genus[p] < 0 || genus[p] == qg;
+    return pass == 0 ? match : !match;
+}
+
+/* top += rest (rest ranks after everything in top; room for it is there). */
+static void topk_append(TopK *top, const TopK *rest)
+{
+    for (int i = 0; i < rest->m && top->m < top->k; i++, top->m++) {
+        top->d[top->m] = rest->d[i];
+        top->id[top->m] = rest->id[i];
+        top->frame[top->m] = rest->frame[i];
+    }
+}
+
+static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qg, int pass, TopK *top,
+                    Stats *st);
+
+/* Both passes of the topology ranking: the matching entries, then, if fewer
+ * than k matched, the others. */
+int run_search(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top, Stats *st)
+{
+    if (run_pass(x, q, exact, radius, qgenus, 0, top, st) < 0)
+        return -1;
+    if (x->genus == NULL || qgenus < 0 || top->m >= top->k)
+        return 0;
+    TopK rest = {0, 0, NULL, NULL, NULL};
+    int rc = topk_alloc(&rest, top->k - top->m, x->n);
+    if (rc == 0)
+        rc = run_pass(x, q, exact, radius, qgenus, 1, &rest, st);
+    if (rc == 0)
+        topk_append(top, &rest);
+    topk_free(&rest);
+    return rc;
+}
+
+/* One pass of the search; returns 0, or -1 when out of memory (the GIL is not held).
  * Each round is one bucket, or a slice of ROUND entries of a larger one, so
  * that every bound test sees the k-th best of all the buckets before it. */
-int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK *top, Stats *st)
+static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qg, int pass, TopK *top,
+                    Stats *st)
 {
     const Py_ssize_t K = x->n_buckets;
     const int nf = q->n_frames;
@@ -471,7 +524,9 @@ int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK 
         int m = 0;
         while (m < ROUND) {
             if (p < e) {
-                pos[m++] = p++;
+                if (topo_accepts(x->genus, p, qg, pass))
+                    pos[m++] = p;
+                p++;
                 continue;
             }
             if (m > 0)
@@ -608,18 +663,21 @@ static int read_query(const VoxelScan *x, PyObject *bits_seq, PyObject *cents_se
 }
 
 PyDoc_STRVAR(search_doc,
-             "search(bits, centroids, k, exact, radius) -> (hits, visited, scanned, terms)\n\n"
+             "search(bits, centroids, k, exact, radius, genus=-1) -> (hits, visited, scanned, terms)\n\n"
              "bits: sequence of 1..16 bytes-like (B,) uint8, one per query frame; centroids: None (voxel)\n"
              "or a sequence of (a_f, 3) float64/float32 arrays; hits: list of (entry_id, distance, frame)\n"
-             "sorted by (distance, entry_id). Raises ValueError on a malformed query.");
+             "sorted by (genus mismatch, distance, entry_id) (genus: the query's, -1 unknown; see _scan.h).\n"
+             "Raises ValueError on a malformed query.");
 
 static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
 {
     PyObject *bits_obj, *cents_obj;
-    int k, exact;
+    int k, exact, genus = -1;
     long radius;
-    if (!PyArg_ParseTuple(args, "OOipl", &bits_obj, &cents_obj, &k, &exact, &radius))
+    if (!PyArg_ParseTuple(args, "OOipl|i", &bits_obj, &cents_obj, &k, &exact, &radius, &genus))
         return NULL;
+    if (genus < -1)
+        return PyErr_Format(PyExc_ValueError, "genus must be -1 (unknown) or >= 0, got %d", genus);
     if (k < 1 || k > MAX_K)
         return PyErr_Format(PyExc_ValueError, "k must be in 1..%d, got %d", MAX_K, k);
     PyObject *bits_seq = PySequence_Fast(bits_obj, "bits must be a sequence of frames");
@@ -655,7 +713,7 @@ static PyObject *VoxelScan_search(VoxelScan *self, PyObject *args)
     }
     int rc;
     Py_BEGIN_ALLOW_THREADS
-    rc = run_search(self, &q, exact, radius, &top, &st);
+    rc = run_search(self, &q, exact, radius, genus, &top, &st);
     Py_END_ALLOW_THREADS
     if (rc < 0) {
         PyErr_NoMemory();
@@ -706,15 +764,17 @@ static void MomentScan_dealloc(MomentScan *self)
         PyBuffer_Release(&self->vx);
     if (self->held & 4)
         PyBuffer_Release(&self->vids);
+    if (self->held & 8)
+        PyBuffer_Release(&self->vgenus);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
 static PyObject *MomentScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
-    static char *kwlist[] = {"moments", "x", "ids", "slack", NULL};
-    PyObject *om, *ox, *oi;
+    static char *kwlist[] = {"moments", "x", "ids", "slack", "genus", NULL};
+    PyObject *om, *ox, *oi, *og = Py_None;
     double slack;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOd", kwlist, &om, &ox, &oi, &slack))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OOOd|O", kwlist, &om, &ox, &oi, &slack, &og))
         return NULL;
     MomentScan *self = (MomentScan *)type->tp_alloc(type, 0);
     if (self == NULL)
@@ -738,6 +798,21 @@ static PyObject *MomentScan_new(PyTypeObject *type, PyObject *args, PyObject *kw
     self->m = self->vm.buf;
     self->x = self->vx.buf;
     self->ids = self->vids.buf;
+    if (og != Py_None) {
+        if (PyObject_GetBuffer(og, &self->vgenus, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+            goto fail;
+        self->held |= 8;
+        if (self->vgenus.itemsize != 4 || self->vgenus.len != 4 * self->n) {
+            PyErr_SetString(PyExc_ValueError, "genus must be (N,) int32");
+            goto fail;
+        }
+        self->genus = self->vgenus.buf;
+        for (Py_ssize_t i = 0; i < self->n; i++)
+            if (self->genus[i] < -1) {
+                PyErr_SetString(PyExc_ValueError, "genus must be -1 (unknown) or >= 0");
+                goto fail;
+            }
+    }
     for (Py_ssize_t i = 1; i < self->n; i++)
         if (!(self->x[i - 1] <= self->x[i])) {
             PyErr_SetString(PyExc_ValueError, "x must be sorted ascending");
@@ -749,8 +824,30 @@ fail:
     return NULL;
 }
 
-void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigned char *seen,
-                       Py_ssize_t *scanned)
+static void moment_pass(const MomentScan *x, const double *q, int nf, int32_t qg, int pass, TopK *top,
+                        unsigned char *seen, Py_ssize_t *scanned);
+
+int moment_run(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
+               Py_ssize_t *scanned)
+{
+    memset(seen, 0, (size_t)(x->n > 0 ? x->n : 1));
+    moment_pass(x, q, nf, qgenus, 0, top, seen, scanned);
+    if (x->genus == NULL || qgenus < 0 || top->m >= top->k)
+        return 0;
+    TopK rest = {0, 0, NULL, NULL, NULL};
+    if (topk_alloc(&rest, top->k - top->m, x->n) < 0) {
+        topk_free(&rest);
+        return -1;
+    }
+    memset(seen, 0, (size_t)(x->n > 0 ? x->n : 1));
+    moment_pass(x, q, nf, qgenus, 1, &rest, seen, scanned);
+    topk_append(top, &rest);
+    topk_free(&rest);
+    return 0;
+}
+
+static void moment_pass(const MomentScan *x, const double *q, int nf, int32_t qg, int pass, TopK *top,
+                        unsigned char *seen, Py_ssize_t *scanned)
 {
     const Py_ssize_t n = x->n;
     Py_ssize_t left[MAX_FRAMES], right[MAX_FRAMES];
@@ -796,6 +893,8 @@ void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigne
             return;
         const Py_ssize_t j = side < 0 ? left[best_f]-- : right[best_f]++;
         seen[j] = 1;
+        if (!topo_accepts(x->genus, j, qg, pass))
+            continue;
         (*scanned)++;
         const double *mj = x->m + 3 * (size_t)j;
         double dmin = INFINITY;
@@ -813,16 +912,18 @@ void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigne
 }
 
 PyDoc_STRVAR(moment_search_doc,
-             "search(q, k) -> (hits, scanned)\n\n"
+             "search(q, k, genus=-1) -> (hits, scanned)\n\n"
              "q: (F, 3) float64 C-contiguous, 1..16 rows; hits: list of (entry_id, distance, frame)\n"
-             "sorted by (distance, entry_id).");
+             "sorted by (genus mismatch, distance, entry_id) (genus: the query's, -1 unknown; see _scan.h).");
 
 static PyObject *MomentScan_search(MomentScan *self, PyObject *args)
 {
     PyObject *qobj;
-    int k;
-    if (!PyArg_ParseTuple(args, "Oi", &qobj, &k))
+    int k, genus = -1;
+    if (!PyArg_ParseTuple(args, "Oi|i", &qobj, &k, &genus))
         return NULL;
+    if (genus < -1)
+        return PyErr_Format(PyExc_ValueError, "genus must be -1 (unknown) or >= 0, got %d", genus);
     if (k < 1 || k > MAX_K)
         return PyErr_Format(PyExc_ValueError, "k must be in 1..%d, got %d", MAX_K, k);
     Py_buffer qv;
@@ -848,9 +949,14 @@ static PyObject *MomentScan_search(MomentScan *self, PyObject *args)
         PyErr_NoMemory();
         goto done;
     }
+    int rc;
     Py_BEGIN_ALLOW_THREADS
-    moment_run(self, q, (int)nf, &top, seen, &scanned);
+    rc = moment_run(self, q, (int)nf, genus, &top, seen, &scanned);
     Py_END_ALLOW_THREADS
+    if (rc < 0) {
+        PyErr_NoMemory();
+        goto done;
+    }
     PyObject *hits = topk_hits(&top);
     if (hits == NULL)
         goto done;

@@ -20,7 +20,7 @@
 #define MAX_FRAMES 16
 #define MAX_K 100000
 
-enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CELLS, B_CENTS, B_ROWOFF, N_BUFS };
+enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CELLS, B_CENTS, B_ROWOFF, B_GENUS, N_BUFS };
 
 typedef struct {
     PyObject_HEAD
@@ -37,6 +37,7 @@ typedef struct {
     const uint16_t *cells;      /* (T,) improved: cell of each centroid row, increasing per entry */
     const float *cents;         /* (T, 3) improved: cell-local centroids */
     const int64_t *row_off;     /* (n + 1,) improved: rows of position j */
+    const int32_t *genus;       /* (n,) genus of each position, -1 unknown; or NULL (all unknown) */
 } VoxelScan;
 
 typedef struct {
@@ -60,12 +61,13 @@ typedef struct {
 
 typedef struct {
     PyObject_HEAD
-    Py_buffer vm, vx, vids;
+    Py_buffer vm, vx, vids, vgenus;
     int held;
     Py_ssize_t n;
     double slack;
     const double *m, *x;
     const int64_t *ids;
+    const int32_t *genus; /* (n,) genus of each sorted position, -1 unknown; or NULL */
 } MomentScan;
 
 extern PyTypeObject VoxelScanType, MomentScanType, FastMatchType;
@@ -85,10 +87,16 @@ void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *bits);
 int query_rows(const VoxelScan *x, Query *q);
 void query_free(Query *q);
 
-/* The exact (or paper-window, radius r) search of q; hits in top, counts in st. */
-int run_search(const VoxelScan *x, const Query *q, int exact, long radius, TopK *top, Stats *st);
-/* Moment search of nf query rows q (nf x 3); seen: n zeroed bytes of scratch. */
-void moment_run(const MomentScan *x, const double *q, int nf, TopK *top, unsigned char *seen,
-                Py_ssize_t *scanned);
+/* Topology ranking (docs/api.md, "Topology"): an entry matches a query of
+ * genus g >= 0 when its genus is g or unknown (-1); every entry matches a
+ * query of unknown genus. The searches below rank by (mismatch, distance,
+ * entry id): the k best matching entries first, then, only if fewer than k
+ * match, the best of the others (a second search over them alone). */
+
+/* The exact (or paper-window, radius r) search of q (genus qgenus, -1 unknown); hits in top, counts in st. */
+int run_search(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top, Stats *st);
+/* Moment search of nf query rows q (nf x 3), genus qgenus; seen: n bytes of scratch. -1 when out of memory. */
+int moment_run(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
+               Py_ssize_t *scanned);
 
 #endif

@@ -7,7 +7,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from shapedb.geometry import describe, distance, prepare_solid
+from shapedb.geometry import describe, distance, prepare_solid, surface_topology
 from shapedb.wire import decode_array, descriptor_from_wire
 
 HERE = os.path.join(os.path.dirname(__file__), "..", "vectors")
@@ -32,10 +32,13 @@ def test_vector(path):
     assert np.allclose(solid.mass.center, decode_array(vec["center"]), atol=1e-9 * solid.mass.volume ** (1 / 3))
     inertia = decode_array(vec["inertia"])
     assert np.max(np.abs(solid.mass.inertia - inertia)) <= 1e-9 * np.max(np.abs(inertia))
+    assert surface_topology(solid.faces, len(solid.vertices)) == (vec["components"], vec["genus"])
     for key, wire in vec["descriptors"].items():
         kind, occ = key.split("/")
         expected = descriptor_from_wire(wire)
         got = describe(v, f, kind=kind, occupancy=occ, grid=expected.grid)
+        assert got.genus == expected.genus == vec["genus"], key
+        assert np.max(np.abs(got.inertia - expected.inertia)) <= 1e-9 * np.max(np.abs(inertia)), key
         assert len(got.frames) == len(expected.frames), key
         assert got.flags == expected.flags
         assert np.allclose(got.moments, expected.moments, atol=1e-9)

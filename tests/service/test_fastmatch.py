@@ -181,6 +181,24 @@ def test_other_encodings(db, descriptors, kind):
     assert msgpack.unpackb(plain)["flags"] == req["descriptor"]["flags"]
 
 
+@pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
+@pytest.mark.parametrize("name", ["disc", "torus", "fragment"])
+def test_optional_fields(db, descriptors, kind, name):
+    """Without the exact inertia (older clients) query_mass comes from the moments and the canonical
+    frame, computed alike; without the genus the search is unfiltered; both paths agree byte for byte."""
+    desc = descriptors[name, kind, "surface"]
+    bare = {k: v for k, v in desc.items() if k not in ("inertia", "genus")}
+    for d in (desc, bare, {**bare, "genus": 0}, {**bare, "genus": 7}, {**desc, "genus": 2**31 - 1}):
+        got = msgpack.unpackb(assert_same(db, body(d, k=5, include_physics=False)))
+        assert set(got["query_mass"]) == {"volume", "center", "inertia"}
+    with_j = msgpack.unpackb(assert_same(db, body(desc, include_physics=False)))["query_mass"]
+    without = msgpack.unpackb(assert_same(db, body(bare, include_physics=False)))["query_mass"]
+    assert with_j["inertia"]["data"] == desc["inertia"]["data"]
+    j0 = np.frombuffer(with_j["inertia"]["data"], "<f8")
+    j1 = np.frombuffer(without["inertia"]["data"], "<f8")
+    assert np.max(np.abs(j1 - j0)) <= 1e-2 * np.max(np.abs(j0))  # exact unless the moments are near-equal
+
+
 def test_fifteen_flags_and_long_strings(db, descriptors):
     desc = dict(descriptors["cube", "voxel", "surface"])
     desc["flags"] = {f"flag_{i:02d}_" + "x" * (2 * i): "v" * (20 * i) for i in range(15)}
@@ -220,6 +238,20 @@ def _mutations(desc):
     yield "moments unsorted", {"descriptor": {**desc, "moments": [3.0, 2.0, 1.0]}}
     yield "moments negative", {"descriptor": {**desc, "moments": [-1.0, 2.0, 3.0]}}
     yield "flags list", {"descriptor": {**desc, "flags": [1]}}
+    j = np.frombuffer(desc["inertia"]["data"], "<f8").reshape(3, 3).copy()
+    skew = j.copy()
+    skew[0, 1] += 1e-9 * abs(j).max()
+    yield "inertia asymmetric", {"descriptor": {**desc, "inertia": {**desc["inertia"], "data": skew.tobytes()}}}
+    nan_j = j.copy()
+    nan_j[1, 1] = np.nan
+    yield "inertia nan", {"descriptor": {**desc, "inertia": {**desc["inertia"], "data": nan_j.tobytes()}}}
+    yield "inertia shape", {"descriptor": {**desc, "inertia": {**desc["inertia"], "shape": [9]}}}
+    yield "inertia list", {"descriptor": {**desc, "inertia": j.tolist()}}
+    yield "genus negative", {"descriptor": {**desc, "genus": -1}}
+    yield "genus float", {"descriptor": {**desc, "genus": 1.0}}
+    yield "genus bool", {"descriptor": {**desc, "genus": True}}
+    yield "genus nil", {"descriptor": {**desc, "genus": None}}
+    yield "genus too large", {"descriptor": {**desc, "genus": 2**31}}
     yield "k 0", {"descriptor": desc, "k": 0}
     yield "k over max", {"descriptor": desc, "k": SETTINGS.max_k + 1}
     yield "k float", {"descriptor": desc, "k": 1.0}

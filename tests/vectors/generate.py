@@ -16,6 +16,7 @@ import trimesh
 
 from shapedb.geometry import describe, distance
 from shapedb.geometry.mesh import prepare_solid
+from shapedb.geometry.topology import surface_topology
 from shapedb.wire import descriptor_to_wire, encode_array
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -46,6 +47,49 @@ def extrude(polygon, triangles, height):
     return trimesh.Trimesh(v, np.vstack(faces), process=False)
 
 
+def voxel_surface(filled):
+    """Closed, outward surface (vertices (n, 3), faces (m, 3)) of a set of unit cubes.
+
+    ``filled`` is an (a, b, c) bool array; every face between a filled and an
+    empty cell becomes two triangles. Cells that touch along an edge only
+    would make the surface non-manifold: callers avoid them.
+    """
+    filled = np.pad(np.asarray(filled, dtype=bool), 1)
+    quads = []
+    for axis in range(3):
+        u, w = (axis + 1) % 3, (axis + 2) % 3  # e_u x e_w = e_axis
+        for step in (1, -1):
+            for cell in np.argwhere(filled & ~np.roll(filled, -step, axis=axis)):
+                o = cell.astype(np.float64)
+                o[axis] += 1.0 if step > 0 else 0.0
+                du, dw = np.eye(3)[u], np.eye(3)[w]
+                if step < 0:
+                    du, dw = dw, du
+                quads.append([o, o + du, o + du + dw, o + dw])
+    q = np.asarray(quads)
+    v = q.reshape(-1, 3)
+    idx = np.arange(len(v)).reshape(-1, 4)
+    faces = np.vstack([idx[:, [0, 1, 2]], idx[:, [0, 2, 3]]])
+    solid = prepare_solid(v, faces, open_mesh="reject")  # merges the repeated corners, orients outward
+    return solid.vertices, solid.faces
+
+
+def _double_torus():
+    """A slab of 5 x 3 x 1 cells with two holes: genus 2."""
+    cells = np.ones((5, 3, 1), dtype=bool)
+    cells[1, 1, 0] = cells[3, 1, 0] = False
+    v, f = voxel_surface(cells)
+    return trimesh.Trimesh(v * [1.0, 1.0, 0.7], f, process=False)
+
+
+def _two_spheres():
+    a = trimesh.creation.icosphere(1, radius=1.0)
+    b = trimesh.creation.icosphere(1, radius=0.6)
+    b.apply_translation([2.2, 0.3, -0.1])
+    return trimesh.Trimesh(np.vstack([a.vertices, b.vertices]), np.vstack([a.faces, b.faces + len(a.vertices)]),
+                           process=False)
+
+
 def _l_shape():
     poly = [(0, 0), (2, 0), (2, 0.6), (0.6, 0.6), (0.6, 1.5), (0, 1.5)]
     return extrude(poly, [(0, 1, 2), (0, 2, 3), (0, 3, 4), (0, 4, 5)], 0.4)
@@ -70,6 +114,8 @@ def shapes():
         "torus": trimesh.creation.torus(1.0, 0.3, major_sections=24, minor_sections=12),
         "fragment": trimesh.convex.convex_hull(cloud),
         "l_shape": _l_shape(),
+        "two_spheres": _two_spheres(),
+        "double_torus": _double_torus(),
         "tetrahedron": trimesh.Trimesh([[0, 0, 0], [1.3, 0, 0], [0.2, 0.9, 0], [0.4, 0.3, 0.8]],
                                        [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], process=False),
     }
@@ -110,6 +156,8 @@ def main():
             "volume": solid.mass.volume,
             "center": encode_array(solid.mass.center),
             "inertia": encode_array(solid.mass.inertia),
+            "components": surface_topology(solid.faces, len(solid.vertices))[0],
+            "genus": surface_topology(solid.faces, len(solid.vertices))[1],
             "descriptors": {},
         }
         for kind, occ in VARIANTS:

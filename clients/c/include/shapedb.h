@@ -16,7 +16,8 @@
  * - Everything the library returns through an out-pointer is owned by the
  *   caller and freed with the matching function:
  *     shapedb_descriptor *  -> shapedb_descriptor_free
- *     shapedb_result *      -> shapedb_result_free (frees its physics blob too)
+ *     shapedb_result *      -> shapedb_result_free (frees its physics blob and
+ *                              strings; its query_mass is inline)
  *     shapedb_blob *        -> shapedb_blob_free
  *     uint8_t * from shapedb_descriptor_encode -> shapedb_free
  *   On failure the out-pointer is set to NULL (nothing to free).
@@ -200,6 +201,13 @@ typedef struct shapedb_descriptor {
     shapedb_degenerate degenerate;
     size_t n_frames;     /* 1..SHAPEDB_MAX_FRAMES                         */
     shapedb_frame *frames;
+    /* Optional fields (protocol 1 wire keys "inertia" and "genus"); 0 in
+     * has_* means absent, so a zeroed struct carries neither.             */
+    int has_inertia;     /* shapedb_describe sets 1                        */
+    double inertia[9];   /* exact inertia tensor at unit density about the
+                            centre, in the query's frame, row-major        */
+    int has_genus;       /* shapedb_describe sets 1; 0 = unknown           */
+    int64_t genus;       /* genus of the closed cleaned surface (>= 0)     */
 } shapedb_descriptor;
 
 SHAPEDB_API void shapedb_descriptor_free(shapedb_descriptor *d);
@@ -341,6 +349,10 @@ typedef struct shapedb_result {
     char *database_version; /* "" when not sent                            */
     uint8_t *physics;       /* msgpack blob, NULL when not included        */
     size_t physics_len;
+    int has_query_mass;     /* 1 when the service sent query_mass          */
+    shapedb_mass query_mass; /* the query's own volume, centre and inertia
+                               (unit density, query frame): inline, nothing
+                               to free                                      */
 } shapedb_result;
 
 SHAPEDB_API void shapedb_result_free(shapedb_result *r);

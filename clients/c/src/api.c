@@ -4,6 +4,7 @@
  *   POST /v1/match  {"descriptor": <wire>} | {"mesh": {"vertices", "faces"}}
  *                   + optional "kind", "mode", "include_physics"
  *   -> {"entry_id", "distance", "kind", "frame", "T", "T_inv", "scale",
+ *       "query_mass": {"volume", "center", "inertia"},
  *       "database": {"name", "version"}, "physics": <bin>}
  *   GET /v1/entries/{id}/physics -> the raw blob
  *   errors: 4xx/5xx {"error": {"code", "message"}}
@@ -159,6 +160,30 @@ static char *dup_str(const msgpack_object *o)
 }
 
 /* A 4x4 matrix as a typed array <f8 (4, 4), or as a list of 4 lists of 4 numbers. */
+/* "query_mass": {"volume": number, "center": <f8 [3], "inertia": <f8 [3, 3]}, all finite. */
+static int query_mass(shapedb_ctx *ctx, const msgpack_object *o, shapedb_mass *out)
+{
+    static const int64_t C_SHAPE[1] = {3}, J_SHAPE[2] = {3, 3};
+    const msgpack_object *c, *j, *vol;
+    shapedb_array_view v;
+    int k;
+    if (o->type != MSGPACK_OBJECT_MAP || !(vol = sdb_map_get(o, "volume", NULL)) || !(c = sdb_map_get(o, "center", NULL))
+        || !(j = sdb_map_get(o, "inertia", NULL)) || sdb_as_double(vol, &out->volume) != 0)
+        return sdb_error(ctx, SHAPEDB_ERR_PROTOCOL, "response: query_mass must hold volume, center and inertia");
+    if (sdb_decode_array(ctx, SHAPEDB_ERR_PROTOCOL, c, "query_mass.center", SHAPEDB_F8, 1, C_SHAPE, &v) != SHAPEDB_OK)
+        return SHAPEDB_ERR_PROTOCOL;
+    for (k = 0; k < 3; k++)
+        out->center[k] = sdb_load_f64(v.data + 8 * k);
+    if (sdb_decode_array(ctx, SHAPEDB_ERR_PROTOCOL, j, "query_mass.inertia", SHAPEDB_F8, 2, J_SHAPE, &v) != SHAPEDB_OK)
+        return SHAPEDB_ERR_PROTOCOL;
+    for (k = 0; k < 9; k++)
+        out->inertia[k] = sdb_load_f64(v.data + 8 * k);
+    for (k = 0; k < 9; k++)
+        if (!isfinite(out->inertia[k]) || (k < 3 && !isfinite(out->center[k])) || !isfinite(out->volume))
+            return sdb_error(ctx, SHAPEDB_ERR_PROTOCOL, "response: query_mass holds a non-finite number");
+    return SHAPEDB_OK;
+}
+
 static int matrix4(shapedb_ctx *ctx, const msgpack_object *o, const char *name, double out[16])
 {
     static const int64_t SHAPE[2] = {4, 4};
@@ -302,6 +327,9 @@ int shapedb_match_response_parse(shapedb_ctx *ctx, long status, const uint8_t *b
         rc = sdb_error(ctx, SHAPEDB_ERR_PROTOCOL, "response: scale must be a number");
         goto done;
     }
+    if ((x = sdb_map_get(root, "query_mass", NULL)) && (rc = query_mass(ctx, x, &r->query_mass)) != SHAPEDB_OK)
+        goto done;
+    r->has_query_mass = x != NULL;
     r->kind = dup_str(sdb_map_get(root, "kind", NULL));
     x = sdb_map_get(root, "database", NULL);
     if (x && x->type != MSGPACK_OBJECT_MAP)

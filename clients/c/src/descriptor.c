@@ -268,6 +268,17 @@ static int describe(shapedb_ctx *ctx, const double *vertices, size_t n_vertices,
     d->inverted = solid.inverted;
     d->degenerate = norm.degenerate;
     d->n_frames = norm.n_frames;
+    d->has_inertia = 1;
+    memcpy(d->inertia, solid.mass.inertia, sizeof d->inertia);
+    {
+        int64_t comps;
+        const int trc = sdb_surface_topology(solid.f, solid.m, solid.n, &comps, &d->genus);
+        if (trc == SHAPEDB_ERR_NOMEM) {
+            rc = sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
+            goto done;
+        }
+        d->has_genus = trc == SHAPEDB_OK; /* (a prepared solid is closed: always) */
+    }
 
     for (fi = 0; fi < norm.n_frames; fi++)
         sdb_make_transform(norm.rot[fi], norm.scale, norm.center, d->frames[fi].T);

@@ -97,6 +97,13 @@ void sdb_solid_free(sdb_solid *s);
 /* Mass properties; volume signed. */
 void sdb_surface_mass(const double *v, const int64_t *f, size_t m, shapedb_mass *out);
 
+/* ---- topology.c ---- */
+/* Edge-connected components and genus of a closed, consistently oriented,
+ * edge-manifold surface (m faces, n vertices): genus = C - chi / 2 with
+ * chi = (vertex fans) - E + F. SHAPEDB_ERR_NOT_WATERTIGHT if it is not one,
+ * SHAPEDB_ERR_NOMEM. */
+int sdb_surface_topology(const int64_t *f, size_t m, size_t n, int64_t *components, int64_t *genus);
+
 /* ---- eig.c ---- */
 /* Symmetric 3x3 eigen-decomposition, eigenvalues ascending, eigenvectors as
  * columns of vecs (row-major: vecs[3*i + j] = component i of vector j). */

@@ -44,5 +44,7 @@
 #define G2_Z 0.48
 /* Above this |g1 . u| the plane basis uses G2. */
 #define G_PARALLEL 0.9
+/* Largest genus on the wire (the service's index stores it as int32). */
+#define GENUS_MAX 2147483647
 
 #endif

@@ -9,10 +9,10 @@
 
 void sdb_pack_descriptor(msgpack_packer *pk, const shapedb_descriptor *d)
 {
-    static const uint64_t T_SHAPE[2] = {4, 4};
+    static const uint64_t T_SHAPE[2] = {4, 4}, J_SHAPE[2] = {3, 3};
     size_t i;
     int r;
-    msgpack_pack_map(pk, 10);
+    msgpack_pack_map(pk, 10 + (d->has_inertia != 0) + (d->has_genus != 0));
     sdb_pack_str(pk, "protocol");
     msgpack_pack_int(pk, SHAPEDB_PROTOCOL);
     sdb_pack_str(pk, "kind");
@@ -33,6 +33,14 @@ void sdb_pack_descriptor(msgpack_packer *pk, const shapedb_descriptor *d)
     msgpack_pack_array(pk, 3);
     for (r = 0; r < 3; r++)
         msgpack_pack_double(pk, d->moments[r]);
+    if (d->has_inertia) {
+        sdb_pack_str(pk, "inertia");
+        sdb_pack_array_f64(pk, d->inertia, 9, J_SHAPE, 2);
+    }
+    if (d->has_genus) {
+        sdb_pack_str(pk, "genus");
+        msgpack_pack_int64(pk, d->genus);
+    }
     sdb_pack_str(pk, "flags");
     msgpack_pack_map(pk, 4);
     sdb_pack_str(pk, "closed");
@@ -76,6 +84,16 @@ static int check_descriptor(shapedb_ctx *ctx, const shapedb_descriptor *d)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "descriptor: grid %d out of [%d, %d]", d->grid, GRID_MIN, GRID_MAX);
     if (d->n_frames < 1 || d->n_frames > MAX_FRAMES || !d->frames)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "descriptor: needs 1 to %d frames", MAX_FRAMES);
+    if (d->has_genus && (d->genus < 0 || d->genus > GENUS_MAX))
+        return sdb_error(ctx, SHAPEDB_ERR_ARG, "descriptor: genus %lld out of [0, %lld]", (long long)d->genus,
+                         (long long)GENUS_MAX);
+    if (d->has_inertia) {
+        for (i = 0; i < 9; i++)
+            if (!isfinite(d->inertia[i]))
+                return sdb_error(ctx, SHAPEDB_ERR_ARG, "descriptor: inertia holds NaN or infinite values");
+        if (d->inertia[1] != d->inertia[3] || d->inertia[2] != d->inertia[6] || d->inertia[5] != d->inertia[7])
+            return sdb_error(ctx, SHAPEDB_ERR_ARG, "descriptor: inertia must be symmetric");
+    }
     for (i = 0; i < d->n_frames; i++) {
         const shapedb_frame *f = &d->frames[i];
         if (d->kind != SHAPEDB_MOMENT && !f->bits)
@@ -279,6 +297,36 @@ int sdb_descriptor_from_object(shapedb_ctx *ctx, const msgpack_object *o, shaped
     if (d->moments[0] < 0 || d->moments[1] < d->moments[0] || d->moments[2] < d->moments[1]) {
         rc = DERR("moments must be non-negative and sorted ascending");
         goto fail;
+    }
+    x = field(ctx, o, "inertia", &rc);
+    if (rc) goto fail;
+    if (x) {
+        static const int64_t J_SHAPE[2] = {3, 3};
+        shapedb_array_view v;
+        if ((rc = sdb_decode_array(ctx, SHAPEDB_ERR_ENCODING, x, "inertia", SHAPEDB_F8, 2, J_SHAPE, &v)) != SHAPEDB_OK)
+            goto fail;
+        for (i = 0; i < 9; i++) {
+            d->inertia[i] = sdb_load_f64(v.data + 8 * i);
+            if (!isfinite(d->inertia[i])) {
+                rc = DERR("inertia holds NaN or infinite values");
+                goto fail;
+            }
+        }
+        if (d->inertia[1] != d->inertia[3] || d->inertia[2] != d->inertia[6] || d->inertia[5] != d->inertia[7]) {
+            rc = DERR("inertia must be a symmetric (3, 3) tensor");
+            goto fail;
+        }
+        d->has_inertia = 1;
+    }
+    x = field(ctx, o, "genus", &rc);
+    if (rc) goto fail;
+    if (x) {
+        if (x->type != MSGPACK_OBJECT_POSITIVE_INTEGER || x->via.u64 > (uint64_t)GENUS_MAX) {
+            rc = DERR("genus must be an integer in [0, %lld] (omit it when unknown)", (long long)GENUS_MAX);
+            goto fail;
+        }
+        d->genus = (int64_t)x->via.u64;
+        d->has_genus = 1;
     }
     frames = field(ctx, o, "frames", &rc);
     if (rc) goto fail;

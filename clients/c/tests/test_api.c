@@ -52,7 +52,7 @@ static void match_body(msgpack_sbuffer *sb, int lists, int with_physics)
     shapedb_invert_transform(T, Ti);
     msgpack_sbuffer_init(sb);
     msgpack_packer_init(&pk, sb, msgpack_sbuffer_write);
-    msgpack_pack_map(&pk, 8 + (with_physics != 0));
+    msgpack_pack_map(&pk, 8 + 2 * (with_physics != 0));
     sdb_pack_str(&pk, "entry_id");
     msgpack_pack_int64(&pk, 42);
     sdb_pack_str(&pk, "distance");
@@ -82,7 +82,17 @@ static void match_body(msgpack_sbuffer *sb, int lists, int with_physics)
     sdb_pack_str(&pk, "demo");
     sdb_pack_str(&pk, "version");
     msgpack_pack_int(&pk, 3);
-    if (with_physics) {
+    if (with_physics) { /* (and query_mass: a response without it is an older service's) */
+        static const uint64_t c_shape[1] = {3}, j_shape[2] = {3, 3};
+        static const double center[3] = {1.0, -2.0, 0.25}, inertia[9] = {2, 0.5, 0, 0.5, 3, 0, 0, 0, 4};
+        sdb_pack_str(&pk, "query_mass");
+        msgpack_pack_map(&pk, 3);
+        sdb_pack_str(&pk, "volume");
+        msgpack_pack_double(&pk, 6.5);
+        sdb_pack_str(&pk, "center");
+        sdb_pack_array_f64(&pk, center, 3, c_shape, 1);
+        sdb_pack_str(&pk, "inertia");
+        sdb_pack_array_f64(&pk, inertia, 9, j_shape, 2);
         physics_blob(&phys);
         sdb_pack_str(&pk, "physics");
         msgpack_pack_bin(&pk, phys.size);
@@ -171,6 +181,10 @@ static void offline(void)
             CHECK(res->T[0] == 2 && res->T[3] == -1 && res->T[11] == -3 && res->T[15] == 1, "T row-major");
             CHECK(fabs(res->T_inv[0] - 0.5) < 1e-15 && fabs(res->T_inv[3] - 0.5) < 1e-15, "T_inv");
             CHECK(res->physics && res->physics_len > 0, "physics");
+            CHECK(res->has_query_mass && res->query_mass.volume == 6.5 && res->query_mass.center[1] == -2.0
+                      && res->query_mass.inertia[1] == 0.5 && res->query_mass.inertia[3] == 0.5
+                      && res->query_mass.inertia[8] == 4.0,
+                  "query_mass");
             CHECK(shapedb_blob_array(ctx, res->physics, res->physics_len, "frequencies", &v) == SHAPEDB_OK
                       && shapedb_array_to_f64(&v, f4, 4) == SHAPEDB_OK && f4[3] == 400.0,
                   "physics array");
@@ -181,8 +195,8 @@ static void offline(void)
     }
     match_body(&sb, 0, 0);
     CHECK(shapedb_match_response_parse(ctx, 200, (uint8_t *)sb.data, sb.size, &res) == SHAPEDB_OK && res
-              && res->physics == NULL && res->physics_len == 0,
-          "no physics");
+              && res->physics == NULL && res->physics_len == 0 && !res->has_query_mass,
+          "no physics, no query_mass");
     shapedb_result_free(res);
     res = NULL;
     CHECK(shapedb_match_response_parse(ctx, 200, (uint8_t *)sb.data, sb.size - 3, &res) == SHAPEDB_ERR_PROTOCOL

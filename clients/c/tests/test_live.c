@@ -83,6 +83,11 @@ int main(int argc, char **argv)
                 check_result(name, r1);
                 print_result(name, "descriptor", r1);
                 CHECK(fabs(r1->scale - d->scale) <= 1e-9 * d->scale, "%s: scale %g vs %g", name, r1->scale, d->scale);
+                /* the query's own mass properties: exactly the descriptor's (it carries the inertia) */
+                CHECK(r1->has_query_mass && r1->query_mass.volume == d->volume
+                          && memcmp(r1->query_mass.center, d->center, sizeof d->center) == 0
+                          && memcmp(r1->query_mass.inertia, d->inertia, sizeof d->inertia) == 0,
+                      "%s: query_mass differs from the descriptor's volume, center and inertia", name);
                 rc = shapedb_get_physics(ctx, r1->entry_id, &blob);
                 CHECK(rc == SHAPEDB_OK, "%s: get_physics: %s", name, shapedb_errstr(ctx));
                 if (blob && r1->physics)
@@ -95,10 +100,21 @@ int main(int argc, char **argv)
         if (r2) {
             check_result(name, r2);
             print_result(name, "mesh", r2);
-            if (r1)
+            if (r1) {
+                int k;
+                double jmax = 0.0, jerr = 0.0;
                 CHECK(r1->entry_id == r2->entry_id && fabs(r1->distance - r2->distance) <= 1e-9,
                       "%s: mesh and descriptor queries disagree (%lld/%g vs %lld/%g)", name,
                       (long long)r1->entry_id, r1->distance, (long long)r2->entry_id, r2->distance);
+                for (k = 0; k < 9; k++) {
+                    jmax = fmax(jmax, fabs(r1->query_mass.inertia[k]));
+                    jerr = fmax(jerr, fabs(r1->query_mass.inertia[k] - r2->query_mass.inertia[k]));
+                }
+                CHECK(r2->has_query_mass && fabs(r1->query_mass.volume - r2->query_mass.volume) <= 1e-9 * r1->query_mass.volume
+                          && jerr <= 1e-9 * jmax,
+                      "%s: the mesh query's query_mass differs from the descriptor query's (inertia off by %g)", name,
+                      jerr / jmax);
+            }
         }
         shapedb_blob_free(blob);
         shapedb_result_free(r1);

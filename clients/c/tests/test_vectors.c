@@ -63,6 +63,11 @@ static void compare(const char *name, const char *key, const shapedb_descriptor 
           maxdiff(c->center, p->center, 3));
     CHECK(maxdiff(c->moments, p->moments, 3) <= TOL, "%s %s: moments off by %g", name, key,
           maxdiff(c->moments, p->moments, 3));
+    CHECK(c->has_inertia && p->has_inertia, "%s %s: no exact inertia", name, key);
+    CHECK(maxdiff(c->inertia, p->inertia, 9) <= TOL * maxabs(p->inertia, 9), "%s %s: inertia off by %g (rel)", name,
+          key, maxdiff(c->inertia, p->inertia, 9) / maxabs(p->inertia, 9));
+    CHECK(c->has_genus && p->has_genus && c->genus == p->genus, "%s %s: genus %lld vs %lld", name, key,
+          (long long)c->genus, (long long)p->genus);
     CHECK(c->n_frames == p->n_frames, "%s %s: %zu frames vs %zu", name, key, c->n_frames, p->n_frames);
     for (i = 0; i < c->n_frames && i < p->n_frames; i++) {
         const shapedb_frame *a = &c->frames[i], *b = &p->frames[i];
@@ -86,7 +91,7 @@ static int one_vector(const char *path, vec *out, double *worst)
     msgpack_unpacked u;
     const msgpack_object *root, *descs, *nm;
     double *v = NULL, *center = NULL, *inertia = NULL, volume;
-    int64_t *f = NULL;
+    int64_t *f = NULL, genus = -1, components = -1;
     shapedb_ctx *ctx = shapedb_ctx_new(NULL);
     shapedb_mass mass;
     int rc;
@@ -103,7 +108,9 @@ static int one_vector(const char *path, vec *out, double *worst)
     f = tu_i64(root, "faces", &nf);
     center = tu_f64(root, "center", &n3);
     inertia = tu_f64(root, "inertia", &n3);
-    CHECK(v && f && center && inertia && sdb_as_double(sdb_map_get(root, "volume", NULL), &volume) == 0,
+    CHECK(v && f && center && inertia && sdb_as_double(sdb_map_get(root, "volume", NULL), &volume) == 0
+              && sdb_as_int64(sdb_map_get(root, "genus", NULL), &genus) == 0
+              && sdb_as_int64(sdb_map_get(root, "components", NULL), &components) == 0,
           "%s: missing fields", path);
     nv /= 3;
     nf /= 3;
@@ -119,6 +126,16 @@ static int one_vector(const char *path, vec *out, double *worst)
               maxdiff(mass.inertia, inertia, 9) / jmax);
     }
 
+    {
+        sdb_solid s;
+        int64_t cc = -1, gg = -1;
+        if (sdb_prepare_solid(ctx, v, nv, f, nf, &s) == SHAPEDB_OK) {
+            CHECK(sdb_surface_topology(s.f, s.m, s.n, &cc, &gg) == SHAPEDB_OK && cc == components && gg == genus,
+                  "%s: %lld components of genus %lld, the vector's %lld and %lld", out->name, (long long)cc,
+                  (long long)gg, (long long)components, (long long)genus);
+            sdb_solid_free(&s);
+        }
+    }
     descs = sdb_map_get(root, "descriptors", NULL);
     for (k = 0; k < 5; k++) {
         const msgpack_object *wire = descs ? sdb_map_get(descs, KEYS[k], NULL) : NULL;
@@ -148,6 +165,8 @@ static int one_vector(const char *path, vec *out, double *worst)
         if (rc == SHAPEDB_OK) {
             const shapedb_descriptor *c = out->mine[k];
             compare(out->name, KEYS[k], c, ref);
+            CHECK(c->genus == genus, "%s %s: genus %lld, the vector's %lld", out->name, KEYS[k], (long long)c->genus,
+                  (long long)genus);
             for (i = 0; i < c->n_frames && i < ref->n_frames; i++) {
                 double e = maxdiff(c->frames[i].T, ref->frames[i].T, 16);
                 if (e > worst[0]) worst[0] = e;

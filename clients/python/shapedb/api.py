@@ -11,6 +11,7 @@ import numpy as np
 
 from shapedb.errors import NotFoundError, RequestRejectedError, ServerError, ServiceUnavailableError, WireError
 from shapedb.geometry import describe
+from shapedb.geometry.mass import MassProperties
 from shapedb.results import MatchResult
 from shapedb.wire import decode_array, descriptor_to_wire, encode_array
 
@@ -93,6 +94,14 @@ def parse_batch_item(obj):
     return parse_match(obj)
 
 
+def parse_query_mass(obj):
+    """MassProperties from a response's ``query_mass`` object (None when absent)."""
+    if obj is None:
+        return None
+    return MassProperties(float(obj["volume"]), decode_array(obj["center"], "query_mass.center", "<f8", (3,)),
+                          decode_array(obj["inertia"], "query_mass.inertia", "<f8", (3, 3)))
+
+
 def parse_match(obj):
     """MatchResult from one response object."""
     try:
@@ -109,6 +118,7 @@ def parse_match(obj):
             physics_blob=_blob(obj.get("physics")) if not isinstance(obj.get("physics"), dict) else None,
             physics_ref=obj.get("physics_ref"),
             search=dict(obj.get("search", {})),
+            query_mass=parse_query_mass(obj.get("query_mass")),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise WireError(f"unexpected match response: {exc!r}") from None

@@ -4,6 +4,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shapedb.geometry.mass import MassProperties
 from shapedb.payload import Physics, decode_physics
 
 
@@ -20,6 +21,9 @@ class MatchResult:
     database : dict, {name, version}
     physics_blob : bytes or None, the raw msgpack payload (normalized frame)
     physics_ref : str or None, where to fetch it when not inlined
+    query_mass : MassProperties or None, the query's own volume, centre and
+        inertia at unit density in its frame (exact; ``query_mass.scaled(density)``
+        gives mass and inertia at a density; None from an older service)
     """
 
     entry_id: int
@@ -34,6 +38,7 @@ class MatchResult:
     physics_blob: bytes | None = None
     physics_ref: str | None = None
     search: dict = field(default_factory=dict)
+    query_mass: MassProperties | None = None
 
     @property
     def physics(self) -> Physics | None:

@@ -15,7 +15,7 @@ from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
 from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
-from shapedb.geometry.tolerances import GRID_MAX, GRID_MIN
+from shapedb.geometry.tolerances import GENUS_MAX, GRID_MAX, GRID_MIN
 
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "<i8": np.int64, "<i4": np.int32, "<u4": np.uint32, "|u1": np.uint8}
 #: Largest array accepted on decode, in bytes, unless the caller sets another.
@@ -89,7 +89,7 @@ def descriptor_to_wire(desc: Descriptor, binary=True):
         if f.centroids is not None:
             item["centroids"] = encode_array(f.centroids, binary)
         frames.append(item)
-    return {
+    out = {
         "protocol": PROTOCOL,
         "kind": desc.kind,
         "grid": desc.grid,
@@ -98,9 +98,34 @@ def descriptor_to_wire(desc: Descriptor, binary=True):
         "center": [float(x) for x in desc.center],
         "scale": float(desc.scale),
         "moments": [float(x) for x in desc.moments],
-        "flags": dict(desc.flags),
-        "frames": frames,
     }
+    if desc.inertia is not None:
+        out["inertia"] = encode_array(np.asarray(desc.inertia, dtype=np.float64), binary)
+    if desc.genus is not None:
+        out["genus"] = int(desc.genus)
+    out["flags"] = dict(desc.flags)
+    out["frames"] = frames
+    return out
+
+
+def _inertia(obj):
+    """The optional exact inertia (3, 3) float64 of a wire dict, or None: finite and exactly symmetric."""
+    if "inertia" not in obj:
+        return None
+    j = _finite(decode_array(obj["inertia"], "inertia", "<f8", (3, 3)), "inertia")
+    if not np.array_equal(j, j.T):
+        raise DescriptorError("inertia must be a symmetric (3, 3) tensor")
+    return j
+
+
+def _genus(obj):
+    """The optional genus (int) of a wire dict, or None (unknown)."""
+    if "genus" not in obj:
+        return None
+    g = obj["genus"]
+    if type(g) is not int or not 0 <= g <= GENUS_MAX:
+        raise DescriptorError(f"genus must be an integer in [0, {GENUS_MAX}] (omit it when unknown), got {g!r}")
+    return g
 
 
 def _number(obj, key, positive=False):
@@ -177,7 +202,8 @@ def _descriptor_checked(obj, max_frames):
     flags = obj.get("flags", {})
     if not isinstance(flags, dict):
         raise DescriptorError("flags must be an object")
-    return Descriptor(kind, grid, occ, volume, center, scale, moments, tuple(frames), dict(flags))
+    return Descriptor(kind, grid, occ, volume, center, scale, moments, tuple(frames), dict(flags), _inertia(obj),
+                      _genus(obj))
 
 
 # ---------------------------------------------------------------- fast path
@@ -245,6 +271,18 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
         return None
     center = np.array([float(x) for x in center])
     moments = np.array([m0, m1, m2])
+    inertia = genus = None
+    if "inertia" in obj:
+        j = _raw(obj["inertia"], "<f8", [3, 3], 72)
+        if j is None:
+            return None
+        inertia = np.frombuffer(j, dtype="<f8").reshape(3, 3).astype(np.float64)
+        if not (np.isfinite(inertia).all() and np.array_equal(inertia, inertia.T)):
+            return None
+    if "genus" in obj:
+        genus = obj["genus"]
+        if type(genus) is not int or not 0 <= genus <= GENUS_MAX:
+            return None
     flags = obj.get("flags", {})
     frames_in = obj.get("frames")
     if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= max_frames:
@@ -272,7 +310,8 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
         return None
     if not voxel:
         frames = tuple(Frame(ts[i]) for i in range(n))
-        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
+        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags),
+                          inertia, genus)
     pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
     if pad and any(b[-1] & pad for b in b_raw):
         return None
@@ -297,4 +336,5 @@ def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
             cents.append(allc[o:o + a])
             o += a
     frames = tuple(map(Frame, ts, bits, cents))  # iterating the stacks yields the per-frame views
-    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags))
+    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags), inertia,
+                      genus)

@@ -7,8 +7,10 @@ import numpy as np
 from shapedb.errors import DescriptorError
 from shapedb.geometry.frames import Normalization, invert_transform, normalize
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, half_side, occupancy
+from shapedb.geometry.mass import MassProperties
 from shapedb.geometry.mesh import Solid, prepare_solid
 from shapedb.geometry.sampling import spacing, surface_samples
+from shapedb.geometry.topology import surface_topology
 from shapedb.geometry.tolerances import DEFAULT_GRID, N_REF
 
 KINDS = ("moment", "voxel", "improved_voxel")
@@ -39,7 +41,12 @@ class Frame:
 
 @dataclass(frozen=True)
 class Descriptor:
-    """A shape descriptor with its admissible frames (canonical first)."""
+    """A shape descriptor with its admissible frames (canonical first).
+
+    inertia : (3, 3) float64 or None, the exact inertia tensor (unit density,
+        about the centre, in the query's frame); None when the wire form had none
+    genus : int or None, genus of the closed cleaned surface; None = unknown
+    """
 
     kind: str
     grid: int
@@ -50,11 +57,50 @@ class Descriptor:
     moments: np.ndarray
     frames: tuple
     flags: dict = field(default_factory=dict)
+    inertia: np.ndarray | None = None
+    genus: int | None = None
 
     def canonical(self):
         """The same descriptor with only its canonical frame (what entries store)."""
         return Descriptor(self.kind, self.grid, self.occupancy, self.volume, self.center, self.scale,
-                          self.moments, self.frames[:1], dict(self.flags))
+                          self.moments, self.frames[:1], dict(self.flags), self.inertia, self.genus)
+
+
+def moments_inertia(moments, T, scale):
+    """The inertia tensor (3, 3) float64 that principal moments and a frame imply.
+
+    ``J = L^7 M^T diag(l) M`` with ``M = T[:3, :3] = R / L`` and ``L = scale``
+    (``docs/descriptors.md``, section 3: ``J = s^-5 R^T diag(l) R``). Exact where
+    the frame's rows are eigenvectors; for near-equal moments (a degenerate
+    plane) the in-plane axes come from harmonics, and this is off by up to
+    about ``DEGENERATE_GAP * l3`` relative. Fixed IEEE operations, element by
+    element (no BLAS), so the service's compiled match path computes the same
+    bits: ``J_ij = ((M0i l0 M0j + M1i l1 M1j) + M2i l2 M2j) * L7`` for
+    ``i <= j``, mirrored, with ``L7 = ((L2 L2) L2) L`` and ``L2 = L L``.
+    """
+    m = [[float(x) for x in row[:3]] for row in np.asarray(T, dtype=np.float64)[:3].tolist()]
+    l0, l1, l2 = (float(x) for x in moments)
+    sc = float(scale)
+    sc2 = sc * sc
+    sc7 = sc2 * sc2 * sc2 * sc
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            v = (m[0][i] * l0 * m[0][j] + m[1][i] * l1 * m[1][j] + m[2][i] * l2 * m[2][j]) * sc7
+            out[i, j] = out[j, i] = v
+    return out
+
+
+def query_mass(desc: Descriptor) -> MassProperties:
+    """The query's own mass properties (unit density, its frame) from its descriptor.
+
+    Volume and centre are the descriptor's; the inertia is the exact tensor it
+    carries, or, for a descriptor without one, :func:`moments_inertia` of its
+    canonical frame.
+    """
+    inertia = desc.inertia if desc.inertia is not None else moments_inertia(desc.moments, desc.frames[0].T,
+                                                                            desc.scale)
+    return MassProperties(float(desc.volume), np.asarray(desc.center, dtype=np.float64), inertia)
 
 
 def check_kind(kind, occupancy_rule):
@@ -118,7 +164,16 @@ def describe_solid(solid: Solid, kind="improved_voxel", grid=DEFAULT_GRID, occup
         "degenerate": norm.degenerate,
     }
     return Descriptor(kind, grid, occupancy_rule, solid.mass.volume, solid.mass.center.copy(),
-                      float(1.0 / norm.scale), norm.moments.copy(), tuple(frames), flags)
+                      float(1.0 / norm.scale), norm.moments.copy(), tuple(frames), flags,
+                      solid.mass.inertia.copy(), solid_genus(solid))
+
+
+def solid_genus(solid: Solid):
+    """Genus (int) of a prepared solid's surface, or None if it is not a closed orientable one."""
+    try:
+        return int(surface_topology(solid.faces, len(solid.vertices))[1])
+    except ValueError:  # not reached for a prepared solid (closed and oriented by construction)
+        return None
 
 
 def describe(vertices, faces, kind="improved_voxel", grid=DEFAULT_GRID, occupancy="surface", open_mesh="hull"):

@@ -40,3 +40,5 @@ G1 = (0.6, 0.48, 0.64)
 G2 = (0.64, -0.6, 0.48)
 #: Above this |g1 . u| the plane basis uses G2.
 G_PARALLEL = 0.9
+#: Largest genus on the wire (the service's index stores it as int32).
+GENUS_MAX = 2**31 - 1
