@@ -138,14 +138,18 @@ def descriptor_record(solid, grid):
 
     Returns
     -------
-    dict variant -> dict of typed arrays
+    dict variant -> dict of typed arrays, and ``genus`` (int, the surface's
+    genus, docs/descriptors.md section 4) in each
     """
     norm = replace(normalization_of(solid), rotations=np.eye(3)[None])
     out = {}
     for variant in VARIANTS:
         kind, _, occupancy = variant.partition("/")
-        frame = describe_solid(solid, kind, grid, occupancy, norm=norm).frames[0]
+        desc = describe_solid(solid, kind, grid, occupancy, norm=norm)
+        frame = desc.frames[0]
         rec = {"T": encode_array(np.asarray(frame.T, dtype=np.float64))}
+        if desc.genus is not None:
+            rec["genus"] = int(desc.genus)
         if kind == "moment":
             rec["moments"] = encode_array(np.asarray(norm.moments, dtype=np.float64))
         else:

@@ -119,12 +119,13 @@ def search(db: LoadedDatabase, q: Query, settings: Settings):
     vi = variant_of(db, d.kind, d.occupancy)
     t0 = time.perf_counter()
     if vi.kind == "moment":
-        res, mode = vi.index.search(np.asarray(d.moments, dtype=np.float64)[None, :], k=o.k), "exact"
+        moments = np.asarray(d.moments, dtype=np.float64)[None, :]
+        res, mode = vi.index.search(moments, k=o.k, genus=d.genus), "exact"
     else:
         improved = vi.kind == "improved_voxel"
         frames = [(f.bits, f.centroids if improved else None) for f in d.frames]
         radius = settings.search_radius if o.radius is None else o.radius
-        res = vi.index.search(frames, k=o.k, mode=o.mode, radius=radius, validated=q.validated)
+        res = vi.index.search(frames, k=o.k, mode=o.mode, radius=radius, validated=q.validated, genus=d.genus)
         mode = o.mode
     micros = int((time.perf_counter() - t0) * 1e6)
     return vi, res, mode, micros

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service import fastmatch
-from service.index import MomentIndex, VoxelIndex
+from service.index import MomentIndex, VoxelIndex, record_genus
 from service.store import DatabaseReader
 from service.store import layout
 from service.store.errors import CorruptDatabaseError
@@ -69,22 +69,23 @@ def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
         kind, _, occ = v.partition("/")
         recs = cols[v]
         try:
+            genus = record_genus(recs, v)
             if kind == "moment":
                 arr = np.array([decode_array(r["moments"], f"{v}.moments", "<f8", (3,)) for r in recs],
                                dtype=np.float64).reshape(-1, 3)
-                index = MomentIndex(arr)
+                index = MomentIndex(arr, genus)
             elif kind in ("voxel", "improved_voxel"):
                 bits = [decode_array(r["bits"], f"{v}.bits", "|u1", (None,)) for r in recs]
                 nb = (grid ** 3 + 7) // 8
                 bits_arr = np.array(bits, dtype=np.uint8).reshape(-1, nb)
                 if kind == "voxel":
-                    index = VoxelIndex(bits_arr, grid)
+                    index = VoxelIndex(bits_arr, grid, genus=genus)
                 else:
                     cents = [decode_array(r["centroids"], f"{v}.centroids", "<f8", (None, 3)) for r in recs]
                     offsets = np.zeros(len(cents) + 1, dtype=np.int64)
                     offsets[1:] = np.cumsum([len(c) for c in cents])
                     allc = (np.concatenate(cents) if cents else np.zeros((0, 3))).astype(np.float32)
-                    index = VoxelIndex(bits_arr, grid, allc, offsets)
+                    index = VoxelIndex(bits_arr, grid, allc, offsets, genus)
             else:
                 raise CorruptDatabaseError(f"unknown descriptor variant {v!r}")
         except (KeyError, TypeError, ValueError) as exc:

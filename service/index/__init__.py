@@ -16,6 +16,7 @@ from .brute import BruteForceMoment, BruteForceVoxel
 from .errors import IndexBuildError, IndexQueryError
 from .moment import MomentIndex
 from .result import Hit, SearchResult, SearchStats
+from .validate import GENUS_UNKNOWN, record_genus
 from .voxel import KIND_IMPROVED, KIND_VOXEL, PAPER_RADIUS, VoxelIndex
 
 __all__ = [
@@ -31,4 +32,6 @@ __all__ = [
     "SearchResult",
     "SearchStats",
     "VoxelIndex",
+    "GENUS_UNKNOWN",
+    "record_genus",
 ]

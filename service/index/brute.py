@@ -17,14 +17,16 @@ from . import bitops
 from .distance import improved_distance, voxel_distance
 from .errors import IndexBuildError
 from .result import SearchResult, SearchStats
-from .topk import best_over_frames, select, to_hits
+from .topk import best_over_frames, mismatch, select_combined, to_hits
 from .validate import (
     check_db_bits,
     check_db_centroids,
+    check_db_genus,
     check_db_moments,
     check_grid,
     check_k,
     check_query_frames,
+    check_query_genus,
     check_query_moments,
 )
 
@@ -43,13 +45,15 @@ class BruteForceVoxel:
     grid : int
     centroids : (T, 3) float32, optional
     offsets : (N + 1,) int64, optional
+    genus : (N,) int, optional
         As for :class:`service.index.voxel.VoxelIndex`.
     """
 
     def __init__(self, bits: np.ndarray, grid: int = 10, centroids: np.ndarray | None = None,
-                 offsets: np.ndarray | None = None) -> None:
+                 offsets: np.ndarray | None = None, genus: np.ndarray | None = None) -> None:
         self.grid = check_grid(grid)
         bits = check_db_bits(bits, self.grid)
+        self._genus = check_db_genus(genus, bits.shape[0])
         if (centroids is None) != (offsets is None):
             raise IndexBuildError("centroids and offsets must be given together (improved kind) or not at all")
         self.improved = centroids is not None
@@ -109,19 +113,21 @@ class BruteForceVoxel:
             sums[j0:j1] = np.bincount(self._rows[r0:r1] - j0, weights=term, minlength=j1 - j0)
         return sums
 
-    def search(self, query_frames, k: int = 1) -> SearchResult:
+    def search(self, query_frames, k: int = 1, genus: int | None = None) -> SearchResult:
         """The ``k`` nearest entries; same contract as ``VoxelIndex.search`` (exact mode)."""
         k = check_k(k)
+        miss = mismatch(self._genus, check_query_genus(genus))
         best, frame = best_over_frames(self.distances(query_frames))
-        d, ids, fr = select(best, np.arange(best.size, dtype=np.int64), frame, k)
+        d, ids, fr = select_combined(best, np.arange(best.size, dtype=np.int64), frame, k, miss)
         return SearchResult(to_hits(d, ids, fr), SearchStats(1, 1, len(self)))
 
 
 class BruteForceMoment:
     """Exhaustive search over moment descriptors ``(N, 3) float64``."""
 
-    def __init__(self, moments: np.ndarray) -> None:
+    def __init__(self, moments: np.ndarray, genus: np.ndarray | None = None) -> None:
         self._m = check_db_moments(moments)
+        self._genus = check_db_genus(genus, self._m.shape[0])
 
     def __len__(self) -> int:
         return int(self._m.shape[0])
@@ -132,9 +138,10 @@ class BruteForceMoment:
         d = self._m[None, :, :] - q[:, None, :]
         return d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1] + d[..., 2] * d[..., 2]
 
-    def search(self, query: np.ndarray, k: int = 1) -> SearchResult:
+    def search(self, query: np.ndarray, k: int = 1, genus: int | None = None) -> SearchResult:
         """The ``k`` nearest entries; same contract as ``MomentIndex.search``."""
         k = check_k(k)
+        miss = mismatch(self._genus, check_query_genus(genus))
         best, frame = best_over_frames(self.distances(query))
-        d, ids, fr = select(best, np.arange(best.size, dtype=np.int64), frame, k)
+        d, ids, fr = select_combined(best, np.arange(best.size, dtype=np.int64), frame, k, miss)
         return SearchResult(to_hits(d, ids, fr), SearchStats(1, 1, len(self)))

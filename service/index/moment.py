@@ -20,7 +20,7 @@ from ._scan import MomentScan
 from .distance import BOUND_SLACK
 from .errors import IndexQueryError
 from .result import Hit, SearchResult, SearchStats
-from .validate import check_db_moments, check_k, check_query_moments
+from .validate import check_db_genus, check_db_moments, check_k, check_query_genus, check_query_moments
 
 
 class MomentIndex:
@@ -31,6 +31,9 @@ class MomentIndex:
     moments : (N, 3) float64
         Principal moments of each entry, ascending within a row (the
         protocol's ``l1 <= l2 <= l3``); entry ids are row numbers.
+    genus : (N,) int, optional
+        Each entry's surface genus, -1 unknown (as for
+        :class:`service.index.VoxelIndex`).
 
     Raises
     ------
@@ -38,13 +41,15 @@ class MomentIndex:
         On a wrong shape / dtype, non-finite or unsorted rows.
     """
 
-    def __init__(self, moments: np.ndarray) -> None:
+    def __init__(self, moments: np.ndarray, genus: np.ndarray | None = None) -> None:
         moments = check_db_moments(moments)
+        genus = check_db_genus(genus, moments.shape[0])
         order = np.argsort(moments[:, 0], kind="stable").astype(np.int64)
         self._ids = order
         self._m = np.ascontiguousarray(moments[order])
         self._x = np.ascontiguousarray(self._m[:, 0])
-        self._scan = MomentScan(self._m, self._x, self._ids, BOUND_SLACK)
+        self._genus = None if genus is None else np.ascontiguousarray(genus[order])
+        self._scan = MomentScan(self._m, self._x, self._ids, BOUND_SLACK, self._genus)
 
     def __len__(self) -> int:
         return int(self._ids.size)
@@ -57,9 +62,10 @@ class MomentIndex:
     @property
     def nbytes(self) -> int:
         """Bytes of the arrays held."""
-        return int(self._ids.nbytes + self._m.nbytes + self._x.nbytes)
+        return int(self._ids.nbytes + self._m.nbytes + self._x.nbytes
+                   + (0 if self._genus is None else self._genus.nbytes))
 
-    def search(self, query: np.ndarray, k: int = 1) -> SearchResult:
+    def search(self, query: np.ndarray, k: int = 1, genus: int | None = None) -> SearchResult:
         """The ``k`` entries nearest to a moment query.
 
         Parameters
@@ -69,11 +75,14 @@ class MomentIndex:
             on the frame, but the API accepts several for uniformity).
         k : int
             ``>= 1``.
+        genus : int, optional
+            The query's genus; ranking by ``(mismatch, distance, entry_id)``
+            as in :meth:`service.index.VoxelIndex.search`.
 
         Returns
         -------
         SearchResult
-            Hits sorted by ``(distance, entry_id)``; ``stats.buckets_visited``
+            Hits sorted by ``(mismatch, distance, entry_id)``; ``stats.buckets_visited``
             is the number of query frames, ``buckets_total`` is 0 (there are
             no buckets), ``entries_scanned`` the entries evaluated.
 
@@ -83,8 +92,9 @@ class MomentIndex:
         """
         k = check_k(k)
         q = check_query_moments(query)
+        qgenus = check_query_genus(genus)
         try:
-            hits, scanned = self._scan.search(np.ascontiguousarray(q), k)
+            hits, scanned = self._scan.search(np.ascontiguousarray(q), k, qgenus)
         except ValueError as exc:
             raise IndexQueryError(str(exc)) from None
         return SearchResult(tuple(Hit(*h) for h in hits), SearchStats(q.shape[0], 0, scanned))

@@ -56,6 +56,26 @@ def select(dist: np.ndarray, ids: np.ndarray, frames: np.ndarray, k: int):
     return dist[order], ids[order], frames[order]
 
 
+def mismatch(entry_genus: np.ndarray | None, query_genus: int) -> np.ndarray | None:
+    """Topology mismatch per entry, ``(M,) int64`` (1: both genera known and different), or None (none)."""
+    if entry_genus is None or query_genus < 0:
+        return None
+    g = np.asarray(entry_genus, dtype=np.int64)
+    return ((g >= 0) & (g != query_genus)).astype(np.int64)
+
+
+def select_combined(dist: np.ndarray, ids: np.ndarray, frames: np.ndarray, k: int, miss: np.ndarray | None):
+    """The ``k`` best under the combined ranking ``(mismatch, distance, id, frame)``, sorted.
+
+    ``miss`` (M,) int64 from :func:`mismatch`, or None (plain :func:`select`).
+    The brute-force reference: one sort over every candidate.
+    """
+    if miss is None:
+        return select(dist, ids, frames, k)
+    order = np.lexsort((frames, ids, dist, miss))[:k]
+    return dist[order], ids[order], frames[order]
+
+
 def to_hits(dist: np.ndarray, ids: np.ndarray, frames: np.ndarray) -> tuple[Hit, ...]:
     """Ranked arrays ``(M,)`` as a tuple of :class:`Hit` with Python scalars."""
     return tuple(Hit(int(i), float(d), int(f)) for d, i, f in zip(dist, ids, frames))

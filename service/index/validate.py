@@ -15,6 +15,8 @@ from numbers import Integral
 
 import numpy as np
 
+from shapedb.geometry.tolerances import GENUS_MAX
+
 from . import bitops
 from .errors import IndexBuildError, IndexQueryError
 
@@ -371,3 +373,42 @@ def check_query_moments(query) -> np.ndarray:
     if np.any(np.diff(q, axis=1) < 0):
         raise IndexQueryError("moment query must be sorted ascending")
     return q
+
+
+#: Genus of an entry or query whose topology is unknown.
+GENUS_UNKNOWN = -1
+
+
+def check_db_genus(genus, n: int) -> np.ndarray | None:
+    """Validate the entries' genus: None (all unknown) or ``(N,)`` integers in ``[-1, 2^31 - 1]`` -> int32."""
+    if genus is None:
+        return None
+    if not isinstance(genus, np.ndarray) or genus.dtype.kind not in "iu" or genus.shape != (n,):
+        raise IndexBuildError(f"genus must be ({n},) integers (-1 unknown), got {_describe(genus)}")
+    if n and (genus.min() < GENUS_UNKNOWN or genus.max() > GENUS_MAX):
+        raise IndexBuildError(f"genus must lie in [-1, {GENUS_MAX}], got [{int(genus.min())}, {int(genus.max())}]")
+    return np.ascontiguousarray(genus, dtype=np.int32)
+
+
+def check_query_genus(genus) -> int:
+    """A query's genus: None (unknown) or an integer in ``[0, 2^31 - 1]`` -> int (-1 for unknown)."""
+    if genus is None:
+        return GENUS_UNKNOWN
+    if not _is_int(genus) or not 0 <= genus <= GENUS_MAX:
+        raise IndexQueryError(f"genus must be None or an integer in [0, {GENUS_MAX}], got {genus!r}")
+    return int(genus)
+
+
+def record_genus(recs: list, variant: str) -> np.ndarray | None:
+    """The entries' genus ``(N,) int64`` from their descriptor records of one variant.
+
+    -1 where a record has none (a database built before records carried the
+    genus: no filtering for those entries); None when no record has one.
+    """
+    values = [r.get("genus", GENUS_UNKNOWN) if isinstance(r, dict) else GENUS_UNKNOWN for r in recs]
+    for g in values:
+        if type(g) is not int or not GENUS_UNKNOWN <= g <= GENUS_MAX:
+            raise IndexBuildError(f"{variant}.genus must be an integer in [0, {GENUS_MAX}], got {g!r}")
+    if all(g == GENUS_UNKNOWN for g in values):
+        return None
+    return np.asarray(values, dtype=np.int64)

@@ -41,9 +41,11 @@ from .result import Hit, SearchResult, SearchStats
 from .validate import (
     check_db_bits,
     check_db_centroids,
+    check_db_genus,
     check_grid,
     check_k,
     check_mode,
+    check_query_genus,
     check_query_structure,
     check_radius,
 )
@@ -73,6 +75,10 @@ class VoxelIndex:
     offsets : (N + 1,) int64, optional
         Improved kind: entry ``j`` owns ``centroids[offsets[j]:offsets[j+1]]``,
         in increasing cell order. Given together with ``centroids``.
+    genus : (N,) int, optional
+        Each entry's surface genus, -1 when unknown (None: all unknown). A
+        query with a genus is answered by the entries of its genus (or of
+        unknown genus) first; see :meth:`search`.
 
     Raises
     ------
@@ -90,11 +96,12 @@ class VoxelIndex:
     """
 
     def __init__(self, bits: np.ndarray, grid: int = 10, centroids: np.ndarray | None = None,
-                 offsets: np.ndarray | None = None) -> None:
+                 offsets: np.ndarray | None = None, genus: np.ndarray | None = None) -> None:
         self.grid = check_grid(grid)
         bits = check_db_bits(bits, self.grid)
         if (centroids is None) != (offsets is None):
             raise IndexBuildError("centroids and offsets must be given together (improved kind) or not at all")
+        genus = check_db_genus(genus, bits.shape[0])
         self.improved = centroids is not None
         self.kind = KIND_IMPROVED if self.improved else KIND_VOXEL
         self._cells_total = bitops.n_cells(self.grid)
@@ -124,9 +131,10 @@ class VoxelIndex:
             self._cents = np.ascontiguousarray(centroids[rows])
             _, idx = bitops.unpack_cells_rows(bits[order], self._cells_total)
             self._cells = idx.astype(_CELL_DTYPE)
+        self._genus = None if genus is None else np.ascontiguousarray(genus[order])
         self._scan = VoxelScan(self.grid, self._words, self._entry_counts, self._ids, self._bucket_counts,
                                self._bucket_starts, self._cells if self.improved else None, self._cents,
-                               self._row_off, SQRT3, BOUND_SLACK)
+                               self._row_off, SQRT3, BOUND_SLACK, self._genus)
 
     # ------------------------------------------------------------------ info
 
@@ -160,12 +168,14 @@ class VoxelIndex:
                 self._bucket_sizes]
         if self.improved:
             held += [self._row_off, self._cells, self._cents]
+        if self._genus is not None:
+            held.append(self._genus)
         return int(sum(x.nbytes for x in held))
 
     # ---------------------------------------------------------------- search
 
     def search(self, query_frames, k: int = 1, mode: str = "exact", radius: int = PAPER_RADIUS, *,
-               validated: bool = False) -> SearchResult:
+               validated: bool = False, genus: int | None = None) -> SearchResult:
         """The ``k`` entries nearest to a query.
 
         Parameters
@@ -188,13 +198,21 @@ class VoxelIndex:
             dtypes, shapes, padding bits and row counts are always checked.
             Wrong values passed as validated give wrong distances, not an
             error.
+        genus : int, optional
+            The query's surface genus (None: unknown). Ranking is then by
+            ``(mismatch, distance, entry_id)``, mismatch meaning the entry's
+            genus is known and differs: the ``k`` best entries of the
+            query's genus (or of unknown genus), followed, only if fewer than
+            ``k`` exist (in paper mode: in the window), by the best of the
+            others. Without a genus (query or index) every entry matches.
 
         Returns
         -------
         SearchResult
-            Hits ``(entry_id, distance, frame_index)`` sorted by
-            ``(distance, entry_id)``, plus scan statistics: buckets and
-            entries scanned, and (improved) the centroid terms evaluated.
+            Hits ``(entry_id, distance, frame_index)`` in that order (by
+            ``(distance, entry_id)`` within each group), plus scan
+            statistics: buckets and entries scanned (both groups), and
+            (improved) the centroid terms evaluated.
 
         Raises
         ------
@@ -205,8 +223,9 @@ class VoxelIndex:
         exact = check_mode(mode) == "exact"
         radius = check_radius(radius)
         bits, cents = check_query_structure(query_frames, self.grid, self.improved, trusted=validated)
+        qgenus = check_query_genus(genus)
         try:
-            hits, visited, scanned, terms = self._scan.search(bits, cents, k, exact, radius)
+            hits, visited, scanned, terms = self._scan.search(bits, cents, k, exact, radius, qgenus)
         except ValueError as exc:  # the compiled scan's checks (sizes, padding bits, row counts)
             raise IndexQueryError(str(exc)) from None
         return SearchResult(tuple(Hit(*h) for h in hits), SearchStats(visited, self.n_buckets, scanned, terms))

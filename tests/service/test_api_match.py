@@ -402,6 +402,55 @@ def test_python_client_round_trip(server):
         assert h.get("/readyz").status_code == 200
 
 
+def _trimesh_mass(v, f):
+    m = trimesh.Trimesh(v, f, process=False)
+    return m.volume, m.center_mass, m.moment_inertia
+
+
+def _assert_query_mass(qm, v, f, rel=1e-9):
+    """A response's query_mass (tree with raw typed arrays) against trimesh on the query mesh."""
+    volume, center, inertia = _trimesh_mass(v, f)
+    assert abs(qm["volume"] - volume) <= rel * volume
+    c = decode_array(qm["center"], "center", "<f8", (3,))
+    j = decode_array(qm["inertia"], "inertia", "<f8", (3, 3))
+    assert np.max(np.abs(c - center)) <= rel * volume ** (1 / 3)
+    assert np.max(np.abs(j - inertia)) <= rel * np.max(np.abs(inertia))
+    return c, j
+
+
+def test_every_answer_carries_the_query_mass(http, server):
+    """Mesh (JSON, msgpack, mesh file), descriptor (msgpack: compiled path; JSON: Python path) and batch
+    answers all carry the query's own volume, centre and inertia: trimesh's, and the same in all."""
+    from shapedb.client import Client
+
+    R = rotation_from_quaternion([0.2, -0.5, 0.3, 0.7])
+    box = trimesh.creation.box((2.0, 0.7, 0.3))
+    v, f = box.vertices @ R.T * 1.9 + [4.0, -1.0, 2.5], np.asarray(box.faces)
+    d = describe(v, f)
+    mesh = {"vertices": encode_array(v), "faces": encode_array(f)}
+    answers = [
+        unjson(post_json(http, {"mesh": {"vertices": v.tolist(), "faces": f.tolist()},
+                                "include_physics": False}).json()),
+        msgpack.unpackb(post_msgpack(http, {"mesh": mesh, "include_physics": False}).content),
+        msgpack.unpackb(post_msgpack(http, {"descriptor": descriptor_to_wire(d), "include_physics": False}).content),
+        unjson(post_json(http, {"descriptor": descriptor_to_wire(d, binary=False), "include_physics": False}).json()),
+    ]
+    batch = msgpack.unpackb(post_msgpack(http, {"queries": [{"descriptor": descriptor_to_wire(d)},
+                                                            {"mesh": mesh}]}, "/v1/match/batch").content)
+    answers += batch["results"]
+    masses = [_assert_query_mass(a["query_mass"], v, f) for a in answers]
+    stl = msgpack.unpackb(http.post("/v1/match?include_physics=false", content=trimesh.Trimesh(v, f).export(
+        file_type="stl"), headers={"Content-Type": "model/stl", "Accept": MSGPACK}).content)
+    _assert_query_mass(stl["query_mass"], v.astype(np.float32).astype(np.float64), f)  # STL holds float32
+    for c, j in masses[1:4]:  # the mesh and descriptor queries of the same arrays: the same numbers
+        assert np.array_equal(c, masses[1][0]) and np.array_equal(j, masses[1][1])
+    with Client(server.url) as client:
+        res = client.match(v, f, include_physics=False)
+        assert np.array_equal(res.query_mass.inertia, masses[1][1]) and res.query_mass.volume == d.volume
+        mass, inertia = res.query_mass.scaled(2700.0)
+        assert mass == pytest.approx(2700.0 * d.volume, rel=1e-15)
+
+
 # ------------------------------------------------ descriptor wire fast path
 
 def _same_descriptor(a, b):

@@ -376,7 +376,7 @@ class SyntheticDB:
 
     variant = LoadedDatabase.variant
 
-    def __init__(self, rng, n: int):
+    def __init__(self, rng, n: int, genus=None):
         self.grid = GRID
         self.ref = {"name": "synthetic", "version": "v1"}
         bits = rng.integers(0, 256, size=(n, NB), dtype=np.uint8) & rng.integers(0, 256, size=(n, NB),
@@ -392,10 +392,11 @@ class SyntheticDB:
         moments = np.sort(rng.random((n, 3)), axis=1)
         ids = np.arange(0, 3 * n, 3, dtype=np.int64)  # entry ids with gaps
         self.indexes = {
-            "voxel/surface": VariantIndex("voxel/surface", "voxel", "surface", VoxelIndex(bits, GRID), ids),
+            "voxel/surface": VariantIndex("voxel/surface", "voxel", "surface", VoxelIndex(bits, GRID, genus=genus),
+                                          ids),
             "improved_voxel/surface": VariantIndex("improved_voxel/surface", "improved_voxel", "surface",
-                                                   VoxelIndex(bits, GRID, cents, offsets), ids),
-            "moment/surface": VariantIndex("moment/surface", "moment", "surface", MomentIndex(moments), ids),
+                                                   VoxelIndex(bits, GRID, cents, offsets, genus), ids),
+            "moment/surface": VariantIndex("moment/surface", "moment", "surface", MomentIndex(moments, genus), ids),
         }
         self.entry_bits = bits
         self.fast = fastmatch.build(self)
@@ -427,13 +428,20 @@ def synthetic_query(rng, kind: str, n_frames: int, near_bits=None) -> dict:
 @hsettings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 80), kind=st.sampled_from(["moment", "voxel",
                                                                                      "improved_voxel"]),
-       n_frames=st.integers(1, 4), k=st.integers(1, 12), paper=st.booleans(), radius=st.integers(0, 20))
-def test_synthetic_indexes(seed, n, kind, n_frames, k, paper, radius):
+       n_frames=st.integers(1, 4), k=st.integers(1, 12), paper=st.booleans(), radius=st.integers(0, 20),
+       topology=st.booleans())
+def test_synthetic_indexes(seed, n, kind, n_frames, k, paper, radius, topology):
+    """Random indexes; with ``topology`` the entries have genera (-1, 0, 1) and the query one (0 or 1),
+    and k often exceeds the entries of the query's genus (the others then follow)."""
     rng = np.random.default_rng(seed)
-    sdb = SyntheticDB(rng, n)
+    genus = rng.choice([-1, 0, 1], size=n, p=[0.1, 0.6, 0.3]) if topology else None
+    sdb = SyntheticDB(rng, n, genus)
     near = sdb.entry_bits[rng.integers(0, n)] if rng.random() < 0.5 else None
     opts = {"k": k, "include_physics": False, **({"mode": "paper", "radius": radius} if paper else {})}
-    assert_same(sdb, body(synthetic_query(rng, kind, n_frames, near), **opts), must_accept=not paper)
+    query = synthetic_query(rng, kind, n_frames, near)
+    if topology:
+        query["genus"] = int(rng.integers(0, 2))
+    assert_same(sdb, body(query, **opts), must_accept=not paper)
 
 
 def test_padding_bits_are_refused():

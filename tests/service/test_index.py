@@ -74,12 +74,18 @@ def ref_entries(bits, n, centroids=None, offsets=None):
     return out
 
 
-def ref_search(entries, frames, n, k, window=None):
-    """Brute-force argmin in id order.
+def ref_mismatch(genus, j, qgenus):
+    """The topology term of the combined ranking: 1 when both genera are known and differ."""
+    return int(genus is not None and qgenus is not None and genus[j] >= 0 and genus[j] != qgenus)
+
+
+def ref_search(entries, frames, n, k, window=None, genus=None, qgenus=None):
+    """Brute-force argmin in id order, under the combined ranking (mismatch, distance, id, frame).
 
     ``window``: only entries whose count is within ``window`` of some frame's
     count take part (the paper's empty-cell window); their distance is still
-    the minimum over all frames.
+    the minimum over all frames. ``genus`` (entries, -1 unknown) and
+    ``qgenus`` (the query's, None unknown): the topology term.
     """
     qs = []
     for bits, cents in frames:
@@ -95,12 +101,12 @@ def ref_search(entries, frames, n, k, window=None):
             v = ref_voxel(A, Q) if ca is None else ref_improved(Q, qc, A, ca)
             if best is None or v < best[0]:
                 best = (v, f)
-        ranked.append((best[0], j, best[1]))
+        ranked.append((ref_mismatch(genus, j, qgenus), best[0], j, best[1]))
     ranked.sort()
-    return [(j, v, f) for v, j, f in ranked[:k]]
+    return [(j, v, f) for _, v, j, f in ranked[:k]]
 
 
-def ref_moment_search(db, query, k):
+def ref_moment_search(db, query, k, genus=None, qgenus=None):
     q = np.asarray(query, dtype=np.float64).reshape(-1, 3)
     ranked = []
     for j, row in enumerate(db):
@@ -110,9 +116,9 @@ def ref_moment_search(db, query, k):
             v = dx * dx + dy * dy + dz * dz
             if best is None or v < best[0]:
                 best = (v, f)
-        ranked.append((best[0], j, best[1]))
+        ranked.append((ref_mismatch(genus, j, qgenus), best[0], j, best[1]))
     ranked.sort()
-    return [(j, v, f) for v, j, f in ranked[:k]]
+    return [(j, v, f) for _, v, j, f in ranked[:k]]
 
 
 def assert_same(got, want):
@@ -254,6 +260,43 @@ def test_paper_mode_scans_the_window(improved, data, radius):
     assert list(wide) == list(exact)
 
 
+@st.composite
+def genus_cases(draw, n_entries):
+    """Entries' genus (None, or (N,) int with -1 unknown) and the query's (None or an int)."""
+    if draw(st.integers(0, 9)) == 0:
+        genus = None
+    else:
+        rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
+        genus = rng.choice([-1, 0, 1, 2], size=n_entries, p=draw(st.sampled_from(
+            [[0.1, 0.6, 0.3, 0.0], [0.0, 0.5, 0.5, 0.0], [0.3, 0.3, 0.2, 0.2], [0.0, 0.95, 0.05, 0.0]])))
+    qgenus = draw(st.sampled_from([None, 0, 1, 2, 5]))
+    return genus, qgenus
+
+
+@pytest.mark.parametrize("improved", [False, True], ids=["voxel", "improved"])
+@SETTINGS
+@given(data=st.data())
+def test_exact_mode_equals_reference_under_the_topology_ranking(improved, data):
+    """mode=exact is brute force under (mismatch, distance, id, frame), also when fewer than k entries
+    match the query's genus (then the best of the others follow), and paper mode is its window."""
+    db, frames, k = data.draw(voxel_cases(improved))
+    n_entries = db["bits"].shape[0]
+    genus, qgenus = data.draw(genus_cases(n_entries))
+    k = data.draw(st.sampled_from([k, n_entries, n_entries + 3]))
+    index = VoxelIndex(**db, genus=genus)
+    entries = ref_entries(db["bits"], db["grid"], db.get("centroids"), db.get("offsets"))
+    want = ref_search(entries, frames, db["grid"], k, genus=genus, qgenus=qgenus)
+    got = index.search(frames, k=k, genus=qgenus)
+    assert_same(got, want)
+    assert [h.distance for h in got] == [v for _, v, _ in want]
+    assert_same(BruteForceVoxel(**db, genus=genus).search(frames, k=k, genus=qgenus), want)
+    radius = data.draw(st.integers(0, 8))
+    assert_same(index.search(frames, k=k, mode="paper", radius=radius, genus=qgenus),
+                ref_search(entries, frames, db["grid"], k, window=radius, genus=genus, qgenus=qgenus))
+    if genus is None or qgenus is None:  # no topology term: the plain ranking
+        assert list(got) == list(VoxelIndex(**db).search(frames, k=k))
+
+
 def test_exact_prunes_on_separated_counts():
     """Buckets far from the query in count are skipped once a match is found."""
     n = 10
@@ -365,6 +408,19 @@ def test_moment_index_equals_reference(case):
     assert_same(got, want)
     assert [h.distance for h in got] == [v for _, v, _ in want]
     assert_same(BruteForceMoment(db).search(q, k=k), want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(case=moment_cases(), data=st.data())
+def test_moment_index_equals_reference_under_the_topology_ranking(case, data):
+    db, q, k = case
+    genus, qgenus = data.draw(genus_cases(len(db)))
+    k = data.draw(st.sampled_from([k, len(db), len(db) + 2]))
+    want = ref_moment_search(db, q, k, genus, qgenus)
+    got = MomentIndex(db, genus).search(q, k=k, genus=qgenus)
+    assert_same(got, want)
+    assert [h.distance for h in got] == [v for _, v, _ in want]
+    assert_same(BruteForceMoment(db, genus).search(q, k=k, genus=qgenus), want)
 
 
 def test_moment_index_scans_little_of_a_large_database():
