@@ -4,13 +4,13 @@
 
 #include "internal.h"
 
-/* End vertex of half-edge h = 3 face + corner (from corner c to c + 1). */
-SDB_INLINE uint32_t he_end(const int64_t *f, size_t h)
+/* Half-edge h = 3 face + corner runs from corner c to corner c + 1 of its face. */
+SDB_INLINE uint32_t he_next(uint32_t h)
 {
-    return (uint32_t)f[3 * (h / 3) + (h % 3 + 1) % 3];
+    return h % 3 == 2 ? h - 2 : h + 1;
 }
 
-static size_t find_root(size_t *parent, size_t x)
+static uint32_t find_root(uint32_t *parent, uint32_t x)
 {
     while (parent[x] != x) {
         parent[x] = parent[parent[x]]; /* path halving */
@@ -22,62 +22,61 @@ static size_t find_root(size_t *parent, size_t x)
 int sdb_surface_topology(const int64_t *f, size_t m, size_t n, int64_t *components, int64_t *genus)
 {
     const size_t H = 3 * m;
-    size_t *start = calloc(n + 1, sizeof *start), *by_start = malloc((H ? H : 1) * sizeof *by_start);
-    size_t *twin = malloc((H ? H : 1) * sizeof *twin), *parent = malloc((m ? m : 1) * sizeof *parent);
-    unsigned char *seen = calloc(H ? H : 1, 1);
+    uint32_t *start, *twin, *parent;
+    uint64_t *csr; /* per half-edge, by start vertex: end vertex << 32 | half-edge */
     size_t h, k, fans = 0, comps = 0;
     int rc = SHAPEDB_OK;
-    if (!start || !by_start || !twin || !parent || !seen) {
+    if (H >= UINT32_MAX || n >= UINT32_MAX)
+        return SHAPEDB_ERR_LIMIT;
+    start = calloc(n + 2, sizeof *start);
+    twin = malloc((H ? H : 1) * sizeof *twin);
+    parent = malloc((m ? m : 1) * sizeof *parent);
+    csr = malloc((H ? H : 1) * sizeof *csr);
+    if (!start || !twin || !parent || !csr) {
         rc = SHAPEDB_ERR_NOMEM;
         goto done;
     }
-    /* half-edges by start vertex (CSR) */
+    /* counting sort of the half-edges by start vertex: start[v + 1] is v's fill position */
     for (h = 0; h < H; h++)
-        start[(size_t)f[h] + 1]++;
-    for (k = 1; k <= n; k++)
+        start[(size_t)f[h] + 2]++;
+    for (k = 2; k <= n + 1; k++)
         start[k] += start[k - 1];
-    {
-        size_t *fill = malloc((n ? n : 1) * sizeof *fill);
-        if (!fill) {
-            rc = SHAPEDB_ERR_NOMEM;
-            goto done;
-        }
-        for (k = 0; k < n; k++)
-            fill[k] = start[k];
-        for (h = 0; h < H; h++)
-            by_start[fill[(size_t)f[h]]++] = h;
-        free(fill);
-    }
+    for (h = 0; h < H; h++)
+        csr[start[(size_t)f[h] + 1]++] = (uint64_t)f[3 * (h / 3) + (h % 3 == 2 ? 0 : h % 3 + 1)] << 32 | h;
     /* the opposite of (a -> b) is the half-edge from b that ends at a */
     for (h = 0; h < H; h++) {
-        const uint32_t a = (uint32_t)f[h], b = he_end(f, h);
-        size_t found = H;
-        for (k = start[b]; k < start[b + 1] && found == H; k++)
-            if (he_end(f, by_start[k]) == a)
-                found = by_start[k];
-        if (found == H) {
+        const uint64_t a = (uint64_t)f[h], b = (uint64_t)f[3 * (h / 3) + (h % 3 == 2 ? 0 : h % 3 + 1)];
+        uint32_t lo = start[b], hi = start[b + 1];
+        while (lo < hi && csr[lo] >> 32 != a)
+            lo++;
+        if (lo == hi) {
             rc = SHAPEDB_ERR_NOT_WATERTIGHT;
             goto done;
         }
-        twin[h] = found;
+        twin[h] = (uint32_t)csr[lo];
     }
-    /* vertex fans: the cycles of h -> next(twin(h)), which turns around h's start vertex */
-    for (h = 0; h < H; h++) {
-        size_t x = h;
-        if (seen[h])
-            continue;
-        fans++;
-        while (!seen[x]) {
-            const size_t t = twin[x];
-            seen[x] = 1;
-            x = 3 * (t / 3) + (t % 3 + 1) % 3;
+    /* vertex fans: the cycles of h -> next(twin(h)), which turns around h's start vertex
+     * (csr is free now: its first H bytes mark the half-edges seen) */
+    {
+        unsigned char *seen = (unsigned char *)csr;
+        for (h = 0; h < H; h++)
+            seen[h] = 0;
+        for (h = 0; h < H; h++) {
+            uint32_t x = (uint32_t)h;
+            if (seen[h])
+                continue;
+            fans++;
+            while (!seen[x]) {
+                seen[x] = 1;
+                x = he_next(twin[x]);
+            }
         }
     }
     /* edge-connected components of the faces */
     for (k = 0; k < m; k++)
-        parent[k] = k;
+        parent[k] = (uint32_t)k;
     for (h = 0; h < H; h++) {
-        const size_t ra = find_root(parent, h / 3), rb = find_root(parent, twin[h] / 3);
+        const uint32_t ra = find_root(parent, (uint32_t)(h / 3)), rb = find_root(parent, twin[h] / 3);
         if (ra != rb)
             parent[ra > rb ? ra : rb] = ra < rb ? ra : rb;
     }
@@ -95,9 +94,8 @@ int sdb_surface_topology(const int64_t *f, size_t m, size_t n, int64_t *componen
     }
 done:
     free(start);
-    free(by_start);
     free(twin);
     free(parent);
-    free(seen);
+    free(csr);
     return rc;
 }
