@@ -82,10 +82,33 @@ def _mutate(path, value):
     (("frames", 0, "bits"), {"dtype": "|u1", "shape": [125], "data": base64.b64encode(b"\0" * 125).decode()}, "no occupied"),
     (("frames", 0, "centroids"), {"dtype": "<f8", "shape": [1, 3], "data": base64.b64encode(b"\0" * 24).decode()}, "shape"),
     (("frames", 0, "T"), {"dtype": "<f8", "shape": [4, 4], "data": base64.b64encode(np.full(16, np.nan).tobytes()).decode()}, "NaN"),
+    (("inertia",), {"dtype": "<f8", "shape": [3, 3], "data": base64.b64encode(np.arange(9.0).tobytes()).decode()},
+     "symmetric"),
+    (("inertia",), {"dtype": "<f8", "shape": [3, 3], "data": base64.b64encode(np.full(9, np.inf).tobytes()).decode()},
+     "NaN or infinite"),
+    (("inertia",), {"dtype": "<f8", "shape": [9], "data": base64.b64encode(np.eye(3).tobytes()).decode()}, "shape"),
+    (("inertia",), [[1.0, 0.0, 0.0]] * 3, "exactly dtype"),
+    (("genus",), -1, "genus"),
+    (("genus",), 1.0, "genus"),
+    (("genus",), True, "genus"),
+    (("genus",), None, "genus"),
+    (("genus",), 2**31, "genus"),
 ])
 def test_descriptor_rejects(path, value, msg):
     with pytest.raises((DescriptorError, WireError), match=msg):
         descriptor_from_wire(_mutate(path, value))
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_optional_fields_round_trip_and_may_be_absent(binary):
+    """inertia and genus travel exactly; a descriptor without them (older writers) still decodes."""
+    d = describe(BOX.vertices, BOX.faces)
+    wire = descriptor_to_wire(d, binary)
+    back = descriptor_from_wire(wire)
+    assert np.array_equal(back.inertia, d.inertia) and back.genus == d.genus == 0
+    bare = descriptor_from_wire({k: v for k, v in wire.items() if k not in ("inertia", "genus")})
+    assert bare.inertia is None and bare.genus is None
+    assert "inertia" not in descriptor_to_wire(bare, binary) and "genus" not in descriptor_to_wire(bare, binary)
 
 
 def test_descriptor_rejects_padding_bits():

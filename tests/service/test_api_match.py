@@ -458,6 +458,9 @@ def _same_descriptor(a, b):
                                                                           b.scale, b.flags)
     for x, y in [(a.center, b.center), (a.moments, b.moments)]:
         assert x.dtype == y.dtype and np.array_equal(x, y)
+    assert a.genus == b.genus and (a.inertia is None) == (b.inertia is None)
+    if a.inertia is not None:
+        assert a.inertia.dtype == b.inertia.dtype and np.array_equal(a.inertia, b.inertia)
     assert len(a.frames) == len(b.frames)
     for fa, fb in zip(a.frames, b.frames):
         for x, y in [(fa.T, fb.T), (fa.bits, fb.bits), (fa.centroids, fb.centroids)]:
@@ -481,6 +484,19 @@ def _mutations(wire):
     yield {**wire, "center": [0.0, 0.0]}
     yield {**wire, "moments": [3.0, 2.0, 1.0]}
     yield {**wire, "flags": []}
+    yield {k: v for k, v in wire.items() if k not in ("inertia", "genus")}
+    for g in (-1, 1.0, True, None, 2**31, 3):
+        yield {**wire, "genus": g}
+    j = wire["inertia"]
+    for change in (lambda a: {**a, "shape": [9]}, lambda a: {**a, "dtype": "<f4"}, lambda a: {**a, "extra": 1},
+                   lambda a: a["data"], lambda a: [[0.0] * 3] * 3):
+        try:
+            yield {**wire, "inertia": change(j)}
+        except TypeError:
+            continue
+    if isinstance(j["data"], bytes):
+        yield {**wire, "inertia": {**j, "data": np.arange(9.0).tobytes()}}  # not symmetric
+        yield {**wire, "inertia": {**j, "data": np.full(9, np.nan).tobytes()}}
     yield {**wire, fr: []}
     yield {**wire, fr: wire[fr] * 17}
     for key, change in [("T", lambda a: {**a, "shape": [4.0, 4.0]}), ("T", lambda a: {**a, "dtype": "<f4"}),
