@@ -524,8 +524,10 @@ static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, 
         int m = 0;
         while (m < ROUND) {
             if (p < e) {
-                if (topo_accepts(x->genus, p, qg, pass))
+                if (topo_accepts(x->genus, p, qg, pass)) {
                     pos[m++] = p;
+                    st->scanned++; /* the entries of this pass in the buckets visited */
+                }
                 p++;
                 continue;
             }
@@ -537,7 +539,6 @@ static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, 
             st->visited++;
             p = x->bstarts[j];
             e = x->bstarts[j + 1];
-            st->scanned += e - p;
         }
         if (m == 0)
             break;

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from service.index import BruteForceMoment, BruteForceVoxel
+from service.index import BruteForceMoment, BruteForceVoxel, record_genus
 from service.store import DatabaseReader
 from shapedb.geometry import describe, improved_voxel_distance, surface_mass_properties
 from shapedb.payload import decode_physics
@@ -164,22 +164,24 @@ def test_nested_lists_equal_typed_arrays(http):
 # ------------------------------------------------------- exact == brute force
 
 def brute_force(reader, variant, desc, k):
+    """The brute-force answer under the combined ranking (topology mismatch, distance, id, frame)."""
     ids, recs = descriptors(reader, variant)
     kind = variant.split("/")[0]
+    genus = record_genus(recs, variant)
     if kind == "moment":
-        bf = BruteForceMoment(np.array([decode_array(r["moments"]) for r in recs]))
-        res = bf.search(np.asarray(desc.moments)[None, :], k=k)
+        bf = BruteForceMoment(np.array([decode_array(r["moments"]) for r in recs]), genus)
+        res = bf.search(np.asarray(desc.moments)[None, :], k=k, genus=desc.genus)
     else:
         bits = np.array([decode_array(r["bits"]) for r in recs], dtype=np.uint8)
         if kind == "voxel":
-            bf = BruteForceVoxel(bits, desc.grid)
+            bf = BruteForceVoxel(bits, desc.grid, genus=genus)
             frames = [(fr.bits, None) for fr in desc.frames]
         else:
             cents = [decode_array(r["centroids"]) for r in recs]
             offsets = np.r_[0, np.cumsum([len(c) for c in cents])].astype(np.int64)
-            bf = BruteForceVoxel(bits, desc.grid, np.concatenate(cents).astype(np.float32), offsets)
+            bf = BruteForceVoxel(bits, desc.grid, np.concatenate(cents).astype(np.float32), offsets, genus)
             frames = [(fr.bits, fr.centroids) for fr in desc.frames]
-        res = bf.search(frames, k=k)
+        res = bf.search(frames, k=k, genus=desc.genus)
     return [(ids[h.entry_id], h.distance, h.frame_index) for h in res]
 
 

@@ -289,6 +289,7 @@ def test_exact_mode_equals_reference_under_the_topology_ranking(improved, data):
     got = index.search(frames, k=k, genus=qgenus)
     assert_same(got, want)
     assert [h.distance for h in got] == [v for _, v, _ in want]
+    assert got.stats.entries_scanned <= len(index)  # each entry in one pass at most
     assert_same(BruteForceVoxel(**db, genus=genus).search(frames, k=k, genus=qgenus), want)
     radius = data.draw(st.integers(0, 8))
     assert_same(index.search(frames, k=k, mode="paper", radius=radius, genus=qgenus),
@@ -419,6 +420,7 @@ def test_moment_index_equals_reference_under_the_topology_ranking(case, data):
     want = ref_moment_search(db, q, k, genus, qgenus)
     got = MomentIndex(db, genus).search(q, k=k, genus=qgenus)
     assert_same(got, want)
+    assert got.stats.entries_scanned <= len(db)
     assert [h.distance for h in got] == [v for _, v, _ in want]
     assert_same(BruteForceMoment(db, genus).search(q, k=k, genus=qgenus), want)
 

@@ -97,28 +97,53 @@ def _entry_genus(reader):
     return out
 
 
-@pytest.fixture(scope="module")
-def dbs(tmp_path_factory):
-    """(tagged, untagged, genus by entry id): a copy of the tiny database whose descriptor records carry
-    the genus of each entry's surface (as the builder writes them), and the database as built."""
-    untagged = LoadedDatabase(tiny_db(), max_readers=8)
-    genus = _entry_genus(untagged.reader)
-    dst = copy_db(Path(tiny_db()), tmp_path_factory.mktemp("topology") / "tagged")
+def _retagged(dst, genus):
+    """A copy of the tiny database whose descriptor records carry ``genus`` (id -> int), or none (None)."""
+    copy_db(Path(tiny_db()), dst)
     env, handles = _open_rw(dst)
     try:
         with env.begin(write=True) as txn:
             for key, raw in list(txn.cursor(db=handles[layout.DB_DESCRIPTORS])):
                 rec = msgpack.unpackb(raw, raw=False)
                 for v in rec.values():
-                    v["genus"] = int(genus[layout.decode_id(key)])
+                    v.pop("genus", None)
+                    if genus is not None:
+                        v["genus"] = int(genus[layout.decode_id(key)])
                 txn.put(key, msgpack.packb(rec, use_bin_type=True), db=handles[layout.DB_DESCRIPTORS])
-        _rewrite_manifest(env, handles, name="tagged")
+        _rewrite_manifest(env, handles, name="tagged" if genus is not None else "untagged")
     finally:
         env.close()
-    tagged = LoadedDatabase(str(dst), max_readers=8)
+    return LoadedDatabase(str(dst), max_readers=8)
+
+
+@pytest.fixture(scope="module")
+def dbs(tmp_path_factory):
+    """(tagged, untagged, genus by entry id): copies of the tiny database whose descriptor records carry
+    the genus of each entry's stored surface (as the builder writes them), and none (an older build)."""
+    built = LoadedDatabase(tiny_db(), max_readers=8)
+    genus = _entry_genus(built.reader)
+    built.retire()
+    root = tmp_path_factory.mktemp("topology")
+    tagged, untagged = _retagged(root / "tagged", genus), _retagged(root / "untagged", None)
     yield tagged, untagged, genus
     tagged.retire()
     untagged.retire()
+
+
+def test_built_records_carry_the_surface_genus():
+    """Where the tiny database's records carry a genus (builds since descriptor_record stores it), it is
+    the genus of the entry's stored surface."""
+    from service.store import DatabaseReader
+
+    reader = DatabaseReader(tiny_db())
+    try:
+        genus = _entry_genus(reader)
+        stored = {i: {r.get("genus") for r in rec.values()} for i, rec in reader.iter_descriptors()}
+    finally:
+        reader.close()
+    if all(s == {None} for s in stored.values()):
+        pytest.skip("the tiny database predates genus in descriptor records")
+    assert all(s == {genus[i]} for i, s in stored.items())
 
 
 def _queries():
