@@ -8,25 +8,36 @@ import os
 
 import numpy as np
 
-SETS = ("in_family", "fragment", "out_of_family")
+SETS = ("in_family", "fragment", "out_of_family", "real")
 DIAGNOSTIC = "on_grid"
+PLOTS = ("errors_by_descriptor.png", "time_vs_db_size.png", "speedup_vs_error.png")
+INERTIA_TARGET = 0.005
+"""Relative error of the inertia tensor handed back, every set."""
+FREQ_MEDIAN_TARGET = {"in_family": 0.02, "fragment": 0.06, "out_of_family": 0.10}
+"""Median first-6 frequency error against the converged ground truth, per set."""
+IOU_MEDIAN_TARGET = {"in_family": 0.97, "fragment": 0.85}
+"""Median IoU of the entry adapted onto the query, per set."""
+SPEEDUP_TARGET = 1000.0
+ERROR_KEYS = ("inertia", "inertia_tensor", "freq", "freq_max", "cents", "cents_max", "volume", "volume_gt")
 
 
 def _sets(results):
-    """The target sets, then the on-grid diagnostic set when present."""
+    """The target sets present, then the on-grid diagnostic set when present."""
     have = {q["set"] for q in results["queries"]}
     return [s for s in (*SETS, DIAGNOSTIC) if s in have]
-PLOTS = ("errors_by_descriptor.png", "time_vs_db_size.png", "speedup_vs_error.png")
-TARGETS = {"inertia": 0.05, "freq": 0.10, "within": 0.95, "speedup": 1000.0}
+
+
+def _finite(xs):
+    return [x for x in xs if x is not None and not (isinstance(x, float) and (math.isnan(x) or math.isinf(x)))]
 
 
 def _med(xs):
-    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    xs = _finite(xs)
     return float(np.median(xs)) if xs else float("nan")
 
 
 def _pct(xs, q):
-    xs = [x for x in xs if x is not None and not (isinstance(x, float) and math.isnan(x))]
+    xs = _finite(xs)
     return float(np.percentile(xs, q)) if xs else float("nan")
 
 
@@ -41,66 +52,93 @@ def _f(x, pct=False, digits=3):
     return f"{100 * x:.1f}%" if pct else f"{x:.{digits}g}"
 
 
+def _error_stats(errs, converged):
+    """Median and p90 of every error key; frequency keys over the converged ground truths only."""
+    out = {}
+    for key in ERROR_KEYS:
+        vals = [e[key] for e, c in zip(errs, converged) if c or not key.startswith(("freq", "cents"))]
+        out[f"{key}_median"], out[f"{key}_p90"] = _med(vals), _pct(vals, 90)
+    return out
+
+
 def variant_stats(results, set_name, label):
-    """Aggregates of one variant on one query set: dict."""
-    recs = [q["variants"][label] for q in results["queries"] if q["set"] == set_name]
-    err = [r["errors"] for r in recs if "errors" in r]
+    """Aggregates of one variant on one query set (similarity adaptation): dict."""
+    qs = [q for q in results["queries"] if q["set"] == set_name]
+    recs = [q["variants"][label] for q in qs]
     out = {
-        "n": len(recs), "n_physics": len(err),
+        "n": len(recs), "n_physics": sum(q["gt_converged"] for q in qs),
         "iou_median": _med([r["iou"] for r in recs]),
         "regret_median": _med([r["regret"] for r in recs]),
         "regret_p90": _pct([r["regret"] for r in recs], 90),
         "oracle_rate": _mean(r["is_oracle"] for r in recs),
         "within_rate": _mean(r["within"] for r in recs),
         "within5_rate": _mean(r["within5"] for r in recs),
+        "genus_mismatch_rate": _mean(r["genus_mismatch"] for r in recs),
+        "holed_for_convex": int(sum(r["holed_for_convex"] for r in recs)),
     }
-    for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"):
-        out[f"{key}_median"] = _med([e[key] for e in err])
-        out[f"{key}_p90"] = _pct([e[key] for e in err], 90)
+    out.update(_error_stats([r["errors"] for r in recs], [q["gt_converged"] for q in qs]))
     if recs and "exact_agrees" in recs[0]:
         out["exact_rate"] = _mean(r["exact_agrees"] for r in recs)
         out["paper_miss_rate"] = 1.0 - _mean(r["paper_hit"] for r in recs)
     return out
 
 
+def answer_stats(results, set_name, adapt, who="default"):
+    """Physics of the answer (default variant, or the oracle entry) under one adaptation: dict or None."""
+    qs = [q for q in results["queries"] if q["set"] == set_name]
+    recs = [(q["variants"][results["default"]] if who == "default" else q["oracle"]).get("physics", {}).get(adapt)
+            for q in qs]
+    if not qs or any(r is None for r in recs):
+        return None
+    out = {"n": len(qs), "n_converged": sum(q["gt_converged"] for q in qs),
+           "iou_median": _med([r["iou"] for r in recs]), "iou_p10": _pct([r["iou"] for r in recs], 10)}
+    out.update(_error_stats([r["errors"] for r in recs], [q["gt_converged"] for q in qs]))
+    own = [q["query_mass"] for q in qs if "query_mass" in q]
+    out["own_inertia_median"] = _med([m["inertia_tensor"] for m in own]) if own else float("nan")
+    out["own_inertia_max"] = max((m["inertia_tensor"] for m in own), default=float("nan"))
+    stretched = [r["stretch"] for r in recs if "stretch" in r]
+    out["stretch_applied"] = sum(bool(x.get("applied")) for x in stretched)
+    out["stretch_too_large"] = sum(bool(x.get("too_large")) for x in stretched)
+    return out
+
+
 def oracle_stats(results, set_name):
-    """Physics errors of the oracle entry (largest IoU) on one set: the floor the database's density sets."""
-    err = [q["oracle"]["errors"] for q in results["queries"] if q["set"] == set_name and "errors" in q["oracle"]]
-    out = {"iou_median": _med([q["oracle"]["iou"] for q in results["queries"] if q["set"] == set_name])}
-    for key in ("inertia", "inertia_tensor", "freq", "freq_max", "volume", "volume_gt"):
-        out[f"{key}_median"] = _med([e[key] for e in err])
-        out[f"{key}_p90"] = _pct([e[key] for e in err], 90)
+    """Physics errors of the oracle entry (largest IoU, similarity) on one set: the floor of the database."""
+    qs = [q for q in results["queries"] if q["set"] == set_name]
+    out = {"iou_median": _med([q["oracle"]["iou"] for q in qs])}
+    out.update(_error_stats([q["oracle"]["physics"]["similarity"]["errors"] for q in qs],
+                            [q["gt_converged"] for q in qs]))
     return out
 
 
 def timing_stats(results, set_name=None):
-    """Medians of online and lookup seconds and the speed-ups: dict."""
-    gts = {g["qid"]: g for g in results["ground_truth"]}
+    """Medians of online and lookup seconds and the speed-ups: dict.
+
+    Online seconds exist for the queries the builder's pipeline was timed on (``results["online"]``).
+    """
+    onl = {o["qid"]: o for o in results.get("online", []) if o["ok"]}
     qs = [q for q in results["queries"] if set_name is None or q["set"] == set_name]
-    online = [gts[q["qid"]]["online_s"] for q in qs if gts[q["qid"]]["ok"]]
-    look = [q["lookup"]["total"] for q in qs if gts[q["qid"]]["ok"]]
-    http = [q["http"]["total"] for q in qs if gts[q["qid"]]["ok"] and "http" in q]
-    sp = [o / t for o, t in zip(online, look)]
-    c_look = [q["lookup"]["c_total"] for q in qs if gts[q["qid"]]["ok"] and "c_total" in q["lookup"]]
-    c_sp = [gts[q["qid"]]["online_s"] / q["lookup"]["c_total"] for q in qs
-            if gts[q["qid"]]["ok"] and "c_total" in q["lookup"]]
-    out = {"online_median_s": _med(online), "lookup_median_s": _med(look),
+    timed = [q for q in qs if q["qid"] in onl]
+    online = [onl[q["qid"]]["online_s"] for q in timed]
+    sp = [onl[q["qid"]]["online_s"] / q["lookup"]["total"] for q in timed]
+    http = [q["http"]["total"] for q in qs if "http" in q]
+    c_sp = [onl[q["qid"]]["online_s"] / q["lookup"]["c_total"] for q in timed if "c_total" in q["lookup"]]
+    out = {"online_n": len(timed), "online_median_s": _med(online),
+           "lookup_median_s": _med([q["lookup"]["total"] for q in qs]),
            "describe_median_s": _med([q["lookup"]["describe"] for q in qs]),
            "search_median_s": _med([q["lookup"]["search"] for q in qs]),
            "payload_median_s": _med([q["lookup"]["payload"] for q in qs]),
            "speedup_median": _med(sp), "speedup_min": min(sp) if sp else float("nan"),
            "http_median_s": _med(http),
            "c_describe_median_s": _med([q["lookup"].get("c_describe") for q in qs]),
-           "c_lookup_median_s": _med(c_look), "c_speedup_median": _med(c_sp),
-           "c_speedup_min": min(c_sp) if c_sp else float("nan")}
-    if http:
-        online_h = [gts[q["qid"]]["online_s"] for q in qs if gts[q["qid"]]["ok"] and "http" in q]
-        hs = [o / t for o, t in zip(online_h, http)]
+           "c_lookup_median_s": _med([q["lookup"]["c_total"] for q in qs if "c_total" in q["lookup"]]),
+           "c_speedup_median": _med(c_sp), "c_speedup_min": min(c_sp) if c_sp else float("nan")}
+    hs = [onl[q["qid"]]["online_s"] / q["http"]["total"] for q in timed if "http" in q]
+    if hs:
         out["http_speedup_median"], out["http_speedup_min"] = _med(hs), min(hs)
     stages = {}
-    for q in qs:
-        g = gts[q["qid"]]
-        for k, v in g["timings"].items():
+    for q in timed:
+        for k, v in onl[q["qid"]]["timings"].items():
             stages.setdefault(k, []).append(v)
     out["stages_median_s"] = {k: _med(v) for k, v in stages.items()}
     return out
@@ -134,8 +172,10 @@ def _plot_errors(results, path):
             ax.set_xticks(range(1, len(labels) + 1))
             ax.set_xticklabels(labels, rotation=70, fontsize=7)
             ax.set_title(f"{s}: {title}", fontsize=9)
-            if key in ("inertia", "freq"):
-                ax.axhline(TARGETS[key], color="r", lw=0.8, ls="--")
+            if key == "inertia":
+                ax.axhline(INERTIA_TARGET, color="r", lw=0.8, ls="--")
+            elif key == "freq" and s in FREQ_MEDIAN_TARGET:
+                ax.axhline(FREQ_MEDIAN_TARGET[s], color="r", lw=0.8, ls="--")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -185,23 +225,24 @@ def _plot_speedup(results, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    gts = {g["qid"]: g for g in results["ground_truth"]}
+    onl = {o["qid"]: o for o in results.get("online", []) if o["ok"]}
     lab = results["default"]
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    for ax, key, title in ((axes[0], "inertia", "principal-moment error"), (axes[1], "freq", "first-6 frequency error")):
-        for s, mk in zip(_sets(results), "o^sv"):
-            pts = [(gts[q["qid"]]["online_s"] / q["lookup"]["total"], q["variants"][lab]["errors"][key])
-                   for q in results["queries"] if q["set"] == s and "errors" in q["variants"][lab]]
+    for ax, key, title in ((axes[0], "inertia_tensor", "inertia-tensor error"),
+                           (axes[1], "freq", "first-6 frequency error")):
+        for s, mk in zip(_sets(results), "o^svD"):
+            pts = [(onl[q["qid"]]["online_s"] / q["lookup"]["total"], q["variants"][lab]["errors"][key])
+                   for q in results["queries"] if q["set"] == s and q["qid"] in onl and q["gt_converged"]]
             if pts:
                 a = np.asarray(pts)
                 ax.scatter(a[:, 0], np.maximum(a[:, 1], 1e-6), marker=mk, s=18, label=s)
-        ax.axvline(TARGETS["speedup"], color="r", ls=":", lw=1)
-        ax.axhline(TARGETS[key], color="r", ls="--", lw=0.8)
+        ax.axvline(SPEEDUP_TARGET, color="r", ls=":", lw=1)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel("speed-up: online computation / in-process lookup")
-        ax.set_ylabel(f"{title} of the lookup")
-        ax.legend(fontsize=8)
+        ax.set_xlabel("speed-up: online computation (builder pipeline) / in-process lookup")
+        ax.set_ylabel(f"{title} of the lookup (similarity)")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
         ax.set_title(f"{lab}: speed-up vs physical error", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
@@ -210,173 +251,237 @@ def _plot_speedup(results, path):
 
 # ----------------------------------------------------------------- report
 
-def c_sp_ok(tm):
-    return not math.isnan(tm.get("c_speedup_median", float("nan")))
+def _yes(ok):
+    return "n/a" if ok is None else ("yes" if ok else "NO")
 
 
-def _headline(results):
-    lab = results["default"]
-    st = variant_stats(results, "in_family", lab)
-    tm = timing_stats(results)
-    rows = [
-        ("median principal-moment error, in-family", "< 5%", st["inertia_median"], st["inertia_median"] < 0.05, True),
-        ("median first-6 frequency error, in-family", "< 10%", st["freq_median"], st["freq_median"] < 0.10, True),
-        ("retrieved within 1% of the oracle IoU, in-family", ">= 95%", st["within_rate"],
-         st["within_rate"] >= 0.95, True),
-        ("lookup speed-up over online (median, in process)", ">= 1000x", tm["speedup_median"],
-         tm["speedup_median"] >= 1000, False),
-        ("lookup speed-up over online (slowest query, in process)", ">= 1000x", tm["speedup_min"],
-         tm["speedup_min"] >= 1000, False),
+def _header(results):
+    q = results["quick"]
+    return [
+        "# shapedb evaluation\n",
+        f"Database `{results['db_name']}` ({results['entries']} entries, in-family families "
+        f"{', '.join(results['families'])}, preset k = {results['preset_k']}); {len(results['queries'])} queries "
+        f"({results['queries_per_set']} per set, seed {results['seed']}){' — QUICK MODE (smoke test, coarse grids)' if q else ''}. "
+        f"Machine: {results['machine']['cpus']} CPUs, Python {results['machine']['python']}. "
+        f"Run time {results['runtime_s']:.0f} s, of which ground truth {results['ground_truth_wall_s']:.0f} s "
+        f"(cached levels are not recomputed). Produced by `{results.get('command', 'python bench/evaluate.py')}`; "
+        "raw figures in `results.json`.\n",
+        "The paper (Glondu et al. 2011, section 7) names as future work \"a measurement of the physical "
+        "correctness\" and \"a metric to measure the performances of the similarity search\"; this is both.\n",
     ]
-    if c_sp_ok(tm):
-        rows.append(("lookup speed-up, descriptor by the C client (median)", ">= 1000x", tm["c_speedup_median"],
-                     tm["c_speedup_median"] >= 1000, False))
-        rows.append(("lookup speed-up, descriptor by the C client (slowest query)", ">= 1000x", tm["c_speedup_min"],
-                     tm["c_speedup_min"] >= 1000, False))
-    if "http_speedup_median" in tm:
-        rows.append(("lookup speed-up over online (median, HTTP)", ">= 1000x", tm["http_speedup_median"],
-                     tm["http_speedup_median"] >= 1000, False))
+
+
+def _target_rows(results, s):
+    """(target, goal, measured, met) rows of one set."""
+    modes = results.get("adapt_modes", ["similarity"])
+    sim = answer_stats(results, s, "similarity")
+    aff = answer_stats(results, s, "affine") if "affine" in modes else None
+    best = aff or sim
+    name = "affine" if aff else "similarity"
+    st = variant_stats(results, s, results["default"])
+    rows = []
+    own = best["own_inertia_max"]
+    if not math.isnan(own):
+        rows.append(("inertia-tensor error of the answer's own (query) inertia, max", "<= 0.5%", _f(own, True),
+                     _yes(own <= INERTIA_TARGET)))
+    rows.append((f"inertia-tensor error of the adapted entry ({name}), median / max", "<= 0.5%",
+                 f"{_f(best['inertia_tensor_median'], True)} / "
+                 f"{_f(max([q['variants'][results['default']]['physics'][name]['errors']['inertia_tensor'] for q in results['queries'] if q['set'] == s], default=float('nan')), True)}",
+                 _yes(best["inertia_tensor_p90"] <= INERTIA_TARGET) if best["n"] else None))
+    goal = FREQ_MEDIAN_TARGET.get(s)
+    rows.append((f"first-6 frequency error, median ({name})", f"<= {100 * goal:g}%" if goal else "(none)",
+                 f"{_f(best['freq_median'], True)} ({_f(best['cents_median'])} cents)",
+                 _yes(best["freq_median"] <= goal) if goal else "n/a"))
+    rows.append((f"first-6 frequency error, p90 ({name})", "<= similarity's p90",
+                 f"{_f(best['freq_p90'], True)} vs {_f(sim['freq_p90'], True)}",
+                 _yes(best["freq_p90"] <= sim["freq_p90"]) if aff else "n/a"))
+    goal = IOU_MEDIAN_TARGET.get(s)
+    rows.append((f"IoU of the adapted entry ({name}), median", f">= {goal}" if goal else "(none)",
+                 _f(best["iou_median"]), _yes(best["iou_median"] >= goal) if goal else "n/a"))
+    rows.append(("convex queries answered by a holed entry", "0" if s == "fragment" else "(none)",
+                 str(st["holed_for_convex"]), _yes(st["holed_for_convex"] == 0) if s == "fragment" else "n/a"))
+    rows.append(("genus of the answer differs from the query's", "(share)", _f(st["genus_mismatch_rate"], True), "n/a"))
     return rows
 
 
-def render(results):
-    """The Markdown report (str)."""
-    L = []
-    lab = results["default"]
-    n_q = len(results["queries"])
-    L.append("# shapedb evaluation\n")
-    L.append(f"Database `{results['db_name']}` ({results['entries']} entries, families "
-             f"{', '.join(results['families'])}, preset k = {results['preset_k']}); {n_q} queries "
-             f"({results['queries_per_set']} per set, seed {results['seed']}){' — QUICK MODE (smoke test, coarse grids)' if results['quick'] else ''}. "
-             f"Machine: {results['machine']['cpus']} CPUs, Python {results['machine']['python']}. "
-             f"Run time {results['runtime_s']:.0f} s. Produced by `{results.get('command', 'python bench/evaluate.py')}`; "
-             "raw figures in `results.json`.\n")
-    L.append("The paper (Glondu et al. 2011, section 7) names as future work \"a measurement of the physical "
-             "correctness\" and \"a metric to measure the performances of the similarity search\"; this is both.\n")
+def _targets(results):
+    L = ["## Targets, per set (default descriptor: improved voxel, surface occupancy, grid 10)\n",
+         "Physics against the converged ground truth (section *Ground truth*); frequency figures over the "
+         "queries whose ground truth converged. *Affine* is the SDK's adaptation onto the query, "
+         "*similarity* the paper's mapping (rotation and uniform scale); the affine rows read n/a when the "
+         "SDK has no affine adaptation.\n"]
+    for s in [x for x in SETS if any(q["set"] == x for q in results["queries"])]:
+        n = sum(q["set"] == s for q in results["queries"])
+        conv = sum(q["gt_converged"] for q in results["queries"] if q["set"] == s)
+        L.append(f"### {s} ({n} queries, {conv} with a converged ground truth)\n")
+        L.append("| target | goal | measured | met |\n|---|---|---|---|")
+        L.extend(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in _target_rows(results, s))
+        L.append("")
+    return L
 
-    L.append("## Headline (default descriptor: improved voxel, surface occupancy, grid 10)\n")
-    L.append("| target | goal | measured | met |\n|---|---|---|---|")
-    for name, goal, val, ok, pct in _headline(results):
-        L.append(f"| {name} | {goal} | {_f(val, pct) if pct else _f(val) + 'x'} | {'yes' if ok else 'NO'} |")
-    L.append("")
-    o = oracle_stats(results, "in_family")
-    L.append(f"- in-family floor: returning the oracle entry (largest IoU) instead would give a median "
-             f"principal-moment error of {_f(o['inertia_median'], True)} and a median first-6 frequency error of "
-             f"{_f(o['freq_median'], True)} (the database's density, not the descriptor).")
-    if any(q["set"] == DIAGNOSTIC for q in results["queries"]):
-        st = variant_stats(results, DIAGNOSTIC, lab)
-        L.append(f"- on-grid diagnostic ({st['n']} database members re-meshed and posed): median principal-moment "
-                 f"error {_f(st['inertia_median'], True)}, median first-6 frequency error "
-                 f"{_f(st['freq_median'], True)}, within 1% of the oracle {_f(st['within_rate'], True)}.")
-    for s in ("fragment", "out_of_family"):
-        st = variant_stats(results, s, lab)
-        L.append(f"- {s} ({st['n']} queries): median principal-moment error {_f(st['inertia_median'], True)}, median first-6 "
-                 f"frequency error {_f(st['freq_median'], True)}, median IoU {_f(st['iou_median'])}, within 1% of "
-                 f"the oracle {_f(st['within_rate'], True)}.")
-    L.append("")
 
-    L.append("## Method\n")
+def _physics_tables(results):
+    L = ["## Physics of the answer against the ground truth\n",
+         "Per set and adaptation, for the default descriptor's answer and for the oracle entry (largest IoU "
+         "over all entries). Inertia: relative Frobenius error of the inertia tensor handed back (about its "
+         "centre of mass, in the query's frame) and max relative error of the principal moments; frequency: "
+         "mean over the first 6 modes of |f - f_gt| / f_gt, and of |1200 log2(f / f_gt)| in cents; IoU: the "
+         "entry's surface adapted into the query's frame against the query.\n",
+         "*Stretch applied / too large*: queries where the affine adaptation applied its residual stretch, and "
+         "where it declined one beyond its limit (`shapedb.adapt`).\n",
+         "| set | answer | adaptation | n (GT converged) | inertia tensor med / p90 | principal med / p90 | "
+         "freq med / p90 | cents med / p90 | adapted IoU med / p10 | answer's own inertia med | "
+         "stretch applied / too large |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in _sets(results):
+        for who in ("default", "oracle"):
+            for adapt in ("similarity", "affine"):
+                st = answer_stats(results, s, adapt, who)
+                if st is None:
+                    L.append(f"| {s} | {who} | {adapt} | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a |")
+                    continue
+                L.append(f"| {s} | {who} | {adapt} | {st['n']} ({st['n_converged']}) | "
+                         f"{_f(st['inertia_tensor_median'], True)} / {_f(st['inertia_tensor_p90'], True)} | "
+                         f"{_f(st['inertia_median'], True)} / {_f(st['inertia_p90'], True)} | "
+                         f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | "
+                         f"{_f(st['cents_median'])} / {_f(st['cents_p90'])} | "
+                         f"{_f(st['iou_median'])} / {_f(st['iou_p10'])} | {_f(st['own_inertia_median'], True)} | "
+                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} |" if adapt == "affine" else "- |"))
+    L.append("")
+    return L
+
+
+def _ground_truth_section(results):
+    g = results["gt_settings"]
+    gts = results["ground_truth"]
+    secs = [x["compute_s"] for x in gts]
+    conv = [x for x in gts if x["converged"]]
+    L = ["## Ground truth\n",
+         f"Independent of the database's build settings (`bench/ground_truth.py`): exact inertia from surface "
+         f"integrals of the query mesh (trimesh); frequencies from quadratic tetrahedra (P{g['order']}, "
+         f"`builder.modal.modal_analysis(order={g['order']})`) on fTetWild meshes of the query at edge lengths "
+         f"{', '.join(str(x) for x in g['levels'])} of the bounding-box diagonal (the database: "
+         f"{g['builder_edge_length_fac']}), envelope {g['epsilon']}, material {g['material']}. Two levels are "
+         f"solved; converged = their first {g['n_freq']} frequencies agree within {100 * g['tol']:g}%; otherwise "
+         "the next level is solved and compared once. The finest level solved is the ground truth.\n",
+         f"- converged: {len(conv)}/{len(gts)}; failed: {sum(not x['ok'] for x in gts)}.",
+         f"- compute per query (sum of its levels, 1 worker): median {_f(_med(secs))} s, max "
+         f"{_f(max(secs, default=float('nan')))} s, total {_f(float(np.sum(secs)) if secs else float('nan'))} s.",
+         f"- finest-level tets: median {_f(_med([x['levels'][-1]['tets'] for x in gts if x['levels']]))}; "
+         f"agreement of the last two levels: median {_f(_med([x['disagreement'] for x in gts]), True)}.", ""]
+    bad = [x for x in gts if not x["converged"]]
+    if bad:
+        L.append("Unconverged or failed (their frequency errors are left out of the medians; inertia and "
+                 "geometry remain):\n")
+        L.extend(f"- `{x['qid']}`: {x['reason']}" for x in bad)
+        L.append("")
+    return L
+
+
+def _method(results):
     chk = results["iou_check"]
-    L.append(
+    return [
+        "## Method\n",
         "**Queries** (`bench/queries.py`, seeded): *in-family* — members of the database's families with "
         "parameters strictly between the preset's grid points (25–75 % of a log-space grid interval), meshed "
         "with other tessellations than the builder's (uv spheres, other section / subdivision counts), under a "
         "random rotation, translation and log-uniform scale in [0.1, 10]; *fragment* — Voronoi fragments "
-        "(`builder/fracture.py`) of a plate, a beam and a ball each broken into 20–100 pieces around an impact; "
-        "*out-of-family* — capsule, cone, star prism, L-bracket, T-beam, U-channel, cross, hexagonal prism, "
-        "lathe vase, hemisphere, pyramid, convex hulls of unions of primitives, posed at random.\n")
-    L.append(
-        "**Ground truth**: each query goes through the builder's own `builder.pipeline.run_task` (normalize, "
-        "fTetWild, mass check, modal analysis, collision shape) with the database's build options, and is "
-        "expressed in the query's frame with the same `Physics.in_query_frame` a lookup uses. Lookup physics: "
-        "the retrieved entry's payload adapted with the winning frame's T (`in_query_frame`, material density). "
-        "Errors are relative: *principal-moment* = max over the 3 sorted principal moments; *tensor* = "
-        "Frobenius norm of the inertia-tensor difference (also counts axes the frame choice rotated); "
-        "*frequency* = mean over the first 6 non-rigid modes (after the 1/L scaling); *volume* = "
-        "|V_tet - V| / V of the tet mesh handed back against the query's exact volume (the reported volume "
-        "is L^3 = V by construction), *GT volume* the same for the ground truth's own tet mesh.\n")
-    L.append(
-        f"**IoU** (`bench/eval_iou.py`): both solids in their normalized frames (query by the winning frame's "
-        f"T, entry = its payload's normalized surface). Exact ray-parity point membership of the {results['iou_grid']}^3 "
-        f"(jittered) cell centres of the query's bounding box; intersection = query volume x fraction of its "
-        f"points inside the entry; IoU = I / (V_q + V_e - I) with exact volumes. Accuracy against "
+        "(`builder/fracture.py`) of a plate, a beam and a ball each broken into 20–100 pieces around an impact "
+        "(other solids and seeds than the database's fragment families); *out-of-family* — capsule, cone, star "
+        "prism, L-bracket, T-beam, U-channel, cross, hexagonal prism, lathe vase, hemisphere, pyramid, convex "
+        "hulls of unions of primitives, posed at random; *real* — CAD and scanned meshes of "
+        "`tests/fixtures/meshes` (one random pose each).\n",
+        "**Topology** (`bench/eval_topology.py`): genus from the Euler characteristic of the closed surface "
+        "(query and entry surface); a query is convex when V / V_hull >= 0.999.\n",
+        f"**IoU** (`bench/eval_iou.py`): exact ray-parity point membership of the {results['iou_grid']}^3 "
+        f"(jittered) cell centres of the first solid's bounding box; intersection = its volume x fraction of its "
+        f"points inside the other; IoU = I / (V_a + V_b - I) with exact volumes. Accuracy against "
         f"{chk['cases']} pairs of analytic boxes under random rotations: max abs error {chk['max_abs']:.2g}, "
-        f"mean {chk['mean_abs']:.2g}.\n")
-    L.append(
+        f"mean {chk['mean_abs']:.2g}. Search-quality IoU: both solids in their normalized frames; adapted IoU: "
+        "the adapted entry and the query in the query's frame.\n",
         f"**Oracle**: the (entry, query frame) of largest IoU over ALL entries and all admissible query frames: "
-        f"a coarse pass ({results['iou_coarse_grid']}^3) over everything, then the best {8} pairs and every "
+        f"a coarse pass ({results['iou_coarse_grid']}^3) over everything, then the best 8 pairs and every "
         f"variant's retrieved pair at the fine grid. Regret = oracle IoU − retrieved IoU; *within 1%* means "
-        f"retrieved IoU >= 0.99 x oracle IoU.\n")
-    L.append(
+        f"retrieved IoU >= 0.99 x oracle IoU.\n",
         "**Descriptors**: moment, voxel and improved voxel, each with nodes (paper) and surface (ours) "
         "occupancy, grids 8, 10, 16; entry descriptors at grids 8 and 16 are computed in process from the "
         "payloads' normalized surfaces in the entry's own normalized frame, as the builder does "
         "(`bench/eval_descriptors.py`); grid 10 is recomputed, both that way and with the builder's "
         f"`descriptor_record`, for {results['stored_checked']} sampled entries and checked against the stored "
-        "records: "
+        "records ("
         + ", ".join(f"{k} {v} mismatches" for k, v in results["stored_mismatch"].items())
-        + "). Retrieval uses the brute-force references (`service.index.BruteForce*`).\n")
+        + "). Retrieval uses the brute-force references (`service.index.BruteForce*`).\n",
+    ]
 
+
+def _descriptor_tables(results):
+    lab = results["default"]
+    L = []
     for s in _sets(results):
         L.append(f"## {s}: every descriptor{' (diagnostic set, not a target)' if s == DIAGNOSTIC else ''}\n")
         if s == DIAGNOSTIC:
             L.append("Database members themselves (parameters ON the grid), re-meshed and posed like the in-family "
                      "queries: what remains is the error of pose, tessellation, descriptor and search, without the "
                      "database's density.\n")
-        L.append("| descriptor | median IoU | median regret | p90 regret | = oracle | within 1% | within 5% | "
-                 "principal moments med / p90 | tensor med | freq med / p90 | volume med | GT volume med |")
-        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        L.append("Similarity adaptation. | descriptor | median IoU | median regret | p90 regret | = oracle | "
+                 "within 1% | within 5% | genus mismatch | principal moments med / p90 | tensor med | "
+                 "freq med / p90 | volume med | GT volume med |")
+        L[-1] = L[-1].replace("Similarity adaptation. ", "")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for v in results["variants"]:
             st = variant_stats(results, s, v)
             L.append(f"| {v}{' (default)' if v == lab else ''} | {_f(st['iou_median'])} | {_f(st['regret_median'])} | "
                      f"{_f(st['regret_p90'])} | {_f(st['oracle_rate'], True)} | {_f(st['within_rate'], True)} | "
-                     f"{_f(st['within5_rate'], True)} | "
+                     f"{_f(st['within5_rate'], True)} | {_f(st['genus_mismatch_rate'], True)} | "
                      f"{_f(st['inertia_median'], True)} / {_f(st['inertia_p90'], True)} | "
                      f"{_f(st['inertia_tensor_median'], True)} | "
                      f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | {_f(st['volume_median'], True)} | "
                      f"{_f(st['volume_gt_median'], True)} |")
         o = oracle_stats(results, s)
-        L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | 100% | "
+        L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | 100% | - | "
                  f"{_f(o['inertia_median'], True)} / {_f(o['inertia_p90'], True)} | {_f(o['inertia_tensor_median'], True)} | "
                  f"{_f(o['freq_median'], True)} / {_f(o['freq_p90'], True)} | {_f(o['volume_median'], True)} | "
                  f"{_f(o['volume_gt_median'], True)} |")
         L.append("")
-        L.append("The oracle row is the physics of the entry of largest IoU: what a perfect geometric search "
-                 "would return, so the floor that the database's density (not the descriptor) sets.\n")
+        L.append("The entries' physics is mapped by the similarity here; the oracle row is the physics of the "
+                 "entry of largest IoU: what a perfect geometric search would return.\n")
+    return L
 
-    L.extend(family_table(results))
-    L.append("## Exactness of the index\n")
-    L.append("`VoxelIndex` on the same entry arrays as the brute force, all queries of all sets: exact mode must "
-             "return the brute-force entry and distance; paper mode (empty-cell window r = 6) may miss.\n")
-    L.append("| descriptor | exact = brute force | paper r=6 miss rate | of which empty window | "
-             "median distance excess of a miss |")
-    L.append("|---|---|---|---|---|")
+
+def _exactness(results):
+    L = ["## Exactness of the index\n",
+         "`VoxelIndex` on the same entry arrays as the brute force, all queries of all sets: exact mode must "
+         "return the brute-force entry and distance; paper mode (empty-cell window r = 6) may miss.\n",
+         "| descriptor | exact = brute force | paper r=6 miss rate | of which empty window | "
+         "median distance excess of a miss |", "|---|---|---|---|---|"]
     for v in results["variants"]:
         recs = [q["variants"][v] for q in results["queries"]]
         if not recs or "exact_agrees" not in recs[0]:
             continue
         miss = [r["paper_distance_excess"] for r in recs if not r["paper_hit"]]
-        finite = [x for x in miss if x is not None and math.isfinite(x)]
+        finite = _finite(miss)
         L.append(f"| {v} | {_f(_mean(r['exact_agrees'] for r in recs), True)} | "
                  f"{_f(1 - _mean(r['paper_hit'] for r in recs), True)} | {len(miss) - len(finite)} | "
                  f"{_f(_med(finite)) if finite else '-'} |")
     L.append("")
+    return L
 
-    L.append("## Timing: online computation vs lookup\n")
-    L.append("Online = the pipeline stages a simulator would have to run on the query (prepare, normalize, "
-             "fTetWild, mass check, modal analysis, collision decomposition), measured in the ground-truth run "
-             f"({results['workers']} worker processes in parallel, so each stage shared the machine). Lookup in "
-             "process = SDK descriptor + exact index search + payload read/decode/adapt, median of repeats. "
-             "Load average (1, 5, 15 min) when the lookups were timed: "
-             + ", ".join(f"{x:.1f}" for x in results.get("load_average_at_timing", [])) +
-             f" on {results['machine']['cpus']} CPUs (other jobs shared the machine).\n")
-    L.append("| set | online median | lookup median | describe (Python) | search | payload | speed-up median | "
-             "speed-up min | describe (C) | lookup with C describe | its speed-up median / min | HTTP median | "
-             "HTTP speed-up median |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for s in (*SETS, None):
+
+def _timing(results):
+    L = ["## Timing: online computation vs lookup\n",
+         "Online = the builder's pipeline stages a simulator would have to run on the query (prepare, normalize, "
+         "fTetWild, mass check, modal analysis, collision decomposition) with the database's build options, "
+         f"timed on {len(results.get('online', []))} queries (the first of each set). Lookup in process = SDK "
+         "descriptor + exact index search + payload read/decode/adapt, median of repeats. Load average (1, 5, "
+         "15 min) when the lookups were timed: "
+         + ", ".join(f"{x:.1f}" for x in results.get("load_average_at_timing", [])) +
+         f" on {results['machine']['cpus']} CPUs (other jobs shared the machine).\n",
+         "| set | online n | online median | lookup median | describe (Python) | search | payload | speed-up median | "
+         "speed-up min | describe (C) | lookup with C describe | its speed-up median / min | HTTP median | "
+         "HTTP speed-up median |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in (*_sets(results), None):
         tm = timing_stats(results, s)
-        L.append(f"| {s or 'all'} | {_f(tm['online_median_s'])} s | {_f(tm['lookup_median_s'] * 1e3)} ms | "
+        L.append(f"| {s or 'all'} | {tm['online_n']} | {_f(tm['online_median_s'])} s | {_f(tm['lookup_median_s'] * 1e3)} ms | "
                  f"{_f(tm['describe_median_s'] * 1e3)} ms | {_f(tm['search_median_s'] * 1e3)} ms | "
                  f"{_f(tm['payload_median_s'] * 1e3)} ms | {_f(tm['speedup_median'])}x | {_f(tm['speedup_min'])}x | "
                  f"{_f(tm['c_describe_median_s'] * 1e3)} ms | {_f(tm['c_lookup_median_s'] * 1e3)} ms | "
@@ -384,7 +489,7 @@ def render(results):
                  f"{_f(tm['http_median_s'] * 1e3)} ms | {_f(tm.get('http_speedup_median'))}x |")
     L.append("")
     st = timing_stats(results)["stages_median_s"]
-    L.append("Online stages (median seconds, all queries): " +
+    L.append("Online stages (median seconds, timed queries): " +
              ", ".join(f"{k} {_f(v)}" for k, v in st.items()) + ".\n")
     c = results.get("c_describe", {})
     if c.get("available"):
@@ -396,18 +501,20 @@ def render(results):
         L.append(f"C describe: not measured ({c.get('reason', 'disabled')}).\n")
     h = results["http"]
     L.append(f"HTTP: {'`Client.match` against ' + h['url'] + ' (descriptor computed client-side, payload inlined, adapted to the query frame)' if h.get('available') else 'not measured: ' + (h.get('reason') or 'disabled')}.\n")
+    return L
 
-    L.append("## Time per fragment vs database size\n")
+
+def _scaling(results):
     c = results["scaling_constant_s"]
-    L.append(f"Search time of the default index (median over the fragment queries) on subsets of the real "
-             f"entries and on synthetic databases (real descriptors replicated with cell flips and centroid "
-             f"jitter). Per fragment add the describe (Python {_f(c['describe'] * 1e3)} ms, C "
-             f"{_f(c.get('c_describe', float('nan')) * 1e3)} ms) and payload ({_f(c['payload'] * 1e3)} ms) medians "
-             "of the fragment queries. Reference: the paper's 4 ms per fragment for the optimized "
-             "improved-voxel search at ~4,500 entries on a 2011 laptop (C++).\n")
-    L.append("| entries | synthetic | exact search | paper-mode search | per fragment, Python describe | "
-             "per fragment, C describe |")
-    L.append("|---|---|---|---|---|---|")
+    L = ["## Time per fragment vs database size\n",
+         f"Search time of the default index (median over the fragment queries) on subsets of the real "
+         f"entries and on synthetic databases (real descriptors replicated with cell flips and centroid "
+         f"jitter). Per fragment add the describe (Python {_f(c['describe'] * 1e3)} ms, C "
+         f"{_f((c.get('c_describe') or float('nan')) * 1e3)} ms) and payload ({_f(c['payload'] * 1e3)} ms) medians "
+         "of the fragment queries. Reference: the paper's 4 ms per fragment for the optimized "
+         "improved-voxel search at ~4,500 entries on a 2011 laptop (C++).\n",
+         "| entries | synthetic | exact search | paper-mode search | per fragment, Python describe | "
+         "per fragment, C describe |", "|---|---|---|---|---|---|"]
     cd = c.get("c_describe", float("nan"))
     cd = float("nan") if cd is None else cd
     for r in results["scaling"]:
@@ -415,23 +522,24 @@ def render(results):
                  f"{_f(r['paper_s'] * 1e3)} ms | {_f((r['exact_s'] + c['describe'] + c['payload']) * 1e3)} ms | "
                  f"{_f((r['exact_s'] + cd + c['payload']) * 1e3)} ms |")
     L.append("")
+    return L
 
-    bad = [g for g in results["ground_truth"] if not g["ok"]]
-    L.append("## Ground-truth failures\n")
-    if bad:
-        L.append("Queries whose online computation failed carry no physics error (their geometry figures remain):\n")
-        for g in bad:
-            L.append(f"- `{g['qid']}`: {g['reason']}")
-    else:
-        L.append("None: the pipeline succeeded on every query.")
-    L.append("")
-    L.append("## Plots\n")
-    L.append("- `errors_by_descriptor.png`: distributions of the principal-moment error, frequency error and "
-             "IoU regret per descriptor and set (targets dashed; values below 1e-6, e.g. zero regret, drawn at 1e-6).")
-    L.append("- `time_vs_db_size.png`: time per fragment vs database size, with the paper's reference.")
-    L.append("- `speedup_vs_error.png`: per query, the speed-up of the lookup against its physical error.\n")
-    L.append("![errors](errors_by_descriptor.png)\n\n![scaling](time_vs_db_size.png)\n\n![speedup](speedup_vs_error.png)\n")
-    return "\n".join(L)
+
+def _plots_section():
+    return ["## Plots\n",
+            "- `errors_by_descriptor.png`: distributions of the principal-moment error, frequency error and "
+            "IoU regret per descriptor and set (targets dashed; values below 1e-6, e.g. zero regret, drawn at 1e-6).",
+            "- `time_vs_db_size.png`: time per fragment vs database size, with the paper's reference.",
+            "- `speedup_vs_error.png`: per timed query, the speed-up of the lookup against its physical error.\n",
+            "![errors](errors_by_descriptor.png)\n\n![scaling](time_vs_db_size.png)\n\n![speedup](speedup_vs_error.png)\n"]
+
+
+def render(results):
+    """The Markdown report (str)."""
+    parts = (_header(results), _targets(results), _physics_tables(results), _ground_truth_section(results),
+             _method(results), _descriptor_tables(results), family_table(results), _exactness(results),
+             _timing(results), _scaling(results), _plots_section())
+    return "\n".join(line for part in parts for line in part)
 
 
 def family_table(results):
@@ -443,7 +551,7 @@ def family_table(results):
     r1 = (1.0 / RATIO_MIN) ** (1.0 / max(k - 1, 1))
     r2 = (LENGTH_RANGE[1] / LENGTH_RANGE[0]) ** (1.0 / max(math.ceil(k / 2) - 1, 1))
     L = ["## Per family (in-family and on-grid queries)\n",
-         "Medians per family; *default* = improved/surface/10, *oracle* = the entry of largest IoU, *moment* = "
+         "Medians per family, similarity adaptation, converged ground truths; *default* = improved/surface/10, *oracle* = the entry of largest IoU, *moment* = "
          f"the moment descriptor. The preset's grid (k = {k}) puts neighbouring ratios {r1:.2f}x apart, but the "
          f"half-length of the cylinder, wedge and tube families only {math.ceil(k / 2)} values {r2:.2f}x apart, "
          f"so an off-grid query lies up to {math.sqrt(r1):.2f}x ({math.sqrt(r2):.2f}x) from its nearest entry "
@@ -451,7 +559,7 @@ def family_table(results):
          "| set | family | n | principal moments: default / oracle / moment | freq: default / oracle / moment | "
          "within 1% |", "|---|---|---|---|---|---|"]
     for s in ("in_family", DIAGNOSTIC):
-        qs = [q for q in results["queries"] if q["set"] == s and q["gt_ok"]]
+        qs = [q for q in results["queries"] if q["set"] == s and q["gt_converged"]]
         for fam in results["families"]:
             fq = [q for q in qs if q["kind"] == fam]
             if not fq:
@@ -460,7 +568,8 @@ def family_table(results):
             def med(sel, key):
                 return _f(_med([sel(q)["errors"][key] for q in fq]), True)
 
-            d, o, m = (lambda q: q["variants"][lab]), (lambda q: q["oracle"]), (lambda q: q["variants"]["moment"])
+            d, m = (lambda q: q["variants"][lab]), (lambda q: q["variants"]["moment"])
+            o = (lambda q: q["oracle"]["physics"]["similarity"])
             L.append(f"| {s} | {fam} | {len(fq)} | {med(d, 'inertia')} / {med(o, 'inertia')} / {med(m, 'inertia')} | "
                      f"{med(d, 'freq')} / {med(o, 'freq')} / {med(m, 'freq')} | "
                      f"{_f(_mean(d(q)['within'] for q in fq), True)} |")

@@ -4,7 +4,7 @@ In process, a lookup is what the service does for one mesh (``service.matching``
 the SDK descriptor of the query (improved voxel, surface occupancy, grid 10,
 all admissible frames), the exact :class:`service.index.VoxelIndex` search,
 and reading, decoding and adapting the winning entry's payload
-(:meth:`shapedb.payload.Physics.in_query_frame`). Over HTTP it is one
+(:meth:`shapedb.payload.Physics.in_query_frame`, the SDK's default adaptation). Over HTTP it is one
 ``Client.match`` round trip to ``shapedb serve`` on 127.0.0.1 with the
 payload inlined, plus its adaptation to the query frame.
 
@@ -16,6 +16,7 @@ and over synthetic databases made by replicating real descriptors with noise
 
 from __future__ import annotations
 
+import inspect
 import os
 import shutil
 import socket
@@ -27,7 +28,7 @@ import numpy as np
 
 from service.index import VoxelIndex
 from shapedb.geometry import describe
-from shapedb.payload import decode_physics
+from shapedb.payload import Physics, decode_physics
 
 PAPER_MS_PER_FRAGMENT = 4.0
 PAPER_ENTRIES = 4500
@@ -66,7 +67,9 @@ def lookup_in_process(vertices, faces, index, row_ids, reader, grid, repeats=3):
     hit = res[0]
     entry = int(row_ids[hit.entry_id])
     T = desc.frames[hit.frame_index].T
-    t_pay, _ = _median_time(lambda: decode_physics(reader.payload_bytes(entry)).in_query_frame(T), repeats)
+    # The SDK's default adaptation (affine when it has one: it needs the query's moments).
+    kw = {"moments": desc.moments} if "moments" in inspect.signature(Physics.in_query_frame).parameters else {}
+    t_pay, _ = _median_time(lambda: decode_physics(reader.payload_bytes(entry)).in_query_frame(T, **kw), repeats)
     return {"describe": t_desc, "search": t_search, "payload": t_pay, "total": t_desc + t_search + t_pay,
             "entry_id": entry}
 

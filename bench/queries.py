@@ -1,6 +1,6 @@
 """Reproducible, seeded query sets for the evaluation (``bench/evaluate.py``).
 
-Three sets:
+Four sets:
 
 ``in_family``
     Members of the database's families (``builder.shapes``) with parameters
@@ -17,6 +17,10 @@ Three sets:
     T-beam, U-channel, cross, hexagonal prism, lathe (vase), hemisphere,
     pyramid, and convex hulls of unions of primitives' points, under a random
     pose.
+``real``
+    Real CAD and scanned meshes shipped as test fixtures
+    (``tests/fixtures/meshes``, see its ``LICENSE.md``; cycled in name order),
+    equal vertices merged, under a random pose.
 
 Every query is a closed, outward triangle mesh. ``python bench/queries.py
 --db DIR --out DIR`` writes them as OBJ files and a ``manifest.json``.
@@ -39,7 +43,9 @@ from bench.extrude import extrude  # noqa: E402
 from builder.fracture import voronoi_fracture  # noqa: E402
 from builder.shapes import FAMILY_BY_NAME, PRESETS  # noqa: E402
 
-SETS = ("in_family", "fragment", "out_of_family")
+SETS = ("in_family", "fragment", "out_of_family", "real")
+REAL_MESH_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "fixtures", "meshes")
+"""Directory of the ``real`` set's mesh files."""
 DIAGNOSTIC_SETS = ("on_grid",)
 """Not a target set: database members themselves (on the grid), re-meshed and posed like ``in_family``,
 to separate the error of the pose / tessellation / descriptor from the database's density."""
@@ -47,6 +53,8 @@ SCALE_RANGE = (0.1, 10.0)
 """Uniform scales of the posed queries, log-uniform."""
 FRAGMENT_RANGE = (20, 100)
 """Pieces per fractured solid."""
+FRAGMENT_SEED_LIMIT = 1000
+"""The fragment families of the presets (``builder.shapes.FRAGMENT_PLANS``) use fracture seeds from here up."""
 
 
 @dataclass(frozen=True)
@@ -240,12 +248,17 @@ def fragment_queries(n, seed=0):
 
     Each solid is broken once (20 to 100 pieces, seeds clustered around an
     impact point on its surface); the fragments of each are drawn without
-    replacement.
+    replacement. The slab and beam differ from the database's fragment
+    families' and every fracture seed is below :data:`FRAGMENT_SEED_LIMIT`, so
+    no query is a database entry.
 
     Returns
     -------
     list of Query (vertices in the solid's frame: no extra pose)
     """
+    if not 0 <= seed < FRAGMENT_SEED_LIMIT // 10:
+        raise ValueError(f"seed must be in [0, {FRAGMENT_SEED_LIMIT // 10}): the fractures' seeds "
+                         f"(seed * 10 + solid) stay below the database fragment families' {FRAGMENT_SEED_LIMIT}")
     rng = np.random.default_rng([seed, 2])
     solids = fracture_solids()
     pools = {}
@@ -382,8 +395,52 @@ def out_of_family_queries(n, seed=0):
     return out
 
 
+def real_mesh(path):
+    """Vertices ``(n, 3) float64`` and faces ``(m, 3) int64`` of a fixture mesh file, equal vertices merged.
+
+    Raises
+    ------
+    ValueError
+        If the file's surface is not closed.
+    """
+    from shapedb.geometry.mesh import check_arrays, clean, is_closed
+    from shapedb.meshfile import load_mesh_file
+
+    v, f = clean(*check_arrays(*load_mesh_file(path)))
+    if not is_closed(f, len(v)):
+        raise ValueError(f"{path}: not a closed surface")
+    return v, f
+
+
+def real_mesh_names(directory=REAL_MESH_DIR):
+    """The OBJ and STL file names of ``directory``, sorted."""
+    return sorted(x for x in os.listdir(directory) if x.lower().endswith((".obj", ".stl")))
+
+
+def real_queries(n, seed=0, directory=REAL_MESH_DIR):
+    """``n`` posed real meshes from ``directory`` (its OBJ/STL files cycled in name order): list of Query.
+
+    :func:`query_sets` asks for at most one query per file (their ground truths are the costly part).
+    """
+    names = real_mesh_names(directory)
+    if n and not names:
+        raise ValueError(f"no .obj / .stl mesh in {directory}")
+    rng = np.random.default_rng([seed, 5])
+    meshes = {}
+    out = []
+    for i in range(n):
+        name = names[i % len(names)]
+        if name not in meshes:
+            meshes[name] = real_mesh(os.path.join(directory, name))
+        v, f = meshes[name]
+        pose = random_pose(rng)
+        out.append(Query(f"real-{i:03d}", "real", os.path.splitext(name)[0], apply_pose(v, pose), f,
+                         {"file": name}, pose))
+    return out
+
+
 def query_sets(families, k, n_per_set, seed=0, diagnostic=0):
-    """The three sets (and optionally the on-grid diagnostic set): dict set name -> list of Query.
+    """The four sets (and optionally the on-grid diagnostic set): dict set name -> list of Query.
 
     Parameters
     ----------
@@ -398,6 +455,7 @@ def query_sets(families, k, n_per_set, seed=0, diagnostic=0):
         "in_family": in_family_queries(families, k, n["in_family"], seed),
         "fragment": fragment_queries(n["fragment"], seed),
         "out_of_family": out_of_family_queries(n["out_of_family"], seed),
+        "real": real_queries(min(n.get("real", 0), len(real_mesh_names())), seed),
     }
     if diagnostic:
         out["on_grid"] = on_grid_queries(families, k, int(diagnostic), seed)
