@@ -1,11 +1,16 @@
-"""Free-free linear-elastic modal analysis on a linear (P1) tetrahedral mesh.
+"""Free-free linear-elastic modal analysis on a tetrahedral mesh.
 
 Discretization
 --------------
-Continuous, piecewise-linear vector field on the tets (scikit-fem
-``ElementVector(ElementTetP1())``), isotropic linear elasticity with the Lamé
+Continuous, piecewise-quadratic vector field on the tets (scikit-fem
+``ElementVector(ElementTetP2())``, ``order=2``, the default) or piecewise-linear
+(``ElementTetP1``, ``order=1``), isotropic linear elasticity with the Lamé
 parameters of the :class:`~builder.materials.Material` (stiffness ``K``) and
 the consistent mass matrix ``M`` of the bilinear form ``rho * dot(u, v)``.
+Linear tetrahedra lock in bending (frequencies tens of percent high on the
+database's coarse meshes); quadratic ones converge on the same tets
+(docs/physics.md). Either way the returned mode shapes are the values at the
+tet vertices (the quadratic field's vertex DOFs).
 
 Eigen-solve
 -----------
@@ -38,6 +43,14 @@ remaining (elastic) vectors have their residual rigid component projected out
 and are then refined by a Rayleigh-Ritz step on their span, which makes them
 exactly ``K``- and ``M``-orthogonal (``phi^T M phi = I`` to round-off).
 
+Stretched modes
+---------------
+With ``stretch=True`` the result also carries the reduced model of
+:mod:`shapedb.stretch`: the six stretch stiffness matrices ``S_ik`` and the
+mass matrix projected onto the affine fields and the elastic modes (full
+finite-element vectors, not only their vertex values), from which the SDK
+solves for the modes of the entry stretched along its axes.
+
 Scaling
 -------
 For a uniform geometric scale by ``L`` at fixed material, ``K`` scales as
@@ -53,6 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse
 import scipy.sparse.linalg
 from shapedb.geometry import tet_volumes
 
@@ -85,6 +99,13 @@ _RNG_SEED = 0
 """Seed of ARPACK's start vector (deterministic results)."""
 
 
+ELEMENT_ORDERS = (1, 2)
+"""Polynomial orders of the tetrahedral elements: 1 (linear, P1) or 2 (quadratic, P2)."""
+
+GRADIENT_INTORDER = 2
+"""Quadrature order of the reduced stretch matrices: exact for products of P2 gradients (linear per tet)."""
+
+
 @dataclass(frozen=True)
 class ModalResult:
     """The lowest elastic vibration modes of a free body.
@@ -97,16 +118,22 @@ class ModalResult:
         ``sqrt(eigenvalues) / (2 pi)`` in Hz.
     modes : (k, p, 3) float64
         Displacement of each of the ``p`` mesh vertices per mode,
-        mass-normalized: ``phi_i^T M phi_j = delta_ij``; M-orthogonal to the
-        rigid-body modes.
+        mass-normalized: ``phi_i^T M phi_j = delta_ij`` (``M`` of the
+        element order used); M-orthogonal to the rigid-body modes.
     n_rigid_removed : int
         Number of rigid-body modes detected and dropped (always 6).
+    order : int
+        Element order, 1 or 2.
+    sensitivities : (3, k, k) float64 or None
+        The stretch sensitivities ``H_i`` of :mod:`shapedb.stretch`, when asked for.
     """
 
     eigenvalues: np.ndarray
     frequencies_hz: np.ndarray
     modes: np.ndarray
     n_rigid_removed: int
+    order: int = 2
+    sensitivities: np.ndarray | None = None
 
 
 def _validate_mesh(tet_vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,60 +156,124 @@ def _validate_mesh(tet_vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarr
     return v, t
 
 
+def _element(order: int):
+    from skfem import ElementTetP1, ElementTetP2, ElementVector
+
+    return ElementVector(ElementTetP2() if order == 2 else ElementTetP1())
+
+
+def _basis(v: np.ndarray, t: np.ndarray, order: int, intorder: int | None = None):
+    """scikit-fem vector basis of the given order on the tets (p, 3) / (q, 4)."""
+    from skfem import Basis, MeshTet
+
+    return Basis(MeshTet(v.T.copy(), t.T.copy()), _element(order), intorder=intorder)
+
+
 def _assemble(
-    v: np.ndarray, t: np.ndarray, material: Material
-) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix, np.ndarray]:
-    """Assemble stiffness and consistent mass with scikit-fem.
+    v: np.ndarray, t: np.ndarray, material: Material, order: int = 2
+) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix, object]:
+    """Assemble stiffness and consistent mass.
+
+    scikit-fem supplies the basis (DOF numbering, basis functions at the
+    quadrature points); the element matrices are formed for all basis-function
+    pairs at once (scikit-fem's generic ``asm`` evaluates the form once per
+    pair, 900 calls for P2, which made it the slowest stage). Quadrature is
+    exact: order ``2 (order - 1)`` for the gradients' products, ``2 order``
+    for the values'. The result equals ``asm(linear_elasticity(...))`` and the
+    mass form ``rho * dot(u, v)`` to rounding (tested).
 
     Returns
     -------
-    K, M : (3p, 3p) sparse float64
-    nodal_dofs : (3, p) int64
-        ``nodal_dofs[c, i]`` is the DOF of component ``c`` of vertex ``i``.
+    K, M : (N, N) sparse float64
+    basis : skfem.Basis
+        ``basis.nodal_dofs[c, i]`` is the DOF of component ``c`` of vertex ``i``.
     """
-    from skfem import Basis, BilinearForm, ElementTetP1, ElementVector, MeshTet, asm
-    from skfem.helpers import dot
-    from skfem.models.elasticity import linear_elasticity
+    lam, mu, rho = material.lame_lambda, material.shear_modulus, material.density
+    kbasis = _basis(v, t, order, intorder=max(1, 2 * (order - 1)))
+    mbasis = _basis(v, t, order, intorder=2 * order)
 
-    rho = material.density
+    def per_element(fields):  # (nb, ..., nel, nq) -> (nel, nb, rest)
+        arr = np.stack(fields)
+        return np.moveaxis(arr, -2, 0).reshape(arr.shape[-2], arr.shape[0], -1)
 
-    @BilinearForm
-    def mass(u, w, _):
-        return rho * dot(u, w)
+    def gram(fields, basis):  # sum over quadrature points of w f_a . f_b: (nel, nb, nb)
+        # (the weights go on one side only: some exact tet rules have a negative weight)
+        f = per_element(fields)
+        fw = per_element([x * np.asarray(basis.dx) for x in fields])
+        return fw @ f.transpose(0, 2, 1)
 
-    mesh = MeshTet(v.T.copy(), t.T.copy())
-    basis = Basis(mesh, ElementVector(ElementTetP1()))
-    stiffness = asm(linear_elasticity(material.lame_lambda, material.shear_modulus), basis)
-    return stiffness.tocsr(), asm(mass, basis).tocsr(), np.asarray(basis.nodal_dofs)
+    grad = np.stack([np.asarray(f[0].grad) for f in kbasis.basis])  # (nb, 3, 3, nel, nq)
+    k_el = 2.0 * mu * gram(list(0.5 * (grad + grad.transpose(0, 2, 1, 3, 4))), kbasis)
+    k_el += lam * gram(list(np.einsum("biiex->bex", grad)), kbasis)
+    m_el = rho * gram([np.asarray(f[0].value) for f in mbasis.basis], mbasis)
+
+    dofs = np.asarray(kbasis.element_dofs).T  # (nel, nb)
+    rows = np.broadcast_to(dofs[:, :, None], k_el.shape).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], k_el.shape).ravel()
+    shape = (kbasis.N, kbasis.N)
+    stiffness = scipy.sparse.coo_matrix((k_el.ravel(), (rows, cols)), shape=shape).tocsr()
+    mass = scipy.sparse.coo_matrix((m_el.ravel(), (rows, cols)), shape=shape).tocsr()
+    return stiffness, mass, kbasis
 
 
-def rigid_basis(v: np.ndarray, nodal_dofs: np.ndarray) -> np.ndarray:
+def dof_layout(basis) -> tuple[np.ndarray, np.ndarray]:
+    """Position and component of every DOF of a scikit-fem vector basis.
+
+    Returns
+    -------
+    positions : (N, 3) float64
+        Where each DOF sits (vertices, edge midpoints).
+    components : (N,) int64
+        The displacement component (0, 1, 2) each DOF carries.
+    """
+    components = np.full(basis.N, -1, dtype=np.int64)
+    for name in ("nodal_dofs", "edge_dofs", "facet_dofs", "interior_dofs"):
+        dofs = np.asarray(getattr(basis, name))
+        if dofs.size:
+            for c in range(3):
+                components[dofs[c::3].ravel()] = c
+    if np.any(components < 0):
+        raise ModalAnalysisError("the element has DOFs of an unknown kind")
+    return np.asarray(basis.doflocs, dtype=np.float64).T.copy(), components
+
+
+def fields_to_dofs(fields: np.ndarray, components: np.ndarray) -> np.ndarray:
+    """DOF vectors ``(N, r) float64`` of vector fields sampled at the DOF positions.
+
+    Parameters
+    ----------
+    fields : (r, N, 3) float64
+        Field ``f`` evaluated at the position of DOF ``d``: ``fields[f, d]``.
+    components : (N,) int64
+        See :func:`dof_layout`.
+    """
+    return fields[:, np.arange(components.size), components].T.copy()
+
+
+def rigid_basis(positions: np.ndarray, components: np.ndarray) -> np.ndarray:
     """Analytic rigid-body displacement fields (not orthonormalized).
 
     Parameters
     ----------
-    v : (p, 3) float64
-        Vertex positions.
-    nodal_dofs : (3, p) int
-        DOF numbering, see :func:`_assemble`.
+    positions : (N, 3) float64
+        DOF positions (:func:`dof_layout`).
+    components : (N,) int64
+        DOF components.
 
     Returns
     -------
-    (3p, 6) float64
+    (N, 6) float64
         Columns 0-2: unit translations along x, y, z; columns 3-5:
-        infinitesimal rotations ``e_k x (x - c)`` about the vertex centroid.
+        infinitesimal rotations ``e_k x (x - c)`` about the DOF centroid.
     """
-    x = v - v.mean(axis=0)
-    fields = np.zeros((6, v.shape[0], 3))
+    x = positions - positions.mean(axis=0)
+    fields = np.zeros((6, positions.shape[0], 3))
     for k in range(3):
         e = np.zeros(3)
         e[k] = 1.0
         fields[k, :, k] = 1.0
         fields[3 + k] = np.cross(e, x)
-    basis = np.zeros((3 * v.shape[0], 6))
-    for c in range(3):
-        basis[nodal_dofs[c]] = fields[:, :, c].T
-    return basis
+    return fields_to_dofs(fields, components)
 
 
 def _m_orthonormalize(vectors: np.ndarray, mass: scipy.sparse.spmatrix) -> np.ndarray:
@@ -192,11 +283,80 @@ def _m_orthonormalize(vectors: np.ndarray, mass: scipy.sparse.spmatrix) -> np.nd
     return vectors @ (evecs / np.sqrt(evals))
 
 
+def pair_stiffness(
+    v: np.ndarray, t: np.ndarray, material: Material, order: int, vectors: np.ndarray
+) -> np.ndarray:
+    """The six stretch stiffness matrices of :mod:`shapedb.stretch`, projected on ``vectors``.
+
+    Parameters
+    ----------
+    v, t : (p, 3) float64, (q, 4) int64
+        The tets.
+    material : Material
+    order : int
+        Element order of ``vectors``.
+    vectors : (N, m) float64
+        Full DOF vectors (e.g. the elastic modes).
+
+    Returns
+    -------
+    (6, m, m) float64
+        ``vectors^T S_ik vectors`` in ``shapedb.stretch.PAIRS`` order, where
+        ``S_ik(u, w) = lambda (di u_i)(dk w_k) + mu [i = k] sum_j (di u_j)(di w_j)
+        + mu (di u_k)(dk w_i)``, symmetrized over ``(i, k)``; they sum to the
+        projected stiffness. Quadrature of the fields' gradients, exact for
+        their degree ``order - 1`` per tet.
+    """
+    from shapedb.stretch import PAIRS
+
+    gbasis = _basis(v, t, order, intorder=max(GRADIENT_INTORDER, 2 * (order - 1)))
+    lam, mu = material.lame_lambda, material.shear_modulus
+    weights = np.sqrt(np.asarray(gbasis.dx).ravel())  # the quadrature weight split over both factors
+    # grad[b, j, i, x] = d u_j / d x_i of field b at quadrature point x, times sqrt(weight).
+    grad = np.stack([np.asarray(gbasis.interpolate(vectors[:, b]).grad).reshape(3, 3, -1) * weights
+                     for b in range(vectors.shape[1])])
+    out = []
+    for i, k in PAIRS:
+        if i == k:
+            s_ik = (lam + mu) * grad[:, i, i] @ grad[:, i, i].T
+            s_ik += mu * sum(grad[:, j, i] @ grad[:, j, i].T for j in range(3))
+        else:
+            cross = lam * grad[:, i, i] @ grad[:, k, k].T + mu * grad[:, k, i] @ grad[:, i, k].T
+            s_ik = cross + cross.T
+        out.append((s_ik + s_ik.T) * 0.5)
+    return np.stack(out)
+
+
+def _shifted_inverse(stiffness, mass, sigma) -> scipy.sparse.linalg.LinearOperator:
+    """``(K - sigma M)^-1`` as an operator, factorized once.
+
+    ``K - sigma M`` is symmetric positive definite (``sigma < 0``), so SuperLU
+    runs in its symmetric mode with a minimum-degree ordering of ``A + A^T``:
+    half the fill-in of scipy's default (COLAMD) on quadratic tetrahedra, and
+    about a third of the factorization time.
+    """
+    try:
+        lu = scipy.sparse.linalg.splu((stiffness - sigma * mass).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                      options={"SymmetricMode": True})
+    except RuntimeError as exc:
+        raise ModalAnalysisError(f"the shifted stiffness matrix is singular: {exc}") from exc
+    n = stiffness.shape[0]
+    return scipy.sparse.linalg.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+
+
+def _check_order(order) -> int:
+    if isinstance(order, bool) or order not in ELEMENT_ORDERS:
+        raise ValueError(f"order must be one of {ELEMENT_ORDERS}, got {order!r}")
+    return int(order)
+
+
 def modal_analysis(
     tet_vertices: np.ndarray,
     tets: np.ndarray,
     material: Material,
     n_modes: int = 16,
+    order: int = 2,
+    stretch: bool = False,
 ) -> ModalResult:
     """Lowest ``n_modes`` elastic vibration modes of a free (unconstrained) body.
 
@@ -210,6 +370,10 @@ def modal_analysis(
         Homogeneous isotropic material.
     n_modes : int, default 16
         Number of elastic modes to return, >= 1.
+    order : int, default 2
+        Element order: 2 (quadratic tetrahedra) or 1 (linear).
+    stretch : bool, default False
+        Also compute the stretch sensitivities (:mod:`shapedb.stretch`).
 
     Returns
     -------
@@ -226,27 +390,30 @@ def modal_analysis(
         raise ValueError(f"material must be a Material, got {type(material).__name__}")
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or n_modes < 1:
         raise ValueError(f"n_modes must be an int >= 1, got {n_modes!r}")
+    order = _check_order(order)
     v, t = _validate_mesh(tet_vertices, tets)
     n_modes = int(n_modes)
-    n_dofs = 3 * v.shape[0]
+    stiffness, mass, basis = _assemble(v, t, material, order)
+    n_dofs = basis.N
     n_wanted = n_modes + N_RIGID
     if n_wanted >= n_dofs - 1:
         raise ValueError(f"mesh has {n_dofs} DOFs, too few for {n_modes} elastic modes")
 
-    stiffness, mass, nodal_dofs = _assemble(v, t, material)
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
     sigma = -SIGMA_REL * material.shear_modulus / (material.density * diag**2)
     v0 = np.random.default_rng(_RNG_SEED).standard_normal(n_dofs)
     try:
         evals, evecs = scipy.sparse.linalg.eigsh(
-            stiffness, k=n_wanted, M=mass, sigma=sigma, which="LM", v0=v0, tol=EIGSH_TOL
+            stiffness, k=n_wanted, M=mass, sigma=sigma, which="LM", v0=v0, tol=EIGSH_TOL,
+            OPinv=_shifted_inverse(stiffness, mass, sigma),
         )
     except (scipy.sparse.linalg.ArpackError, RuntimeError) as exc:
         raise ModalAnalysisError(f"eigsh failed: {exc}") from exc
-    order = np.argsort(evals)
-    evals, evecs = evals[order], evecs[:, order]
+    order_idx = np.argsort(evals)
+    evals, evecs = evals[order_idx], evecs[:, order_idx]
 
-    rigid = _m_orthonormalize(rigid_basis(v, nodal_dofs), mass)
+    positions, components = dof_layout(basis)
+    rigid = _m_orthonormalize(rigid_basis(positions, components), mass)
     evecs = evecs / np.sqrt(np.einsum("ij,ij->j", evecs, mass @ evecs))
     rigid_fraction = np.sum((rigid.T @ (mass @ evecs)) ** 2, axis=0)
     small = evals < RIGID_EIG_REL_TOL * evals[-1]
@@ -261,10 +428,10 @@ def modal_analysis(
 
     elastic = evecs[:, ~small]
     elastic = elastic - rigid @ (rigid.T @ (mass @ elastic))
-    basis = _m_orthonormalize(elastic, mass)
-    k_red = basis.T @ (stiffness @ basis)
+    m_basis = _m_orthonormalize(elastic, mass)
+    k_red = m_basis.T @ (stiffness @ m_basis)
     ritz_vals, ritz_vecs = scipy.linalg.eigh((k_red + k_red.T) / 2.0)
-    phi = basis @ ritz_vecs
+    phi = m_basis @ ritz_vecs
     if ritz_vals[0] <= 0.0:
         raise ModalAnalysisError(f"non-positive elastic eigenvalue {ritz_vals[0]:g}")
 
@@ -273,13 +440,31 @@ def modal_analysis(
     if error > ORTHONORMALITY_TOL:
         raise ModalAnalysisError(f"modes are not mass-orthonormal (max error {error:g})")
 
-    modes = np.stack([phi[nodal_dofs[c]] for c in range(3)], axis=-1)  # (p, k, 3)
+    sens = None
+    if stretch:
+        sens = _sensitivities(v, t, material, order, phi, ritz_vals)
+
+    nodal = np.asarray(basis.nodal_dofs)
+    modes = np.stack([phi[nodal[c]] for c in range(3)], axis=-1)  # (p, k, 3)
     return ModalResult(
         eigenvalues=ritz_vals.astype(np.float64),
         frequencies_hz=np.sqrt(ritz_vals) / (2.0 * math.pi),
         modes=np.ascontiguousarray(modes.transpose(1, 0, 2)),
         n_rigid_removed=N_RIGID,
+        order=order,
+        sensitivities=sens,
     )
+
+
+def _sensitivities(v, t, material, order, phi, eigenvalues) -> np.ndarray:
+    """``H_i`` of :mod:`shapedb.stretch` for the modes ``phi`` (N, k), checked against uniform scaling."""
+    from shapedb.stretch import UNIFORM_SUM_TOL, sensitivities
+
+    h = sensitivities(pair_stiffness(v, t, material, order, phi), eigenvalues)
+    error = float(np.max(np.abs(h.sum(axis=0) + 2.0 * np.eye(eigenvalues.size))))
+    if error > UNIFORM_SUM_TOL:
+        raise ModalAnalysisError(f"stretch sensitivities fail the uniform-scaling check (error {error:g})")
+    return h
 
 
 def scale_frequencies(freqs: np.ndarray, length_scale: float) -> np.ndarray:

@@ -183,6 +183,37 @@ def _clean_tets(vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.
     return np.ascontiguousarray(vertices[used]), inverse.reshape(-1, 4).astype(np.int64)
 
 
+def thin_edge_length_fac(vertices: np.ndarray, edge_length_fac: float, thickness_fac: float) -> float:
+    """The target edge (relative to the bounding-box diagonal) refined for thin solids.
+
+    ``min(edge_length_fac, thickness_fac * t / D)`` with ``t`` the smallest
+    axis-aligned extent of ``vertices`` (the normalized frame's minor axis, so
+    the thickness of a plate or a beam) and ``D`` the bounding-box diagonal:
+    a slender beam gets about ``1 / thickness_fac`` tets across its
+    thickness-to-edge ratio instead of one coarse tet along several
+    thicknesses. Chunky solids keep ``edge_length_fac``.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    edge_length_fac, thickness_fac : float, > 0
+
+    Returns
+    -------
+    float, in (0, edge_length_fac]
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] == 0:
+        raise ValueError(f"vertices must be (n, 3) with n > 0, got shape {v.shape}")
+    if not (edge_length_fac > 0.0 and thickness_fac > 0.0):
+        raise ValueError(f"edge_length_fac and thickness_fac must be > 0, got {edge_length_fac}, {thickness_fac}")
+    extent = np.ptp(v, axis=0)
+    diag = float(np.linalg.norm(extent))
+    if not diag > 0.0:
+        raise ValueError("the vertices span no volume")
+    return float(min(edge_length_fac, thickness_fac * float(extent.min()) / diag))
+
+
 def tetrahedralize(
     vertices: np.ndarray,
     faces: np.ndarray,

@@ -1,12 +1,17 @@
-"""Validation of builder.modal against analytic free-free references.
+"""Validation of builder.modal against independent references.
 
-References
-----------
-* Euler-Bernoulli free-free beam: f_n = (beta_n L)^2 / (2 pi L^2) sqrt(E I / (rho A))
-  with beta_1 L = 4.7300, beta_2 L = 7.8532.
+References (tests/builder/analytic.py)
+--------------------------------------
+* Free-free Timoshenko beam of square section (a converged 1D model, Cowper's
+  shear coefficient): the 3D quadratic-element frequencies on the builder's
+  own meshes are held to it at L/h = 10 and 20.
+* Free square Kirchhoff plate (Leissa): a thin plate (t/a = 0.05, where the
+  3D and Kirchhoff frequencies differ by well under 1 %).
 * Free elastic sphere, lowest torsional mode (l = 2, n = 0): omega R / c_s = 2.5011,
-  c_s = sqrt(mu / rho); 5-fold degenerate (m = -2..2), purely tangential
-  displacement (u . x = 0).
+  c_s = sqrt(mu / rho); 5-fold degenerate, purely tangential displacement.
+* Exactness: the stretch stiffness matrices against an assembly on the
+  stretched tets, the sensitivities against finite differences of direct
+  solves, the fast assembly against scikit-fem's generic one.
 """
 
 from __future__ import annotations
@@ -16,116 +21,116 @@ import math
 import numpy as np
 import pytest
 import trimesh
-from skfem import MeshTet
+from skfem import BilinearForm, MeshTet, asm
+from skfem.helpers import dot
+from skfem.models.elasticity import linear_elasticity
 
 from builder.errors import ModalAnalysisError
 from builder.materials import STEEL, Material
 from builder.modal import (
-    ModalResult,
     _assemble,
+    _basis,
+    dof_layout,
     modal_analysis,
+    pair_stiffness,
     rigid_basis,
     scale_frequencies,
 )
-from builder.tetra import signed_volumes, tetrahedralize
+from builder.pipeline import BuildOptions
+from builder.tetra import signed_volumes, tetrahedralize, thin_edge_length_fac
+from shapedb.stretch import pair_weights, stretched_spectrum
+from tests.builder.analytic import (
+    LEISSA_FREE_SQUARE,
+    SPHERE_TORSIONAL_L2_ETA,
+    timoshenko_free_free,
+)
 
-BEAM_LENGTH = 1.0
-BEAM_SIDE = 0.05  # square section; slenderness L/h = 20
-BETA_L = (4.7300, 7.8532)
+OPTIONS = BuildOptions()
+"""The builder's own meshing settings: every accuracy check below uses them."""
 
-# P1 tets are too stiff in bending (shear locking), with an O(h^2) frequency error:
-# measured +17 % / +23 % (mode 1, pair) at 40x4x4 hexes and +3.9 % / +6.0 % at
-# 80x8x8. Timoshenko effects (shear + rotary inertia) at L/h = 20 lower the
-# exact 3D frequencies by about 1 % (mode 1) and 2.6 % (mode 2) w.r.t.
-# Euler-Bernoulli, so the remaining error at the finest mesh is the sum of both.
-BEAM_FINE_REL_TOL = 0.08
-# Richardson extrapolation (p = 2, ratio 2) removes the discretization error; what is
-# left is the Timoshenko offset (<= 2.6 %) plus higher-order terms.
-BEAM_EXTRAPOLATED_REL_TOL = 0.03
-# O(h^2) means a factor ~4 per halving; require a clear decrease.
-BEAM_MIN_REFINEMENT_RATIO = 2.5
-
-SPHERE_ETA = 2.5011
-# Measured on the icosphere(3) / edge_length_fac=0.06 mesh (~5.2k tets): +1.6 %.
-# P1 stiffness makes the discrete eigenvalue high (upper bound on its own
-# polyhedral domain); the radius is the volume-equivalent one of the tet mesh, so
-# faceting contributes only at second order. A small negative margin allows for that.
-SPHERE_REL_TOL_HIGH = 0.03
-SPHERE_REL_TOL_LOW = -0.005
+BEAM_REL_TOL = 0.02
+PLATE_REL_TOL = 0.03
+PLATE_THICKNESS = 0.05
+SPHERE_REL_TOL = 0.01
 TORSIONAL_RADIAL_FRACTION = 0.01
-
+STRETCH_REL_TOL = 0.01
 ORTHONORMALITY_TOL = 1e-8
 RIGID_ORTHOGONALITY_TOL = 1e-8
 SCALE_REL_TOL = 1e-6
 
 
-def _beam(nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
-    mesh = MeshTet.init_tensor(
-        np.linspace(0.0, BEAM_LENGTH, nx + 1),
-        np.linspace(0.0, BEAM_SIDE, ny + 1),
-        np.linspace(0.0, BEAM_SIDE, ny + 1),
-    )
+def _builder_tets(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    v = np.asarray(mesh.vertices)
+    edge = thin_edge_length_fac(v, OPTIONS.edge_length_fac, OPTIONS.thickness_fac)
+    return tetrahedralize(v, np.asarray(mesh.faces), edge_length_fac=edge, epsilon=OPTIONS.epsilon)
+
+
+def _box(extents) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents).subdivide().subdivide()
+
+
+def _structured_beam(nx: int, ny: int, side: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    mesh = MeshTet.init_tensor(np.linspace(0.0, 1.0, nx + 1), np.linspace(0.0, side, ny + 1),
+                               np.linspace(0.0, side, ny + 1))
     return mesh.p.T.copy(), mesh.t.T.astype(np.int64)
 
 
-def _euler_bernoulli(beta_l: float) -> float:
-    area = BEAM_SIDE**2
-    inertia = BEAM_SIDE**4 / 12.0
-    return (
-        beta_l**2
-        / (2.0 * math.pi * BEAM_LENGTH**2)
-        * math.sqrt(STEEL.young * inertia / (STEEL.density * area))
-    )
+def _bending_pairs(result, n_pairs: int = 2, check: bool = True) -> np.ndarray:
+    """Mean frequency of each of the lowest bending pairs of a square beam along x.
 
-
-@pytest.fixture(scope="module")
-def beam_results() -> dict[int, tuple[ModalResult, np.ndarray]]:
-    out = {}
-    for nx, ny in ((40, 4), (80, 8)):
-        verts, tets = _beam(nx, ny)
-        out[nx] = (modal_analysis(verts, tets, STEEL, n_modes=6), verts)
-    return out
-
-
-def _bending_pairs(result: ModalResult) -> np.ndarray:
-    """Mean frequency of each of the two lowest bending pairs, (2,) float64.
-
-    For a square section each bending frequency appears twice (bending in y and
-    in z); the structured mesh splits the pair slightly, so its mean is used.
-    The four lowest modes are checked to be transverse (bending), not axial or
-    torsional (the first torsional and axial modes are near 1.5 kHz and 2.5 kHz).
+    Each bending frequency appears twice (bending in y and in z); the mesh splits
+    the pair slightly, so its mean is compared. Only bending modes come in such
+    pairs (torsion and extension are single), and they are mostly transverse.
     """
-    for k in range(4):
+    f = result.frequencies_hz[: 2 * n_pairs].reshape(n_pairs, 2)
+    if not check:  # a locking linear mesh splits the pairs far apart
+        return f.mean(axis=1)
+    assert np.all(np.abs(f[:, 1] - f[:, 0]) < 0.02 * f[:, 0]), f
+    for k in range(2 * n_pairs):
         u = result.modes[k]
-        transverse = np.sum(u[:, 1:] ** 2) / np.sum(u**2)
-        assert transverse > 0.9, f"mode {k} is not a bending mode"
-    f = result.frequencies_hz
-    return np.array([(f[0] + f[1]) / 2.0, (f[2] + f[3]) / 2.0])
+        assert np.sum(u[:, 1:] ** 2) / np.sum(u**2) > 0.75, f"mode {k} is not a bending mode"
+    return f.mean(axis=1)
 
 
-def test_beam_fine_mesh_close_to_euler_bernoulli(beam_results):
-    ref = np.array([_euler_bernoulli(b) for b in BETA_L])
-    fine = _bending_pairs(beam_results[80][0])
-    rel = fine / ref - 1.0
-    assert np.all(np.abs(rel) < BEAM_FINE_REL_TOL), rel
+@pytest.mark.parametrize("slenderness", [10, 20])
+def test_beam_on_builder_mesh_matches_timoshenko(slenderness):
+    side = 1.0 / slenderness
+    verts, tets = _builder_tets(_box((1.0, side, side)))
+    result = modal_analysis(verts, tets, STEEL, n_modes=6)
+    ref = timoshenko_free_free(1.0, side, STEEL.young, STEEL.poisson, STEEL.density, n_modes=2)
+    rel = _bending_pairs(result) / ref - 1.0
+    assert np.all(np.abs(rel) < BEAM_REL_TOL), (len(tets), rel)
 
 
-def test_beam_error_decreases_under_refinement(beam_results):
-    ref = np.array([_euler_bernoulli(b) for b in BETA_L])
-    coarse = _bending_pairs(beam_results[40][0])
-    fine = _bending_pairs(beam_results[80][0])
-    err_coarse, err_fine = coarse / ref - 1.0, fine / ref - 1.0
-    # P1 is stiff: both approximations lie above the reference, the fine one closer.
-    assert np.all(err_coarse > err_fine) and np.all(err_fine > 0.0)
-    assert np.all(err_coarse / err_fine > BEAM_MIN_REFINEMENT_RATIO), (err_coarse, err_fine)
-    extrapolated = fine + (fine - coarse) / 3.0
-    assert np.all(np.abs(extrapolated / ref - 1.0) < BEAM_EXTRAPOLATED_REL_TOL), extrapolated / ref
+def test_linear_elements_lock_and_quadratic_ones_converge():
+    """On one structured beam mesh P1 is far too stiff; P2 converges at a high rate."""
+    ref = timoshenko_free_free(1.0, 0.05, STEEL.young, STEEL.poisson, STEEL.density, n_modes=2)
+    err = {}
+    for nx, ny in ((10, 1), (20, 2)):
+        verts, tets = _structured_beam(nx, ny)
+        for order in (1, 2):
+            res = modal_analysis(verts, tets, STEEL, n_modes=6, order=order)
+            err[order, nx] = _bending_pairs(res, check=order == 2) / ref - 1.0
+    assert np.all(err[1, 20] > 0.2), err  # linear tets lock: more than 20 % high
+    assert np.all(np.abs(err[2, 20]) < 0.01), err
+    # Eigenvalue error O(h^(2p)) = O(h^4) for P2: a halving divides the frequency error by ~16.
+    assert np.all(np.abs(err[2, 10]) > 6.0 * np.abs(err[2, 20])), err
+
+
+def test_square_plate_on_builder_mesh_matches_kirchhoff():
+    t = PLATE_THICKNESS
+    verts, tets = _builder_tets(_box((1.0, 1.0, t)))
+    f = modal_analysis(verts, tets, STEEL, n_modes=8).frequencies_hz
+    rigidity = STEEL.young * t**3 / (12.0 * (1.0 - STEEL.poisson**2))
+    lam = 2.0 * math.pi * f[:5] * math.sqrt(STEEL.density * t / rigidity)
+    rel = lam / np.asarray(LEISSA_FREE_SQUARE) - 1.0
+    assert np.all(np.abs(rel) < PLATE_REL_TOL), (len(tets), rel)
 
 
 @pytest.fixture(scope="module")
-def sphere() -> tuple[np.ndarray, np.ndarray, ModalResult]:
+def sphere():
     surface = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
-    verts, tets = tetrahedralize(surface.vertices, surface.faces, edge_length_fac=0.06)
+    verts, tets = _builder_tets(surface)
     return verts, tets, modal_analysis(verts, tets, STEEL, n_modes=20)
 
 
@@ -145,35 +150,92 @@ def test_sphere_l2_torsional_mode(sphere):
     eta = 2.0 * math.pi * result.frequencies_hz * radius / STEEL.shear_wave_speed
     cluster = eta[torsional[:5]]
     assert eta[torsional[5]] > 1.3 * cluster.max()
-    assert cluster.max() - cluster.min() < 0.02 * cluster.mean()
-    rel = cluster.mean() / SPHERE_ETA - 1.0
-    assert SPHERE_REL_TOL_LOW < rel < SPHERE_REL_TOL_HIGH, rel
+    assert cluster.max() - cluster.min() < 0.01 * cluster.mean()
+    rel = cluster.mean() / SPHERE_TORSIONAL_L2_ETA - 1.0
+    assert abs(rel) < SPHERE_REL_TOL, rel
 
 
-def test_modes_mass_orthonormal_and_rigid_free(sphere):
-    verts, tets, result = sphere
-    assert result.n_rigid_removed == 6
-    assert result.modes.shape == (20, len(verts), 3)
-    assert result.modes.dtype == np.float64 and result.eigenvalues.dtype == np.float64
+def test_assembly_equals_scikit_fem_generic_forms():
+    verts, tets = _builder_tets(_box((1.0, 0.5, 0.3)))
+    for order in (1, 2):
+        stiffness, mass, _ = _assemble(verts, tets, STEEL, order)
+        ref_basis = _basis(verts, tets, order)
+        k_ref = asm(linear_elasticity(STEEL.lame_lambda, STEEL.shear_modulus), ref_basis)
+        m_ref = asm(BilinearForm(lambda u, w, _: STEEL.density * dot(u, w)), ref_basis)
+        assert abs(stiffness - k_ref).max() <= 1e-12 * abs(k_ref).max()
+        assert abs(mass - m_ref).max() <= 1e-12 * abs(m_ref).max()
+
+
+def test_linear_modes_mass_orthonormal_and_rigid_free():
+    verts, tets = _builder_tets(_box((1.0, 0.6, 0.4)))
+    result = modal_analysis(verts, tets, STEEL, n_modes=12, order=1)
+    assert result.n_rigid_removed == 6 and result.order == 1
+    assert result.modes.shape == (12, len(verts), 3)
     assert np.all(np.diff(result.eigenvalues) >= 0.0) and result.eigenvalues[0] > 0.0
-    np.testing.assert_allclose(
-        result.frequencies_hz, np.sqrt(result.eigenvalues) / (2 * math.pi), rtol=1e-12
-    )
-    stiffness, mass, dofs = _assemble(verts, tets, STEEL)
-    phi = np.zeros((3 * len(verts), 20))
+    np.testing.assert_allclose(result.frequencies_hz, np.sqrt(result.eigenvalues) / (2 * math.pi), rtol=1e-12)
+    stiffness, mass, basis = _assemble(verts, tets, STEEL, 1)
+    phi = np.zeros((basis.N, 12))
+    dofs = np.asarray(basis.nodal_dofs)
     for c in range(3):
         phi[dofs[c]] = result.modes[:, :, c].T
-    gram = phi.T @ (mass @ phi)
-    assert np.max(np.abs(gram - np.eye(20))) < ORTHONORMALITY_TOL
-    kgram = phi.T @ (stiffness @ phi)
-    np.testing.assert_allclose(np.diag(kgram), result.eigenvalues, rtol=1e-8)
-    rigid = rigid_basis(verts, dofs)
+    assert np.max(np.abs(phi.T @ (mass @ phi) - np.eye(12))) < ORTHONORMALITY_TOL
+    np.testing.assert_allclose(np.diag(phi.T @ (stiffness @ phi)), result.eigenvalues, rtol=1e-8)
+    rigid = rigid_basis(*dof_layout(basis))
     rigid = rigid / np.sqrt(np.einsum("ij,ij->j", rigid, mass @ rigid))
     assert np.max(np.abs(rigid.T @ (mass @ phi))) < RIGID_ORTHOGONALITY_TOL
 
 
+@pytest.fixture(scope="module")
+def box_entry():
+    verts, tets = _builder_tets(_box((2.0, 1.0, 0.5)))
+    return verts, tets, modal_analysis(verts, tets, STEEL, n_modes=16, stretch=True)
+
+
+def test_stretch_stiffness_is_exact(box_entry):
+    """sum_p w_p(a) S_p equals the stiffness assembled on the stretched tets, projected."""
+    verts, tets, _ = box_entry
+    _, mass, basis = _assemble(verts, tets, STEEL)
+    vectors = np.random.default_rng(1).standard_normal((basis.N, 5))
+    pairs = pair_stiffness(verts, tets, STEEL, 2, vectors)
+    for a in ((1.0, 1.0, 1.0), (1.3, 0.9, 1.0 / 1.17), (0.7, 1.0, 1.2)):
+        stretched, _, _ = _assemble(verts * np.asarray(a), tets, STEEL)
+        ref = vectors.T @ (stretched @ vectors)
+        got = np.tensordot(pair_weights(a), pairs, axes=1)
+        assert np.max(np.abs(got - ref)) <= 1e-12 * np.max(np.abs(ref)), a
+
+
+def test_sensitivities_are_the_derivatives_of_direct_solves(box_entry):
+    verts, tets, result = box_entry
+    h = result.sensitivities
+    assert h.shape == (3, 16, 16)
+    np.testing.assert_allclose(h.sum(axis=0), -2.0 * np.eye(16), atol=1e-8)  # lambda ~ 1/L^2
+    step = 1e-4
+    for axis in range(3):
+        a = np.ones(3)
+        a[axis] = math.exp(step)
+        up = modal_analysis(verts * a, tets, STEEL, n_modes=16).eigenvalues
+        a[axis] = math.exp(-step)
+        down = modal_analysis(verts * a, tets, STEEL, n_modes=16).eigenvalues
+        fd = (np.log(up) - np.log(down)) / (2.0 * step)
+        # The box's modes are simple (no degenerate pairs), so the diagonal is the derivative.
+        np.testing.assert_allclose(np.diag(h[axis]), fd, atol=2e-5)
+
+
+@pytest.mark.parametrize("a", [(1.1, 1.0 / 1.1, 1.0), (1.0, 1.1, 1.0 / 1.1), (1.08, 1.05, 1.0 / (1.08 * 1.05))])
+def test_stretched_spectrum_matches_direct_solve(box_entry, a):
+    verts, tets, result = box_entry
+    a = np.asarray(a)
+    got, mixing = stretched_spectrum(result.eigenvalues, result.sensitivities, a)
+    ref = modal_analysis(verts * a, tets, STEEL, n_modes=16).eigenvalues
+    rel = np.sqrt(got[:6] / ref[:6]) - 1.0
+    # First order in log(a): the error is second order, (max |log a_i|)^2 at most.
+    tol = max(STRETCH_REL_TOL, float(np.max(np.abs(np.log(a)))) ** 2)
+    assert np.all(np.abs(rel) < tol), rel
+    np.testing.assert_allclose(mixing.T @ mixing, np.eye(16), atol=1e-12)
+
+
 def test_disconnected_mesh_rejected():
-    verts, tets = _beam(4, 1)
+    verts, tets = _structured_beam(4, 1)
     shifted = verts + np.array([2.0, 0.0, 0.0])
     both_v = np.vstack([verts, shifted])
     both_t = np.vstack([tets, tets + len(verts)])
@@ -182,7 +244,7 @@ def test_disconnected_mesh_rejected():
 
 
 def test_frequencies_scale_as_inverse_length():
-    verts, tets = _beam(10, 2)
+    verts, tets = _structured_beam(10, 2)
     base = modal_analysis(verts, tets, STEEL, n_modes=8)
     scaled = modal_analysis(2.5 * verts, tets, STEEL, n_modes=8)
     np.testing.assert_allclose(
@@ -199,7 +261,7 @@ def test_scale_frequencies_helper():
 
 
 def test_frequencies_scale_as_sqrt_stiffness():
-    verts, tets = _beam(6, 1)
+    verts, tets = _structured_beam(6, 1)
     soft = Material("soft", 50e9, 0.3, 7850.0)
     f_steel = modal_analysis(verts, tets, STEEL, n_modes=4).frequencies_hz
     f_soft = modal_analysis(verts, tets, soft, n_modes=4).frequencies_hz
@@ -222,13 +284,16 @@ def test_bad_mesh_raises_value_error(verts, tets, message):
 
 
 def test_bad_arguments_raise_value_error():
-    verts, tets = _beam(2, 1)
+    verts, tets = _structured_beam(2, 1)
     with pytest.raises(ValueError, match="n_modes"):
         modal_analysis(verts, tets, STEEL, n_modes=0)
     with pytest.raises(ValueError, match="too few"):
-        modal_analysis(verts, tets, STEEL, n_modes=100)
+        modal_analysis(verts, tets, STEEL, n_modes=1000)
     with pytest.raises(ValueError, match="Material"):
         modal_analysis(verts, tets, "steel")
+    for order in (0, 3, True, "2"):
+        with pytest.raises(ValueError, match="order"):
+            modal_analysis(verts, tets, STEEL, order=order)
 
 
 @pytest.mark.parametrize(
