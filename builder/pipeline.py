@@ -34,12 +34,13 @@ from builder.masscheck import check_mass, envelope_bounds
 from builder.materials import STEEL, Material
 from builder.modal import modal_analysis
 from builder.sectors import sector_collision_shape
-from builder.tetra import tetrahedralize
+from builder.tetra import tetrahedralize, thin_edge_length_fac
 from shapedb.errors import ShapedbError
 from shapedb.geometry import describe_solid, normalization_of, prepare_solid, tet_mass_properties
 from shapedb.wire import encode_array
 
-PAYLOAD_FORMAT = 1
+PAYLOAD_FORMAT = 2
+"""docs/database.md; format 2 holds quadratic-element modes and their stretch sensitivities."""
 VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
 STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
 
@@ -56,7 +57,10 @@ class BuildOptions:
     """Everything besides the task list that determines the content of a database.
 
     edge_length_fac, epsilon : fTetWild target edge and envelope, relative to the bbox diagonal
+    thickness_fac : the target edge of thin solids is at most this times their thickness
+        (builder.tetra.thin_edge_length_fac)
     n_modes : elastic modes per entry
+    element_order : 2 (quadratic tetrahedra, converged on these meshes) or 1 (linear; locks in bending)
     material : Material of the modal analysis
     grid : descriptor grid
     max_pieces : CoACD's piece limit (user meshes that are not convex)
@@ -64,8 +68,10 @@ class BuildOptions:
     """
 
     edge_length_fac: float = 0.1
+    thickness_fac: float = 1.5
     epsilon: float = 5e-3
     n_modes: int = 16
+    element_order: int = 2
     material: Material = STEEL
     grid: int = 10
     max_pieces: int = 16
@@ -225,8 +231,9 @@ def run_task(task, options=BuildOptions(), clock=None):
         timings[stage] = now() - t
 
         t, stage = now(), "tetrahedralize"
-        tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces,
-                                     edge_length_fac=options.edge_length_fac, epsilon=options.epsilon)
+        edge = thin_edge_length_fac(normalized.vertices, options.edge_length_fac, options.thickness_fac)
+        tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces, edge_length_fac=edge,
+                                     epsilon=options.epsilon)
         timings[stage] = now() - t
 
         t, stage = now(), "mass_check"
@@ -240,7 +247,8 @@ def run_task(task, options=BuildOptions(), clock=None):
         timings[stage] = now() - t
 
         t, stage = now(), "modal"
-        modes = modal_analysis(tet_v, tets, options.material, options.n_modes)
+        modes = modal_analysis(tet_v, tets, options.material, options.n_modes, order=options.element_order,
+                               stretch=True)
         timings[stage] = now() - t
 
         t, stage = now(), "collision"
@@ -260,7 +268,9 @@ def run_task(task, options=BuildOptions(), clock=None):
                   "eigenvalues": encode_array(modes.eigenvalues.astype(np.float64)),
                   "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
                   "shapes": encode_array(modes.modes.astype(np.float32)),
-                  "rigid_removed": int(modes.n_rigid_removed)},
+                  "rigid_removed": int(modes.n_rigid_removed),
+                  "element_order": int(modes.order),
+                  "sensitivities": encode_array(modes.sensitivities.astype(np.float64))},
         "collision": collision_dict(shape),
     })
     meta = {

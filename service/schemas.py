@@ -43,6 +43,7 @@ class MatchOptions(_Strict):
     k: int = Field(1, ge=1)
     include_physics: bool = True
     frame: Literal["normalized", "query"] = "normalized"
+    adapt: Literal["affine", "similarity"] = "affine"
     density: float | None = Field(None, gt=0.0, le=MAX_DENSITY, allow_inf_nan=False)
     open_mesh: Literal["hull", "reject"] = "hull"
 

@@ -11,6 +11,12 @@ class CorruptDatabaseError(DatabaseError):
     code = "database_corrupt"
 
 
+class UnsupportedFormatError(DatabaseError):
+    """A database of another on-disk format version (docs/database.md): rebuild it."""
+
+    code = "database_format"
+
+
 class IncompleteDatabaseError(DatabaseError):
     code = "database_incomplete"
 

@@ -3,7 +3,14 @@
 import hashlib
 import struct
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""The on-disk format this code writes and reads (docs/database.md)."""
+
+FORMAT_HISTORY = {
+    1: "format 1: modes of linear tetrahedra, tens of percent too stiff; no stretch sensitivities",
+    2: "format 2: modes of quadratic tetrahedra with stretch sensitivities",
+}
+"""What each format version held, for the refusal message of an older database."""
 MANIFEST_KEY = b"manifest"
 DB_MANIFEST = b"manifest"
 DB_META = b"meta"

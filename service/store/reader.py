@@ -13,7 +13,13 @@ import lmdb
 import msgpack
 
 from service.store import layout
-from service.store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError, IncompleteDatabaseError
+from service.store.errors import (
+    CorruptDatabaseError,
+    DatabaseError,
+    EntryNotFoundError,
+    IncompleteDatabaseError,
+    UnsupportedFormatError,
+)
 
 
 def _unpack(raw, what):
@@ -61,10 +67,14 @@ class DatabaseReader:
         if raw is None:
             raise CorruptDatabaseError(f"{self.path}: no manifest")
         m = _unpack(raw, "the manifest")
-        if not isinstance(m, dict) or m.get("format_version") != layout.FORMAT_VERSION:
-            raise CorruptDatabaseError(
-                f"{self.path}: format_version {m.get('format_version') if isinstance(m, dict) else None!r}, "
-                f"this reader knows {layout.FORMAT_VERSION}")
+        if not isinstance(m, dict):
+            raise CorruptDatabaseError(f"{self.path}: the manifest is not a map")
+        version = m.get("format_version")
+        if version != layout.FORMAT_VERSION:
+            hint = layout.FORMAT_HISTORY.get(version, "an unknown format")
+            raise UnsupportedFormatError(
+                f"{self.path}: database format {version!r} ({hint}); this reader reads format "
+                f"{layout.FORMAT_VERSION} only: rebuild the database with `shapedb build`")
         return m
 
     @property

@@ -28,7 +28,7 @@ def _normalized_box_physics():
                    pieces=[(solid.vertices, solid.faces.astype(np.int32))],
                    primitives=[{"type": "box", "center": np.zeros(3), "rotation": np.eye(3),
                                 "half_extents": np.array([1.0, 0.5, 0.25]) / 1.0}],
-                   collision_method="hull")
+                   collision_method="hull", surface_inertia=solid.mass.inertia)
 
 
 @pytest.mark.parametrize("scale", [0.1, 1.0, 7.5])

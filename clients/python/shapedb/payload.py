@@ -1,17 +1,24 @@
 """The physics payload of a database entry (docs/database.md), decoded and adapted.
 
 Decoding turns the msgpack blob into numpy arrays; :meth:`Physics.in_query_frame`
-applies the paper's section 5: positions by T^-1, mass and inertia for a
+maps the entry onto the query: the residual axis stretch (:mod:`shapedb.adapt`),
+then the paper's section 5: positions by T^-1, mass and inertia for a
 density, frequencies by 1/L, mode shapes rotated and rescaled.
 """
+
+from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
 import msgpack
 import numpy as np
 
+from shapedb.adapt import Adaptation, adapt_normalized
 from shapedb.errors import WireError
 from shapedb.wire import decode_array, encode_array
+
+PAYLOAD_FORMAT = 2
+"""The payload format this SDK decodes (docs/database.md)."""
 
 
 @dataclass(frozen=True)
@@ -20,14 +27,18 @@ class Physics:
 
     surface_vertices (n, 3) float64, surface_faces (m, 3) int32
     tet_vertices (p, 3) float64, tets (q, 4) int32
-    volume float, center (3,) float64, inertia (3, 3) float64 (unit density)
+    volume float, center (3,) float64, inertia (3, 3) float64 (unit density, from the tets)
+    surface_inertia (3, 3) float64, the surface's (unit density; the stretch is fitted on it)
     frequencies_hz (k,) float64, eigenvalues (k,) float64, mode_shapes (k, p, 3) float32
+    element_order int, the tetrahedra's polynomial order of the modal solve (2)
+    sensitivities (3, k, k) float64 or None, the stretch sensitivities (normalized, unstretched entries)
     material dict (name, young, poisson, density)
     pieces list of ((v, 3) float64, (f, 3) int32) convex collision pieces
     primitives list of dict (sphere / box / capsule)
     collision_method str
     frame str, "normalized" or "query"
     density float, the density mass and inertia are given for (1.0 = unit density)
+    adaptation Adaptation or None, how the entry was mapped onto the query (query frame)
     """
 
     entry_id: int
@@ -45,15 +56,19 @@ class Physics:
     pieces: list
     primitives: list
     collision_method: str
+    surface_inertia: np.ndarray
+    element_order: int = 2
+    sensitivities: np.ndarray | None = None
     frame: str = "normalized"
     density: float = 1.0
+    adaptation: Adaptation | None = None
 
     @property
     def mass(self):
         return self.density * self.volume
 
-    def in_query_frame(self, T, density=None):
-        """The same physics expressed in the query's frame.
+    def in_query_frame(self, T, density=None, moments=None, adapt="affine"):
+        """The same physics mapped onto the query, in the query's frame.
 
         Parameters
         ----------
@@ -61,15 +76,24 @@ class Physics:
         density : float, optional; mass and inertia are for this density
             (default: the entry's material density). Frequencies and mode shapes are
             rescaled for it too (same stiffness, other density).
+        moments : (3,) float64, optional; the query's normalized principal moments of
+            inertia (its descriptor's ``moments``). Needed by the affine adaptation.
+        adapt : str, ``affine`` (default: the residual axis stretch, then the
+            similarity; see :mod:`shapedb.adapt`) or ``similarity`` (the paper's mapping)
 
         Returns
         -------
-        Physics with frame "query". Its volume is the query's own, ``L^3`` (the
-        normalized solid has volume 1 by definition); the inertia is the entry's,
-        rescaled to that volume, so mass and inertia are consistent.
+        Physics with frame "query" and its ``adaptation``. Its volume is the
+        query's own, ``L^3`` (the normalized solid has volume 1 by definition);
+        the inertia is the (stretched) entry's, rescaled to that volume, so mass
+        and inertia are consistent.
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
+        return adapt_normalized(self, moments, adapt)._similarity(T, density)
+
+    def _similarity(self, T, density):
+        """Section 5 of the paper: normalized frame -> query frame by ``T^-1``."""
         T = np.asarray(T, dtype=np.float64)
         sr = T[:3, :3]
         s = float(np.cbrt(np.linalg.det(sr)))
@@ -111,6 +135,7 @@ class Physics:
             volume=L**3,
             center=pos(self.center),
             inertia=(R.T @ self.inertia @ R) * L**5 * (rho / self.density) / self.volume,
+            surface_inertia=(R.T @ self.surface_inertia @ R) * L**5 * (rho / self.density),
             frequencies_hz=freq,
             eigenvalues=(2 * np.pi * freq) ** 2,
             mode_shapes=shapes.astype(np.float32),
@@ -130,7 +155,7 @@ def decode_physics(blob):
 
     Raises
     ------
-    WireError if the blob is not a payload of format 1.
+    WireError if the blob is not a payload of format 2 (:data:`PAYLOAD_FORMAT`).
     """
     if isinstance(blob, (bytes, bytearray, memoryview)):
         try:
@@ -140,8 +165,9 @@ def decode_physics(blob):
     else:
         p = blob
     try:
-        if p.get("format") != 1:
-            raise WireError(f"unknown payload format {p.get('format')!r}")
+        if p.get("format") != PAYLOAD_FORMAT:
+            raise WireError(f"payload format {p.get('format')!r}: this SDK reads format {PAYLOAD_FORMAT} "
+                            "(quadratic-element modes); rebuild the database with `shapedb build`")
         mass, modes, coll = p["mass"], p["modes"], p["collision"]
         return Physics(
             entry_id=int(p["id"]),
@@ -161,8 +187,12 @@ def decode_physics(blob):
             primitives=[{k: (_arr(v, k) if isinstance(v, dict) else v) for k, v in prim.items()}
                         for prim in coll["primitives"]],
             collision_method=str(coll["method"]),
+            surface_inertia=_arr(mass["surface_inertia"], "mass.surface_inertia", "<f8", (3, 3)),
+            element_order=int(modes["element_order"]),
+            sensitivities=(None if modes.get("sensitivities") is None else
+                           _arr(modes["sensitivities"], "modes.sensitivities", "<f8", (3, None, None))),
         )
-    except (KeyError, TypeError, AttributeError) as exc:
+    except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise WireError(f"the physics blob lacks a field or has a wrong type: {exc!r}") from None
 
 
@@ -175,14 +205,17 @@ def encode_physics(ph: Physics, binary=True):
         return {k: (a(v, np.float64) if isinstance(v, np.ndarray) else v) for k, v in p.items()}
 
     return {
-        "format": 1, "id": ph.entry_id, "frame": ph.frame, "density": ph.density,
+        "format": PAYLOAD_FORMAT, "id": ph.entry_id, "frame": ph.frame, "density": ph.density,
         "surface": {"vertices": a(ph.surface_vertices, np.float64), "faces": a(ph.surface_faces, np.int32)},
         "tets": {"vertices": a(ph.tet_vertices, np.float64), "tets": a(ph.tets, np.int32)},
         "mass": {"volume": ph.volume, "mass": ph.mass, "center": a(ph.center, np.float64),
-                 "inertia": a(ph.inertia, np.float64)},
+                 "inertia": a(ph.inertia, np.float64), "surface_inertia": a(ph.surface_inertia, np.float64)},
         "modes": {"material": ph.material, "eigenvalues": a(ph.eigenvalues, np.float64),
-                  "frequencies_hz": a(ph.frequencies_hz, np.float64), "shapes": a(ph.mode_shapes, np.float32)},
+                  "frequencies_hz": a(ph.frequencies_hz, np.float64), "shapes": a(ph.mode_shapes, np.float32),
+                  "element_order": ph.element_order,
+                  **({} if ph.sensitivities is None else {"sensitivities": a(ph.sensitivities, np.float64)})},
         "collision": {"method": ph.collision_method,
                       "pieces": [{"vertices": a(v, np.float64), "faces": a(f, np.int32)} for v, f in ph.pieces],
                       "primitives": [prim(p) for p in ph.primitives]},
+        **({} if ph.adaptation is None else {"adaptation": ph.adaptation.as_dict()}),
     }

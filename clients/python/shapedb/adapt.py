@@ -1,0 +1,214 @@
+"""An entry's physics mapped onto a query: the residual axis stretch, then the similarity.
+
+The paper (section 5) maps an entry back to the query by a similarity: the
+rotation and uniform scale of the query's normalization ``T``. Entries are
+axis scalings of base shapes, so a query between two grid points differs from
+its entry by a residual stretch along the shared principal axes, and a
+similarity leaves that difference in the answer. The affine adaptation
+(``adapt="affine"``, the default) first stretches the entry in its normalized
+frame by the volume-keeping ``A = diag(a)`` that makes its second moments
+proportional to the query's (:func:`shapedb.stretch.volume_kept_stretch`):
+
+* positions (surface, tets, collision pieces, centre) map by ``A``;
+* the unit-density inertia follows from the stretched second moments
+  ``A C A`` (``det A = 1``: the volume is kept);
+* frequencies and mode shapes follow the stretch sensitivities of the
+  quadratic-element solve (:func:`shapedb.stretch.stretched_spectrum`); mode
+  shapes keep their values (``u'(x') = u(x)``), mixed by an orthogonal matrix,
+  so they stay mass-orthonormal;
+* primitives are refitted as bounding primitives of the stretched ones (a
+  stretched sphere is an ellipsoid: it becomes the sphere of radius
+  ``r max(a)``; a box becomes the box in the closest rotation of ``A R`` that
+  bounds the stretched box, exact when its axes are the principal axes; a
+  capsule keeps its axis direction ``A R e_z``, its half height grows by
+  ``|A R e_z|`` and its radius by ``max(a)``).
+
+A stretch is applied only while ``max |log a_i| <= MAX_LOG_STRETCH``; a larger
+one would map the entry onto a shape it does not resemble (the answer is then
+the similarity, and :class:`Adaptation` says so). The identity stretch is not
+applied at all, so the answer is bit for bit the similarity's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from shapedb.stretch import (
+    check_stretch,
+    second_moment_tensor,
+    stretch_inertia,
+    stretch_magnitude,
+    stretched_spectrum,
+    volume_kept_stretch,
+)
+
+if TYPE_CHECKING:
+    from shapedb.payload import Physics
+
+ADAPT_MODES = ("affine", "similarity")
+"""``affine``: residual axis stretch, then the similarity (default); ``similarity``: the paper's mapping."""
+
+MAX_LOG_STRETCH = math.log(1.3)
+"""A residual stretch with some factor beyond 1.3 (or below 1/1.3) is not applied."""
+
+
+@dataclass(frozen=True)
+class Adaptation:
+    """How an entry was mapped onto the query.
+
+    mode : str, ``affine`` or ``similarity`` (what was asked)
+    residual_stretch : (3,) float64, the axis stretch from the entry to the query (ones if unknown)
+    stretch : (3,) float64, the stretch applied (ones when none was)
+    applied : bool, whether the stretch was applied
+    too_large : bool, the residual stretch exceeded ``MAX_LOG_STRETCH`` (so it was not applied)
+    """
+
+    mode: str = "similarity"
+    residual_stretch: np.ndarray = field(default_factory=lambda: np.ones(3))
+    stretch: np.ndarray = field(default_factory=lambda: np.ones(3))
+    applied: bool = False
+    too_large: bool = False
+
+    def as_dict(self) -> dict:
+        """Plain values (lists of floats) for the wire."""
+        return {"mode": self.mode, "residual_stretch": [float(x) for x in self.residual_stretch],
+                "stretch": [float(x) for x in self.stretch], "applied": bool(self.applied),
+                "too_large": bool(self.too_large)}
+
+
+def check_moments(moments) -> np.ndarray:
+    """``(3,) float64`` principal moments of inertia of a normalized solid, finite and > 0."""
+    m = np.asarray(moments, dtype=np.float64)
+    if m.shape != (3,) or not np.all(np.isfinite(m)) or not np.all(m > 0.0):
+        raise ValueError(f"moments must be three finite values > 0, got {moments!r}")
+    return m
+
+
+def residual_stretch(ph: Physics, moments) -> np.ndarray:
+    """The volume-keeping axis stretch from an entry to a query.
+
+    Parameters
+    ----------
+    ph : Physics
+        The entry, in its normalized frame.
+    moments : (3,) float64
+        The query's normalized principal moments of inertia ``l1 <= l2 <= l3``
+        (its descriptor's ``moments``, docs/descriptors.md section 3).
+
+    Returns
+    -------
+    (3,) float64, product 1, along the normalized axes.
+    """
+    query = np.diag(second_moment_tensor(np.diag(check_moments(moments))))
+    entry = np.diag(second_moment_tensor(ph.surface_inertia))
+    return volume_kept_stretch(entry, query)
+
+
+def _polar_rotation(m: np.ndarray) -> np.ndarray:
+    """The proper rotation closest to ``m`` ((3, 3) float64)."""
+    u, _, vt = np.linalg.svd(m)
+    r = u @ vt
+    if np.linalg.det(r) < 0.0:
+        u[:, -1] = -u[:, -1]
+        r = u @ vt
+    return r
+
+
+def stretch_primitive(prim: dict, a: np.ndarray) -> dict:
+    """A bounding primitive of ``prim`` stretched by ``diag(a)`` (see the module docstring)."""
+    q = dict(prim)
+    q["center"] = np.asarray(prim["center"], dtype=np.float64) * a
+    grow = float(np.max(a))
+    kind = prim.get("type")
+    if kind == "sphere":
+        q["radius"] = float(prim["radius"]) * grow
+    elif kind == "box":
+        cols = a[:, None] * np.asarray(prim["rotation"], dtype=np.float64)
+        rot = _polar_rotation(cols)
+        edges = cols * np.asarray(prim["half_extents"], dtype=np.float64)[None, :]
+        q["rotation"] = rot
+        q["half_extents"] = np.sum(np.abs(rot.T @ edges), axis=1)
+    elif kind == "capsule":
+        cols = a[:, None] * np.asarray(prim["rotation"], dtype=np.float64)
+        axis = cols[:, 2]
+        length = float(np.linalg.norm(axis))
+        z = axis / length
+        x = cols[:, 0] - (cols[:, 0] @ z) * z
+        x /= np.linalg.norm(x)
+        q["rotation"] = np.stack([x, np.cross(z, x), z], axis=1)
+        q["half_height"] = float(prim["half_height"]) * length
+        q["radius"] = float(prim["radius"]) * grow
+    else:
+        raise ValueError(f"unknown primitive type {kind!r}")
+    return q
+
+
+def stretch_physics(ph: Physics, a) -> Physics:
+    """The entry stretched by ``diag(a)`` in its normalized frame (``det(a)`` must be 1).
+
+    Parameters
+    ----------
+    ph : Physics
+        Normalized physics with stretch sensitivities (payload format 2).
+    a : (3,) float64
+        Axis factors with product 1.
+
+    Returns
+    -------
+    Physics, still in the normalized frame, without sensitivities (they
+    describe the unstretched entry).
+    """
+    if ph.frame != "normalized":
+        raise ValueError("stretch_physics applies to normalized physics")
+    s = check_stretch(a)
+    if abs(float(np.prod(s)) - 1.0) > 1e-9:
+        raise ValueError(f"the stretch must keep the volume (product 1), got {s!r}")
+    if ph.sensitivities is None:
+        raise ValueError("this payload has no stretch sensitivities")
+    eig, mixing = stretched_spectrum(ph.eigenvalues, ph.sensitivities, s)
+    shapes = np.einsum("bj,bpc->jpc", mixing, ph.mode_shapes.astype(np.float64))
+    return replace(
+        ph,
+        surface_vertices=ph.surface_vertices * s,
+        tet_vertices=ph.tet_vertices * s,
+        center=ph.center * s,
+        inertia=stretch_inertia(ph.inertia, s),
+        surface_inertia=stretch_inertia(ph.surface_inertia, s),
+        eigenvalues=eig,
+        frequencies_hz=np.sqrt(eig) / (2.0 * math.pi),
+        mode_shapes=shapes.astype(np.float32),
+        pieces=[(v * s, f) for v, f in ph.pieces],
+        primitives=[stretch_primitive(p, s) for p in ph.primitives],
+        sensitivities=None,
+    )
+
+
+def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine") -> Physics:
+    """The entry mapped onto the query's shape in the normalized frame (before the similarity).
+
+    Parameters
+    ----------
+    ph : Physics, normalized
+    moments : (3,) float64 or None
+        The query's normalized principal moments; without them only the
+        similarity is possible.
+    adapt : str, ``affine`` or ``similarity``
+
+    Returns
+    -------
+    Physics with its ``adaptation`` set.
+    """
+    if adapt not in ADAPT_MODES:
+        raise ValueError(f"adapt must be one of {ADAPT_MODES}, got {adapt!r}")
+    if moments is None or adapt == "similarity" or ph.sensitivities is None:
+        return replace(ph, adaptation=Adaptation(mode=adapt))
+    a = residual_stretch(ph, moments)
+    too_large = stretch_magnitude(a) > MAX_LOG_STRETCH
+    if too_large or np.all(a == 1.0):
+        return replace(ph, adaptation=Adaptation(mode=adapt, residual_stretch=a, too_large=too_large))
+    out = stretch_physics(ph, a)
+    return replace(out, adaptation=Adaptation(mode=adapt, residual_stretch=a, stretch=a, applied=True))
