@@ -57,7 +57,7 @@ class BuildOptions:
     """Everything besides the task list that determines the content of a database.
 
     edge_length_fac, epsilon : fTetWild target edge and envelope, relative to the bbox diagonal
-    thickness_fac : the target edge of thin solids is at most this times their thickness
+    thickness_fac : the target edge of slender solids is at most this times their width
         (builder.tetra.thin_edge_length_fac)
     n_modes : elastic modes per entry
     element_order : 2 (quadratic tetrahedra, converged on these meshes) or 1 (linear; locks in bending)

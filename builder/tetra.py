@@ -48,6 +48,8 @@ from contextlib import contextmanager
 from types import ModuleType
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
 
 from shapedb.geometry import tet_volumes
 
@@ -179,19 +181,54 @@ def _clean_tets(vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.
     tets[negative, 2], tets[negative, 3] = tets[negative, 3].copy(), tets[negative, 2].copy()
     diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     tets = tets[np.abs(vol) > MIN_REL_TET_VOLUME * diag**3]
+    tets = tets[main_face_component(tets, signed_volumes(vertices, tets))]
     used, inverse = np.unique(tets, return_inverse=True)
     return np.ascontiguousarray(vertices[used]), inverse.reshape(-1, 4).astype(np.int64)
 
 
-def thin_edge_length_fac(vertices: np.ndarray, edge_length_fac: float, thickness_fac: float) -> float:
-    """The target edge (relative to the bounding-box diagonal) refined for thin solids.
+def main_face_component(tets: np.ndarray, volumes: np.ndarray) -> np.ndarray:
+    """``(q,) bool``: the tets of the face-connected component of largest volume.
 
-    ``min(edge_length_fac, thickness_fac * t / D)`` with ``t`` the smallest
-    axis-aligned extent of ``vertices`` (the normalized frame's minor axis, so
-    the thickness of a plate or a beam) and ``D`` the bounding-box diagonal:
-    a slender beam gets about ``1 / thickness_fac`` tets across its
-    thickness-to-edge ratio instead of one coarse tet along several
-    thicknesses. Chunky solids keep ``edge_length_fac``.
+    fTetWild sometimes leaves a few tets joined to the body by an edge or a
+    vertex only. Each such tet adds zero-energy modes (a hinge about the edge)
+    to the free-free problem, so only tets that share faces with the main body
+    are kept; the dropped volume is within the envelope that the mass check
+    of the pipeline bounds.
+
+    Parameters
+    ----------
+    tets : (q, 4) int64
+    volumes : (q,) float64
+    """
+    t = np.asarray(tets, dtype=np.int64)
+    if t.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    faces = np.sort(t[:, [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]].reshape(-1, 3), axis=1)
+    owner = np.repeat(np.arange(t.shape[0]), 4)
+    _, face_id = np.unique(faces, axis=0, return_inverse=True)
+    face_id = face_id.ravel()
+    order = np.argsort(face_id, kind="stable")
+    fid, own = face_id[order], owner[order]
+    shared = fid[1:] == fid[:-1]
+    graph = scipy.sparse.coo_matrix((np.ones(int(shared.sum())), (own[:-1][shared], own[1:][shared])),
+                                    shape=(t.shape[0], t.shape[0]))
+    n, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    if n == 1:
+        return np.ones(t.shape[0], dtype=bool)
+    return label == int(np.argmax(np.bincount(label, weights=np.abs(volumes))))
+
+
+def thin_edge_length_fac(vertices: np.ndarray, edge_length_fac: float, thickness_fac: float) -> float:
+    """The target edge (relative to the bounding-box diagonal) refined for slender solids.
+
+    ``min(edge_length_fac, thickness_fac * t / D)`` with ``t`` the middle of
+    the three axis-aligned extents of ``vertices`` (in the normalized frame:
+    the width of a beam or a rod) and ``D`` the bounding-box diagonal. A
+    slender beam then gets more than one coarse tet along each few
+    thicknesses, which quadratic elements need to stay within 2 % of
+    Timoshenko at L/h = 20; plates (one small extent) and chunky solids keep
+    ``edge_length_fac``, where quadratic elements are already within about
+    1 % (docs/physics.md).
 
     Parameters
     ----------
@@ -207,11 +244,11 @@ def thin_edge_length_fac(vertices: np.ndarray, edge_length_fac: float, thickness
         raise ValueError(f"vertices must be (n, 3) with n > 0, got shape {v.shape}")
     if not (edge_length_fac > 0.0 and thickness_fac > 0.0):
         raise ValueError(f"edge_length_fac and thickness_fac must be > 0, got {edge_length_fac}, {thickness_fac}")
-    extent = np.ptp(v, axis=0)
+    extent = np.sort(np.ptp(v, axis=0))
     diag = float(np.linalg.norm(extent))
     if not diag > 0.0:
         raise ValueError("the vertices span no volume")
-    return float(min(edge_length_fac, thickness_fac * float(extent.min()) / diag))
+    return float(min(edge_length_fac, thickness_fac * float(extent[1]) / diag))
 
 
 def tetrahedralize(

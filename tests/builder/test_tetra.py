@@ -136,3 +136,31 @@ def test_leaves_working_directory_clean(tmp_path, monkeypatch):
     tetrahedralize(mesh.vertices, mesh.faces, edge_length_fac=0.2)
     assert pathlib.Path.cwd() == tmp_path
     assert list(tmp_path.iterdir()) == []
+
+
+def test_tets_joined_by_an_edge_only_are_dropped():
+    """A tet that touches the body along an edge would add a hinge mode: only face-connected tets stay."""
+    from builder.tetra import main_face_component
+
+    body = np.array([[0, 1, 2, 3], [1, 2, 3, 4]])  # two tets sharing the face (1, 2, 3)
+    hinge = np.array([[2, 3, 5, 6]])  # shares only the edge (2, 3)
+    tets = np.vstack([body, hinge])
+    keep = main_face_component(tets, np.array([1.0, 1.0, 0.5]))
+    assert keep.tolist() == [True, True, False]
+    # The component of largest volume wins, not the one with the most tets.
+    keep = main_face_component(tets, np.array([0.1, 0.1, 5.0]))
+    assert keep.tolist() == [False, False, True]
+    assert main_face_component(body, np.ones(2)).all()
+
+
+def test_slender_solids_get_a_finer_target_edge():
+    from builder.tetra import thin_edge_length_fac
+
+    beam = np.array([[0, 0, 0], [1.0, 0.05, 0.05]])
+    plate = np.array([[0, 0, 0], [1.0, 1.0, 0.05]])
+    chunk = np.array([[0, 0, 0], [1.0, 0.8, 0.6]])
+    assert thin_edge_length_fac(beam, 0.1, 1.5) == pytest.approx(1.5 * 0.05 / np.linalg.norm([1, 0.05, 0.05]))
+    assert thin_edge_length_fac(plate, 0.1, 1.5) == 0.1
+    assert thin_edge_length_fac(chunk, 0.1, 1.5) == 0.1
+    with pytest.raises(ValueError):
+        thin_edge_length_fac(np.zeros((2, 3)), 0.1, 1.5)
