@@ -45,9 +45,28 @@ class MatchResult:
         """The payload decoded to numpy arrays, in the normalized frame (or None)."""
         return None if self.physics_blob is None else decode_physics(self.physics_blob)
 
-    def physics_in_query_frame(self, density=None) -> Physics:
-        """The payload expressed in the query's frame (T^-1, scale, density)."""
+    @property
+    def query_moments(self) -> np.ndarray | None:
+        """``(3,) float64`` the query's normalized principal moments ``l1 <= l2 <= l3`` (or None).
+
+        From :attr:`query_mass` and ``T``: the normalized inertia is
+        ``s^3 M J M^T`` with ``M = T[:3, :3] = s R`` (docs/descriptors.md, section 3).
+        """
+        if self.query_mass is None:
+            return None
+        m = np.asarray(self.T, dtype=np.float64)[:3, :3]
+        s = float(np.cbrt(abs(np.linalg.det(m))))
+        normalized = s**3 * (m @ np.asarray(self.query_mass.inertia, dtype=np.float64) @ m.T)
+        return np.linalg.eigvalsh((normalized + normalized.T) * 0.5)
+
+    def physics_in_query_frame(self, density=None, adapt="affine") -> Physics:
+        """The payload mapped onto the query, in the query's frame.
+
+        ``adapt="affine"`` (default) applies the residual axis stretch between the
+        entry and the query first (:mod:`shapedb.adapt`; it needs the answer's
+        ``query_mass``), ``"similarity"`` only ``T^-1``, the scale and the density.
+        """
         ph = self.physics
         if ph is None:
             raise ValueError("this result carries no physics; fetch it with Client.physics(entry_id)")
-        return ph.in_query_frame(self.T, density)
+        return ph.in_query_frame(self.T, density, moments=self.query_moments, adapt=adapt)
