@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from bench.ground_truth import GTCache, GTSettings, default_cache_dir, ground_truth, level_key, mesh_digest, solve_level  # noqa: E402
+from bench.ground_truth import GTCache, GTSettings, cached_level, default_cache_dir, ground_truth, mesh_digest  # noqa: E402
 from builder.materials import STEEL  # noqa: E402
 
 SPHERE_TORSIONAL_L2_ETA = 2.5011
@@ -73,15 +73,7 @@ def sphere_errors(freqs, ref):
 def ladder(vertices, faces, settings, levels, cache):
     """Every level of ``levels`` solved (cached): list of solve_level dicts."""
     digest = mesh_digest(vertices, faces)
-    out = []
-    for fac in levels:
-        key = level_key(digest, settings, fac)
-        rec = cache.get(key)
-        if rec is None:
-            rec = solve_level(vertices, faces, settings, fac)
-            cache.put(key, rec)
-        out.append(rec)
-    return out
+    return [cached_level(vertices, faces, digest, settings, fac, cache)[0] for fac in levels]
 
 
 def cases():

@@ -255,6 +255,13 @@ def _yes(ok):
     return "n/a" if ok is None else ("yes" if ok else "NO")
 
 
+def _met(value, goal, below=True):
+    """"yes" / "NO" for value <= goal (or >= when not below); "n/a" without a goal or a finite value."""
+    if goal is None or value is None or not math.isfinite(value):
+        return "n/a"
+    return _yes(value <= goal if below else value >= goal)
+
+
 def _header(results):
     q = results["quick"]
     return [
@@ -279,25 +286,25 @@ def _target_rows(results, s):
     best = aff or sim
     name = "affine" if aff else "similarity"
     st = variant_stats(results, s, results["default"])
-    rows = []
     own = best["own_inertia_max"]
-    if not math.isnan(own):
-        rows.append(("inertia-tensor error of the answer's own (query) inertia, max", "<= 0.5%", _f(own, True),
-                     _yes(own <= INERTIA_TARGET)))
-    rows.append((f"inertia-tensor error of the adapted entry ({name}), median / max", "<= 0.5%",
-                 f"{_f(best['inertia_tensor_median'], True)} / "
-                 f"{_f(max([q['variants'][results['default']]['physics'][name]['errors']['inertia_tensor'] for q in results['queries'] if q['set'] == s], default=float('nan')), True)}",
-                 _yes(best["inertia_tensor_p90"] <= INERTIA_TARGET) if best["n"] else None))
+    entry_max = max((q["variants"][results["default"]]["physics"][name]["errors"]["inertia_tensor"]
+                     for q in results["queries"] if q["set"] == s), default=float("nan"))
+    rows = [("inertia-tensor error of the answer's own (query) inertia, max", "<= 0.5%", _f(own, True),
+             _met(own, INERTIA_TARGET)),
+            (f"inertia-tensor error of the adapted entry ({name}), median / max", "(beside it)",
+             f"{_f(best['inertia_tensor_median'], True)} / {_f(entry_max, True)}", "n/a")]
     goal = FREQ_MEDIAN_TARGET.get(s)
     rows.append((f"first-6 frequency error, median ({name})", f"<= {100 * goal:g}%" if goal else "(none)",
-                 f"{_f(best['freq_median'], True)} ({_f(best['cents_median'])} cents)",
-                 _yes(best["freq_median"] <= goal) if goal else "n/a"))
+                 f"{_f(best['freq_median'], True)} ({_f(best['cents_median'])} cents)"
+                 + (f"; similarity {_f(sim['freq_median'], True)}" if aff else ""),
+                 _met(best["freq_median"], goal)))
     rows.append((f"first-6 frequency error, p90 ({name})", "<= similarity's p90",
                  f"{_f(best['freq_p90'], True)} vs {_f(sim['freq_p90'], True)}",
-                 _yes(best["freq_p90"] <= sim["freq_p90"]) if aff else "n/a"))
+                 _met(best["freq_p90"], sim["freq_p90"]) if aff else "n/a"))
     goal = IOU_MEDIAN_TARGET.get(s)
     rows.append((f"IoU of the adapted entry ({name}), median", f">= {goal}" if goal else "(none)",
-                 _f(best["iou_median"]), _yes(best["iou_median"] >= goal) if goal else "n/a"))
+                 _f(best["iou_median"]) + (f"; similarity {_f(sim['iou_median'])}" if aff else ""),
+                 _met(best["iou_median"], goal, below=False)))
     rows.append(("convex queries answered by a holed entry", "0" if s == "fragment" else "(none)",
                  str(st["holed_for_convex"]), _yes(st["holed_for_convex"] == 0) if s == "fragment" else "n/a"))
     rows.append(("genus of the answer differs from the query's", "(share)", _f(st["genus_mismatch_rate"], True), "n/a"))
@@ -365,7 +372,7 @@ def _ground_truth_section(results):
          f"solved; converged = their first {g['n_freq']} frequencies agree within {100 * g['tol']:g}%; otherwise "
          "the next level is solved and compared once. The finest level solved is the ground truth.\n",
          f"- converged: {len(conv)}/{len(gts)}; failed: {sum(not x['ok'] for x in gts)}.",
-         f"- compute per query (sum of its levels, 1 worker): median {_f(_med(secs))} s, max "
+         f"- compute per query (sum of its levels' solve times, {results.get('gt_workers', 1)} worker(s)): median {_f(_med(secs))} s, max "
          f"{_f(max(secs, default=float('nan')))} s, total {_f(float(np.sum(secs)) if secs else float('nan'))} s.",
          f"- finest-level tets: median {_f(_med([x['levels'][-1]['tets'] for x in gts if x['levels']]))}; "
          f"agreement of the last two levels: median {_f(_med([x['disagreement'] for x in gts]), True)}.", ""]

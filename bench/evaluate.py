@@ -241,7 +241,7 @@ def run_gt_only(args):
     *_, queries = _sets_for(args, manifest)
     log(f"{len(queries)} queries of the {args.preset} preset; ground truth {settings.levels}, P{settings.order}, "
         f"cache {args.gt_cache or '(none)'}")
-    gts = ground_truths(queries, settings, args.gt_cache or None, workers=args.workers, progress=log)
+    gts = ground_truths(queries, settings, args.gt_cache or None, workers=args.gt_workers, progress=log)
     secs = [sum(r["seconds"] for r in g.levels) for g in gts]
     log(f"done: {sum(g.converged for g in gts)}/{len(gts)} converged; compute per query median {np.median(secs):.0f} s, "
         f"max {np.max(secs):.0f} s, total {np.sum(secs):.0f} s")
@@ -276,9 +276,9 @@ def run(args):
     options = build_options(manifest)
     settings = gt_settings(options, args.gt_levels, args.gt_order)
     log(f"{len(queries)} queries; converged ground truth {settings.levels} P{settings.order} "
-        f"({args.workers} workers, cache {args.gt_cache or '(none)'})")
+        f"({args.gt_workers} workers, cache {args.gt_cache or '(none)'})")
     t = time.time()
-    gts = ground_truths(queries, settings, args.gt_cache or None, workers=args.workers, progress=log)
+    gts = ground_truths(queries, settings, args.gt_cache or None, workers=args.gt_workers, progress=log)
     gt_wall = time.time() - t
 
     n_online = args.online if args.online is not None else (1 if args.quick else 3)
@@ -339,7 +339,7 @@ def run(args):
                         "n_freq": settings.n_freq, "tol": settings.tol,
                         "builder_edge_length_fac": settings.builder_edge_length_fac,
                         "material": settings.material.name},
-        "ground_truth_wall_s": gt_wall, "workers": args.workers,
+        "ground_truth_wall_s": gt_wall, "workers": args.workers, "gt_workers": args.gt_workers,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
         "queries": per_query,
         "ground_truth": gt_summary(gts),
@@ -410,8 +410,10 @@ def parse_args(argv=None):
     ap.add_argument("--out", default="docs/evaluation")
     ap.add_argument("--url", help="time HTTP against this running service instead of starting one")
     ap.add_argument("--no-http", action="store_true", help="skip the HTTP timing (unless --url)")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="processes for the ground truth and the entry descriptors (default 1)")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                    help="processes for the entry descriptors")
+    ap.add_argument("--gt-workers", type=int, default=1,
+                    help="processes for the ground truth (default 1: each P2 solve holds a large factorization)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "shapedb-eval-cache"),
                     help="directory for the entries' computed descriptors, keyed by the database checksum "

@@ -206,6 +206,20 @@ def solve_level(vertices, faces, settings, edge_length_fac):
     return out
 
 
+def cached_level(vertices, faces, digest, settings, edge_length_fac, cache):
+    """One level from the cache, or solved and stored: ``(solve_level dict, solved_now bool)``.
+
+    digest : str, :func:`mesh_digest` of the mesh
+    """
+    key = level_key(digest, settings, edge_length_fac)
+    rec = cache.get(key)
+    if rec is not None:
+        return rec, False
+    rec = solve_level(vertices, faces, settings, edge_length_fac)
+    cache.put(key, rec)
+    return rec, True
+
+
 def disagreement(coarse, fine):
     """``max_i |coarse_i - fine_i| / fine_i`` over the common modes (float; inf if none)."""
     c, f = np.asarray(coarse, dtype=np.float64), np.asarray(fine, dtype=np.float64)
@@ -268,13 +282,8 @@ def ground_truth(qid, vertices, faces, settings=GTSettings(), cache=None):
 
     def level(i):
         nonlocal spent
-        fac = settings.levels[i]
-        key = level_key(digest, settings, fac)
-        rec = cache.get(key)
-        if rec is None:
-            rec = solve_level(vertices, faces, settings, fac)
-            spent += rec["seconds"]
-            cache.put(key, rec)
+        rec, fresh = cached_level(vertices, faces, digest, settings, settings.levels[i], cache)
+        spent += rec["seconds"] if fresh else 0.0
         solved.append(rec)
         return rec
 
