@@ -1,20 +1,22 @@
 """PyBullet rigid bodies from the physics a shapedb match returns.
 
-A match gives, in the query's frame (``MatchResult.physics_in_query_frame``):
-the entry's convex collision pieces mapped by T^-1, its centre of mass and its
-inertia tensor. PyBullet wants a body whose inertial frame sits at the centre
-of mass with a diagonal inertia, so the tensor is diagonalized and the body is
-created with ``baseInertialFramePosition`` = centre of mass and
+A match gives two things a rigid body needs, both in the query's frame:
+
+* its mass, centre of mass and inertia tensor: the query's *own*
+  (``MatchResult.query_mass``, exact integrals over the query's surface at
+  unit density, in the query's coordinates), scaled by the density. They do
+  not depend on which entry answered;
+* its collision pieces: the entry's convex pieces mapped onto the query
+  (``MatchResult.physics_in_query_frame``, by default with the affine
+  adaptation: the residual axis stretch between entry and query, then T^-1).
+
+PyBullet wants a body whose inertial frame sits at the centre of mass with a
+diagonal inertia, so the tensor is diagonalized and the body is created with
+``baseInertialFramePosition`` = centre of mass and
 ``baseInertialFrameOrientation`` = principal axes, relative to the *mesh*
 frame (the query's own coordinates). ``basePosition``/``baseOrientation``
 place the mesh frame; ``getBasePositionAndOrientation`` reports the inertial
 frame, and :func:`mesh_pose` converts back.
-
-Mass: the service normalizes every entry to volume 1, so at density rho the
-mass of the query is ``rho * L^3`` with L = ``MatchResult.scale`` (the query's
-own volume to rounding; docs/database.md, "Scaling to a query").
-``Physics.in_query_frame`` gives exactly that mass, and the matched tet
-inertia rescaled to it (the matched shape's inertia per unit volume).
 
 Several convex pieces (a CoACD decomposition) become one multibody: the base
 carries the first piece and all the mass, every further piece is a link on a
@@ -61,13 +63,29 @@ def principal_frame(inertia):
     return moments, axes
 
 
-def rigid_props(result, density):
-    """:class:`RigidProps` and the query-frame Physics of a MatchResult at ``density`` [kg/m^3]."""
-    ph = result.physics_in_query_frame(density)
-    mass = float(ph.mass)  # density x the fragment's own volume (scale^3)
-    inertia = ph.inertia
+def rigid_props(result, density, adapt="affine"):
+    """:class:`RigidProps` of a MatchResult at ``density`` [kg/m^3], and its query-frame Physics.
+
+    Mass, centre and inertia are the query's own (``result.query_mass`` scaled
+    by the density); the collision pieces are the entry's, mapped onto the
+    query with ``adapt`` (``"affine"`` or ``"similarity"``, see
+    ``MatchResult.physics_in_query_frame``), which also gives the returned
+    Physics (surface, tets and modes for the deformation scenario).
+
+    Raises
+    ------
+    ValueError
+        If the answer carries no ``query_mass`` (a service older than the
+        answers' query mass properties), or the density is not positive.
+    """
+    if result.query_mass is None:
+        raise ValueError("the match carries no query_mass: the query's own mass properties are unknown")
+    ph = result.physics_in_query_frame(density, adapt=adapt)
+    mass, inertia = result.query_mass.scaled(float(density))
+    inertia = np.asarray(inertia, dtype=np.float64)
     moments, axes = principal_frame(inertia)
-    return RigidProps(mass, np.asarray(ph.center, dtype=np.float64), inertia, moments, axes, ph.pieces), ph
+    center = np.asarray(result.query_mass.center, dtype=np.float64).copy()
+    return RigidProps(float(mass), center, inertia, moments, axes, ph.pieces), ph
 
 
 def quat_from_matrix(R):

@@ -2,9 +2,11 @@
 
 A steel rod (box, 1.0 x 0.1 x 0.1 m, finely tessellated) and a steel sphere
 (radius 0.25 m) retrieve their physics from a running shapedb service (one
-batch request): collision shape, mass, inertia, and the elastic modes
-(frequencies and mass-normalized shapes, expressed in each query's frame by
-``Physics.in_query_frame``). In weightlessness, PyBullet simulates the rigid
+batch request): mass, centre of mass and inertia are each query's own
+(``MatchResult.query_mass``); the collision shape and the elastic modes
+(frequencies and mass-normalized shapes) are the entry's, adapted onto the
+query and expressed in its frame (``MatchResult.physics_in_query_frame``,
+affine: the residual axis stretch, then T^-1). In weightlessness, PyBullet simulates the rigid
 impact; every step, the contact forces PyBullet applied (normal + friction,
 ``getContactPoints``) at their contact points drive the modes:
 
@@ -19,7 +21,7 @@ visibility, and rendered with TinyRenderer: frames every step (slow motion)
 while the vibration is strongest, then sparser.
 
 The rigid step must resolve the contact well below the rod's first period
-(about 1.2 ms: 806 Hz on the tiny database): the default is 1/4000 s.
+(about 2 ms: 502 Hz on the tiny database): the default is 1/4000 s.
 
 Usage::
 

@@ -6,17 +6,20 @@ is matched by a running shapedb service in ONE batch request (the SDK
 describes the fragments locally, only descriptors travel). Each result gives
 its fragment:
 
-* the collision shape: the entry's convex pieces mapped back into the
-  fragment's frame by T^-1 (``MatchResult.physics_in_query_frame``);
-* mass and inertia at the stated density: mass = rho L^3 (the fragment's own
-  volume, L = ``MatchResult.scale``), inertia = the matched entry's, scaled
-  and rotated into the fragment's frame and rescaled to that mass
-  (``examples.bullet_bodies.rigid_props``).
+* mass, centre of mass and inertia tensor at the stated density: the
+  fragment's own (``MatchResult.query_mass``, exact integrals over the
+  fragment's surface; ``examples.bullet_bodies.rigid_props``);
+* the collision shape: the entry's convex pieces mapped onto the fragment
+  (``MatchResult.physics_in_query_frame``, affine: the residual axis stretch
+  between entry and fragment, then T^-1 into the fragment's frame).
+
+Retrieval ranks entries of the fragment's genus first, so a convex fragment
+(genus 0) is answered by a genus-0 entry, never by a torus or a tube.
 
 The fragments then fly apart from the impact, fall onto a ground plane and
 onto each other in PyBullet (DIRECT, headless). Frames are rendered with
 TinyRenderer into PNGs and a GIF, next to a picture of the fragments beside
-their matched physical meshes (figure 8).
+their physical shapes (figure 8: the adapted entries' surfaces).
 
 Usage::
 
@@ -39,7 +42,8 @@ import pybullet as pb
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from builder.fracture import voronoi_fracture  # noqa: E402
+from builder.collision import convex_hull  # noqa: E402
+from builder.fracture import solid_halfspaces, voronoi_fracture  # noqa: E402
 from examples import bullet_bodies as bb  # noqa: E402
 from examples import render  # noqa: E402
 from shapedb.client import Client  # noqa: E402
@@ -64,8 +68,9 @@ EXPLODE = 0.12
 DT = 1.0 / 240.0
 """Rigid time step [s]."""
 ROLLING_FRICTION = 2e-3
-"""PyBullet rolling/spinning friction [m]: matched shapes are rounder than the fragments they
-stand for (an ellipsoid for a slab) and would otherwise rock on the ground for seconds."""
+"""PyBullet rolling/spinning friction [m]: collision pieces of a matched entry can be rounder
+than the fragment they stand for (an ellipsoid for a slab) and would otherwise rock on the
+ground for seconds."""
 REST_SPEED = 0.05
 """A fragment is at rest below this linear speed [m/s] ..."""
 REST_SPIN = 0.5
@@ -77,16 +82,21 @@ class FragmentReport:
     index: int
     entry_id: int
     entry_name: str
+    entry_family: str
     distance: float
+    stretch: list            # the residual axis stretch applied to the entry (ones when none was)
+    stretch_too_large: bool  # the residual stretch was beyond the adaptation's guard (not applied)
     volume: float            # the fragment's own volume [m^3]
-    mass: float              # simulated mass (rho L^3) [kg]
-    mass_payload: float      # Physics.mass of the query-frame payload (tet volume) [kg]
-    moments_service: list    # principal moments of the simulated inertia [kg m^2]
+    mass: float              # simulated mass (rho x the query's own volume) [kg]
+    mass_payload: float      # Physics.mass of the adapted payload (rho L^3) [kg]
+    moments_simulated: list  # principal moments of the simulated inertia [kg m^2]
     moments_own: list        # principal moments of the fragment's own mesh at the same density
-    inertia_error: float     # max |moment difference| / largest own moment
-    tensor_error: float      # max |tensor difference| / largest own moment (same frame)
-    matched_mesh_error: float    # the service tensor vs the matched surface mesh's own (same frame, same mass)
-    bullet_inertia_error: float  # PyBullet's world inertia vs the service tensor, relative
+    inertia_error: float     # max |tensor difference| / largest own moment (simulated vs own, same frame)
+    center_error: float      # |simulated centre - own centre| / L
+    entry_inertia_error: float   # the adapted entry's tet inertia vs the own, relative (what the entry alone gives)
+    bullet_inertia_error: float  # PyBullet's world inertia and mass vs the simulated ones, relative
+    hull_volume_ratio: float     # volume of the convex hull of the collision pieces / the fragment's volume
+    hull_iou: float              # IoU of that hull with the fragment (both convex)
     pieces: int
     min_z_collision: float = float("nan")  # lowest collision-piece vertex after settling [m]
     min_z_mesh: float = float("nan")       # lowest vertex of the fragment's own surface [m]
@@ -144,13 +154,43 @@ def lookup(client, fragments):
     return results, t1 - t0, t2 - t1
 
 
-def _entry_name(client, entry_id, cache):
-    if entry_id not in cache:
-        try:
-            cache[entry_id] = str(client.entry(entry_id).get("meta", {}).get("name", entry_id))
-        except Exception:  # the name is decoration only
-            cache[entry_id] = str(entry_id)
-    return cache[entry_id]
+def entry_meta(client, entry_ids):
+    """``{entry_id: (name, family)}`` of the entries' metadata (one request per distinct id)."""
+    out = {}
+    for i in sorted(set(int(e) for e in entry_ids)):
+        meta = client.entry(i).get("meta", {})
+        out[i] = (str(meta.get("name", i)), str(meta.get("family", "")))
+    return out
+
+
+def convex_volume(points):
+    """Volume (float) of the convex hull of points (n, 3)."""
+    return convex_hull(np.asarray(points, dtype=np.float64))[2]
+
+
+def convex_iou(points_a, points_b):
+    """Intersection over union (float) of the convex hulls of two point sets (n, 3), (m, 3).
+
+    The intersection is the half-space intersection of both hulls around a
+    strictly interior point (the Chebyshev centre of both, by linear
+    programming); 0.0 when the hulls do not overlap.
+    """
+    from scipy.optimize import linprog
+    from scipy.spatial import HalfspaceIntersection
+
+    a = np.asarray(points_a, dtype=np.float64)
+    b = np.asarray(points_b, dtype=np.float64)
+    (na, oa), (nb, ob) = solid_halfspaces(a), solid_halfspaces(b)
+    hs = np.vstack([np.c_[na, oa], np.c_[nb, ob]])
+    norms = np.linalg.norm(hs[:, :3], axis=1)
+    # max r  s.t.  n.x + r |n| <= -d  (the largest ball inside both hulls)
+    lp = linprog(c=[0, 0, 0, -1], A_ub=np.c_[hs[:, :3], norms], b_ub=-hs[:, 3],
+                 bounds=[(None, None)] * 3 + [(0, None)])
+    if not lp.success or lp.x[3] <= 0.0:
+        return 0.0
+    inter = convex_volume(HalfspaceIntersection(hs, lp.x[:3]).intersections)
+    va, vb = convex_volume(a), convex_volume(b)
+    return float(inter / (va + vb - inter))
 
 
 def _start_offsets(fragments, rng):
@@ -186,10 +226,10 @@ def _separate(bodies, client, clearance=0.002, max_rounds=60):
 
 
 def _figure8(fragments, physics, out_path, size=(420, 320)):
-    """Fragments (left) beside their matched physical meshes in the fragments' frames (right)."""
+    """Fragments (left) beside the physical shapes they get, the adapted entries (right)."""
     centre = np.array([0.0, 0.0, PLATE_HEIGHT])
     imgs = []
-    for side in ("fragments", "physical meshes"):
+    for side in ("fragments", "physical shapes (adapted entries)"):
         with render.Renderer(*size) as r:
             for i, ((v, f), ph) in enumerate(zip(fragments, physics)):
                 c = v.mean(axis=0)
@@ -219,8 +259,7 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
 
     with Client(url) as client:
         results, rep.describe_s, rep.request_s = lookup(client, fragments)
-        names = {}
-        entry_names = [_entry_name(client, r.entry_id, names) for r in results]
+        metas = entry_meta(client, [r.entry_id for r in results])
     n = len(fragments)
     rep.lookup_ms_per_fragment = 1e3 * (rep.describe_s + rep.request_s) / n
     say(f"{n} fragments matched in one batch: {1e3 * (rep.describe_s + rep.request_s):.1f} ms "
@@ -250,21 +289,26 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
             m_b, _, I_b = bb.body_inertia_world(body, client_id)
             own_I = DENSITY * own.inertia
             own_m = np.linalg.eigvalsh(own_I)
-            matched = prepare_solid(ph.surface_vertices, ph.surface_faces).mass
-            matched_I = matched.inertia * (p.mass / matched.volume)
+            hull_pts = np.vstack([pv for pv, _ in p.pieces])
+            name, family = metas[int(res.entry_id)]
+            ad = ph.adaptation
             fr = FragmentReport(
-                index=i, entry_id=res.entry_id, entry_name=entry_names[i], distance=res.distance,
+                index=i, entry_id=res.entry_id, entry_name=name, entry_family=family, distance=res.distance,
+                stretch=[float(x) for x in ad.stretch], stretch_too_large=bool(ad.too_large),
                 volume=own.volume, mass=p.mass, mass_payload=ph.mass,
-                moments_service=p.moments.tolist(), moments_own=own_m.tolist(),
-                inertia_error=float(np.max(np.abs(p.moments - own_m)) / own_m[-1]),
-                tensor_error=float(np.max(np.abs(p.inertia - own_I)) / own_m[-1]),
-                matched_mesh_error=float(np.max(np.abs(p.inertia - matched_I)) / p.moments[-1]),
+                moments_simulated=p.moments.tolist(), moments_own=own_m.tolist(),
+                inertia_error=float(np.max(np.abs(p.inertia - own_I)) / own_m[-1]),
+                center_error=float(np.linalg.norm(p.center - own.center) / np.cbrt(own.volume)),
+                entry_inertia_error=float(np.max(np.abs(ph.inertia - own_I)) / own_m[-1]),
                 bullet_inertia_error=float(np.max(np.abs(I_b - p.inertia)) / p.moments[-1]
                                            + abs(m_b - p.mass) / p.mass),
+                hull_volume_ratio=float(convex_volume(hull_pts) / own.volume),
+                hull_iou=convex_iou(hull_pts, v),
                 pieces=len(p.pieces))
             rep.fragments.append(fr)
-            say(f"  fragment {i:2d}: entry {res.entry_id:3d} {entry_names[i]:<24s} distance {res.distance:.4f}  "
-                f"mass {p.mass:6.3f} kg  inertia error {fr.inertia_error:6.1%}")
+            say(f"  fragment {i:2d}: entry {res.entry_id:3d} {name:<24s} distance {res.distance:.4f}  "
+                f"mass {p.mass:6.3f} kg  stretch {' '.join(f'{x:.3f}' for x in ad.stretch)}  "
+                f"entry inertia {fr.entry_inertia_error:6.1%}  pieces' hull IoU {fr.hull_iou:.3f}")
         rep.total_mass = float(sum(p.mass for p in props))
         rep.fragment_volume_sum = float(sum(fr.volume for fr in rep.fragments))
         rep.mass_rel_error = (rep.total_mass - rep.plate_mass) / rep.plate_mass
@@ -310,10 +354,13 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
     finally:
         pb.disconnect(client_id)
 
-    worst = max(rep.fragments, key=lambda fr: fr.inertia_error)
-    say(f"inertia (principal moments vs the fragment's own mesh, relative to the largest): "
-        f"median {np.median([fr.inertia_error for fr in rep.fragments]):.1%}, "
-        f"max {worst.inertia_error:.1%} (fragment {worst.index}, {worst.entry_name})")
+    worst = max(rep.fragments, key=lambda fr: fr.entry_inertia_error)
+    say(f"simulated inertia vs the fragments' own: max {max(fr.inertia_error for fr in rep.fragments):.1e} "
+        f"(relative); the adapted entries' own inertia would be off by median "
+        f"{np.median([fr.entry_inertia_error for fr in rep.fragments]):.1%}, "
+        f"max {worst.entry_inertia_error:.1%} (fragment {worst.index}, {worst.entry_name}); "
+        f"collision hull IoU with the fragment: median {np.median([fr.hull_iou for fr in rep.fragments]):.3f}, "
+        f"min {min(fr.hull_iou for fr in rep.fragments):.3f}")
     say(f"after {steps * DT:.2f} s: lowest collision vertex {min(fr.min_z_collision for fr in rep.fragments):+.4f} m, "
         f"lowest fragment-mesh vertex {min(fr.min_z_mesh for fr in rep.fragments):+.4f} m, "
         f"max speed {max(fr.speed for fr in rep.fragments):.4f} m/s, "

@@ -174,3 +174,19 @@ def test_contact_impulses_balance_the_weight_of_a_resting_box():
         assert all(p[2] == pytest.approx(0.0, abs=2e-3) for p, _ in bb.contact_forces(body, cid, dt))
     finally:
         pb.disconnect(cid)
+
+
+@pytest.mark.parametrize("shift, scale, iou", [
+    ((0.5, 0.0, 0.0), 1.0, 1.0 / 3.0),        # half overlap: 0.5 / (2 - 0.5)
+    ((0.25, 0.5, 0.0), 1.0, 0.375 / 1.625),   # 0.75 x 0.5 overlap
+    ((0.0, 0.0, 0.0), 0.5, 0.125),            # nested: the small one's volume over the big one's
+    ((1.5, 0.0, 0.0), 1.0, 0.0),              # apart
+])
+def test_convex_iou_of_boxes_is_the_analytic_overlap(shift, scale, iou):
+    from examples import fracture
+
+    a = trimesh.creation.box((1.0, 1.0, 1.0)).vertices
+    rot = trimesh.transformations.rotation_matrix(0.7, [1, 2, 3])[:3, :3]
+    b = a * scale + shift
+    assert fracture.convex_iou(a @ rot.T, b @ rot.T) == pytest.approx(iou, abs=1e-12)
+    assert fracture.convex_volume(b) == pytest.approx(scale**3, rel=1e-12)
