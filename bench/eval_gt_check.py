@@ -35,6 +35,8 @@ from builder.materials import STEEL  # noqa: E402
 
 SPHERE_TORSIONAL_L2_ETA = 2.5011
 LADDER = (0.09, 0.07, 0.05, 0.035)
+SPHERE_LADDER = LADDER[:3]
+"""The sphere is within 0.05 % from the coarsest level; its P2 solve at 0.035 did not end within 20 minutes here."""
 
 
 def beam_case(slenderness, material=STEEL):
@@ -77,23 +79,23 @@ def ladder(vertices, faces, settings, levels, cache):
 
 
 def cases():
-    """name -> (vertices, faces, reference, error function, label of the compared modes)."""
+    """name -> (vertices, faces, reference, error function, label of the compared modes, ladder)."""
     out = {}
     for s in (10, 20):
         v, f, ref = beam_case(s)
-        out[f"beam L/h={s}"] = (v, f, ref, beam_errors, "bending pairs 1, 2 (Timoshenko)")
+        out[f"beam L/h={s}"] = (v, f, ref, beam_errors, "bending pairs 1, 2 (Timoshenko)", LADDER)
     v, f, ref = sphere_case()
-    out["sphere"] = (v, f, ref, sphere_errors, "torsional l=2, modes 1-5")
+    out["sphere"] = (v, f, ref, sphere_errors, "torsional l=2, modes 1-5", SPHERE_LADDER)
     return out
 
 
-def table(settings, levels=LADDER, cache=None, names=None):
+def table(settings, cache=None, names=None):
     """Markdown lines of the check (every case, every level, then the evaluation's verdict)."""
     cache = cache or GTCache(None)
     L = ["| case | compared modes | edge length | tets | P%d error per mode | solve s |" % settings.order,
          "|---|---|---|---|---|---|"]
     verdicts = []
-    for name, (v, f, ref, err, label) in cases().items():
+    for name, (v, f, ref, err, label, levels) in cases().items():
         if names and name not in names:
             continue
         for rec in ladder(v, f, settings, levels, cache):

@@ -48,8 +48,10 @@ import numpy as np
 
 from builder.materials import STEEL, Material
 
-GT_VERSION = 1
-"""Bump when the computation changes in a way the settings do not capture (invalidates the cache)."""
+GT_VERSION = 2
+"""Bump when the computation changes in a way the settings do not capture (invalidates the cache).
+
+2: ``builder.tetra.tetrahedralize`` keeps only the face-connected body (edge-joined tets added hinge modes)."""
 DEFAULT_CACHE = os.path.join(os.path.expanduser("~"), ".cache", "shapedb-eval")
 CONVERGENCE_TOL = 0.01
 """Two resolutions agree when their first ``n_freq`` frequencies differ by at most this (relative)."""
