@@ -19,6 +19,16 @@ def test_real_fixtures_are_closed_with_the_stated_genus():
         assert topology(q.vertices, q.faces)["genus"] == REAL_GENUS[q.kind], q.kind
 
 
+def test_sdk_descriptor_genus_agrees_with_the_evaluations():
+    from shapedb.geometry import describe
+
+    for q in real_queries(len(real_mesh_names()), seed=0):
+        d = describe(q.vertices, q.faces)
+        if getattr(d, "genus", None) is None:
+            pytest.skip("this SDK's descriptor carries no genus")
+        assert d.genus == REAL_GENUS[q.kind] == topology(q.vertices, q.faces)["genus"], q.kind
+
+
 def test_fragment_queries_are_not_database_fragments():
     # Other slabs and beams than the fragment families break (the ball is the same unit ball) ...
     ext = {k: np.ptp(v, axis=0) for k, (v, _) in fracture_solids().items()}
