@@ -68,7 +68,7 @@ class BuildOptions:
     """
 
     edge_length_fac: float = 0.1
-    thickness_fac: float = 1.5
+    thickness_fac: float = 0.7
     epsilon: float = 5e-3
     n_modes: int = 16
     element_order: int = 2

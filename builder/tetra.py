@@ -224,9 +224,9 @@ def thin_edge_length_fac(vertices: np.ndarray, edge_length_fac: float, thickness
     ``min(edge_length_fac, thickness_fac * t / D)`` with ``t`` the middle of
     the three axis-aligned extents of ``vertices`` (in the normalized frame:
     the width of a beam or a rod) and ``D`` the bounding-box diagonal. A
-    slender beam then gets more than one coarse tet along each few
-    thicknesses, which quadratic elements need to stay within 2 % of
-    Timoshenko at L/h = 20; plates (one small extent) and chunky solids keep
+    slender beam then gets a tet edge below its width, which quadratic
+    elements need to stay within 2 % of Timoshenko at L/h = 10 and 20
+    (with one coarse tet along each width they reach 2-3 %); plates (one small extent) and chunky solids keep
     ``edge_length_fac``, where quadratic elements are already within about
     1 % (docs/physics.md).
 

@@ -308,7 +308,7 @@ def test_frame_query_physics_and_link(http, reader):
         shift = rng.normal(size=3) * 5
         v = (v_n * L) @ R.T + shift  # the entry's surface, rotated, scaled, moved
         r = post_msgpack(http, {"mesh": {"vertices": encode_array(v), "faces": encode_array(f)},
-                                "frame": "query", "density": density})
+                                "frame": "query", "density": density, "adapt": "similarity"})
         assert r.status_code == 200, r.content
         out = msgpack.unpackb(r.content)
         ph = out["physics"]
@@ -344,6 +344,26 @@ def test_frame_query_physics_and_link(http, reader):
         inside = decode_array(link["inside"]).astype(bool)
         recon = np.einsum("sk,skd->sd", w, tv[tets[idx]])
         assert np.allclose(recon[inside], v[inside], atol=1e-6 * L)
+
+
+def test_frame_query_affine_is_the_sdks_adaptation(http, reader):
+    """frame=query answers with the SDK's own adaptation of the payload, bit for bit, and reports it."""
+    for name, v, f in queries()[:6]:
+        d = describe(v, f)
+        r = post_msgpack(http, {"descriptor": descriptor_to_wire(d, True), "frame": "query", "density": 2500.0})
+        assert r.status_code == 200, r.content
+        out = msgpack.unpackb(r.content)
+        T = decode_array(out["T"])
+        sdk = decode_physics(reader.payload_bytes(out["entry_id"])).in_query_frame(T, 2500.0, moments=d.moments)
+        ph = out["physics"]
+        assert ph["adaptation"] == sdk.adaptation.as_dict(), name
+        assert np.array_equal(decode_array(ph["modes"]["frequencies_hz"]), sdk.frequencies_hz), name
+        assert np.array_equal(decode_array(ph["tets"]["vertices"]), sdk.tet_vertices), name
+        assert np.array_equal(decode_array(ph["mass"]["inertia"]), sdk.inertia), name
+        similarity = msgpack.unpackb(post_msgpack(http, {"descriptor": descriptor_to_wire(d, True), "frame": "query",
+                                                         "density": 2500.0, "adapt": "similarity"}).content)
+        assert similarity["physics"]["adaptation"]["mode"] == "similarity"
+        assert not similarity["physics"]["adaptation"]["applied"]
 
 
 def test_include_physics_false_gives_a_ref_that_works(http, reader):
