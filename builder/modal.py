@@ -102,9 +102,6 @@ _RNG_SEED = 0
 ELEMENT_ORDERS = (1, 2)
 """Polynomial orders of the tetrahedral elements: 1 (linear, P1) or 2 (quadratic, P2)."""
 
-GRADIENT_INTORDER = 2
-"""Quadrature order of the reduced stretch matrices: exact for products of P2 gradients (linear per tet)."""
-
 
 @dataclass(frozen=True)
 class ModalResult:
@@ -283,18 +280,15 @@ def _m_orthonormalize(vectors: np.ndarray, mass: scipy.sparse.spmatrix) -> np.nd
     return vectors @ (evecs / np.sqrt(evals))
 
 
-def pair_stiffness(
-    v: np.ndarray, t: np.ndarray, material: Material, order: int, vectors: np.ndarray
-) -> np.ndarray:
+def pair_stiffness(basis, material: Material, vectors: np.ndarray) -> np.ndarray:
     """The six stretch stiffness matrices of :mod:`shapedb.stretch`, projected on ``vectors``.
 
     Parameters
     ----------
-    v, t : (p, 3) float64, (q, 4) int64
-        The tets.
+    basis : skfem.Basis
+        The stiffness basis of :func:`_assemble` (its quadrature is exact for
+        products of gradients).
     material : Material
-    order : int
-        Element order of ``vectors``.
     vectors : (N, m) float64
         Full DOF vectors (e.g. the elastic modes).
 
@@ -304,24 +298,27 @@ def pair_stiffness(
         ``vectors^T S_ik vectors`` in ``shapedb.stretch.PAIRS`` order, where
         ``S_ik(u, w) = lambda (di u_i)(dk w_k) + mu [i = k] sum_j (di u_j)(di w_j)
         + mu (di u_k)(dk w_i)``, symmetrized over ``(i, k)``; they sum to the
-        projected stiffness. Quadrature of the fields' gradients, exact for
-        their degree ``order - 1`` per tet.
+        projected stiffness.
     """
     from shapedb.stretch import PAIRS
 
-    gbasis = _basis(v, t, order, intorder=max(GRADIENT_INTORDER, 2 * (order - 1)))
     lam, mu = material.lame_lambda, material.shear_modulus
-    weights = np.sqrt(np.asarray(gbasis.dx).ravel())  # the quadrature weight split over both factors
-    # grad[b, j, i, x] = d u_j / d x_i of field b at quadrature point x, times sqrt(weight).
-    grad = np.stack([np.asarray(gbasis.interpolate(vectors[:, b]).grad).reshape(3, 3, -1) * weights
-                     for b in range(vectors.shape[1])])
+    local = np.stack([np.asarray(f[0].grad) for f in basis.basis])  # (nb, 3, 3, nel, nq)
+    coef = vectors[np.asarray(basis.element_dofs)]  # (nb, nel, m)
+    # grad[b, j, i, x] = d u_j / d x_i of field b at quadrature point x.
+    grad = np.einsum("lem,ljiex->mjiex", coef, local, optimize=True)
+    grad = grad.reshape(grad.shape[0], 3, 3, -1)
+    weighted = grad * np.asarray(basis.dx).ravel()  # the weights on one side (some rules have negative ones)
+
+    def inner(x, y):  # sum over quadrature points of w x_a y_b: (m, m)
+        return weighted[:, x[0], x[1]] @ grad[:, y[0], y[1]].T
+
     out = []
     for i, k in PAIRS:
         if i == k:
-            s_ik = (lam + mu) * grad[:, i, i] @ grad[:, i, i].T
-            s_ik += mu * sum(grad[:, j, i] @ grad[:, j, i].T for j in range(3))
+            s_ik = (lam + mu) * inner((i, i), (i, i)) + mu * sum(inner((j, i), (j, i)) for j in range(3))
         else:
-            cross = lam * grad[:, i, i] @ grad[:, k, k].T + mu * grad[:, k, i] @ grad[:, i, k].T
+            cross = lam * inner((i, i), (k, k)) + mu * inner((k, i), (i, k))
             s_ik = cross + cross.T
         out.append((s_ik + s_ik.T) * 0.5)
     return np.stack(out)
@@ -442,7 +439,7 @@ def modal_analysis(
 
     sens = None
     if stretch:
-        sens = _sensitivities(v, t, material, order, phi, ritz_vals)
+        sens = _sensitivities(basis, material, phi, ritz_vals)
 
     nodal = np.asarray(basis.nodal_dofs)
     modes = np.stack([phi[nodal[c]] for c in range(3)], axis=-1)  # (p, k, 3)
@@ -456,11 +453,11 @@ def modal_analysis(
     )
 
 
-def _sensitivities(v, t, material, order, phi, eigenvalues) -> np.ndarray:
+def _sensitivities(basis, material, phi, eigenvalues) -> np.ndarray:
     """``H_i`` of :mod:`shapedb.stretch` for the modes ``phi`` (N, k), checked against uniform scaling."""
     from shapedb.stretch import UNIFORM_SUM_TOL, sensitivities
 
-    h = sensitivities(pair_stiffness(v, t, material, order, phi), eigenvalues)
+    h = sensitivities(pair_stiffness(basis, material, phi), eigenvalues)
     error = float(np.max(np.abs(h.sum(axis=0) + 2.0 * np.eye(eigenvalues.size))))
     if error > UNIFORM_SUM_TOL:
         raise ModalAnalysisError(f"stretch sensitivities fail the uniform-scaling check (error {error:g})")

@@ -196,7 +196,7 @@ def test_stretch_stiffness_is_exact(box_entry):
     verts, tets, _ = box_entry
     _, mass, basis = _assemble(verts, tets, STEEL)
     vectors = np.random.default_rng(1).standard_normal((basis.N, 5))
-    pairs = pair_stiffness(verts, tets, STEEL, 2, vectors)
+    pairs = pair_stiffness(basis, STEEL, vectors)
     for a in ((1.0, 1.0, 1.0), (1.3, 0.9, 1.0 / 1.17), (0.7, 1.0, 1.2)):
         stretched, _, _ = _assemble(verts * np.asarray(a), tets, STEEL)
         ref = vectors.T @ (stretched @ vectors)
