@@ -26,6 +26,7 @@ import numpy as np
 
 from builder.pipeline import VARIANTS, descriptor_record
 from service.index import BruteForceMoment, BruteForceVoxel
+from service.index.validate import record_genus
 from shapedb.geometry import describe_solid, normalization_of, prepare_solid
 from shapedb.wire import decode_array
 
@@ -156,11 +157,14 @@ class EntryTable:
             self.stored_mismatch[f"builder, {occ}"] = sum(
                 _differs(_stored_frames(t, occ), s) for t, s in zip(theirs, stored))
         self.searchers, self.arrays = {}, {}
+        # The service ranks entries of the query's genus first (docs/api.md, "Topology"): so do these
+        # brute-force searches, with the genus the records store.
+        self.genus = record_genus([r.get("improved_voxel/surface") for r in records], "improved_voxel/surface")
         for var in self.variants:
             if var.kind == "moment":
                 m = np.array([decode_array(r["moment/surface"]["moments"]) for r in records], dtype=np.float64)
                 self.arrays[var.label] = {"moments": m}
-                self.searchers[var.label] = BruteForceMoment(m)
+                self.searchers[var.label] = BruteForceMoment(m, self.genus)
                 continue
             if var.grid == DB_GRID:
                 frames = [_stored_frames(r, var.occupancy) for r in records]
@@ -173,7 +177,7 @@ class EntryTable:
                 offsets[1:] = np.cumsum([len(c) for _, c in frames])
                 cents = np.concatenate([c for _, c in frames]).astype(np.float32)
             self.arrays[var.label] = {"bits": bits, "centroids": cents, "offsets": offsets}
-            self.searchers[var.label] = BruteForceVoxel(bits, var.grid, cents, offsets)
+            self.searchers[var.label] = BruteForceVoxel(bits, var.grid, cents, offsets, genus=self.genus)
 
     @staticmethod
     def _computed(meshes, grids, workers, cache, cache_key):
@@ -193,13 +197,14 @@ class EntryTable:
             os.replace(tmp, path)
         return out
 
-    def search(self, var, frames):
+    def search(self, var, frames, genus=None):
         """Best entry row under a variant: (row, distance, frame_index).
 
         frames : list of (bits, centroids) (see :func:`describe_query`), or (F, 3) moments for the moment kind
+        genus : int or None, the query's genus (the service's combined ranking; None: distance only)
         """
         s = self.searchers[var.label]
-        hit = s.search(frames, k=1)[0]
+        hit = s.search(frames, k=1, genus=genus)[0]
         return int(hit.entry_id), float(hit.distance), int(hit.frame_index)
 
 

@@ -117,7 +117,7 @@ def _tet_volume(v, t):
     return float(np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a)).sum() / 6.0)
 
 
-def summarize(physics_n, T, query_volume, adapt="similarity", moments=None):
+def summarize(physics_n, T, query_volume, adapt="similarity", moments=None, match=None):
     """PhysicsSummary of a normalized-frame Physics adapted to a query of normalization T (4, 4).
 
     Parameters
@@ -127,6 +127,7 @@ def summarize(physics_n, T, query_volume, adapt="similarity", moments=None):
     query_volume : float, the query's exact volume
     adapt : one of :func:`adapt_modes`
     moments : (3,) float64, the query's normalized principal moments (what the affine adaptation needs)
+    match : (kind, distance) of the match, or None: the adaptation's distance guard (as the service applies it)
     """
     T = np.asarray(T, dtype=np.float64)
     if adapt not in adapt_modes():
@@ -136,7 +137,8 @@ def summarize(physics_n, T, query_volume, adapt="similarity", moments=None):
     elif adapt == "similarity":
         ph = physics_n.in_query_frame(T, adapt="similarity")
     else:
-        ph = physics_n.in_query_frame(T, moments=moments, adapt=adapt)
+        kind, distance = match if match is not None else (None, None)
+        ph = physics_n.in_query_frame(T, moments=moments, adapt=adapt, kind=kind, distance=distance)
     inertia = np.asarray(ph.inertia, dtype=np.float64)  # at the material density, about the centre
     info = getattr(ph, "adaptation", None)
     return PhysicsSummary(np.linalg.eigvalsh((inertia + inertia.T) / 2), inertia,
@@ -147,9 +149,9 @@ def summarize(physics_n, T, query_volume, adapt="similarity", moments=None):
                           info.as_dict() if info is not None and adapt != "similarity" else None)
 
 
-def lookup_summary(blob, T, query_volume, adapt="similarity", moments=None):
+def lookup_summary(blob, T, query_volume, adapt="similarity", moments=None, match=None):
     """PhysicsSummary of an entry's payload blob adapted to a query of normalization T (4, 4)."""
-    return summarize(decode_physics(blob), T, query_volume, adapt, moments)
+    return summarize(decode_physics(blob), T, query_volume, adapt, moments, match)
 
 
 def inertia_errors(inertia, gt_inertia):

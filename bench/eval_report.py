@@ -99,6 +99,7 @@ def answer_stats(results, set_name, adapt, who="default"):
     stretched = [r["stretch"] for r in recs if "stretch" in r]
     out["stretch_applied"] = sum(bool(x.get("applied")) for x in stretched)
     out["stretch_too_large"] = sum(bool(x.get("too_large")) for x in stretched)
+    out["stretch_too_far"] = sum(bool(x.get("too_far")) for x in stretched)
     return out
 
 
@@ -334,11 +335,12 @@ def _physics_tables(results):
          "centre of mass, in the query's frame) and max relative error of the principal moments; frequency: "
          "mean over the first 6 modes of |f - f_gt| / f_gt, and of |1200 log2(f / f_gt)| in cents; IoU: the "
          "entry's surface adapted into the query's frame against the query.\n",
-         "*Stretch applied / too large*: queries where the affine adaptation applied its residual stretch, and "
-         "where it declined one beyond its limit (`shapedb.adapt`).\n",
+         "*Stretch applied / too large / too far*: queries where the affine adaptation applied its residual "
+         "stretch, where it declined one beyond its limit, and where it declined because the match's "
+         "descriptor distance exceeded its limit (`shapedb.adapt`; the oracle has no distance).\n",
          "| set | answer | adaptation | n (GT converged) | inertia tensor med / p90 | principal med / p90 | "
          "freq med / p90 | cents med / p90 | adapted IoU med / p10 | answer's own inertia med | "
-         "stretch applied / too large |",
+         "stretch applied / too large / too far |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in _sets(results):
         for who in ("default", "oracle"):
@@ -353,7 +355,8 @@ def _physics_tables(results):
                          f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | "
                          f"{_f(st['cents_median'])} / {_f(st['cents_p90'])} | "
                          f"{_f(st['iou_median'])} / {_f(st['iou_p10'])} | {_f(st['own_inertia_median'], True)} | "
-                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} |" if adapt == "affine" else "- |"))
+                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} / {st['stretch_too_far']} |" if adapt == "affine"
+                            else "- |"))
     L.append("")
     return L
 

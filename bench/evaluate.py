@@ -69,6 +69,7 @@ from bench.queries import SETS, db_families, query_sets  # noqa: E402
 from service.index import PAPER_RADIUS, VoxelIndex  # noqa: E402
 from service.store.reader import DatabaseReader  # noqa: E402
 from shapedb.geometry import prepare_solid  # noqa: E402
+from shapedb.geometry.descriptor import solid_genus  # noqa: E402
 from shapedb.payload import decode_physics  # noqa: E402
 
 WITHIN = 0.01
@@ -122,14 +123,16 @@ def adapted_iou(q_vertices, q_faces, q_volume, summary, n):
     return float(iou_against(q_vertices, q_faces, q_volume, StackedSurfaces([(v, f)], [vol]), n=n)[0])
 
 
-def physics_of(blob, T, moments, q, gt, iou_n):
+def physics_of(blob, T, moments, q, gt, iou_n, match=None):
     """Errors, adapted IoU and stretch of one entry's payload per adaptation: dict adapt -> dict.
 
     moments : (3,) float64, the query's normalized principal moments (for the affine adaptation)
+    match : (kind, distance) of the answer, for the adaptation's distance guard; None for the oracle
+        (an entry no search returned has no distance)
     """
     out = {}
     for adapt in adapt_modes():
-        summ = lookup_summary(blob, T, gt.mass["volume"], adapt, moments)
+        summ = lookup_summary(blob, T, gt.mass["volume"], adapt, moments, match)
         rec = {"errors": errors(summ, gt), "iou": adapted_iou(q.vertices, q.faces, gt.mass["volume"], summ, iou_n)}
         if summ.stretch is not None:
             rec["stretch"] = summ.stretch
@@ -148,8 +151,9 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
     order = np.argsort(-coarse, axis=None, kind="stable")[:ORACLE_CANDIDATES]
     pairs = {(int(r), int(fr)) for fr, r in zip(*np.unravel_index(order, coarse.shape))}
     hits = {}
+    q_genus = solid_genus(solid)
     for var in variants:
-        row, dist, fr = table.search(var, descs[var.label])
+        row, dist, fr = table.search(var, descs[var.label], genus=q_genus)
         hits[var.label] = (row, dist, fr)
         pairs.add((row, fr))
     fine = {}
@@ -184,14 +188,14 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
                "entry_genus": entries.topology(row)["genus"]}
         blob = reader.payload_bytes(int(entries.ids[row]))
         if var.label == default:
-            rec["physics"] = physics_of(blob, Ts[fr], moments, q, gt, iou_n)
+            rec["physics"] = physics_of(blob, Ts[fr], moments, q, gt, iou_n, match=(var.kind, dist))
             rec["errors"] = rec["physics"]["similarity"]["errors"]
         else:
             rec["errors"] = errors(lookup_summary(blob, Ts[fr], gt.mass["volume"]), gt)
         if var.label in indexes:
             frames = descs[var.label]
-            ex = indexes[var.label].search(frames, k=1, mode="exact")[0]
-            pa = indexes[var.label].search(frames, k=1, mode="paper", radius=PAPER_RADIUS)
+            ex = indexes[var.label].search(frames, k=1, mode="exact", genus=q_genus)[0]
+            pa = indexes[var.label].search(frames, k=1, mode="paper", radius=PAPER_RADIUS, genus=q_genus)
             rec["exact_agrees"] = bool(int(ex.entry_id) == row and ex.distance == dist)
             rec["paper_hit"] = bool(len(pa) > 0 and int(pa[0].entry_id) == row)
             rec["paper_distance_excess"] = float(pa[0].distance - dist) if len(pa) else float("inf")
@@ -270,7 +274,7 @@ def run(args):
         if var.kind == "moment":
             continue
         a = table.arrays[var.label]
-        indexes[var.label] = VoxelIndex(a["bits"], var.grid, a["centroids"], a["offsets"])
+        indexes[var.label] = VoxelIndex(a["bits"], var.grid, a["centroids"], a["offsets"], genus=table.genus)
 
     families, k, n_per_set, n_diag, queries = _sets_for(args, manifest)
     options = build_options(manifest)

@@ -179,7 +179,8 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
         if o.frame == "normalized":
             physics = blob if o.include_physics else None
         else:
-            ph = decode_physics(blob).in_query_frame(T, density=o.density, moments=d.moments, adapt=o.adapt)
+            ph = decode_physics(blob).in_query_frame(T, density=o.density, moments=d.moments, adapt=o.adapt,
+                                                     kind=vi.kind, distance=best["distance"])
             if o.include_physics:
                 physics = encode_physics(ph, binary=True)
             if want_link:

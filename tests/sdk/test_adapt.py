@@ -201,3 +201,16 @@ def test_stretched_primitives_bound_the_stretched_ones(a):
     # An axis-aligned box stays exactly the stretched box.
     q = stretch_primitive(prims[2], a)
     np.testing.assert_allclose(q["half_extents"], prims[2]["half_extents"] * a, rtol=1e-12)
+
+
+def test_a_far_match_is_not_stretched(case):
+    """Beyond MAX_DISTANCE the entry is not the query's shape stretched: the similarity answers."""
+    ph, _, _, desc = case
+    T = desc.frames[0].T
+    near = ph.in_query_frame(T, moments=desc.moments, kind="improved_voxel", distance=0.05)
+    far = ph.in_query_frame(T, moments=desc.moments, kind="improved_voxel", distance=0.5)
+    moment = ph.in_query_frame(T, moments=desc.moments, kind="moment", distance=0.5)  # no distance scale
+    assert near.adaptation.applied and not near.adaptation.too_far
+    assert far.adaptation.too_far and not far.adaptation.applied
+    assert moment.adaptation.applied
+    assert np.array_equal(far.frequencies_hz, ph.in_query_frame(T, adapt="similarity").frequencies_hz)

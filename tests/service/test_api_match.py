@@ -354,7 +354,8 @@ def test_frame_query_affine_is_the_sdks_adaptation(http, reader):
         assert r.status_code == 200, r.content
         out = msgpack.unpackb(r.content)
         T = decode_array(out["T"])
-        sdk = decode_physics(reader.payload_bytes(out["entry_id"])).in_query_frame(T, 2500.0, moments=d.moments)
+        sdk = decode_physics(reader.payload_bytes(out["entry_id"])).in_query_frame(
+            T, 2500.0, moments=d.moments, kind=out["kind"], distance=out["distance"])
         ph = out["physics"]
         assert ph["adaptation"] == sdk.adaptation.as_dict(), name
         assert np.array_equal(decode_array(ph["modes"]["frequencies_hz"]), sdk.frequencies_hz), name

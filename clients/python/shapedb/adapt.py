@@ -23,9 +23,15 @@ proportional to the query's (:func:`shapedb.stretch.volume_kept_stretch`):
   capsule keeps its axis direction ``A R e_z``, its half height grows by
   ``|A R e_z|`` and its radius by ``max(a)``).
 
-A stretch is applied only while ``max |log a_i| <= MAX_LOG_STRETCH``; a larger
-one would map the entry onto a shape it does not resemble (the answer is then
-the similarity, and :class:`Adaptation` says so). The identity stretch is not
+A stretch is applied only while ``max |log a_i| <= MAX_LOG_STRETCH`` and, when
+the match's descriptor distance is given, while it is at most
+``MAX_DISTANCE[kind]``: beyond either the entry is not the query's shape
+stretched, and stretching it moves its frequencies about as often away from
+the query's as toward them (measured in docs/evaluation/report.md: with
+improved-voxel distances above 0.2, fragments and solids of no family, the
+stretch made the first-6 frequency error worse in about half of the
+queries; below it, better in all but one). The answer is then the
+similarity's, and :class:`Adaptation` says why. The identity stretch is not
 applied at all, so the answer is bit for bit the similarity's.
 """
 
@@ -55,6 +61,11 @@ ADAPT_MODES = ("affine", "similarity")
 MAX_LOG_STRETCH = math.log(1.3)
 """A residual stretch with some factor beyond 1.3 (or below 1/1.3) is not applied."""
 
+MAX_DISTANCE = {"improved_voxel": 0.2, "voxel": 0.2}
+"""Descriptor distance (per kind) above which the entry is too unlike the query to be stretched onto it.
+Calibrated for improved voxel on the evaluation's queries; voxel distances share its scale (1 - Tanimoto
+of the same occupancy). Moment distances have no such scale: only the stretch limit applies to them."""
+
 
 @dataclass(frozen=True)
 class Adaptation:
@@ -65,6 +76,7 @@ class Adaptation:
     stretch : (3,) float64, the stretch applied (ones when none was)
     applied : bool, whether the stretch was applied
     too_large : bool, the residual stretch exceeded ``MAX_LOG_STRETCH`` (so it was not applied)
+    too_far : bool, the match's distance exceeded ``MAX_DISTANCE`` (so it was not applied)
     """
 
     mode: str = "similarity"
@@ -72,12 +84,13 @@ class Adaptation:
     stretch: np.ndarray = field(default_factory=lambda: np.ones(3))
     applied: bool = False
     too_large: bool = False
+    too_far: bool = False
 
     def as_dict(self) -> dict:
         """Plain values (lists of floats) for the wire."""
         return {"mode": self.mode, "residual_stretch": [float(x) for x in self.residual_stretch],
                 "stretch": [float(x) for x in self.stretch], "applied": bool(self.applied),
-                "too_large": bool(self.too_large)}
+                "too_large": bool(self.too_large), "too_far": bool(self.too_far)}
 
 
 def check_moments(moments) -> np.ndarray:
@@ -187,7 +200,8 @@ def stretch_physics(ph: Physics, a) -> Physics:
     )
 
 
-def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine") -> Physics:
+def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine", kind: str | None = None,
+                     distance: float | None = None) -> Physics:
     """The entry mapped onto the query's shape in the normalized frame (before the similarity).
 
     Parameters
@@ -197,6 +211,7 @@ def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine") -> Physic
         The query's normalized principal moments; without them only the
         similarity is possible.
     adapt : str, ``affine`` or ``similarity``
+    kind, distance : the match's descriptor kind and distance, optional (the distance guard)
 
     Returns
     -------
@@ -208,7 +223,9 @@ def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine") -> Physic
         return replace(ph, adaptation=Adaptation(mode=adapt))
     a = residual_stretch(ph, moments)
     too_large = stretch_magnitude(a) > MAX_LOG_STRETCH
-    if too_large or np.all(a == 1.0):
-        return replace(ph, adaptation=Adaptation(mode=adapt, residual_stretch=a, too_large=too_large))
+    too_far = distance is not None and kind in MAX_DISTANCE and float(distance) > MAX_DISTANCE[kind]
+    if too_large or too_far or np.all(a == 1.0):
+        return replace(ph, adaptation=Adaptation(mode=adapt, residual_stretch=a, too_large=too_large,
+                                                 too_far=too_far))
     out = stretch_physics(ph, a)
     return replace(out, adaptation=Adaptation(mode=adapt, residual_stretch=a, stretch=a, applied=True))

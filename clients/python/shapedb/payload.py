@@ -67,7 +67,7 @@ class Physics:
     def mass(self):
         return self.density * self.volume
 
-    def in_query_frame(self, T, density=None, moments=None, adapt="affine"):
+    def in_query_frame(self, T, density=None, moments=None, adapt="affine", kind=None, distance=None):
         """The same physics mapped onto the query, in the query's frame.
 
         Parameters
@@ -80,6 +80,8 @@ class Physics:
             inertia (its descriptor's ``moments``). Needed by the affine adaptation.
         adapt : str, ``affine`` (default: the residual axis stretch, then the
             similarity; see :mod:`shapedb.adapt`) or ``similarity`` (the paper's mapping)
+        kind, distance : optional, the match's descriptor kind and distance; a match
+            farther than ``shapedb.adapt.MAX_DISTANCE`` is not stretched
 
         Returns
         -------
@@ -90,7 +92,7 @@ class Physics:
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
-        return adapt_normalized(self, moments, adapt)._similarity(T, density)
+        return adapt_normalized(self, moments, adapt, kind, distance)._similarity(T, density)
 
     def _similarity(self, T, density):
         """Section 5 of the paper: normalized frame -> query frame by ``T^-1``."""

@@ -69,4 +69,5 @@ class MatchResult:
         ph = self.physics
         if ph is None:
             raise ValueError("this result carries no physics; fetch it with Client.physics(entry_id)")
-        return ph.in_query_frame(self.T, density, moments=self.query_moments, adapt=adapt)
+        return ph.in_query_frame(self.T, density, moments=self.query_moments, adapt=adapt, kind=self.kind,
+                                 distance=self.distance)
