@@ -45,11 +45,12 @@ exactly ``K``- and ``M``-orthogonal (``phi^T M phi = I`` to round-off).
 
 Stretched modes
 ---------------
-With ``stretch=True`` the result also carries the reduced model of
-:mod:`shapedb.stretch`: the six stretch stiffness matrices ``S_ik`` and the
-mass matrix projected onto the affine fields and the elastic modes (full
-finite-element vectors, not only their vertex values), from which the SDK
-solves for the modes of the entry stretched along its axes.
+With ``stretch=True`` the result also carries the stretch sensitivities
+``H_i`` of :mod:`shapedb.stretch` (``(3, k, k)``): the six stretch stiffness
+matrices ``S_ik`` projected on the full finite-element vectors of the modes
+(:func:`pair_stiffness`), turned into ``d log lambda / d log a_i`` matrices,
+and checked against ``sum_i H_i = -2 I``. The SDK corrects the modes of an
+entry stretched along its axes with them.
 
 Scaling
 -------

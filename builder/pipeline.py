@@ -37,10 +37,9 @@ from builder.sectors import sector_collision_shape
 from builder.tetra import tetrahedralize, thin_edge_length_fac
 from shapedb.errors import ShapedbError
 from shapedb.geometry import describe_solid, normalization_of, prepare_solid, tet_mass_properties
+from shapedb.payload import PAYLOAD_FORMAT
 from shapedb.wire import encode_array
 
-PAYLOAD_FORMAT = 2
-"""docs/database.md; format 2 holds quadratic-element modes and their stretch sensitivities."""
 VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
 STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
 

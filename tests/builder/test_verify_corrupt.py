@@ -60,3 +60,24 @@ def test_damage_is_reported(small_db, tmp_path, how):
 def test_missing_database(tmp_path):
     proc = _verify(str(tmp_path / "nothing"))
     assert proc.returncode != 0 and "no data.mdb" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_an_older_format_is_refused_by_name(small_db, tmp_path):
+    """A format-1 database (linear-element modes) is refused with the reason, by the reader and by verify."""
+    import lmdb
+    import msgpack
+
+    from service.store import UnsupportedFormatError, layout
+    from service.store.reader import DatabaseReader
+
+    old = str(tmp_path / "old")
+    shutil.copytree(small_db, old)
+    env = lmdb.open(old, max_dbs=layout.MAX_DBS, map_size=layout.MAP_SIZE)
+    with env.begin(write=True, db=env.open_db(layout.DB_MANIFEST)) as txn:
+        manifest = msgpack.unpackb(txn.get(layout.MANIFEST_KEY))
+        txn.put(layout.MANIFEST_KEY, msgpack.packb({**manifest, "format_version": 1}))
+    env.close()
+    with pytest.raises(UnsupportedFormatError, match="format 1.*linear.*rebuild"):
+        DatabaseReader(old)
+    res = _verify(old)
+    assert res.returncode != 0 and "rebuild" in (res.stdout + res.stderr) and "Traceback" not in res.stderr

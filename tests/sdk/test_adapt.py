@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 import pytest
-import trimesh
 
 from builder.pipeline import run_task
 from builder.shapes import Task, make_shape
@@ -214,3 +213,28 @@ def test_a_far_match_is_not_stretched(case):
     assert far.adaptation.too_far and not far.adaptation.applied
     assert moment.adaptation.applied
     assert np.array_equal(far.frequencies_hz, ph.in_query_frame(T, adapt="similarity").frequencies_hz)
+
+
+def test_moments_no_solid_has_are_not_stretched(case):
+    """A descriptor may carry l3 > l1 + l2 or a zero moment (the wire checks order and sign only):
+    the answer is the similarity, not an error."""
+    ph, _, _, desc = case
+    T = desc.frames[0].T
+    for moments in ([0.0, 0.1, 0.2], [0.01, 0.02, 0.5]):
+        out = ph.in_query_frame(T, moments=moments)
+        assert not out.adaptation.applied
+        assert np.array_equal(out.frequencies_hz, ph.in_query_frame(T, adapt="similarity").frequencies_hz)
+    assert out.sensitivities is None  # they describe the entry along its normalized axes, not the query's
+
+
+def test_corrupt_sensitivities_are_a_wire_error(case):
+    import msgpack
+
+    from shapedb.errors import WireError
+    from shapedb.payload import encode_physics
+
+    ph = case[0]
+    tree = msgpack.unpackb(msgpack.packb(encode_physics(ph)))
+    tree["modes"]["sensitivities"] = {"dtype": "<f8", "shape": [3, 2, 2], "data": bytes(8 * 12)}
+    with pytest.raises(WireError, match="sensitivities"):
+        decode_physics(tree)

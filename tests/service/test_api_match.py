@@ -367,6 +367,17 @@ def test_frame_query_affine_is_the_sdks_adaptation(http, reader):
         assert not similarity["physics"]["adaptation"]["applied"]
 
 
+def test_frame_query_with_moments_no_solid_has_is_answered_not_refused(http):
+    """The wire checks the moments' order and sign only: l3 > l1 + l2 (no solid) still gets a 200, unstretched."""
+    name, v, f = queries()[0]
+    wire = descriptor_to_wire(describe(v, f), True)
+    wire["moments"] = [0.01, 0.02, 0.5]
+    r = post_msgpack(http, {"descriptor": wire, "frame": "query"})
+    assert r.status_code == 200, r.content
+    adaptation = msgpack.unpackb(r.content)["physics"]["adaptation"]
+    assert adaptation["mode"] == "affine" and not adaptation["applied"]
+
+
 def test_include_physics_false_gives_a_ref_that_works(http, reader):
     v, f = reference_shapes()["square_beam"]
     out = post_json(http, {"mesh": {"vertices": v.tolist(), "faces": f.tolist()}, "include_physics": False}).json()

@@ -94,14 +94,14 @@ class Adaptation:
 
 
 def check_moments(moments) -> np.ndarray:
-    """``(3,) float64`` principal moments of inertia of a normalized solid, finite and > 0."""
+    """``(3,) float64`` principal moments of inertia of a normalized solid, finite (ValueError otherwise)."""
     m = np.asarray(moments, dtype=np.float64)
-    if m.shape != (3,) or not np.all(np.isfinite(m)) or not np.all(m > 0.0):
-        raise ValueError(f"moments must be three finite values > 0, got {moments!r}")
+    if m.shape != (3,) or not np.all(np.isfinite(m)):
+        raise ValueError(f"moments must be three finite values, got {moments!r}")
     return m
 
 
-def residual_stretch(ph: Physics, moments) -> np.ndarray:
+def residual_stretch(ph: Physics, moments) -> np.ndarray | None:
     """The volume-keeping axis stretch from an entry to a query.
 
     Parameters
@@ -114,10 +114,14 @@ def residual_stretch(ph: Physics, moments) -> np.ndarray:
 
     Returns
     -------
-    (3,) float64, product 1, along the normalized axes.
+    (3,) float64, product 1, along the normalized axes; None when the moments
+    are not those of a solid (a second moment <= 0: a descriptor may carry
+    ``l3 > l1 + l2``, which no solid has), so that nothing is stretched.
     """
     query = np.diag(second_moment_tensor(np.diag(check_moments(moments))))
     entry = np.diag(second_moment_tensor(ph.surface_inertia))
+    if not (np.all(np.isfinite(query)) and np.all(query > 0.0) and np.all(entry > 0.0)):
+        return None
     return volume_kept_stretch(entry, query)
 
 
@@ -222,6 +226,8 @@ def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine", kind: str
     if moments is None or adapt == "similarity" or ph.sensitivities is None:
         return replace(ph, adaptation=Adaptation(mode=adapt))
     a = residual_stretch(ph, moments)
+    if a is None:
+        return replace(ph, adaptation=Adaptation(mode=adapt))
     too_large = stretch_magnitude(a) > MAX_LOG_STRETCH
     too_far = distance is not None and kind in MAX_DISTANCE and float(distance) > MAX_DISTANCE[kind]
     if too_large or too_far or np.all(a == 1.0):

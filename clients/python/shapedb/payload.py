@@ -143,6 +143,7 @@ class Physics:
             mode_shapes=shapes.astype(np.float32),
             pieces=[(pos(v), f) for v, f in self.pieces],
             primitives=primitives,
+            sensitivities=None,  # they describe the entry along its normalized axes
             frame="query",
             density=rho,
         )
@@ -171,6 +172,8 @@ def decode_physics(blob):
             raise WireError(f"payload format {p.get('format')!r}: this SDK reads format {PAYLOAD_FORMAT} "
                             "(quadratic-element modes); rebuild the database with `shapedb build`")
         mass, modes, coll = p["mass"], p["modes"], p["collision"]
+        eigenvalues = _arr(modes["eigenvalues"], "modes.eigenvalues", "<f8", (None,))
+        k = eigenvalues.shape[0]
         return Physics(
             entry_id=int(p["id"]),
             surface_vertices=_arr(p["surface"]["vertices"], "surface.vertices", "<f8", (None, 3)),
@@ -181,8 +184,8 @@ def decode_physics(blob):
             center=_arr(mass["center"], "mass.center", "<f8", (3,)),
             inertia=_arr(mass["inertia"], "mass.inertia", "<f8", (3, 3)),
             frequencies_hz=_arr(modes["frequencies_hz"], "modes.frequencies_hz", "<f8", (None,)),
-            eigenvalues=_arr(modes["eigenvalues"], "modes.eigenvalues", "<f8", (None,)),
-            mode_shapes=_arr(modes["shapes"], "modes.shapes", "<f4", (None, None, 3)),
+            eigenvalues=eigenvalues,
+            mode_shapes=_arr(modes["shapes"], "modes.shapes", "<f4", (k, None, 3)),
             material=dict(modes["material"]),
             pieces=[(_arr(pc["vertices"], "piece.vertices", "<f8", (None, 3)),
                      _arr(pc["faces"], "piece.faces", "<i4", (None, 3))) for pc in coll["pieces"]],
@@ -192,7 +195,7 @@ def decode_physics(blob):
             surface_inertia=_arr(mass["surface_inertia"], "mass.surface_inertia", "<f8", (3, 3)),
             element_order=int(modes["element_order"]),
             sensitivities=(None if modes.get("sensitivities") is None else
-                           _arr(modes["sensitivities"], "modes.sensitivities", "<f8", (3, None, None))),
+                           _arr(modes["sensitivities"], "modes.sensitivities", "<f8", (3, k, k))),
         )
     except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise WireError(f"the physics blob lacks a field or has a wrong type: {exc!r}") from None
