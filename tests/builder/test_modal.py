@@ -217,8 +217,28 @@ def test_sensitivities_are_the_derivatives_of_direct_solves(box_entry):
         a[axis] = math.exp(-step)
         down = modal_analysis(verts * a, tets, STEEL, n_modes=16).eigenvalues
         fd = (np.log(up) - np.log(down)) / (2.0 * step)
-        # The box's modes are simple (no degenerate pairs), so the diagonal is the derivative.
-        np.testing.assert_allclose(np.diag(h[axis]), fd, atol=2e-5)
+        diag = np.diag(h[axis])
+        # fTetWild's box can have two modes within a few per cent of each other. Within such a
+        # cluster the eigensolver's vectors may be any rotation of the exact ones, which moves
+        # the diagonal but not the block's trace: isolated modes are checked one by one, a
+        # cluster by its trace (tight) and its members loosely.
+        for cluster in _clusters(result.eigenvalues, rel_gap=0.03):
+            if len(cluster) == 1:
+                np.testing.assert_allclose(diag[cluster], fd[cluster], atol=2e-5)
+            else:
+                np.testing.assert_allclose(diag[cluster].sum(), fd[cluster].sum(), atol=2e-5 * len(cluster))
+                np.testing.assert_allclose(diag[cluster], fd[cluster], atol=5e-3)
+
+
+def _clusters(eigenvalues, rel_gap):
+    """Index lists of consecutive eigenvalues closer than ``rel_gap`` (relative)."""
+    groups = [[0]]
+    for i in range(1, len(eigenvalues)):
+        if eigenvalues[i] - eigenvalues[i - 1] < rel_gap * eigenvalues[i]:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    return [np.asarray(g) for g in groups]
 
 
 @pytest.mark.parametrize("a", [(1.1, 1.0 / 1.1, 1.0), (1.0, 1.1, 1.0 / 1.1), (1.08, 1.05, 1.0 / (1.08 * 1.05))])
