@@ -8,7 +8,7 @@ HTTP status in one place and the C client uses the same names.
 class ShapedbError(Exception):
     """Base of every shapedb error."""
 
-    code = "shapedb_error"
+    code: str = "shapedb_error"
 
 
 class MeshError(ShapedbError, ValueError):
@@ -58,7 +58,7 @@ class ServerError(ShapedbError):
 
     code = "server_error"
 
-    def __init__(self, status, code, message):
+    def __init__(self, status: int, code: str, message: str) -> None:
         super().__init__(f"[{status} {code}] {message}")
         self.status = status
         self.code = code

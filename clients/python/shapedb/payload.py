@@ -9,9 +9,11 @@ density, frequencies by 1/L, mode shapes rotated and rescaled.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import msgpack
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.adapt import Adaptation, adapt_normalized
 from shapedb.errors import WireError
@@ -52,9 +54,9 @@ class Physics:
     frequencies_hz: np.ndarray
     eigenvalues: np.ndarray
     mode_shapes: np.ndarray
-    material: dict
-    pieces: list
-    primitives: list
+    material: dict[str, Any]
+    pieces: list[tuple[np.ndarray, np.ndarray]]
+    primitives: list[dict[str, Any]]
     collision_method: str
     surface_inertia: np.ndarray
     element_order: int = 2
@@ -64,10 +66,12 @@ class Physics:
     adaptation: Adaptation | None = None
 
     @property
-    def mass(self):
+    def mass(self) -> float:
+        """Mass (float) at :attr:`density`."""
         return self.density * self.volume
 
-    def in_query_frame(self, T, density=None, moments=None, adapt="affine", kind=None, distance=None):
+    def in_query_frame(self, T: ArrayLike, density: float | None = None, moments: ArrayLike | None = None,
+                       adapt: str = "affine", kind: str | None = None, distance: float | None = None) -> Physics:
         """The same physics mapped onto the query, in the query's frame.
 
         Parameters
@@ -94,7 +98,7 @@ class Physics:
             raise ValueError("in_query_frame applies to normalized physics")
         return adapt_normalized(self, moments, adapt, kind, distance)._similarity(T, density)
 
-    def _similarity(self, T, density):
+    def _similarity(self, T: ArrayLike, density: float | None) -> Physics:
         """Section 5 of the paper: normalized frame -> query frame by ``T^-1``."""
         T = np.asarray(T, dtype=np.float64)
         sr = T[:3, :3]
@@ -111,7 +115,7 @@ class Physics:
         if not rho > 0:
             raise ValueError(f"density must be positive, got {density}")
 
-        def pos(p):
+        def pos(p: np.ndarray) -> np.ndarray:
             return p @ Tinv[:3, :3].T + Tinv[:3, 3]
 
         ratio = rho / rho_db
@@ -149,11 +153,11 @@ class Physics:
         )
 
 
-def _arr(obj, name, dtype=None, shape=None):
+def _arr(obj: Any, name: str, dtype: str | None = None, shape: tuple | None = None) -> np.ndarray:
     return decode_array(obj, name, dtype, shape)
 
 
-def decode_physics(blob):
+def decode_physics(blob: bytes | bytearray | memoryview | dict[str, Any]) -> Physics:
     """Physics from a payload blob (bytes) or an already unpacked dict.
 
     Raises
@@ -201,12 +205,12 @@ def decode_physics(blob):
         raise WireError(f"the physics blob lacks a field or has a wrong type: {exc!r}") from None
 
 
-def encode_physics(ph: Physics, binary=True):
+def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
     """Wire dict of a Physics (normalized or query frame), same layout as the payload."""
-    def a(x, dt=None):
+    def a(x: Any, dt: Any = None) -> Any:
         return encode_array(np.asarray(x, dtype=dt) if dt else np.asarray(x), binary)
 
-    def prim(p):
+    def prim(p: dict[str, Any]) -> dict[str, Any]:
         return {k: (a(v, np.float64) if isinstance(v, np.ndarray) else v) for k, v in p.items()}
 
     return {

@@ -1,6 +1,9 @@
 """Typed results of the HTTP client."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +22,7 @@ class MatchResult:
     T, T_inv : (4, 4) float64 (query frame -> normalized frame, and back)
     scale : float, the query's length scale L = V^(1/3)
     database : dict, {name, version}
+    search : dict, {mode, buckets_visited, entries_scanned, micros}
     physics_blob : bytes or None, the raw msgpack payload (normalized frame)
     physics_ref : str or None, where to fetch it when not inlined
     query_mass : MassProperties or None, the query's own volume, centre and
@@ -34,10 +38,10 @@ class MatchResult:
     T: np.ndarray
     T_inv: np.ndarray
     scale: float
-    database: dict
+    database: dict[str, Any]
     physics_blob: bytes | None = None
     physics_ref: str | None = None
-    search: dict = field(default_factory=dict)
+    search: dict[str, Any] = field(default_factory=dict)
     query_mass: MassProperties | None = None
 
     @property
@@ -59,7 +63,7 @@ class MatchResult:
         normalized = s**3 * (m @ np.asarray(self.query_mass.inertia, dtype=np.float64) @ m.T)
         return np.linalg.eigvalsh((normalized + normalized.T) * 0.5)
 
-    def physics_in_query_frame(self, density=None, adapt="affine") -> Physics:
+    def physics_in_query_frame(self, density: float | None = None, adapt: str = "affine") -> Physics:
         """The payload mapped onto the query, in the query's frame.
 
         ``adapt="affine"`` (default) applies the residual axis stretch between the

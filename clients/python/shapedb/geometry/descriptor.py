@@ -1,8 +1,12 @@
 """The three descriptors of the paper, computed on a normalized solid."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.errors import DescriptorError
 from shapedb.geometry.frames import Normalization, invert_transform, normalize
@@ -30,11 +34,12 @@ class Frame:
     centroids: np.ndarray | None = None
 
     @property
-    def T_inv(self):
+    def T_inv(self) -> np.ndarray:
+        """(4, 4) float64, normalized frame -> query frame."""
         return invert_transform(self.T)
 
     @property
-    def count(self):
+    def count(self) -> int:
         """Occupied cells (int), or 0 for the moment kind."""
         return 0 if self.bits is None else int(np.unpackbits(self.bits).sum())
 
@@ -43,6 +48,15 @@ class Frame:
 class Descriptor:
     """A shape descriptor with its admissible frames (canonical first).
 
+    kind : str, one of :data:`KINDS`
+    grid : int, cells per axis
+    occupancy : str, "surface" or "nodes"
+    volume : float, the solid's volume in the query's frame
+    center : (3,) float64, its centre of mass in the query's frame
+    scale : float, its length scale L = V^(1/3)
+    moments : (3,) float64, normalized principal moments, ascending
+    frames : tuple of Frame, the admissible frames, canonical first
+    flags : dict, {closed, hull_fallback, inverted, degenerate}
     inertia : (3, 3) float64 or None, the exact inertia tensor (unit density,
         about the centre, in the query's frame); None when the wire form had none
     genus : int or None, genus of the closed cleaned surface; None = unknown
@@ -55,18 +69,18 @@ class Descriptor:
     center: np.ndarray
     scale: float
     moments: np.ndarray
-    frames: tuple
-    flags: dict = field(default_factory=dict)
+    frames: tuple[Frame, ...]
+    flags: dict[str, Any] = field(default_factory=dict)
     inertia: np.ndarray | None = None
     genus: int | None = None
 
-    def canonical(self):
+    def canonical(self) -> Descriptor:
         """The same descriptor with only its canonical frame (what entries store)."""
         return Descriptor(self.kind, self.grid, self.occupancy, self.volume, self.center, self.scale,
                           self.moments, self.frames[:1], dict(self.flags), self.inertia, self.genus)
 
 
-def moments_inertia(moments, T, scale):
+def moments_inertia(moments: ArrayLike, T: ArrayLike, scale: float) -> np.ndarray:
     """The inertia tensor (3, 3) float64 that principal moments and a frame imply.
 
     ``J = L^7 M^T diag(l) M`` with ``M = T[:3, :3] = R / L`` and ``L = scale``
@@ -79,7 +93,7 @@ def moments_inertia(moments, T, scale):
     ``i <= j``, mirrored, with ``L7 = ((L2 L2) L2) L`` and ``L2 = L L``.
     """
     m = [[float(x) for x in row[:3]] for row in np.asarray(T, dtype=np.float64)[:3].tolist()]
-    l0, l1, l2 = (float(x) for x in moments)
+    l0, l1, l2 = (float(x) for x in np.asarray(moments, dtype=np.float64))
     sc = float(scale)
     sc2 = sc * sc
     sc7 = sc2 * sc2 * sc2 * sc
@@ -103,14 +117,15 @@ def query_mass(desc: Descriptor) -> MassProperties:
     return MassProperties(float(desc.volume), np.asarray(desc.center, dtype=np.float64), inertia)
 
 
-def check_kind(kind, occupancy_rule):
+def check_kind(kind: str, occupancy_rule: str) -> None:
+    """Raise DescriptorError unless ``kind`` and ``occupancy_rule`` are known."""
     if kind not in KINDS:
         raise DescriptorError(f"kind must be one of {KINDS}, got {kind!r}")
     if occupancy_rule not in OCCUPANCY_RULES:
         raise DescriptorError(f"occupancy must be one of {OCCUPANCY_RULES}, got {occupancy_rule!r}")
 
 
-def _samples(solid, grid):
+def _samples(solid: Solid, grid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m = solid.mass
     s = m.volume ** (-1.0 / 3.0)
     q_vertices = s * (solid.vertices - m.center)
@@ -120,7 +135,8 @@ def _samples(solid, grid):
     return q_vertices, pts, w
 
 
-def describe_solid(solid: Solid, kind="improved_voxel", grid=DEFAULT_GRID, occupancy_rule="surface", norm=None):
+def describe_solid(solid: Solid, kind: str = "improved_voxel", grid: int = DEFAULT_GRID, occupancy_rule: str = "surface",
+                   norm: Normalization | None = None) -> Descriptor:
     """Descriptor of a prepared solid.
 
     Parameters
@@ -168,7 +184,7 @@ def describe_solid(solid: Solid, kind="improved_voxel", grid=DEFAULT_GRID, occup
                       solid.mass.inertia.copy(), solid_genus(solid))
 
 
-def solid_genus(solid: Solid):
+def solid_genus(solid: Solid) -> int | None:
     """Genus (int) of a prepared solid's surface, or None if it is not a closed orientable one."""
     try:
         return int(surface_topology(solid.faces, len(solid.vertices))[1])
@@ -176,13 +192,14 @@ def solid_genus(solid: Solid):
         return None
 
 
-def describe(vertices, faces, kind="improved_voxel", grid=DEFAULT_GRID, occupancy="surface", open_mesh="hull"):
+def describe(vertices: ArrayLike, faces: ArrayLike, kind: str = "improved_voxel", grid: int = DEFAULT_GRID,
+             occupancy: str = "surface", open_mesh: str = "hull") -> Descriptor:
     """Validate a surface mesh and compute its descriptor.
 
     Parameters
     ----------
-    vertices : (n, 3) float
-    faces : (m, 3) int
+    vertices : (n, 3) float64 array_like
+    faces : (m, 3) int64 array_like
     kind, grid, occupancy : see :func:`describe_solid`
     open_mesh : {"hull", "reject"}
 

@@ -1,22 +1,30 @@
 """Descriptor distances, paper equations (4), (5) and (6), and their count bounds."""
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.errors import DescriptorError
 from shapedb.geometry.grid import unpack
 from shapedb.geometry.tolerances import FRAME_TIE
 
+if TYPE_CHECKING:
+    from shapedb.geometry.descriptor import Descriptor, Frame
+
 SQRT3 = float(np.sqrt(3.0))
 
 
-def moment_distance(d1, d2):
+def moment_distance(d1: ArrayLike, d2: ArrayLike) -> float:
     """Equation (4): squared Euclidean distance of two (3,) sorted moment triples."""
     d = np.asarray(d1, dtype=np.float64) - np.asarray(d2, dtype=np.float64)
     return float(d @ d)
 
 
-def voxel_distance(bits1, bits2, grid):
-    """Equation (5): |A xor B| / |A union B| for packed occupancies."""
+def voxel_distance(bits1: np.ndarray, bits2: np.ndarray, grid: int) -> float:
+    """Equation (5): |A xor B| / |A union B| for packed occupancies, (ceil(n^3/8),) uint8 each."""
     a, b = unpack(bits1, grid), unpack(bits2, grid)
     union = int(np.sum(a | b))
     if union == 0:
@@ -24,13 +32,14 @@ def voxel_distance(bits1, bits2, grid):
     return int(np.sum(a ^ b)) / union
 
 
-def improved_voxel_distance(bits1, cent1, bits2, cent2, grid):
+def improved_voxel_distance(bits1: np.ndarray, cent1: np.ndarray, bits2: np.ndarray, cent2: np.ndarray,
+                            grid: int) -> float:
     """Equation (6): (|A xor B| + sum_{A and B} |u1 - u2| / sqrt 3) / (|A union B| + |A and B|).
 
     Parameters
     ----------
     bits1, bits2 : (ceil(n^3/8),) uint8
-    cent1, cent2 : (a, 3), (b, 3) float, cell-local centroids in cell order
+    cent1, cent2 : (a, 3), (b, 3) float64, cell-local centroids in cell order
     grid : int
     """
     a, b = unpack(bits1, grid), unpack(bits2, grid)
@@ -48,26 +57,37 @@ def improved_voxel_distance(bits1, cent1, bits2, cent2, grid):
     return (int(np.sum(a ^ b)) + float(diff)) / denom
 
 
-def voxel_bound(a, b):
+def voxel_bound(a: int, b: int) -> float:
     """Lower bound of equation (5) from the two occupied-cell counts."""
     return abs(a - b) / max(a, b)
 
 
-def improved_voxel_bound(a, b):
+def improved_voxel_bound(a: int, b: int) -> float:
     """Lower bound of equation (6) from the two occupied-cell counts."""
     return abs(a - b) / (a + b)
 
 
-def frame_distance(kind, grid, frame1, frame2, moments1=None, moments2=None):
-    """Distance between two frames (of descriptors of the same kind and grid)."""
+def frame_distance(kind: str, grid: int, frame1: Frame, frame2: Frame, moments1: ArrayLike | None = None,
+                   moments2: ArrayLike | None = None) -> float:
+    """Distance between two frames (of descriptors of the same kind and grid).
+
+    The moment kind compares ``moments1`` and ``moments2`` ((3,) float64 each), the
+    voxel kinds the frames' occupancies (and, for improved voxel, their centroids).
+    """
     if kind == "moment":
+        if moments1 is None or moments2 is None:
+            raise DescriptorError("the moment distance needs both moment triples")
         return moment_distance(moments1, moments2)
+    if frame1.bits is None or frame2.bits is None:
+        raise DescriptorError(f"a {kind} distance needs both frames' occupancies")
     if kind == "voxel":
         return voxel_distance(frame1.bits, frame2.bits, grid)
+    if frame1.centroids is None or frame2.centroids is None:
+        raise DescriptorError("an improved_voxel distance needs both frames' centroids")
     return improved_voxel_distance(frame1.bits, frame1.centroids, frame2.bits, frame2.centroids, grid)
 
 
-def distance(query, entry):
+def distance(query: Descriptor, entry: Descriptor) -> tuple[float, int]:
     """Distance of a query Descriptor to an entry Descriptor: min over the query's frames.
 
     Returns

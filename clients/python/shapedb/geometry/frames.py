@@ -4,12 +4,19 @@ Implements ``docs/descriptors.md``, section 3, including the two rules the
 paper leaves open: axis signs (3a) and equal principal moments (3b).
 """
 
+from __future__ import annotations
+
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.geometry import tolerances as tol
+
+if TYPE_CHECKING:
+    from shapedb.geometry.mass import MassProperties
 
 FLIPS = np.array([(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)], dtype=np.float64)
 
@@ -31,21 +38,21 @@ class Normalization:
     rotations: np.ndarray
     degenerate: str
 
-    def transform(self, i=0):
+    def transform(self, i: int = 0) -> np.ndarray:
         """T (4, 4) float64 of frame i: query frame -> normalized frame."""
         return make_transform(self.rotations[i], self.scale, self.center)
 
 
-def make_transform(rotation, scale, center):
-    """T = [[s R, -s R c], [0, 1]] as (4, 4) float64."""
+def make_transform(rotation: np.ndarray, scale: float, center: np.ndarray) -> np.ndarray:
+    """T = [[s R, -s R c], [0, 1]] as (4, 4) float64, from R (3, 3) float64, s and c (3,) float64."""
     t = np.eye(4)
     t[:3, :3] = scale * rotation
     t[:3, 3] = -scale * (rotation @ center)
     return t
 
 
-def invert_transform(t):
-    """Inverse of a similarity T = [[s R, b], [0, 1]], as (4, 4) float64.
+def invert_transform(t: np.ndarray) -> np.ndarray:
+    """Inverse of a similarity T = [[s R, b], [0, 1]] ((4, 4) float64), as (4, 4) float64.
 
     The arithmetic is fixed, element by element and left to right (no BLAS
     product, whose order and fused multiply-adds vary): with ``sr = T[:3, :3]``
@@ -66,7 +73,7 @@ def invert_transform(t):
     return inv
 
 
-def similarity_mask(ts):
+def similarity_mask(ts: ArrayLike) -> np.ndarray:
     """Which of the transforms ``ts`` ((n, 4, 4) float64, finite) are similarities, as (n,) bool.
 
     ``T = [[M, b], [0, 0, 0, 1]]`` is one when its last row is exactly
@@ -165,7 +172,7 @@ def _degenerate_frames(u, plane, q, w, both_signs):
     return np.array(frames[: tol.MAX_FRAMES])
 
 
-def normalize(mass, samples, sample_weights):
+def normalize(mass: MassProperties, samples: np.ndarray, sample_weights: np.ndarray) -> Normalization:
     """Normalization of a solid, from its mass properties and its samples.
 
     Parameters

@@ -5,9 +5,12 @@ mesh; both are exact for the same polyhedral solid (``docs/descriptors.md``,
 section 2).
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True)
@@ -23,7 +26,7 @@ class MassProperties:
     center: np.ndarray
     inertia: np.ndarray
 
-    def scaled(self, density):
+    def scaled(self, density: float) -> tuple[float, np.ndarray]:
         """Mass (float) and inertia (3, 3) float64 for a given density."""
         return density * self.volume, density * self.inertia
 
@@ -40,7 +43,7 @@ def _second_moment(v, pts_sum, outer_sum):
     return (v[:, None, None] * (outer_sum + pts_sum[:, :, None] * pts_sum[:, None, :])).sum(axis=0) / 20.0
 
 
-def surface_mass_properties(vertices, faces):
+def surface_mass_properties(vertices: np.ndarray, faces: np.ndarray) -> MassProperties:
     """Mass properties of the solid bounded by a closed, outward triangle mesh.
 
     Parameters
@@ -68,15 +71,15 @@ def surface_mass_properties(vertices, faces):
     return _finish(volume, first, second, origin)
 
 
-def tet_volumes(vertices, tets):
-    """Signed volumes (k,) float64 of tetrahedra (k, 4) int64."""
+def tet_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volumes (k,) float64 of tetrahedra (k, 4) int64 over vertices (n, 3) float64."""
     p0 = vertices[tets[:, 0]]
     return np.einsum(
         "ij,ij->i", vertices[tets[:, 1]] - p0, np.cross(vertices[tets[:, 2]] - p0, vertices[tets[:, 3]] - p0)
     ) / 6.0
 
 
-def tet_mass_properties(vertices, tets):
+def tet_mass_properties(vertices: ArrayLike, tets: ArrayLike) -> MassProperties:
     """Mass properties of a tetrahedral mesh.
 
     Parameters

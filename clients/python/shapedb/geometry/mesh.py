@@ -1,8 +1,11 @@
 """Mesh validation and cleaning (``docs/descriptors.md``, section 1)."""
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.errors import (
     DegenerateMeshError,
@@ -39,13 +42,13 @@ class Solid:
     inverted: bool
 
 
-def check_arrays(vertices, faces):
+def check_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Validate shapes, dtypes, finiteness and index range.
 
     Parameters
     ----------
-    vertices : array_like (n, 3) float
-    faces : array_like (m, 3) int
+    vertices : (n, 3) float64 array_like
+    faces : (m, 3) int64 array_like
 
     Returns
     -------
@@ -76,7 +79,7 @@ def check_arrays(vertices, faces):
     return v, f_in.astype(np.int64)
 
 
-def clean(vertices, faces):
+def clean(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Merge equal vertices, drop faces that repeat a vertex, drop unreferenced vertices.
 
     Deterministic: vertices keep their order of first appearance.
@@ -98,7 +101,7 @@ def clean(vertices, faces):
     return vertices[used], new_index[f]
 
 
-def is_closed(faces, n_vertices):
+def is_closed(faces: np.ndarray, n_vertices: int) -> bool:
     """True when every directed edge occurs once and its reverse once.
 
     Parameters
@@ -115,13 +118,13 @@ def is_closed(faces, n_vertices):
     return bool(np.array_equal(fwd, rev))
 
 
-def prepare_solid(vertices, faces, open_mesh="hull"):
+def prepare_solid(vertices: ArrayLike, faces: ArrayLike, open_mesh: str = "hull") -> Solid:
     """Validate, clean, close (by policy), orient; compute mass properties.
 
     Parameters
     ----------
-    vertices : array_like (n, 3) float
-    faces : array_like (m, 3) int
+    vertices : (n, 3) float64 array_like
+    faces : (m, 3) int64 array_like
     open_mesh : {"hull", "reject"}
         What to do with a mesh that is not closed.
 
@@ -155,6 +158,9 @@ def prepare_solid(vertices, faces, open_mesh="hull"):
     return Solid(v, f, mass, closed, hull_fallback, inverted)
 
 
-def mass_properties(vertices, faces, open_mesh="reject"):
-    """Mass properties (unit density) of a surface mesh; see :func:`prepare_solid`."""
+def mass_properties(vertices: ArrayLike, faces: ArrayLike, open_mesh: str = "reject") -> MassProperties:
+    """Mass properties (unit density) of a surface mesh, vertices (n, 3) float64 and faces (m, 3) int64.
+
+    See :func:`prepare_solid`.
+    """
     return prepare_solid(vertices, faces, open_mesh).mass

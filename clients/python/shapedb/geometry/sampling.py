@@ -20,7 +20,7 @@ def _lattice(k):
     return np.array(rows, dtype=np.float64)
 
 
-_LATTICES = {}
+_LATTICES: dict[int, np.ndarray] = {}
 
 
 def lattice(k):

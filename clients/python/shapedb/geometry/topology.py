@@ -9,7 +9,10 @@ which makes the surface a 2-manifold): ``chi = V* - E + F`` and the genus
 only: the C client computes the same numbers.
 """
 
+from __future__ import annotations
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def _twins(faces, n_vertices):
@@ -59,7 +62,7 @@ def _count_components(u, v, n):
     return int(np.count_nonzero(lab == np.arange(n)))
 
 
-def surface_topology(faces, n_vertices):
+def surface_topology(faces: ArrayLike, n_vertices: int) -> tuple[int, int]:
     """Components and genus of a closed, consistently oriented, edge-manifold surface.
 
     Parameters

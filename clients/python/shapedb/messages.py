@@ -4,13 +4,17 @@ Shared by :class:`shapedb.client.Client` and :class:`shapedb.client.AsyncClient`
 so the two differ only in how bytes travel.
 """
 
+from __future__ import annotations
+
 import json
+from typing import Any, NoReturn
 
 import msgpack
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.errors import NotFoundError, RequestRejectedError, ServerError, ServiceUnavailableError, WireError
-from shapedb.geometry import describe
+from shapedb.geometry import Descriptor, describe
 from shapedb.geometry.mass import MassProperties
 from shapedb.results import MatchResult
 from shapedb.wire import decode_array, descriptor_to_wire, encode_array
@@ -19,14 +23,14 @@ MSGPACK = "application/msgpack"
 JSON = "application/json"
 
 
-def encode_body(obj, wire_format):
+def encode_body(obj: Any, wire_format: str) -> tuple[bytes, str]:
     """(bytes, content type) of a request body."""
     if wire_format == "msgpack":
         return msgpack.packb(obj, use_bin_type=True), MSGPACK
     return json.dumps(obj).encode(), JSON
 
 
-def decode_body(content, content_type):
+def decode_body(content: bytes, content_type: str) -> Any:
     """A response body as Python objects, by its content type."""
     if content_type.startswith(MSGPACK):
         try:
@@ -39,7 +43,7 @@ def decode_body(content, content_type):
         raise WireError(f"the response is not valid JSON: {exc}") from None
 
 
-def raise_for_error(status, body):
+def raise_for_error(status: int, body: Any) -> NoReturn:
     """Raise the typed ServerError of a non-2xx response."""
     err = body.get("error", {}) if isinstance(body, dict) else {}
     code, message = str(err.get("code", "http_error")), str(err.get("message", f"HTTP {status}"))
@@ -48,33 +52,34 @@ def raise_for_error(status, body):
     raise cls(status, code, message)
 
 
-def query_options(kind, occupancy, mode, include_physics, **extra):
+def query_options(kind: str, occupancy: str, mode: str, include_physics: bool, **extra: Any) -> dict[str, Any]:
+    """The query options of a match body; ``extra`` options that are None are left out."""
     opts = {"kind": kind, "occupancy": occupancy, "mode": mode, "include_physics": include_physics}
     opts.update({k: v for k, v in extra.items() if v is not None})
     return opts
 
 
-def descriptor_query(descriptor, binary, **opts):
+def descriptor_query(descriptor: Descriptor, binary: bool, **opts: Any) -> dict[str, Any]:
     """The body of a match by a locally computed descriptor."""
     body = {"descriptor": descriptor_to_wire(descriptor, binary)}
     body.update(query_options(**opts))
     return body
 
 
-def mesh_query(vertices, faces, binary, **opts):
-    """The body of a match by mesh arrays (the server computes the descriptor)."""
+def mesh_query(vertices: ArrayLike, faces: ArrayLike, binary: bool, **opts: Any) -> dict[str, Any]:
+    """The body of a match by mesh arrays, vertices (n, 3) float64 and faces (m, 3) int64 (the server describes it)."""
     body = {"mesh": {"vertices": encode_array(np.asarray(vertices, dtype=np.float64), binary),
                      "faces": encode_array(np.asarray(faces, dtype=np.int64), binary)}}
     body.update(query_options(**opts))
     return body
 
 
-def local_descriptor(vertices, faces, kind, occupancy, grid):
-    """The SDK's descriptor of a mesh (what a thin client sends instead of the mesh)."""
+def local_descriptor(vertices: ArrayLike, faces: ArrayLike, kind: str, occupancy: str, grid: int) -> Descriptor:
+    """The SDK's descriptor of a mesh, vertices (n, 3) float64 and faces (m, 3) int64 (sent instead of the mesh)."""
     return describe(vertices, faces, kind=kind, grid=grid, occupancy=occupancy)
 
 
-def _blob(value):
+def _blob(value: Any) -> bytes | None:
     if value is None:
         return None
     if isinstance(value, (bytes, bytearray)):
@@ -84,7 +89,7 @@ def _blob(value):
     return base64.b64decode(value)
 
 
-def parse_batch_item(obj):
+def parse_batch_item(obj: Any) -> MatchResult | ServerError:
     """MatchResult, or the typed ServerError of a failed batch slot (not raised)."""
     if isinstance(obj, dict) and "error" in obj and "entry_id" not in obj:
         try:
@@ -94,7 +99,7 @@ def parse_batch_item(obj):
     return parse_match(obj)
 
 
-def parse_query_mass(obj):
+def parse_query_mass(obj: Any) -> MassProperties | None:
     """MassProperties from a response's ``query_mass`` object (None when absent)."""
     if obj is None:
         return None
@@ -102,7 +107,7 @@ def parse_query_mass(obj):
                           decode_array(obj["inertia"], "query_mass.inertia", "<f8", (3, 3)))
 
 
-def parse_match(obj):
+def parse_match(obj: Any) -> MatchResult:
     """MatchResult from one response object."""
     try:
         return MatchResult(
