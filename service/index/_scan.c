@@ -26,6 +26,9 @@
  * slack, or is not below the entry's best frame so far, skips its centroid
  * term (it cannot change the ranking).
  *
+ * The compiled match path (service/fastpath/_fastmatch.c, its own extension)
+ * calls these scans through the capsule _C_API (_scan.h).
+ *
  * Buffers: the arrays passed to VoxelScan() are kept referenced (Py_buffer
  * views) until the object is freed; the caller must not write to them. The
  * query buffers are read (copied) before the GIL is released.
@@ -201,7 +204,7 @@ static inline void topk_offer(TopK *t, double d, int64_t id, int frame)
     t->frame[i] = frame;
 }
 
-int topk_alloc(TopK *t, int k, Py_ssize_t n)
+static int topk_alloc(TopK *t, int k, Py_ssize_t n)
 {
     const Py_ssize_t cap = k < n ? k : (n > 0 ? n : 1);
     t->k = (int)cap;
@@ -212,7 +215,7 @@ int topk_alloc(TopK *t, int k, Py_ssize_t n)
     return t->d == NULL || t->id == NULL || t->frame == NULL ? -1 : 0;
 }
 
-void topk_free(TopK *t)
+static void topk_free(TopK *t)
 {
     free(t->d);
     free(t->id);
@@ -478,7 +481,7 @@ static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, 
 
 /* Both passes of the topology ranking: the matching entries, then, if fewer
  * than k matched, the others. */
-int run_search(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top, Stats *st)
+static int run_search(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top, Stats *st)
 {
     if (run_pass(x, q, exact, radius, qgenus, 0, top, st) < 0)
         return -1;
@@ -551,14 +554,14 @@ static int run_pass(const VoxelScan *x, const Query *q, int exact, long radius, 
     return 0;
 }
 
-int query_begin(const VoxelScan *x, int nf, Query *q)
+static int query_begin(const VoxelScan *x, int nf, Query *q)
 {
     q->n_frames = nf;
     q->words = calloc((size_t)nf * x->n_words, sizeof(uint64_t));
     return q->words == NULL ? -1 : 0;
 }
 
-void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *by)
+static void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *by)
 {
     const int nb = x->n_bytes, w = x->n_words;
     uint64_t *qw = q->words + (size_t)f * w;
@@ -570,7 +573,7 @@ void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *by)
     q->qa[f] = a;
 }
 
-int query_rows(const VoxelScan *x, Query *q)
+static int query_rows(const VoxelScan *x, Query *q)
 {
     const int nf = q->n_frames, nc = x->n_cells, w = x->n_words;
     int64_t total = 0;
@@ -592,7 +595,7 @@ int query_rows(const VoxelScan *x, Query *q)
     return 0;
 }
 
-void query_free(Query *q)
+static void query_free(Query *q)
 {
     free(q->words);
     free(q->row);
@@ -737,7 +740,7 @@ static PyMethodDef VoxelScan_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-PyTypeObject VoxelScanType = {
+static PyTypeObject VoxelScanType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "service.index._scan.VoxelScan",
     .tp_basicsize = sizeof(VoxelScan),
@@ -828,8 +831,8 @@ fail:
 static void moment_pass(const MomentScan *x, const double *q, int nf, int32_t qg, int pass, TopK *top,
                         unsigned char *seen, Py_ssize_t *scanned);
 
-int moment_run(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
-               Py_ssize_t *scanned)
+static int moment_run(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
+                      Py_ssize_t *scanned)
 {
     memset(seen, 0, (size_t)(x->n > 0 ? x->n : 1));
     moment_pass(x, q, nf, qgenus, 0, top, seen, scanned);
@@ -974,7 +977,7 @@ static PyMethodDef MomentScan_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-PyTypeObject MomentScanType = {
+static PyTypeObject MomentScanType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "service.index._scan.MomentScan",
     .tp_basicsize = sizeof(MomentScan),
@@ -985,36 +988,43 @@ PyTypeObject MomentScanType = {
     .tp_methods = MomentScan_methods,
 };
 
+/* What service.fastpath._fastmatch calls (_scan.h, SCAN_CAPSULE). */
+static ScanAPI scan_api = {
+    sizeof(ScanAPI), sizeof(VoxelScan), sizeof(MomentScan), sizeof(Query),
+    &VoxelScanType, &MomentScanType,
+    topk_alloc, topk_free, query_begin, query_bits, query_rows, query_free, run_search, moment_run,
+};
+
 static struct PyModuleDef scan_module = {
     PyModuleDef_HEAD_INIT, "_scan", "Compiled exact scan of the voxel indexes.", -1, NULL,
 };
 
+/* Add obj to m as name; on failure the reference is dropped. */
+static int add(PyObject *m, const char *name, PyObject *obj)
+{
+    if (obj == NULL)
+        return -1;
+    if (PyModule_AddObject(m, name, obj) < 0) {
+        Py_DECREF(obj);
+        return -1;
+    }
+    return 0;
+}
+
 PyMODINIT_FUNC PyInit__scan(void)
 {
-    if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0 || PyType_Ready(&FastMatchType) < 0)
+    if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&scan_module);
     if (m == NULL)
         return NULL;
     Py_INCREF(&VoxelScanType);
-    if (PyModule_AddObject(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0) {
-        Py_DECREF(&VoxelScanType);
-        Py_DECREF(m);
-        return NULL;
-    }
     Py_INCREF(&MomentScanType);
-    if (PyModule_AddObject(m, "MomentScan", (PyObject *)&MomentScanType) < 0) {
-        Py_DECREF(&MomentScanType);
+    if (add(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0 || add(m, "MomentScan", (PyObject *)&MomentScanType) < 0
+        || add(m, "_C_API", PyCapsule_New(&scan_api, SCAN_CAPSULE, NULL)) < 0
+        || PyModule_AddIntConstant(m, "MAX_FRAMES", MAX_FRAMES) < 0 || PyModule_AddIntConstant(m, "MAX_K", MAX_K) < 0) {
         Py_DECREF(m);
         return NULL;
     }
-    Py_INCREF(&FastMatchType);
-    if (PyModule_AddObject(m, "FastMatch", (PyObject *)&FastMatchType) < 0) {
-        Py_DECREF(&FastMatchType);
-        Py_DECREF(m);
-        return NULL;
-    }
-    PyModule_AddIntConstant(m, "MAX_FRAMES", MAX_FRAMES);
-    PyModule_AddIntConstant(m, "MAX_K", MAX_K);
     return m;
 }

@@ -1,9 +1,18 @@
 /*
- * Shared between the two sources of service.index._scan: _scan.c (the index
- * scans, VoxelScan and MomentScan) and _fastmatch.c (FastMatch, the compiled
- * path of a msgpack descriptor query, which calls the same scans).
+ * The C interface of service.index._scan (_scan.c: the index scans,
+ * VoxelScan and MomentScan), for the compiled match path
+ * service.fastpath._fastmatch, a separate extension that runs the same scans.
  *
- * Nothing here touches Python objects or raises: the functions below may run
+ * _scan exports its functions and types as one capsule, SCAN_CAPSULE,
+ * holding a ScanAPI (the way numpy and datetime export theirs): the fast path
+ * then type-checks the very scan objects the indexes built and calls the one
+ * compiled copy of the scans. A second copy compiled into the fast path could
+ * not recognize the index's objects, nor be sure to compute the same bits.
+ * The structs below are the layout both extensions read (setup.py builds
+ * both from this header); the fast path refuses, at import, a ScanAPI whose
+ * recorded sizes are not its own (a stale build of one of the two).
+ *
+ * Nothing in ScanAPI touches Python objects or raises: its functions may run
  * without the GIL. They return 0, or -1 when memory ran out (the caller
  * raises MemoryError once it holds the GIL again).
  */
@@ -70,33 +79,36 @@ typedef struct {
     const int32_t *genus; /* (n,) genus of each sorted position, -1 unknown; or NULL */
 } MomentScan;
 
-extern PyTypeObject VoxelScanType, MomentScanType, FastMatchType;
-
-/* Room for min(k, n) candidates (at least 1). */
-int topk_alloc(TopK *t, int k, Py_ssize_t n);
-void topk_free(TopK *t);
-
-/* A query of nf frames (1..MAX_FRAMES) for x: query_begin allocates; then
- * query_bits packs frame f's bits (x->n_bytes bytes, padding bits already
- * checked clear) and counts them; then, improved only, query_rows allocates
- * the centroid rows (q->coords, sum of the counts x 3 doubles, frame after
- * frame, for the caller to fill) and maps each frame's cells to them.
- * query_free releases what was allocated (also after a failure). */
-int query_begin(const VoxelScan *x, int nf, Query *q);
-void query_bits(const VoxelScan *x, Query *q, int f, const unsigned char *bits);
-int query_rows(const VoxelScan *x, Query *q);
-void query_free(Query *q);
-
 /* Topology ranking (docs/api.md, "Topology"): an entry matches a query of
  * genus g >= 0 when its genus is g or unknown (-1); every entry matches a
  * query of unknown genus. The searches below rank by (mismatch, distance,
  * entry id): the k best matching entries first, then, only if fewer than k
  * match, the best of the others (a second search over them alone). */
+typedef struct {
+    size_t api_size, voxel_scan_size, moment_scan_size, query_size; /* sizeof of each, as _scan was built */
+    PyTypeObject *voxel_scan_type, *moment_scan_type;
+    /* Room for min(k, n) candidates (at least 1). */
+    int (*topk_alloc)(TopK *t, int k, Py_ssize_t n);
+    void (*topk_free)(TopK *t);
+    /* A query of nf frames (1..MAX_FRAMES) for x: query_begin allocates; then
+     * query_bits packs frame f's bits (x->n_bytes bytes, padding bits already
+     * checked clear) and counts them; then, improved only, query_rows allocates
+     * the centroid rows (q->coords, sum of the counts x 3 doubles, frame after
+     * frame, for the caller to fill) and maps each frame's cells to them.
+     * query_free releases what was allocated (also after a failure). */
+    int (*query_begin)(const VoxelScan *x, int nf, Query *q);
+    void (*query_bits)(const VoxelScan *x, Query *q, int f, const unsigned char *bits);
+    int (*query_rows)(const VoxelScan *x, Query *q);
+    void (*query_free)(Query *q);
+    /* The exact (or paper-window, radius r) search of q (genus qgenus, -1 unknown); hits in top, counts in st. */
+    int (*run_search)(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top,
+                      Stats *st);
+    /* Moment search of nf query rows q (nf x 3), genus qgenus; seen: n bytes of scratch. -1 when out of memory. */
+    int (*moment_run)(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
+                      Py_ssize_t *scanned);
+} ScanAPI;
 
-/* The exact (or paper-window, radius r) search of q (genus qgenus, -1 unknown); hits in top, counts in st. */
-int run_search(const VoxelScan *x, const Query *q, int exact, long radius, int32_t qgenus, TopK *top, Stats *st);
-/* Moment search of nf query rows q (nf x 3), genus qgenus; seen: n bytes of scratch. -1 when out of memory. */
-int moment_run(const MomentScan *x, const double *q, int nf, int32_t qgenus, TopK *top, unsigned char *seen,
-               Py_ssize_t *scanned);
+/* The capsule's name: PyCapsule_Import finds it as the attribute _C_API of service.index._scan. */
+#define SCAN_CAPSULE "service.index._scan._C_API"
 
 #endif

@@ -1,4 +1,4 @@
-"""The compiled match path (service/fastmatch.py) against the Python path it stands in for.
+"""The compiled match path (service/fastpath) against the Python path it stands in for.
 
 The reference is the Python path itself: ``codecs.decode_body`` ->
 ``matching.parse_request`` (the MatchRequest model and the SDK's
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings as hsettings, strategies as st
 
-from service import fastmatch, matching
+from service import fastpath, matching
 from service.codecs import MSGPACK, decode_body, dumps
 from service.errors import error_body
 from service.index import MomentIndex, VoxelIndex
@@ -66,7 +66,7 @@ def python_path(db, raw: bytes):
 
 
 def fast_path(db, raw: bytes):
-    return fastmatch.respond(db, raw, SETTINGS, lambda *a: None)
+    return fastpath.respond(db, raw, SETTINGS, lambda *a: None)
 
 
 def assert_same(db, raw: bytes, must_accept: bool = True) -> bytes | None:
@@ -399,7 +399,7 @@ class SyntheticDB:
             "moment/surface": VariantIndex("moment/surface", "moment", "surface", MomentIndex(moments, genus), ids),
         }
         self.entry_bits = bits
-        self.fast = fastmatch.build(self)
+        self.fast = fastpath.build(self)
 
 
 def synthetic_query(rng, kind: str, n_frames: int, near_bits=None) -> dict:
@@ -457,7 +457,7 @@ def test_padding_bits_are_refused():
 
 
 def test_build_checks_its_inputs(db):
-    from service.index._scan import FastMatch
+    from service.fastpath._fastmatch import FastMatch
 
     vi = db.indexes["voxel/surface"]
     good = (vi.index.scan, vi.row_ids, 1, vi.variant)
@@ -507,7 +507,7 @@ def test_batch_equals_python_path(db, descriptors):
         {"descriptor": good[2], "mode": "paper", "include_physics": False},
     ]
     raw = msgpack.packb({"queries": queries}, use_bin_type=True)
-    fast = fastmatch.respond_batch(db, raw, SETTINGS, lambda *a: None,
+    fast = fastpath.respond_batch(db, raw, SETTINGS, lambda *a: None,
                                    lambda item: _batch_item(db, item, SETTINGS, _Metrics))
     assert fast is not None
     ref = {"database": db.ref, "results": [_batch_item(db, q, SETTINGS, _Metrics) for q in queries]}
@@ -533,6 +533,6 @@ def test_batch_shapes_left_to_the_python_path(db, descriptors):
     for req in ({"queries": [one] * (SETTINGS.max_batch + 1)}, {"queries": [one], "extra": 1}, {"queries": one},
                 [one]):
         raw = msgpack.packb(req, use_bin_type=True)
-        assert fastmatch.respond_batch(db, raw, SETTINGS, lambda *a: None, fallback) is None
-    empty = fastmatch.respond_batch(db, msgpack.packb({"queries": []}), SETTINGS, lambda *a: None, fallback)
+        assert fastpath.respond_batch(db, raw, SETTINGS, lambda *a: None, fallback) is None
+    empty = fastpath.respond_batch(db, msgpack.packb({"queries": []}), SETTINGS, lambda *a: None, fallback)
     assert msgpack.unpackb(empty) == {"database": db.ref, "results": []}

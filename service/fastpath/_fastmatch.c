@@ -1,14 +1,16 @@
 /*
- * FastMatch: the compiled path of POST /v1/match for its common request, a
- * precomputed descriptor in a msgpack body, answered in the normalized frame
- * in msgpack. service/fastmatch.py decides when it may be tried.
+ * service.fastpath._fastmatch, FastMatch: the compiled path of POST /v1/match
+ * for its common request, a precomputed descriptor in a msgpack body,
+ * answered in the normalized frame in msgpack. service/fastpath/__init__.py
+ * decides when it may be tried.
  *
  * It only ever accepts. match(body, max_k, radius) returns None unless the
  * Python path (service.matching.parse_request -> run -> codecs.dumps: the
  * MatchRequest model, the SDK's descriptor_from_wire, the index search)
  * answers the body with a 200; then it returns the response the Python path
  * builds, byte for byte, up to its last field (see below), with the same
- * search (the scans of _scan.c, called directly). None is also the answer to
+ * search (the scans of service/index/_scan.c, called through its
+ * capsule, service/index/_scan.h). None is also the answer to
  * anything unusual that Python may accept (extra keys, base64 text, nested
  * flags, a str8 header where a fixstr would do is fine, ...): the caller then
  * runs the Python path, which answers or raises its typed error. Accepted:
@@ -41,7 +43,7 @@
  * by the call) without the GIL; the scans, row ids and strings given to the
  * constructor are referenced until the object is freed.
  */
-#include "_scan.h"
+#include "../index/_scan.h"
 
 #include <math.h>
 #include <stdlib.h>
@@ -60,6 +62,9 @@
 #define NAME_MAX_LEN 31
 
 enum { K_MOMENT, K_VOXEL, K_IMPROVED };
+
+/* The index's scans (service.index._scan's capsule), set once at import. */
+static const ScanAPI *api;
 
 typedef struct {
     PyObject *scan; /* VoxelScan or MomentScan, or NULL: no index for this (kind, occupancy) */
@@ -787,13 +792,13 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
         const MomentScan *ms = (const MomentScan *)var->scan;
         unsigned char *seen = calloc((size_t)(ms->n > 0 ? ms->n : 1), 1);
         n_index = ms->n;
-        if (seen == NULL || topk_alloc(&top, (int)q->k, n_index) < 0) {
+        if (seen == NULL || api->topk_alloc(&top, (int)q->k, n_index) < 0) {
             free(seen);
             rc = NOMEM;
             goto done;
         }
         t0 = now_ns();
-        const int mrc = moment_run(ms, q->moments, 1, (int32_t)q->genus, &top, seen, &st.scanned);
+        const int mrc = api->moment_run(ms, q->moments, 1, (int32_t)q->genus, &top, seen, &st.scanned);
         t1 = now_ns();
         if (mrc < 0) {
             free(seen);
@@ -806,14 +811,14 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
         const VoxelScan *vs = (const VoxelScan *)var->scan;
         n_index = vs->n;
         t0 = now_ns();
-        if (query_begin(vs, q->nf, &qu) < 0 || topk_alloc(&top, (int)q->k, n_index) < 0) {
+        if (api->query_begin(vs, q->nf, &qu) < 0 || api->topk_alloc(&top, (int)q->k, n_index) < 0) {
             rc = NOMEM;
             goto done;
         }
         for (int f = 0; f < q->nf; f++)
-            query_bits(vs, &qu, f, q->bits[f]);
+            api->query_bits(vs, &qu, f, q->bits[f]);
         if (vs->improved) {
-            if (query_rows(vs, &qu) < 0) {
+            if (api->query_rows(vs, &qu) < 0) {
                 rc = NOMEM;
                 goto done;
             }
@@ -823,7 +828,7 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
                 o += q->count[f];
             }
         }
-        if (run_search(vs, &qu, q->exact, (long)q->radius, (int32_t)q->genus, &top, &st) < 0) {
+        if (api->run_search(vs, &qu, q->exact, (long)q->radius, (int32_t)q->genus, &top, &st) < 0) {
             rc = NOMEM;
             goto done;
         }
@@ -916,8 +921,8 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
     if (w->oom)
         rc = NOMEM;
 done:
-    query_free(&qu);
-    topk_free(&top);
+    api->query_free(&qu);
+    api->topk_free(&top);
     return rc;
 }
 
@@ -1072,9 +1077,9 @@ static int set_variant(FastMatch *self, int slot, PyObject *item)
         return 0;
     if (!PyArg_ParseTuple(item, "OOiU", &scan, &rows, &kind, &name))
         return -1;
-    const int is_moment = PyObject_TypeCheck(scan, &MomentScanType);
+    const int is_moment = PyObject_TypeCheck(scan, api->moment_scan_type);
     if (kind < 0 || kind >= N_KINDS || (kind == K_MOMENT) != is_moment
-        || (!is_moment && (!PyObject_TypeCheck(scan, &VoxelScanType)
+        || (!is_moment && (!PyObject_TypeCheck(scan, api->voxel_scan_type)
                            || ((const VoxelScan *)scan)->improved != (kind == K_IMPROVED)
                            || ((const VoxelScan *)scan)->grid != self->grid))) {
         PyErr_Format(PyExc_ValueError, "variants[%d]: a scan of its kind on grid %d expected", slot, self->grid);
@@ -1175,14 +1180,46 @@ static PyMethodDef FastMatch_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-PyTypeObject FastMatchType = {
+static PyTypeObject FastMatchType = {
     PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "service.index._scan.FastMatch",
+    .tp_name = "service.fastpath._fastmatch.FastMatch",
     .tp_basicsize = sizeof(FastMatch),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref, similarity_tol): the\n"
-              "compiled path of a msgpack descriptor query (see service/fastmatch.py).",
+              "compiled path of a msgpack descriptor query (see service/fastpath/__init__.py).",
     .tp_new = FastMatch_new,
     .tp_dealloc = (destructor)FastMatch_dealloc,
     .tp_methods = FastMatch_methods,
 };
+
+/* ------------------------------------------------------------------ module */
+
+static struct PyModuleDef fastmatch_module = {
+    PyModuleDef_HEAD_INIT, "_fastmatch", "The compiled path of msgpack descriptor queries (service/fastpath).", -1,
+    NULL,
+};
+
+PyMODINIT_FUNC PyInit__fastmatch(void)
+{
+    api = PyCapsule_Import(SCAN_CAPSULE, 0);
+    if (api == NULL)
+        return NULL;
+    if (api->api_size != sizeof(ScanAPI) || api->voxel_scan_size != sizeof(VoxelScan)
+        || api->moment_scan_size != sizeof(MomentScan) || api->query_size != sizeof(Query)) {
+        PyErr_SetString(PyExc_ImportError, "service.index._scan was built from another _scan.h than "
+                        "service.fastpath._fastmatch: rebuild both (setup.py build_ext --inplace)");
+        return NULL;
+    }
+    if (PyType_Ready(&FastMatchType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&fastmatch_module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&FastMatchType);
+    if (PyModule_AddObject(m, "FastMatch", (PyObject *)&FastMatchType) < 0) {
+        Py_DECREF(&FastMatchType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

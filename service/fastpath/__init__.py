@@ -1,4 +1,4 @@
-"""The compiled path of POST /v1/match for its common request (service/index/_fastmatch.c).
+"""The compiled path of POST /v1/match for its common request (service/fastpath/_fastmatch.c).
 
 A precomputed descriptor in a msgpack body, answered in the normalized frame
 in msgpack, is what game servers and the thin clients send for every
@@ -19,7 +19,7 @@ from __future__ import annotations
 import msgpack
 
 from service.codecs import MSGPACK, bin_header, decode_body, dumps, is_msgpack
-from service.index._scan import FastMatch
+from service.fastpath._fastmatch import FastMatch
 from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
 from shapedb.geometry.grid import OCCUPANCY_RULES
