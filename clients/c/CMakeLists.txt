@@ -36,7 +36,7 @@ set(SHAPEDB_C_FLAGS -Wall -Wextra -Wpedantic -ffp-contract=off -fno-math-errno)
 
 set(SHAPEDB_SOURCES
   # protocol (no transport)
-  src/ctx.c src/mesh.c src/topology.c src/eig.c src/sampling.c src/frames.c src/grid.c
+  src/ctx.c src/workspace.c src/mesh.c src/topology.c src/eig.c src/sampling.c src/frames.c src/grid.c
   src/descriptor.c src/distance.c src/mpk.c src/wire.c src/blob.c
   # service messages, then the transport (libcurl)
   src/api.c src/http.c)

@@ -16,8 +16,11 @@
 #include <string.h>
 #include <time.h>
 
-#include "internal.h"
+#include "frames.h"
+#include "grid.h"
+#include "mesh.h"
 #include "obj_reader.h"
+#include "sampling.h"
 
 /* Process CPU time: robust to the machine being shared (descheduled time is
  * not counted); the library is single-threaded, so it equals thread time. */

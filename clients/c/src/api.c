@@ -15,7 +15,9 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "http.h"
+#include "mpk.h"
 
 #define PATH_MATCH "/v1/match"
 #define PATH_PHYSICS_FMT "/v1/entries/%" PRId64 "/physics"
@@ -236,7 +238,8 @@ static const struct {
     /* others (invalid_request, variant_unavailable, not_ready, ...) stay SHAPEDB_ERR_HTTP */
 };
 
-int sdb_http_error(shapedb_ctx *ctx, long status, const uint8_t *body, size_t len)
+/* Map an HTTP error answer (status, body) to a status code and message. */
+static int http_error(shapedb_ctx *ctx, long status, const uint8_t *body, size_t len)
 {
     msgpack_unpacked u;
     char code[64] = "", message[160] = "";
@@ -265,10 +268,7 @@ int sdb_http_error(shapedb_ctx *ctx, long status, const uint8_t *body, size_t le
             rc = CODE_MAP[i].status;
     rc = sdb_error(ctx, rc, "HTTP %ld%s%s%s: %s", status, code[0] ? " (" : "", code, code[0] ? ")" : "",
                    message[0] ? message : "no message");
-    if (ctx) {
-        ctx->http_status = status;
-        snprintf(ctx->server_code, sizeof ctx->server_code, "%s", code);
-    }
+    sdb_error_http(ctx, status, code);
     return rc;
 }
 
@@ -283,12 +283,13 @@ int shapedb_match_response_parse(shapedb_ctx *ctx, long status, const uint8_t *b
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "NULL output");
     *out = NULL;
     if (status < 200 || status >= 300)
-        return sdb_http_error(ctx, status, body, len);
+        return http_error(ctx, status, body, len);
     rc = sdb_unpack(ctx, body, len, &u);
     if (rc != SHAPEDB_OK) {
+        char why[256]; /* the decoder's message, copied: sdb_error rewrites it */
+        snprintf(why, sizeof why, "%s", ctx ? shapedb_errstr(ctx) : "malformed msgpack");
         msgpack_unpacked_destroy(&u);
-        return sdb_error(ctx, rc == SHAPEDB_ERR_LIMIT ? rc : SHAPEDB_ERR_PROTOCOL, "response: %s",
-                         ctx ? ctx->errstr : "malformed msgpack");
+        return sdb_error(ctx, rc == SHAPEDB_ERR_LIMIT ? rc : SHAPEDB_ERR_PROTOCOL, "response: %s", why);
     }
     root = &u.data;
     if (root->type != MSGPACK_OBJECT_MAP) {
@@ -368,7 +369,7 @@ static int post_match(shapedb_ctx *ctx, uint8_t *body, size_t len, shapedb_resul
 {
     sdb_buf resp;
     long status = 0;
-    int rc = sdb_http(ctx, "POST", PATH_MATCH, body, len, &status, &resp);
+    int rc = sdb_http(ctx, sdb_ctx_transport(ctx), "POST", PATH_MATCH, body, len, &status, &resp);
     free(body);
     if (rc != SHAPEDB_OK)
         return rc;
@@ -415,11 +416,11 @@ int shapedb_get_physics(shapedb_ctx *ctx, int64_t entry_id, shapedb_blob **out)
     if (entry_id < 0)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "entry id %" PRId64 " is negative", entry_id);
     snprintf(path, sizeof path, PATH_PHYSICS_FMT, entry_id);
-    rc = sdb_http(ctx, "GET", path, NULL, 0, &status, &resp);
+    rc = sdb_http(ctx, sdb_ctx_transport(ctx), "GET", path, NULL, 0, &status, &resp);
     if (rc != SHAPEDB_OK)
         return rc;
     if (status < 200 || status >= 300) {
-        rc = sdb_http_error(ctx, status, resp.data, resp.len);
+        rc = http_error(ctx, status, resp.data, resp.len);
         free(resp.data);
         return rc;
     }

@@ -2,7 +2,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "mpk.h"
 
 /* Follow a '.'-separated path of string keys from the top-level map. */
 static int follow(shapedb_ctx *ctx, const msgpack_object *root, const char *path, const msgpack_object **out)

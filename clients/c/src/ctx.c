@@ -1,10 +1,25 @@
-/* The context: error state and limits. */
+/* The context: error state, limits, and the owner of its workspace and
+ * transport (which it knows only through workspace.h and http.h). */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "http.h"
+#include "workspace.h"
+
+#define SHAPEDB_ERRSTR_LEN 256
+
+struct shapedb_ctx {
+    int err;
+    char errstr[SHAPEDB_ERRSTR_LEN];
+    long http_status;
+    char server_code[64];
+    shapedb_limits limits;
+    sdb_transport *transport; /* NULL: no base URL */
+    sdb_ws ws;
+};
 
 static const shapedb_limits DEFAULT_LIMITS = {
     10000000u,           /* max_vertices */
@@ -39,31 +54,19 @@ shapedb_ctx *shapedb_ctx_new(const char *base_url)
     if (!ctx)
         return NULL;
     ctx->limits = DEFAULT_LIMITS;
-    if (base_url) {
-        size_t n = strlen(base_url);
-        while (n > 0 && base_url[n - 1] == '/')
-            n--;
-        ctx->base_url = malloc(n + 1);
-        if (!ctx->base_url) {
-            free(ctx);
-            return NULL;
-        }
-        memcpy(ctx->base_url, base_url, n);
-        ctx->base_url[n] = '\0';
+    if (base_url && !(ctx->transport = sdb_transport_new(base_url))) {
+        free(ctx);
+        return NULL;
     }
     return ctx;
 }
-
-void sdb_http_cleanup(shapedb_ctx *ctx); /* http.c */
-static void ws_release(sdb_ws *w);
 
 void shapedb_ctx_free(shapedb_ctx *ctx)
 {
     if (!ctx)
         return;
-    sdb_http_cleanup(ctx);
-    ws_release(&ctx->ws);
-    free(ctx->base_url);
+    sdb_transport_free(ctx->transport);
+    sdb_ws_release(&ctx->ws);
     free(ctx);
 }
 
@@ -86,6 +89,11 @@ void shapedb_ctx_get_limits(const shapedb_ctx *ctx, shapedb_limits *limits)
 const shapedb_limits *sdb_limits(const shapedb_ctx *ctx)
 {
     return ctx ? &ctx->limits : &DEFAULT_LIMITS;
+}
+
+sdb_transport *sdb_ctx_transport(shapedb_ctx *ctx)
+{
+    return ctx ? ctx->transport : NULL;
 }
 
 int shapedb_errcode(const shapedb_ctx *ctx) { return ctx ? ctx->err : SHAPEDB_ERR_ARG; }
@@ -117,6 +125,14 @@ int sdb_error(shapedb_ctx *ctx, int code, const char *fmt, ...)
     return code;
 }
 
+void sdb_error_http(shapedb_ctx *ctx, long http_status, const char *server_code)
+{
+    if (ctx) {
+        ctx->http_status = http_status;
+        snprintf(ctx->server_code, sizeof ctx->server_code, "%s", server_code);
+    }
+}
+
 void shapedb_free(void *p) { free(p); }
 
 const char *shapedb_status_name(int status)
@@ -142,101 +158,20 @@ const char *shapedb_status_name(int status)
     }
 }
 
-/* ---- the workspace ---- */
-#if defined(__SANITIZE_ADDRESS__)
-#include <sanitizer/asan_interface.h>
-#define WS_POISON(p, n) ASAN_POISON_MEMORY_REGION(p, n)
-#define WS_UNPOISON(p, n) ASAN_UNPOISON_MEMORY_REGION(p, n)
-#define WS_REDZONE 64 /* between blocks, poisoned: overruns stay visible to ASan */
-#else
-#define WS_POISON(p, n) ((void)(p), (void)(n))
-#define WS_UNPOISON(p, n) ((void)(p), (void)(n))
-#define WS_REDZONE 0
-#endif
-#define WS_ALIGN 64
-
+/* ---- the workspace's owner (workspace.c holds the allocator) ---- */
 sdb_ws *sdb_ctx_ws(shapedb_ctx *ctx)
 {
-    return ctx && ctx->ws_on ? &ctx->ws : NULL;
-}
-
-void *sdb_ws_get(sdb_ws *w, size_t bytes)
-{
-    size_t need;
-    if (!w)
-        return malloc(bytes ? bytes : 1);
-    if (bytes > SIZE_MAX / 2)
-        return NULL;
-    need = (bytes + WS_REDZONE + WS_ALIGN - 1) / WS_ALIGN * WS_ALIGN;
-    w->want += need;
-    if (w->base && need <= w->cap - w->used) {
-        unsigned char *p = w->base + w->used;
-        w->used += need;
-        WS_UNPOISON(p, bytes);
-        return p;
-    }
-    {
-        /* the link word, padded to the alignment */
-        unsigned char *b = malloc(WS_ALIGN + (bytes ? bytes : 1));
-        if (!b)
-            return NULL;
-        memcpy(b, &w->extra, sizeof w->extra);
-        w->extra = b;
-        return b + WS_ALIGN;
-    }
-}
-
-void sdb_ws_put(sdb_ws *w, void *p)
-{
-    if (!w)
-        free(p);
+    return ctx && ctx->ws.on ? &ctx->ws : NULL;
 }
 
 void sdb_ws_begin(shapedb_ctx *ctx)
 {
-    sdb_ws *w;
-    if (!ctx)
-        return;
-    w = &ctx->ws;
-    if (w->grow > w->cap) {
-        /* a larger block (the last call needed more); malloc'ed memory is
-         * aligned to 16, the bump pointer keeps WS_ALIGN multiples of it */
-        free(w->base);
-        w->base = malloc(w->grow);
-        w->cap = w->base ? w->grow : 0;
-        if (w->base)
-            WS_POISON(w->base, w->cap);
-    }
-    w->used = 0;
-    w->want = 0;
-    w->extra = NULL;
-    ctx->ws_on = 1;
+    if (ctx)
+        sdb_ws_open(&ctx->ws);
 }
 
 void sdb_ws_end(shapedb_ctx *ctx)
 {
-    sdb_ws *w;
-    if (!ctx || !ctx->ws_on)
-        return;
-    w = &ctx->ws;
-    while (w->extra) {
-        void *next;
-        memcpy(&next, w->extra, sizeof next);
-        free(w->extra);
-        w->extra = next;
-    }
-    if (w->want > w->cap && w->want <= SDB_WS_KEEP)
-        w->grow = w->want;
-    if (w->base)
-        WS_POISON(w->base, w->cap);
-    w->used = 0;
-    ctx->ws_on = 0;
-}
-
-static void ws_release(sdb_ws *w)
-{
-    if (w->base)
-        WS_UNPOISON(w->base, w->cap);
-    free(w->base);
-    memset(w, 0, sizeof *w);
+    if (ctx)
+        sdb_ws_close(&ctx->ws);
 }

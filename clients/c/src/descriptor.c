@@ -4,7 +4,15 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "descriptor.h"
+#include "frames.h"
+#include "grid.h"
+#include "mesh.h"
+#include "sampling.h"
+#include "simd.h"
+#include "topology.h"
+#include "workspace.h"
 #include "tolerances.h"
 
 static const char *const KIND_NAMES[] = {"moment", "voxel", "improved_voxel"};

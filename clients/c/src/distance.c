@@ -3,7 +3,8 @@
 #include <math.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "grid.h"
 #include "tolerances.h"
 
 #define SQRT3 1.7320508075688772

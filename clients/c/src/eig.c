@@ -7,7 +7,7 @@
 #include <math.h>
 #include <string.h>
 
-#include "internal.h"
+#include "eig.h"
 
 void sdb_eigh3(const double a_in[9], double w[3], double vecs[9])
 {

@@ -4,7 +4,10 @@
 #include <math.h>
 #include <string.h>
 
-#include "internal.h"
+#include "eig.h"
+#include "frames.h"
+#include "sampling.h"
+#include "simd.h"
 #include "tolerances.h"
 
 static const double FLIPS[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};

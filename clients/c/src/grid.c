@@ -4,7 +4,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "grid.h"
+#include "sampling.h"
+#include "simd.h"
+#include "workspace.h"
 #include "tolerances.h"
 
 size_t shapedb_grid_bytes(int grid)

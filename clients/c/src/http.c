@@ -1,19 +1,47 @@
-/* The transport: one libcurl easy handle per context. Nothing here knows the
- * message format; api.c builds and parses the bodies. */
+/* The transport: the service's base URL and one libcurl easy handle, created
+ * on the first request. Nothing here knows the message format; api.c builds
+ * and parses the bodies. From the context it needs only the error calls and
+ * the limits (ctx.h). */
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include <curl/curl.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "http.h"
 
-void sdb_http_cleanup(shapedb_ctx *ctx)
+struct sdb_transport {
+    char *base_url;
+    CURL *curl; /* created on the first request */
+};
+
+sdb_transport *sdb_transport_new(const char *base_url)
 {
-    if (ctx && ctx->curl) {
-        curl_easy_cleanup((CURL *)ctx->curl);
-        ctx->curl = NULL;
+    sdb_transport *t = calloc(1, sizeof *t);
+    size_t n = strlen(base_url);
+    if (!t)
+        return NULL;
+    while (n > 0 && base_url[n - 1] == '/')
+        n--;
+    t->base_url = malloc(n + 1);
+    if (!t->base_url) {
+        free(t);
+        return NULL;
     }
+    memcpy(t->base_url, base_url, n);
+    t->base_url[n] = '\0';
+    return t;
+}
+
+void sdb_transport_free(sdb_transport *t)
+{
+    if (!t)
+        return;
+    if (t->curl)
+        curl_easy_cleanup(t->curl);
+    free(t->base_url);
+    free(t);
 }
 
 static size_t on_data(char *ptr, size_t size, size_t nmemb, void *user)
@@ -40,8 +68,8 @@ static size_t on_data(char *ptr, size_t size, size_t nmemb, void *user)
     return n;
 }
 
-int sdb_http(shapedb_ctx *ctx, const char *method, const char *path, const uint8_t *body, size_t len,
-             long *status, sdb_buf *resp)
+int sdb_http(shapedb_ctx *ctx, sdb_transport *t, const char *method, const char *path, const uint8_t *body,
+             size_t len, long *status, sdb_buf *resp)
 {
     const shapedb_limits *lim = sdb_limits(ctx);
     struct curl_slist *headers = NULL;
@@ -52,16 +80,16 @@ int sdb_http(shapedb_ctx *ctx, const char *method, const char *path, const uint8
 
     memset(resp, 0, sizeof *resp);
     *status = 0;
-    if (!ctx || !ctx->base_url || !*ctx->base_url)
+    if (!ctx || !t || !*t->base_url)
         return sdb_error(ctx, SHAPEDB_ERR_ARG, "the context has no base URL (shapedb_ctx_new(url))");
-    if (!ctx->curl && !(ctx->curl = curl_easy_init()))
+    if (!t->curl && !(t->curl = curl_easy_init()))
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "curl_easy_init failed");
-    h = (CURL *)ctx->curl;
+    h = t->curl;
     curl_easy_reset(h);
-    n = strlen(ctx->base_url) + strlen(path) + 1;
+    n = strlen(t->base_url) + strlen(path) + 1;
     if (!(url = malloc(n)))
         return sdb_error(ctx, SHAPEDB_ERR_NOMEM, "out of memory");
-    snprintf(url, n, "%s%s", ctx->base_url, path);
+    snprintf(url, n, "%s%s", t->base_url, path);
     resp->max = lim->max_response_bytes;
 
     headers = curl_slist_append(headers, "Accept: application/msgpack");

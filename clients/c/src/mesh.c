@@ -4,7 +4,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "mesh.h"
+#include "simd.h"
+#include "workspace.h"
 #include "tolerances.h"
 
 SDB_INLINE uint64_t bits_of(double x)

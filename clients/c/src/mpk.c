@@ -11,7 +11,8 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "mpk.h"
 
 static uint64_t be(const uint8_t *p, int n)
 {

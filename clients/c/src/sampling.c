@@ -12,7 +12,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "sampling.h"
+#include "simd.h"
+#include "workspace.h"
 #include "tolerances.h"
 
 double sdb_spacing(double r_max, int grid)

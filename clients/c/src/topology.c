@@ -2,7 +2,9 @@
  * shapedb/geometry/topology.py). Integers only: the SDK computes the same. */
 #include <stdlib.h>
 
-#include "internal.h"
+#include "shapedb.h"
+#include "simd.h"
+#include "topology.h"
 
 /* Half-edge h = 3 face + corner runs from corner c to corner c + 1 of its face. */
 SDB_INLINE uint32_t he_next(uint32_t h)

@@ -4,10 +4,14 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "internal.h"
+#include "ctx.h"
+#include "frames.h"
+#include "grid.h"
+#include "mpk.h"
+#include "wire.h"
 #include "tolerances.h"
 
-void sdb_pack_descriptor(msgpack_packer *pk, const shapedb_descriptor *d)
+static void sdb_pack_descriptor(msgpack_packer *pk, const shapedb_descriptor *d)
 {
     static const uint64_t T_SHAPE[2] = {4, 4}, J_SHAPE[2] = {3, 3};
     size_t i;

@@ -15,7 +15,9 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "mpk.h"
 #include "testutil.h"
+#include "wire.h"
 
 static const double CUBE_V[] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1};
 static const int64_t CUBE_F[] = {0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 0, 1, 5, 0, 5, 4,

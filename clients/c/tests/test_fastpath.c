@@ -14,7 +14,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "descriptor.h"
+#include "frames.h"
+#include "grid.h"
 #include "meshgen.h"
+#include "sampling.h"
 #include "testutil.h"
 
 #define CENT_TOL 1e-12

@@ -7,6 +7,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "mpk.h"
 #include "testutil.h"
 
 static void print_result(const char *name, const char *how, const shapedb_result *r)

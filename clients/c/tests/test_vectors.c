@@ -4,7 +4,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "mesh.h"
+#include "mpk.h"
 #include "testutil.h"
+#include "topology.h"
+#include "wire.h"
 
 #define TOL 1e-9
 #define MAXV 64

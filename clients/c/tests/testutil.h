@@ -6,7 +6,7 @@
 #include <stdint.h>
 #include <stdio.h>
 
-#include "internal.h"
+#include "mpk.h"
 
 extern int tu_failures;
 extern int tu_checks;
