@@ -15,7 +15,7 @@ _LAZY = {"Client": "shapedb.client", "AsyncClient": "shapedb.client", "MatchResu
          "Physics": "shapedb.payload"}
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> object:
     """Import the HTTP client lazily: the geometry protocol needs numpy only."""
     if name in _LAZY:
         import importlib

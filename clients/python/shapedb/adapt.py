@@ -42,6 +42,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from shapedb.stretch import (
     check_stretch,
@@ -93,7 +94,7 @@ class Adaptation:
                 "too_large": bool(self.too_large), "too_far": bool(self.too_far)}
 
 
-def check_moments(moments) -> np.ndarray:
+def check_moments(moments: ArrayLike) -> np.ndarray:
     """``(3,) float64`` principal moments of inertia of a normalized solid, finite (ValueError otherwise)."""
     m = np.asarray(moments, dtype=np.float64)
     if m.shape != (3,) or not np.all(np.isfinite(m)):
@@ -101,7 +102,7 @@ def check_moments(moments) -> np.ndarray:
     return m
 
 
-def residual_stretch(ph: Physics, moments) -> np.ndarray | None:
+def residual_stretch(ph: Physics, moments: ArrayLike) -> np.ndarray | None:
     """The volume-keeping axis stretch from an entry to a query.
 
     Parameters
@@ -164,7 +165,7 @@ def stretch_primitive(prim: dict, a: np.ndarray) -> dict:
     return q
 
 
-def stretch_physics(ph: Physics, a) -> Physics:
+def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
     """The entry stretched by ``diag(a)`` in its normalized frame (``det(a)`` must be 1).
 
     Parameters
@@ -204,7 +205,7 @@ def stretch_physics(ph: Physics, a) -> Physics:
     )
 
 
-def adapt_normalized(ph: Physics, moments=None, adapt: str = "affine", kind: str | None = None,
+def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str = "affine", kind: str | None = None,
                      distance: float | None = None) -> Physics:
     """The entry mapped onto the query's shape in the normalized frame (before the similarity).
 

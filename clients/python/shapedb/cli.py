@@ -6,6 +6,8 @@ The SDK provides ``describe`` (and ``query``); the server distribution adds
 has a working CLI.
 """
 
+from __future__ import annotations
+
 import argparse
 import json
 import sys
@@ -14,7 +16,7 @@ from importlib.metadata import entry_points
 from shapedb.errors import ShapedbError
 
 
-def _describe(args):
+def _describe(args: argparse.Namespace) -> int | None:
     from shapedb.geometry import describe
     from shapedb.meshfile import load_mesh_file
     from shapedb.wire import descriptor_to_wire
@@ -27,7 +29,7 @@ def _describe(args):
     return 0
 
 
-def register(sub):
+def register(sub: argparse._SubParsersAction) -> None:
     """Add the SDK's subcommands to an argparse subparsers object."""
     p = sub.add_parser("describe", help="print a mesh file's normalization and descriptor as JSON")
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, OFF, GLB)")
@@ -45,7 +47,7 @@ def register(sub):
     client_cli.register(sub)
 
 
-def build_parser():
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shapedb", description="physics for any surface mesh, in milliseconds")
     sub = parser.add_subparsers(dest="command", required=True)
     register(sub)
@@ -59,7 +61,7 @@ def build_parser():
     return parser
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

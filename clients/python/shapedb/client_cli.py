@@ -1,12 +1,15 @@
 """``shapedb query MESH_FILE --url URL [--json]``: match a mesh file against a running service."""
 
+from __future__ import annotations
+
+import argparse
 import json
 import sys
 
 import numpy as np
 
 
-def _query(args):
+def _query(args: argparse.Namespace) -> int:
     from shapedb.client import Client
     from shapedb.meshfile import load_mesh_file
 
@@ -41,7 +44,7 @@ def _query(args):
     return 0
 
 
-def register(sub):
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("query", help="match a mesh file against a running service")
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, OFF, GLB)")
     p.add_argument("--url", default="http://127.0.0.1:8000")

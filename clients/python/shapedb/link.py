@@ -6,7 +6,10 @@ nearest one (weights clamped to the tetrahedron and renormalized, so they
 are non-negative and sum to 1).
 """
 
+from __future__ import annotations
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: Barycentric weights down to this are "inside" (absorbs rounding on faces).
 INSIDE_TOL = 1e-9
@@ -14,7 +17,7 @@ INSIDE_TOL = 1e-9
 BLOCK = 256
 
 
-def link_points(points, tet_vertices, tets):
+def link_points(points: ArrayLike, tet_vertices: ArrayLike, tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tetrahedron index and barycentric weights of every point.
 
     Parameters

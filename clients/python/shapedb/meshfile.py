@@ -3,6 +3,10 @@
 Outside the geometry core: trimesh is an optional extra (``shapedb[files]``).
 """
 
+from __future__ import annotations
+
+import os
+
 import numpy as np
 
 from shapedb.errors import MeshError
@@ -14,7 +18,7 @@ class MeshFileError(MeshError):
     code = "mesh_file"
 
 
-def load_mesh_bytes(data, file_type):
+def load_mesh_bytes(data: bytes, file_type: str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n, 3) float64 and faces (m, 3) int64 of a mesh file's bytes.
 
     Every geometry of a scene is concatenated. Vertices are not merged or
@@ -38,10 +42,8 @@ def load_mesh_bytes(data, file_type):
     return vertices, faces
 
 
-def load_mesh_file(path):
-    """Vertices and faces of a mesh file, by its extension."""
-    import os
-
+def load_mesh_file(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n, 3) float64 and faces (m, 3) int64 of a mesh file, by its extension."""
     ext = os.path.splitext(str(path))[1]
     with open(path, "rb") as fh:
         return load_mesh_bytes(fh.read(), ext)

@@ -44,6 +44,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 """Derivative-direction pairs (i, k) of the six stretch stiffness matrices, in storage order."""
@@ -52,7 +53,7 @@ UNIFORM_SUM_TOL = 1e-6
 """Largest |sum_i H_i + 2 I| entry accepted for sensitivities (uniform scaling, lambda ~ 1/L^2)."""
 
 
-def check_stretch(a) -> np.ndarray:
+def check_stretch(a: ArrayLike) -> np.ndarray:
     """``(3,) float64`` axis stretch factors, finite and > 0; ValueError otherwise."""
     s = np.asarray(a, dtype=np.float64)
     if s.shape != (3,) or not np.all(np.isfinite(s)) or not np.all(s > 0.0):
@@ -60,7 +61,7 @@ def check_stretch(a) -> np.ndarray:
     return s
 
 
-def pair_weights(a) -> np.ndarray:
+def pair_weights(a: ArrayLike) -> np.ndarray:
     """``(6,) float64`` weights of the ``S_ik`` in ``K(a)``: ``det(A) / (a_i a_k)``, :data:`PAIRS` order."""
     s = check_stretch(a)
     det = float(np.prod(s))
@@ -116,7 +117,7 @@ def check_sensitivities(h: np.ndarray, k: int) -> np.ndarray:
     return arr
 
 
-def stretched_spectrum(eigenvalues: np.ndarray, h: np.ndarray, a) -> tuple[np.ndarray, np.ndarray]:
+def stretched_spectrum(eigenvalues: np.ndarray, h: np.ndarray, a: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues and mode mixing of the entry stretched by ``diag(a)``.
 
     Parameters
@@ -146,7 +147,7 @@ def stretched_spectrum(eigenvalues: np.ndarray, h: np.ndarray, a) -> tuple[np.nd
     return np.exp(vals), mixing
 
 
-def volume_kept_stretch(entry_second_moments, query_second_moments) -> np.ndarray:
+def volume_kept_stretch(entry_second_moments: ArrayLike, query_second_moments: ArrayLike) -> np.ndarray:
     """The axis stretch that maps the entry's second moments onto the query's, up to scale.
 
     Both solids are normalized (volume 1, principal axes), so the residual map
@@ -190,12 +191,12 @@ def inertia_tensor(second: np.ndarray) -> np.ndarray:
     return float(np.trace(c)) * np.eye(3) - c
 
 
-def stretch_inertia(inertia: np.ndarray, a) -> np.ndarray:
+def stretch_inertia(inertia: np.ndarray, a: ArrayLike) -> np.ndarray:
     """The inertia tensor of a body stretched by ``diag(a)`` with ``det = 1`` (second moments ``A C A``)."""
     s = check_stretch(a)
     return inertia_tensor(second_moment_tensor(inertia) * s[:, None] * s[None, :])
 
 
-def stretch_magnitude(a) -> float:
+def stretch_magnitude(a: ArrayLike) -> float:
     """``max_i |log a_i|``: 0 for no stretch; log(1.2) = 0.18 for a 20 % stretch."""
     return float(np.max(np.abs(np.log(check_stretch(a)))))

@@ -1,5 +1,7 @@
 """Occupancy grids and cell centroids (``docs/descriptors.md``, section 4)."""
 
+from __future__ import annotations
+
 import numpy as np
 
 from shapedb.errors import DescriptorError
@@ -8,24 +10,24 @@ from shapedb.geometry.tolerances import GRID_MAX, GRID_MIN, QUANT_BITS
 OCCUPANCY_RULES = ("surface", "nodes")
 
 
-def check_grid(grid):
+def check_grid(grid: int) -> int:
     """Validate a grid size; returns it as int."""
     if isinstance(grid, bool) or not isinstance(grid, (int, np.integer)) or not GRID_MIN <= grid <= GRID_MAX:
         raise DescriptorError(f"grid must be an integer in [{GRID_MIN}, {GRID_MAX}], got {grid!r}")
     return int(grid)
 
 
-def n_bytes(grid):
+def n_bytes(grid: int) -> int:
     """Bytes of a packed occupancy of grid n: ceil(n^3 / 8)."""
     return (grid**3 + 7) // 8
 
 
-def half_side(vertices_frame):
+def half_side(vertices_frame: np.ndarray) -> float:
     """Grid half side: the largest |coordinate| of the vertices (v, 3) in the frame."""
     return float(np.max(np.abs(vertices_frame)))
 
 
-def cell_coordinates(points, half, grid):
+def cell_coordinates(points: np.ndarray, half: float, grid: int) -> tuple[np.ndarray, np.ndarray]:
     """Continuous cell coordinates t (s, 3) float64 and cells (s, 3) int64."""
     t = (points / half + 1.0) * (grid / 2.0)
     tq = np.floor(t * float(1 << QUANT_BITS) + 0.5).astype(np.int64)
@@ -33,7 +35,8 @@ def cell_coordinates(points, half, grid):
     return t, cells
 
 
-def occupancy(points, weights, half, grid):
+def occupancy(points: np.ndarray, weights: np.ndarray | None, half: float, grid: int,
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Occupied cells and their centroids.
 
     Parameters
@@ -56,7 +59,7 @@ def occupancy(points, weights, half, grid):
     hits = np.bincount(linear, minlength=cells_total)
     occupied = np.flatnonzero(hits)
     wsum = np.bincount(linear, weights=w, minlength=cells_total)[occupied]
-    cent = np.stack([np.bincount(linear, weights=w * local[:, d], minlength=cells_total)[occupied]
+    cent: np.ndarray = np.stack([np.bincount(linear, weights=w * local[:, d], minlength=cells_total)[occupied]
                      for d in range(3)], axis=1)
     # A cell reached only by zero-area faces has no weight: its centroid is the cell centre.
     empty = wsum <= 0.0
@@ -65,6 +68,6 @@ def occupancy(points, weights, half, grid):
     return np.packbits(hits > 0, bitorder="little"), cent
 
 
-def unpack(bits, grid):
-    """Occupancy mask (n^3,) bool from packed bits."""
+def unpack(bits: np.ndarray, grid: int) -> np.ndarray:
+    """Occupancy mask (n^3,) bool from packed bits (ceil(n^3/8),) uint8."""
     return np.unpackbits(np.asarray(bits, dtype=np.uint8), bitorder="little", count=grid**3).astype(bool)

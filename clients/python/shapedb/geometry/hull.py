@@ -5,6 +5,8 @@ when a query mesh is not closed (``docs/descriptors.md``, section 1), so it
 favours clarity over speed.
 """
 
+from __future__ import annotations
+
 import numpy as np
 
 from shapedb.errors import DegenerateMeshError
@@ -13,13 +15,13 @@ from shapedb.errors import DegenerateMeshError
 HULL_EPS_REL = 1e-12
 
 
-def _plane(points, tri):
+def _plane(points: np.ndarray, tri: tuple[int, int, int]) -> tuple[np.ndarray, float]:
     a, b, c = points[tri[0]], points[tri[1]], points[tri[2]]
     n = np.cross(b - a, c - a)
     return n, float(n @ a)
 
 
-def convex_hull(points):
+def convex_hull(points: np.ndarray) -> np.ndarray:
     """Triangulated convex hull, faces oriented outward.
 
     Parameters
@@ -52,16 +54,12 @@ def convex_hull(points):
         raise DegenerateMeshError("the points are coplanar: their hull has no volume")
     if heights[i3] > 0:
         i1, i2 = i2, i1
-    faces = [(i0, i1, i2), (i0, i3, i1), (i1, i3, i2), (i2, i3, i0)]
-    normals, offsets = [], []
-    for f in faces:
-        n, o = _plane(p, f)
-        normals.append(n)
-        offsets.append(o)
-    normals = np.array(normals)
-    offsets = np.array(offsets)
+    seed = [(i0, i1, i2), (i0, i3, i1), (i1, i3, i2), (i2, i3, i0)]
+    planes = [_plane(p, f) for f in seed]
+    normals = np.array([n for n, _ in planes])
+    offsets = np.array([o for _, o in planes])
     alive = np.ones(4, dtype=bool)
-    faces = np.array(faces, dtype=np.int64)
+    faces = np.array(seed, dtype=np.int64)
     scale = np.linalg.norm(normals, axis=1)
     for idx in range(len(p)):
         if idx in (i0, i1, i2, i3):

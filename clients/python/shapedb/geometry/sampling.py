@@ -1,11 +1,13 @@
 """Deterministic area-weighted surface samples (``docs/descriptors.md``, section 3)."""
 
+from __future__ import annotations
+
 import numpy as np
 
 from shapedb.geometry.tolerances import N_REF, SAMPLES_PER_CELL
 
 
-def _lattice(k):
+def _lattice(k: int) -> np.ndarray:
     """Barycentric lattice of one triangle split k x k times.
 
     Returns (s, 2) float64 coefficients (alpha, beta) of (B - A, C - A), in the
@@ -23,7 +25,7 @@ def _lattice(k):
 _LATTICES: dict[int, np.ndarray] = {}
 
 
-def lattice(k):
+def lattice(k: int) -> np.ndarray:
     """Cached :func:`_lattice` (read-only)."""
     lat = _LATTICES.get(k)
     if lat is None:
@@ -34,12 +36,12 @@ def lattice(k):
     return lat
 
 
-def spacing(r_max, grid):
+def spacing(r_max: float, grid: int) -> float:
     """Sample spacing delta for a grid of ``grid`` cells and vertex radius ``r_max``."""
     return 2.0 * r_max / (SAMPLES_PER_CELL * max(grid, N_REF))
 
 
-def surface_samples(vertices, faces, delta):
+def surface_samples(vertices: np.ndarray, faces: np.ndarray, delta: float) -> tuple[np.ndarray, np.ndarray]:
     """Area-weighted samples of a triangle surface.
 
     Parameters
