@@ -19,9 +19,10 @@ import anyio
 from fastapi import FastAPI
 
 from service import openapi
-from service.errors import DatabaseRefused, LastResortMiddleware, LoadConflict, install_handlers
+from service.errors import DatabaseRefused, LoadConflict
+from service.handlers import LastResortMiddleware, install_handlers
 from service.metrics import Metrics, MetricsMiddleware
-from service.routers import ROUTERS
+from service.routers import BENCH_ROUTER, ROUTERS
 from service.settings import Settings
 from service.state import DatabaseState, load_database, pointer_signature, read_pointer
 
@@ -86,22 +87,12 @@ async def poll_pointer(app: FastAPI) -> None:
             log.exception("worker %d: pointer load failed", os.getpid())
 
 
-def add_routes(app: FastAPI, routers) -> None:
-    """The routes of ``routers`` (one per resource, each with its prefix and tags, which
-    FastAPI applies when a route is declared), ahead of the docs routes, in one flat list.
-
-    Not ``app.include_router``: FastAPI 0.16x wraps each included router in a
-    dispatcher that tries every route of every router ahead, twice (to match, then
-    to handle), with per-candidate scope bookkeeping. Measured on the 2-core
-    machine: 36 µs of the 185 µs an empty request costs in the app, and about 12
-    µs for each route ahead of the one requested. Flat, every request is matched
-    once against the routes ahead of it.
-    """
-    docs = list(app.router.routes)  # /openapi.json, /docs, /docs/oauth2-redirect, /redoc
-    app.router.routes[:] = [route for router in routers for route in router.routes] + docs
-    mark = getattr(app.router, "_mark_routes_changed", None)  # FastAPI 0.16x caches route versions;
-    if mark is not None:                                        # include_router calls it after a change
-        mark()
+def add_routes(app: FastAPI, settings: Settings) -> None:
+    """Include the resource routers, after the benchmark's baselines when
+    ``settings.bench_routes`` enables them (ahead of /v1/match, so that a baseline
+    is never routed at more cost than the query it is compared with)."""
+    for router in ((BENCH_ROUTER,) if settings.bench_routes else ()) + ROUTERS:
+        app.include_router(router)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -134,7 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.metrics = Metrics()
     install_handlers(app)
-    add_routes(app, ROUTERS)
+    add_routes(app, settings)
     openapi.install(app)
     app.add_middleware(LastResortMiddleware)  # inside the metrics: they count its 500s
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)

@@ -32,6 +32,15 @@ async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
+def require_loaded(db: LoadedDatabase | None) -> LoadedDatabase:
+    """``db``, the current database (of a lease or of ``DatabaseState.current``), or
+    :class:`NotReady` (503) when none is loaded: what every route that reads the
+    database answers before a database is loaded."""
+    if db is None:
+        raise NotReady("no database is loaded yet")
+    return db
+
+
 async def lease_db(request: Request) -> AsyncIterator[LoadedDatabase]:
     """The current database, leased for the whole request (503 if none is loaded).
 
@@ -40,9 +49,7 @@ async def lease_db(request: Request) -> AsyncIterator[LoadedDatabase]:
     until the handler has finished, even if a swap happens meanwhile.
     """
     with request.app.state.db.lease() as db:
-        if db is None:
-            raise NotReady("no database is loaded yet")
-        yield db
+        yield require_loaded(db)
 
 
 @dataclass(frozen=True)
@@ -58,9 +65,7 @@ class Ctx:
 async def lease_ctx(request: Request) -> AsyncIterator[Ctx]:
     state = request.app.state
     with state.db.lease() as db:
-        if db is None:
-            raise NotReady("no database is loaded yet")
-        yield Ctx(db, state.settings, state.metrics)
+        yield Ctx(require_loaded(db), state.settings, state.metrics)
 
 
 async def require_admin(request: Request) -> None:

@@ -1,25 +1,23 @@
 """Domain errors of the service and their HTTP status, in ONE function.
 
-Every error response has the body ``{"error": {"code": str, "message": str}}``,
-encoded like any other response (JSON or msgpack, see :mod:`service.codecs`).
-:func:`error_status` is the only place that decides a status code; the
-exception handlers installed by :func:`install_handlers` all go through it.
+Every error response has the body ``{"error": {"code": str, "message": str}}``
+(:func:`error_body`), encoded like any other response (JSON or msgpack, see
+:mod:`service.codecs`). :func:`error_status` is the only place that decides a
+status code; the exception handlers and the last-resort middleware
+(:mod:`service.handlers`) and the batch route's per-query errors all go
+through it. It imports error types only (the SDK's, the index's, the
+store's), so that any module can import it without a cycle.
 """
 
 from __future__ import annotations
 
-import logging
-
-from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from shapedb.errors import DescriptorError, MeshError, ShapedbError, WireError
 from service.index.errors import IndexBuildError, IndexQueryError
-from service.store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError
-
-log = logging.getLogger("shapedb.service")
+from store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError
 
 
 class ServiceError(ShapedbError):
@@ -140,66 +138,6 @@ def _validation_message(exc) -> str:
 
 
 def error_body(exc: BaseException) -> tuple[int, dict]:
+    """``(status, {"error": {"code", "message"}})`` of any exception."""
     status, code, msg = error_status(exc)
     return status, {"error": {"code": code, "message": msg}}
-
-
-def error_headers(exc: BaseException, status: int) -> dict | None:
-    """Headers an error response must carry: the exception's own (Starlette's 405 names
-    the allowed methods in ``Allow``, RFC 9110 15.5.6), and a Bearer challenge with a 401."""
-    headers = dict(getattr(exc, "headers", None) or {}) if isinstance(exc, StarletteHTTPException) else {}
-    if status == 401:
-        headers["WWW-Authenticate"] = "Bearer"
-    return headers or None
-
-
-def install_handlers(app: FastAPI) -> None:
-    """Route every exception through :func:`error_status` and the response codec."""
-    from service.codecs import encode_response
-
-    async def handle(request: Request, exc: Exception):
-        status, body = error_body(exc)
-        if status >= 500:
-            log.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
-        return encode_response(request, body, status=status, headers=error_headers(exc, status))
-
-    app.add_exception_handler(StarletteHTTPException, handle)
-    app.add_exception_handler(RequestValidationError, handle)
-    app.add_exception_handler(ValidationError, handle)
-    app.add_exception_handler(ShapedbError, handle)
-    # Last resort: the process never crashes and the body keeps its shape.
-    # (Starlette re-raises what reaches this handler, and uvicorn then closes
-    # the connection; LastResortMiddleware answers first, so it does not.)
-    app.add_exception_handler(Exception, handle)
-
-
-class LastResortMiddleware:
-    """Pure ASGI: an exception no handler took (a bug) becomes the typed 500, and the
-    keep-alive connection stays open (Starlette's server-error handler answers too,
-    but re-raises, and uvicorn then drops the connection under the client)."""
-
-    def __init__(self, app) -> None:
-        self.app = app
-
-    async def __call__(self, scope, receive, send):
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        started = False
-
-        async def send_wrapper(message):
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
-
-        try:
-            await self.app(scope, receive, send_wrapper)
-        except Exception as exc:
-            if started:  # too late to answer: let the server log it and close
-                raise
-            from service.codecs import encode_response
-
-            log.error("request %s %s failed", scope.get("method"), scope.get("path"), exc_info=exc)
-            status, body = error_body(exc)
-            await encode_response(Request(scope), body, status=status)(scope, receive, send)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel
 
+from service import schemas
 from service.codecs import JSON, MSGPACK, MSGPACK_TYPES
 from service.schemas import ErrorResponse
 
@@ -73,8 +74,6 @@ def request_body(model: type[BaseModel], binary_types: tuple[str, ...] = (),
 def install(app) -> None:
     """Add the request models that :func:`request_body` names (by ``$ref``) to the app's
     schema components, from :mod:`service.schemas`."""
-    from service import schemas as models
-
     generate = app.openapi
 
     def openapi() -> dict:
@@ -82,7 +81,7 @@ def install(app) -> None:
             doc = generate()
             components = doc.setdefault("components", {}).setdefault("schemas", {})
             for name in sorted(_body_refs(doc) - components.keys()):
-                js = getattr(models, name).model_json_schema(ref_template=_REF)
+                js = getattr(schemas, name).model_json_schema(ref_template=_REF)
                 for sub_name, sub in js.pop("$defs", {}).items():
                     components.setdefault(sub_name, sub)
                 components[name] = js

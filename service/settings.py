@@ -37,9 +37,10 @@ class Settings(BaseSettings):
     workers, threads : worker processes and threadpool size per worker; they
         size LMDB's reader table (``max_readers``), shared by all processes.
     poll_interval : seconds between two checks of the pointer file.
-    bench_routes : enable ``GET /v1/_empty`` (bench/bench_http.py's baseline).
+    bench_routes : include the router of ``GET`` and ``POST /v1/_empty`` (bench/bench_http.py's
+        baselines, service/routers/bench.py); off: they do not exist (404).
     fast_path : answer msgpack descriptor queries with the compiled path
-        (service/fastmatch.py; same responses); false: always the Python path.
+        (service/fastpath; same responses); false: always the Python path.
     """
 
     model_config = SettingsConfigDict(env_prefix="SHAPEDB_", extra="forbid", frozen=True)

@@ -14,6 +14,7 @@ database's entry ids, which may have gaps (failed shapes).
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import threading
@@ -22,12 +23,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service import fastmatch
+from service import fastpath
+from service.errors import DatabaseRefused, LoadConflict
 from service.index import MomentIndex, VoxelIndex, record_genus
-from service.store import DatabaseReader
-from service.store import layout
-from service.store.errors import CorruptDatabaseError
 from shapedb.wire import decode_array
+from store import DatabaseReader, layout
+from store.errors import CorruptDatabaseError, DatabaseError
 
 log = logging.getLogger("shapedb.service")
 
@@ -124,8 +125,8 @@ class LoadedDatabase:
         self.ref = {"name": self.name, "version": self.version}
         self.grid = int(m.get("grid"))
         self.entries = int(len(next(iter(self.indexes.values())).row_ids))
-        #: The compiled path of msgpack descriptor queries (service/fastmatch.py).
-        self.fast = fastmatch.build(self)
+        #: The compiled path of msgpack descriptor queries (service/fastpath).
+        self.fast = fastpath.build(self)
         self.load_seconds = time.perf_counter() - t0
         self.loaded_at = time.time()
         self._refs = 0
@@ -293,9 +294,6 @@ def load_database(state: DatabaseState, path, max_readers: int, *, source: str, 
     service.errors.LoadConflict when another load runs or ``path`` is still open here,
     service.errors.DatabaseRefused when the database does not open, verify or index.
     """
-    from service.errors import DatabaseRefused, LoadConflict
-    from service.store.errors import DatabaseError
-
     if not lock_held and not state.load_lock.acquire(blocking=False):
         raise LoadConflict("another database load is in progress")
     try:
@@ -333,8 +331,6 @@ def pointer_signature(pointer) -> tuple | None:
 
 
 def read_pointer(pointer) -> dict | None:
-    import json
-
     try:
         with open(pointer, "rb") as fh:
             obj = json.loads(fh.read())
@@ -347,8 +343,6 @@ def read_pointer(pointer) -> dict | None:
 
 def write_pointer(pointer, path: str, version: str | None) -> None:
     """Atomically point every worker at ``path`` (write a temporary file, then os.replace)."""
-    import json
-
     pointer = os.fspath(pointer)
     tmp = f"{pointer}.tmp-{os.getpid()}-{threading.get_ident()}"
     body = json.dumps({"path": os.path.realpath(path), "version": version, "written": time.time()}).encode()

@@ -10,6 +10,7 @@ done: 200, or the refusal (422) with the reason.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -18,10 +19,12 @@ from starlette.concurrency import run_in_threadpool
 
 from service.codecs import JSON, MSGPACK, decode_body, encode_response, media_type, read_body
 from service.deps import AdminDep, MetricsDep, SettingsDep, StateDep
-from service.errors import DatabaseRefused, LoadConflict, PathForbidden, log
+from service.errors import DatabaseRefused, LoadConflict, PathForbidden
 from service.openapi import errors, msgpack_too, request_body
 from service.schemas import LoadRequest
 from service.state import LoadStatus, load_database, write_pointer
+
+log = logging.getLogger("shapedb.service")
 
 router = APIRouter(prefix="/v1/admin", tags=["admin"])
 

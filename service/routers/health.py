@@ -5,8 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 
 from service.codecs import encode_response
-from service.deps import StateDep
-from service.errors import NotReady
+from service.deps import StateDep, require_loaded
 from service.openapi import errors, msgpack_too
 
 router = APIRouter(tags=["health"])
@@ -19,7 +18,5 @@ async def healthz(request: Request):
 
 @router.get("/readyz", responses={**msgpack_too(), **errors(503)})
 async def readyz(request: Request, state: StateDep):
-    db = state.current
-    if db is None:
-        raise NotReady("no database is loaded yet")
+    db = require_loaded(state.current)
     return encode_response(request, {"status": "ready", "database": {"name": db.name, "version": db.version}})

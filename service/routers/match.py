@@ -1,19 +1,23 @@
-"""POST /v1/match (mesh, mesh file or descriptor), POST /v1/match/batch, and the benchmark's baselines."""
+"""POST /v1/match (mesh, mesh file or descriptor) and POST /v1/match/batch."""
 
 from __future__ import annotations
+
+import logging
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from service import fastmatch, matching
+from service import fastpath, matching
 from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, receive_body, request_head,
                             wants_msgpack)
-from service.deps import CtxDep
-from service.errors import BatchTooLarge, InvalidRequest, NotFound, NotReady, UnsupportedMediaType, error_body, log
+from service.deps import CtxDep, require_loaded
+from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, error_body
 from service.openapi import errors, msgpack_too, request_body
 from service.schemas import BatchRequest, FileQuery, MatchRequest, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
+
+log = logging.getLogger("shapedb.service")
 
 router = APIRouter(prefix="/v1", tags=["match"])
 
@@ -27,30 +31,14 @@ async def _respond(request: Request, work, inline: bool = False) -> Response:
     return Response(body, media_type=MSGPACK if binary else JSON)
 
 
-def _cheap(obj) -> bool:
-    """A precomputed-descriptor query answered in the normalized frame: an in-RAM search of a
-    few milliseconds at most and one payload read. It runs on the event loop: under the GIL a
+def _runs_on_event_loop(obj) -> bool:
+    """Whether the decoded body ``obj`` is answered on the event loop rather than in the
+    threadpool: yes for a precomputed-descriptor query answered in the normalized frame (an
+    in-RAM search of a few milliseconds at most and one payload read), since under the GIL a
     threadpool hop adds a thread handoff per request (measured: more than the search of a
     moment query) and no parallelism. Mesh queries (describe: up to seconds) and frame=query
     (decode and adapt the payload, link) go to the threadpool."""
     return isinstance(obj, dict) and "mesh" not in obj and obj.get("frame", "normalized") == "normalized"
-
-
-# The benchmark's baselines (bench/bench_http.py; 404 unless SHAPEDB_BENCH_ROUTES=1).
-# They live in this router because routing is linear (the app's routes are
-# one flat list, service.app.add_routes), each route ahead of the one
-# requested at a cost: GET /v1/_empty, the target's baseline, comes first,
-# one route ahead of /v1/match, so that it is never routed at more cost than
-# the query; POST /v1/_empty comes right after /v1/match. Both read the
-# settings as /v1/match does (from app.state, no dependency injection), and
-# POST /v1/_empty reads the headers and the body as /v1/match does.
-
-@router.get("/_empty", include_in_schema=False)
-async def empty(request: Request):
-    """The benchmark's baseline: same app, same middleware, no work (SHAPEDB_BENCH_ROUTES=1)."""
-    if not request.app.state.settings.bench_routes:
-        raise NotFound("not found")
-    return Response(b"\x80", media_type=MSGPACK)
 
 
 @router.post("/match", response_model=MatchResponse,
@@ -62,29 +50,17 @@ async def match(request: Request):
     # (an async-generator dependency costs tens of microseconds per request).
     state = request.app.state
     with state.db.lease() as db:
-        if db is None:
-            raise NotReady("no database is loaded yet")
+        require_loaded(db)
         settings = state.settings
         head = request_head(request.scope)
         raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
         # The compiled path first, in this coroutine (a msgpack body without a query
         # string: a mesh file or query options go to _match, which answers or refuses).
-        if fastmatch.applies(head, settings) and not request.scope.get("query_string"):
-            body = fastmatch.respond(db, raw, settings, state.metrics.observe_search)
+        if fastpath.applies(head, settings) and not request.scope.get("query_string"):
+            body = fastpath.respond(db, raw, settings, state.metrics.observe_search)
             if body is not None:  # else the Python path below answers, or raises the typed error
                 return Response(body, media_type=MSGPACK)
         return await _match(request, db, head, raw, settings, state.metrics)
-
-
-@router.post("/_empty", include_in_schema=False)
-async def empty_post(request: Request):
-    """The benchmark's transport baseline: reads the headers and the body as /v1/match does, no other work."""
-    settings = request.app.state.settings
-    if not settings.bench_routes:
-        raise NotFound("not found")
-    head = request_head(request.scope)
-    await receive_body(request.receive, settings.max_body_bytes, head.content_length)
-    return Response(b"\x80", media_type=MSGPACK)
 
 
 async def _match(request: Request, db, head, raw: bytes, settings, metrics) -> Response:
@@ -107,7 +83,7 @@ async def _match(request: Request, db, head, raw: bytes, settings, metrics) -> R
 
         def work():
             return matching.run(db, matching.parse_request(obj, db, settings), settings, metrics.observe_search)
-        return await _respond(request, work, inline=_cheap(obj))
+        return await _respond(request, work, inline=_runs_on_event_loop(obj))
     return await _respond(request, work)
 
 
@@ -121,9 +97,9 @@ async def match_batch(request: Request, ctx: CtxDep):
     if mt in MESH_FILE_TYPES or mt == OCTET:
         raise UnsupportedMediaType("a batch is a JSON or msgpack body; send mesh files to /v1/match")
     raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
-    if fastmatch.applies(head, settings):
+    if fastpath.applies(head, settings):
         def fast():
-            return fastmatch.respond_batch(db, raw, settings, metrics.observe_search,
+            return fastpath.respond_batch(db, raw, settings, metrics.observe_search,
                                            lambda item: _batch_item(db, item, settings, metrics))
         body = await run_in_threadpool(fast)
         if body is not None:  # else the whole batch takes the Python path below

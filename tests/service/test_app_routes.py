@@ -1,26 +1,54 @@
 """The app's routes (service.app.add_routes): every route of every resource router, once,
-in the OpenAPI schema with its router's tag, and routed to its own endpoint."""
+in the OpenAPI schema with its router's tag, and routed to its own endpoint; the
+benchmark's baselines only when enabled."""
 
 from __future__ import annotations
 
-from starlette.routing import Match
+import asyncio
 
 from service.app import create_app
-from service.routers import ROUTERS
+from service.routers import BENCH_ROUTER, ROUTERS
 from service.settings import Settings
 
-
-def _app():
-    return create_app(Settings(db=None))
+DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
 
 
-def test_every_router_route_once_and_ahead_of_the_docs():
-    app = _app()
+def _app(**kw):
+    return create_app(Settings(db=None, **kw))
+
+
+def _routed(app, method: str, path: str):
+    """``(route, status)``: the route the app dispatches ``method path`` to (None if none), and
+    the status it answers (no lifespan: a route that reads the database fails, typed)."""
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method, "path": path,
+             "raw_path": path.encode(), "root_path": "", "scheme": "http", "query_string": b"",
+             "headers": [(b"host", b"test")], "client": ("127.0.0.1", 1), "server": ("test", 80)}
+    statuses = []
+
+    async def receive():
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def send(message):
+        if message["type"] == "http.response.start":
+            statuses.append(message["status"])
+
+    asyncio.run(app(scope, receive, send))
+    return scope.get("route"), statuses[0]
+
+
+def _requests(routers):
+    for router in routers:
+        for route in router.routes:
+            for method in sorted(route.methods):
+                yield route, method, route.path.replace("{entry_id}", "7")
+
+
+def test_every_router_route_once_and_the_docs():
     declared = [route for router in ROUTERS for route in router.routes]
-    assert [r for r in app.router.routes if r in declared] == declared  # in order, once each
-    docs = [r.path for r in app.router.routes if r not in declared]
-    assert set(docs) == {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
-    assert app.router.routes[: len(declared)] == declared
+    assert len({(r.path, m) for r in declared for m in r.methods}) == sum(len(r.methods) for r in declared)
+    app = _app()
+    for path in DOCS - {"/docs/oauth2-redirect"}:
+        assert _routed(app, "GET", path)[1] == 200, path
 
 
 def test_openapi_lists_each_schema_route_with_its_router_tag():
@@ -37,12 +65,19 @@ def test_openapi_lists_each_schema_route_with_its_router_tag():
 
 
 def test_each_request_reaches_its_route():
-    """The first full match of every declared (method, path) is the route that declares it."""
+    """Every declared (method, path) is dispatched to the route that declares it."""
     app = _app()
-    for router in ROUTERS:
-        for route in router.routes:
-            path = route.path.replace("{entry_id}", "7")
-            for method in route.methods:
-                scope = {"type": "http", "method": method, "path": path, "root_path": "", "path_params": {}}
-                first = next(r for r in app.router.routes if r.matches(scope)[0] == Match.FULL)
-                assert first is route, (method, path)
+    for route, method, path in _requests(ROUTERS):
+        assert _routed(app, method, path)[0] is route, (method, path)
+
+
+def test_bench_routes_only_when_enabled():
+    """Off (the default): GET and POST /v1/_empty do not exist. On: they answer, from their
+    router, every other route is reached as without them, and neither is in the schema."""
+    off, on = _app(), _app(bench_routes=True)
+    for route, method, path in _requests([BENCH_ROUTER]):
+        assert _routed(off, method, path) == (None, 404), (method, path)
+        assert _routed(on, method, path) == (route, 200), (method, path)
+    for route, method, path in _requests(ROUTERS):
+        assert _routed(on, method, path)[0] is route, (method, path)
+    assert not any(p.startswith("/v1/_empty") for p in on.openapi()["paths"])
