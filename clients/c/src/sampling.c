@@ -306,7 +306,7 @@ void sdb_plan_run(const sdb_plan *p, const uint8_t *skip, sdb_sink sink, void *a
         sink(arg, X, Y, Z, W, o);
 }
 
-/* The samples generated on the fly (a plan without storage; see internal.h).
+/* The samples generated on the fly (a plan without storage; see sampling.h).
  * Every face is generated into B at its place in protocol order; B is handed
  * to `all` in chunks of SDB_CHUNK (the last one shorter), exactly the chunks
  * sdb_plan_run hands out from storage. The samples of the faces without
