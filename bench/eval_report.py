@@ -1,4 +1,8 @@
-"""Markdown report, JSON results and PNG plots of ``bench/evaluate.py``."""
+"""Markdown report and JSON results of ``bench/evaluate.py`` (the plots are ``bench/eval_plots.py``'s).
+
+:func:`render` joins one renderer per section of ``docs/evaluation/report.md``;
+the figures come from :mod:`bench.eval_stats`.
+"""
 
 from __future__ import annotations
 
@@ -8,249 +12,31 @@ import os
 
 import numpy as np
 
-SETS = ("in_family", "fragment", "out_of_family", "real")
-DIAGNOSTIC = "on_grid"
-PLOTS = ("errors_by_descriptor.png", "time_vs_db_size.png", "speedup_vs_error.png")
-INERTIA_TARGET = 0.005
-"""Relative error of the inertia tensor handed back, every set."""
-FREQ_MEDIAN_TARGET = {"in_family": 0.02, "fragment": 0.06, "out_of_family": 0.10}
-"""Median first-6 frequency error against the converged ground truth, per set."""
-IOU_MEDIAN_TARGET = {"in_family": 0.97, "fragment": 0.85}
-"""Median IoU of the entry adapted onto the query, per set."""
-SPEEDUP_TARGET = 1000.0
-ERROR_KEYS = ("inertia", "inertia_tensor", "freq", "freq_max", "cents", "cents_max", "volume", "volume_gt")
-
-
-def _sets(results):
-    """The target sets present, then the on-grid diagnostic set when present."""
-    have = {q["set"] for q in results["queries"]}
-    return [s for s in (*SETS, DIAGNOSTIC) if s in have]
-
-
-def _finite(xs):
-    return [x for x in xs if x is not None and not (isinstance(x, float) and (math.isnan(x) or math.isinf(x)))]
-
-
-def _med(xs):
-    xs = _finite(xs)
-    return float(np.median(xs)) if xs else float("nan")
-
-
-def _pct(xs, q):
-    xs = _finite(xs)
-    return float(np.percentile(xs, q)) if xs else float("nan")
-
-
-def _mean(flags):
-    flags = list(flags)
-    return float(np.mean(flags)) if flags else float("nan")
+from bench.eval_plots import write_plots
+from bench.eval_stats import (
+    DIAGNOSTIC,
+    FREQ_MEDIAN_TARGET,
+    INERTIA_TARGET,
+    IOU_MEDIAN_TARGET,
+    SETS,
+    answer_stats,
+    finite,
+    mean,
+    median,
+    oracle_stats,
+    sets_present,
+    timing_stats,
+    variant_stats,
+)
 
 
 def _f(x, pct=False, digits=3):
+    """A figure as report text: a percentage with ``pct``, else ``digits`` significant digits; "n/a" if not finite."""
     if x is None or (isinstance(x, float) and (math.isnan(x) or math.isinf(x))):
         return "n/a"
     return f"{100 * x:.1f}%" if pct else f"{x:.{digits}g}"
 
 
-def _error_stats(errs, converged):
-    """Median and p90 of every error key; frequency keys over the converged ground truths only."""
-    out = {}
-    for key in ERROR_KEYS:
-        vals = [e[key] for e, c in zip(errs, converged) if c or not key.startswith(("freq", "cents"))]
-        out[f"{key}_median"], out[f"{key}_p90"] = _med(vals), _pct(vals, 90)
-    return out
-
-
-def variant_stats(results, set_name, label):
-    """Aggregates of one variant on one query set (similarity adaptation): dict."""
-    qs = [q for q in results["queries"] if q["set"] == set_name]
-    recs = [q["variants"][label] for q in qs]
-    out = {
-        "n": len(recs), "n_physics": sum(q["gt_converged"] for q in qs),
-        "iou_median": _med([r["iou"] for r in recs]),
-        "regret_median": _med([r["regret"] for r in recs]),
-        "regret_p90": _pct([r["regret"] for r in recs], 90),
-        "oracle_rate": _mean(r["is_oracle"] for r in recs),
-        "within_rate": _mean(r["within"] for r in recs),
-        "within5_rate": _mean(r["within5"] for r in recs),
-        "genus_mismatch_rate": _mean(r["genus_mismatch"] for r in recs),
-        "holed_for_convex": int(sum(r["holed_for_convex"] for r in recs)),
-    }
-    out.update(_error_stats([r["errors"] for r in recs], [q["gt_converged"] for q in qs]))
-    if recs and "exact_agrees" in recs[0]:
-        out["exact_rate"] = _mean(r["exact_agrees"] for r in recs)
-        out["paper_miss_rate"] = 1.0 - _mean(r["paper_hit"] for r in recs)
-    return out
-
-
-def answer_stats(results, set_name, adapt, who="default"):
-    """Physics of the answer (default variant, or the oracle entry) under one adaptation: dict or None."""
-    qs = [q for q in results["queries"] if q["set"] == set_name]
-    recs = [(q["variants"][results["default"]] if who == "default" else q["oracle"]).get("physics", {}).get(adapt)
-            for q in qs]
-    if not qs or any(r is None for r in recs):
-        return None
-    out = {"n": len(qs), "n_converged": sum(q["gt_converged"] for q in qs),
-           "iou_median": _med([r["iou"] for r in recs]), "iou_p10": _pct([r["iou"] for r in recs], 10)}
-    out.update(_error_stats([r["errors"] for r in recs], [q["gt_converged"] for q in qs]))
-    own = [q["query_mass"] for q in qs if "query_mass" in q]
-    out["own_inertia_median"] = _med([m["inertia_tensor"] for m in own]) if own else float("nan")
-    out["own_inertia_max"] = max((m["inertia_tensor"] for m in own), default=float("nan"))
-    stretched = [r["stretch"] for r in recs if "stretch" in r]
-    out["stretch_applied"] = sum(bool(x.get("applied")) for x in stretched)
-    out["stretch_too_large"] = sum(bool(x.get("too_large")) for x in stretched)
-    out["stretch_too_far"] = sum(bool(x.get("too_far")) for x in stretched)
-    return out
-
-
-def oracle_stats(results, set_name):
-    """Physics errors of the oracle entry (largest IoU, similarity) on one set: the floor of the database."""
-    qs = [q for q in results["queries"] if q["set"] == set_name]
-    out = {"iou_median": _med([q["oracle"]["iou"] for q in qs])}
-    out.update(_error_stats([q["oracle"]["physics"]["similarity"]["errors"] for q in qs],
-                            [q["gt_converged"] for q in qs]))
-    return out
-
-
-def timing_stats(results, set_name=None):
-    """Medians of online and lookup seconds and the speed-ups: dict.
-
-    Online seconds exist for the queries the builder's pipeline was timed on (``results["online"]``).
-    """
-    onl = {o["qid"]: o for o in results.get("online", []) if o["ok"]}
-    qs = [q for q in results["queries"] if set_name is None or q["set"] == set_name]
-    timed = [q for q in qs if q["qid"] in onl]
-    online = [onl[q["qid"]]["online_s"] for q in timed]
-    sp = [onl[q["qid"]]["online_s"] / q["lookup"]["total"] for q in timed]
-    http = [q["http"]["total"] for q in qs if "http" in q]
-    c_sp = [onl[q["qid"]]["online_s"] / q["lookup"]["c_total"] for q in timed if "c_total" in q["lookup"]]
-    out = {"online_n": len(timed), "online_median_s": _med(online),
-           "lookup_median_s": _med([q["lookup"]["total"] for q in qs]),
-           "describe_median_s": _med([q["lookup"]["describe"] for q in qs]),
-           "search_median_s": _med([q["lookup"]["search"] for q in qs]),
-           "payload_median_s": _med([q["lookup"]["payload"] for q in qs]),
-           "speedup_median": _med(sp), "speedup_min": min(sp) if sp else float("nan"),
-           "http_median_s": _med(http),
-           "c_describe_median_s": _med([q["lookup"].get("c_describe") for q in qs]),
-           "c_lookup_median_s": _med([q["lookup"]["c_total"] for q in qs if "c_total" in q["lookup"]]),
-           "c_speedup_median": _med(c_sp), "c_speedup_min": min(c_sp) if c_sp else float("nan")}
-    hs = [onl[q["qid"]]["online_s"] / q["http"]["total"] for q in timed if "http" in q]
-    if hs:
-        out["http_speedup_median"], out["http_speedup_min"] = _med(hs), min(hs)
-    stages = {}
-    for q in timed:
-        for k, v in onl[q["qid"]]["timings"].items():
-            stages.setdefault(k, []).append(v)
-    out["stages_median_s"] = {k: _med(v) for k, v in stages.items()}
-    return out
-
-
-# ------------------------------------------------------------------ plots
-
-def _plot_errors(results, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    labels = results["variants"]
-    metrics = (("inertia", "principal-moment error (max of 3)"), ("freq", "first-6 frequency error (mean)"),
-               ("regret", "IoU regret (oracle - retrieved)"))
-    sets = _sets(results)
-    fig, axes = plt.subplots(len(sets), len(metrics), figsize=(18, 4 * len(sets)), squeeze=False)
-    for i, s in enumerate(sets):
-        qs = [q for q in results["queries"] if q["set"] == s]
-        for j, (key, title) in enumerate(metrics):
-            ax = axes[i][j]
-            data = []
-            for lab in labels:
-                recs = [q["variants"][lab] for q in qs]
-                vals = [r["regret"] for r in recs] if key == "regret" else \
-                    [r["errors"][key] for r in recs if "errors" in r]
-                data.append(np.maximum(np.asarray(vals, dtype=float), 1e-6) if vals else np.array([np.nan]))
-            ax.boxplot(data, showfliers=True, flierprops={"markersize": 2})
-            ax.set_yscale("log")
-            ax.set_xticks(range(1, len(labels) + 1))
-            ax.set_xticklabels(labels, rotation=70, fontsize=7)
-            ax.set_title(f"{s}: {title}", fontsize=9)
-            if key == "inertia":
-                ax.axhline(INERTIA_TARGET, color="r", lw=0.8, ls="--")
-            elif key == "freq" and s in FREQ_MEDIAN_TARGET:
-                ax.axhline(FREQ_MEDIAN_TARGET[s], color="r", lw=0.8, ls="--")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _plot_scaling(results, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = results["scaling"]
-    c = results["scaling_constant_s"]
-    const = (c["describe"] or 0.0) + (c["payload"] or 0.0)
-    x = np.array([r["size"] for r in rows], dtype=float)
-    ex = np.array([r["exact_s"] for r in rows]) * 1e3
-    pa = np.array([r["paper_s"] for r in rows]) * 1e3
-    fig, ax = plt.subplots(figsize=(7, 5))
-    ax.plot(x, ex, "o-", label="search, exact mode")
-    ax.plot(x, pa, "s-", label=f"search, paper mode (r={6})")
-    if not math.isnan(const):
-        ax.plot(x, ex + const * 1e3, "o--", label="per fragment: Python describe + exact search + payload")
-    c_desc = c.get("c_describe")
-    if c_desc is not None and not math.isnan(c_desc):
-        ax.plot(x, ex + (c_desc + (c["payload"] or 0.0)) * 1e3, "d--",
-                label="per fragment: C describe + exact search + payload")
-    synth = [r["synthetic"] for r in rows]
-    if any(synth):
-        ax.axvspan(min(r["size"] for r in rows if r["synthetic"]) * 0.9, x.max() * 1.1, color="0.92",
-                   label="synthetic (replicated + noise)")
-    ax.axhline(4.0, color="r", ls=":", lw=1)
-    ax.plot([4500], [4.0], "r*", ms=12, label="paper: 4 ms / fragment at ~4,500 entries (2011 laptop)")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("database entries")
-    ax.set_ylabel("milliseconds per fragment")
-    ax.legend(fontsize=7)
-    ax.set_title("Time per fragment vs database size (improved voxel, surface, grid 10)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def _plot_speedup(results, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    onl = {o["qid"]: o for o in results.get("online", []) if o["ok"]}
-    lab = results["default"]
-    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
-    for ax, key, title in ((axes[0], "inertia_tensor", "inertia-tensor error"),
-                           (axes[1], "freq", "first-6 frequency error")):
-        for s, mk in zip(_sets(results), "o^svD"):
-            pts = [(onl[q["qid"]]["online_s"] / q["lookup"]["total"], q["variants"][lab]["errors"][key])
-                   for q in results["queries"] if q["set"] == s and q["qid"] in onl and q["gt_converged"]]
-            if pts:
-                a = np.asarray(pts)
-                ax.scatter(a[:, 0], np.maximum(a[:, 1], 1e-6), marker=mk, s=18, label=s)
-        ax.axvline(SPEEDUP_TARGET, color="r", ls=":", lw=1)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("speed-up: online computation (builder pipeline) / in-process lookup")
-        ax.set_ylabel(f"{title} of the lookup (similarity)")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-        ax.set_title(f"{lab}: speed-up vs physical error", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-# ----------------------------------------------------------------- report
 
 def _yes(ok):
     return "n/a" if ok is None else ("yes" if ok else "NO")
@@ -342,7 +128,7 @@ def _physics_tables(results):
          "freq med / p90 | cents med / p90 | adapted IoU med / p10 | answer's own inertia med | "
          "stretch applied / too large / too far |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for s in _sets(results):
+    for s in sets_present(results):
         for who in ("default", "oracle"):
             for adapt in ("similarity", "affine"):
                 st = answer_stats(results, s, adapt, who)
@@ -375,10 +161,10 @@ def _ground_truth_section(results):
          f"solved; converged = their first {g['n_freq']} frequencies agree within {100 * g['tol']:g}%; otherwise "
          "the next level is solved and compared once. The finest level solved is the ground truth.\n",
          f"- converged: {len(conv)}/{len(gts)}; failed: {sum(not x['ok'] for x in gts)}.",
-         f"- compute per query (sum of its levels' solve times, {results.get('gt_workers', 1)} worker(s)): median {_f(_med(secs))} s, max "
+         f"- compute per query (sum of its levels' solve times, {results.get('gt_workers', 1)} worker(s)): median {_f(median(secs))} s, max "
          f"{_f(max(secs, default=float('nan')))} s, total {_f(float(np.sum(secs)) if secs else float('nan'))} s.",
-         f"- finest-level tets: median {_f(_med([x['levels'][-1]['tets'] for x in gts if x['levels']]))}; "
-         f"agreement of the last two levels: median {_f(_med([x['disagreement'] for x in gts]), True)}.", ""]
+         f"- finest-level tets: median {_f(median([x['levels'][-1]['tets'] for x in gts if x['levels']]))}; "
+         f"agreement of the last two levels: median {_f(median([x['disagreement'] for x in gts]), True)}.", ""]
     bad = [x for x in gts if not x["converged"]]
     if bad:
         L.append("Unconverged or failed (their frequency errors are left out of the medians; inertia and "
@@ -427,7 +213,7 @@ def _method(results):
 def _descriptor_tables(results):
     lab = results["default"]
     L = []
-    for s in _sets(results):
+    for s in sets_present(results):
         L.append(f"## {s}: every descriptor{' (diagnostic set, not a target)' if s == DIAGNOSTIC else ''}\n")
         if s == DIAGNOSTIC:
             L.append("Database members themselves (parameters ON the grid), re-meshed and posed like the in-family "
@@ -469,10 +255,10 @@ def _exactness(results):
         if not recs or "exact_agrees" not in recs[0]:
             continue
         miss = [r["paper_distance_excess"] for r in recs if not r["paper_hit"]]
-        finite = _finite(miss)
-        L.append(f"| {v} | {_f(_mean(r['exact_agrees'] for r in recs), True)} | "
-                 f"{_f(1 - _mean(r['paper_hit'] for r in recs), True)} | {len(miss) - len(finite)} | "
-                 f"{_f(_med(finite)) if finite else '-'} |")
+        kept = finite(miss)
+        L.append(f"| {v} | {_f(mean(r['exact_agrees'] for r in recs), True)} | "
+                 f"{_f(1 - mean(r['paper_hit'] for r in recs), True)} | {len(miss) - len(kept)} | "
+                 f"{_f(median(kept)) if kept else '-'} |")
     L.append("")
     return L
 
@@ -489,7 +275,7 @@ def _timing(results):
          "| set | online n | online median | lookup median | describe (Python) | search | payload | speed-up median | "
          "speed-up min | describe (C) | lookup with C describe | its speed-up median / min | HTTP median | "
          "HTTP speed-up median |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for s in (*_sets(results), None):
+    for s in (*sets_present(results), None):
         tm = timing_stats(results, s)
         L.append(f"| {s or 'all'} | {tm['online_n']} | {_f(tm['online_median_s'])} s | {_f(tm['lookup_median_s'] * 1e3)} ms | "
                  f"{_f(tm['describe_median_s'] * 1e3)} ms | {_f(tm['search_median_s'] * 1e3)} ms | "
@@ -576,13 +362,13 @@ def family_table(results):
                 continue
 
             def med(sel, key):
-                return _f(_med([sel(q)["errors"][key] for q in fq]), True)
+                return _f(median([sel(q)["errors"][key] for q in fq]), True)
 
             d, m = (lambda q: q["variants"][lab]), (lambda q: q["variants"]["moment"])
             o = (lambda q: q["oracle"]["physics"]["similarity"])
             L.append(f"| {s} | {fam} | {len(fq)} | {med(d, 'inertia')} / {med(o, 'inertia')} / {med(m, 'inertia')} | "
                      f"{med(d, 'freq')} / {med(o, 'freq')} / {med(m, 'freq')} | "
-                     f"{_f(_mean(d(q)['within'] for q in fq), True)} |")
+                     f"{_f(mean(d(q)['within'] for q in fq), True)} |")
     L.append("")
     return L
 
@@ -604,11 +390,7 @@ def _jsonable(x):
 def write_all(results, out_dir):
     """Write report.md, results.json and the plots; returns their paths."""
     os.makedirs(out_dir, exist_ok=True)
-    paths = []
-    for name, fn in zip(PLOTS, (_plot_errors, _plot_scaling, _plot_speedup)):
-        p = os.path.join(out_dir, name)
-        fn(results, p)
-        paths.append(p)
+    paths = write_plots(results, out_dir)
     p = os.path.join(out_dir, "results.json")
     with open(p, "w") as fh:
         json.dump(_jsonable(results), fh, separators=(",", ":"))
