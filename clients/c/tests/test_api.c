@@ -204,6 +204,10 @@ static void offline(void)
     CHECK(shapedb_match_response_parse(ctx, 200, (uint8_t *)sb.data, sb.size - 3, &res) == SHAPEDB_ERR_PROTOCOL
               && !res,
           "truncated response");
+    /* the message carries the decoder's reason once, after one prefix */
+    CHECK(strncmp(shapedb_errstr(ctx), "response: msgpack: ", 19) == 0
+              && strstr(shapedb_errstr(ctx), "response: response") == NULL && strstr(shapedb_errstr(ctx), "remain"),
+          "truncated response message: %s", shapedb_errstr(ctx));
     msgpack_sbuffer_destroy(&sb);
 
     {
