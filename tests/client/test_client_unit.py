@@ -10,7 +10,14 @@ import trimesh
 
 import shapedb.client as client_mod
 from shapedb import AsyncClient, Client
-from shapedb.errors import NotFoundError, RequestRejectedError, ServerError, ServiceUnavailableError, TransportError
+from shapedb.errors import (
+    MeshShapeError,
+    NotFoundError,
+    RequestRejectedError,
+    ServerError,
+    ServiceUnavailableError,
+    TransportError,
+)
 from shapedb.wire import descriptor_from_wire, encode_array
 
 BOX = trimesh.creation.box((2.0, 1.0, 0.5))
@@ -127,3 +134,13 @@ def test_async_client():
 def test_bad_options():
     with pytest.raises(ValueError, match="wire_format"):
         Client("http://x", wire_format="xml")
+
+
+@pytest.mark.parametrize("local", [True, False])
+def test_a_match_without_mesh_or_descriptor_is_refused_before_sending(local):
+    s = Script([])
+    with pytest.raises(MeshShapeError, match="vertices"):
+        _client(s).match(BOX.vertices, None, local=local)
+    with pytest.raises(TypeError, match="meshes or descriptors"):
+        _client(s).match_batch()
+    assert s.requests == []

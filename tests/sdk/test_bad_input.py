@@ -90,3 +90,19 @@ def test_errors_are_value_errors_with_codes():
     with pytest.raises(ValueError) as info:
         prepare_solid(np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
     assert info.value.code == "empty_mesh"
+
+
+def test_frame_distance_needs_what_its_kind_compares():
+    from dataclasses import replace
+
+    from shapedb.geometry.distance import frame_distance
+
+    d = describe(V, F)
+    f = d.frames[0]
+    with pytest.raises(DescriptorError, match="moment"):
+        frame_distance("moment", d.grid, f, f, d.moments, None)
+    with pytest.raises(DescriptorError, match="occupancies"):
+        frame_distance("voxel", d.grid, f, replace(f, bits=None))
+    with pytest.raises(DescriptorError, match="centroids"):
+        frame_distance("improved_voxel", d.grid, f, replace(f, centroids=None))
+    assert frame_distance("improved_voxel", d.grid, f, f) == 0.0
