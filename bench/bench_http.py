@@ -4,11 +4,11 @@ Starts ``shapedb serve`` (uvicorn) on 127.0.0.1 with the bench-only routes
 ``/v1/_empty`` enabled (``SHAPEDB_BENCH_ROUTES=1``: same app, same
 middleware, no work): ``GET /v1/_empty``, the issue's empty endpoint, and
 ``POST /v1/_empty`` with the query's body, read and dropped (the cost of
-carrying the query, which a descriptor query cannot avoid). Both sit in the
-match router (service/routers/match.py), the GET one ahead of /v1/match:
-routing is linear, its cost grows with a route's position, and the baseline
-must not be routed at more cost than the query. It drives the
-three with the same closed-loop
+carrying the query, which a descriptor query cannot avoid). Both are in
+their own router (service/routers/bench.py), which the setting includes
+ahead of /v1/match: routing is linear, its cost grows with a route's
+position, and the baseline must not be routed at more cost than the query.
+It drives the three with the same closed-loop
 load: ``--concurrency`` keep-alive connections from a small asyncio HTTP/1.1
 client (raw sockets, much cheaper per request than httpx, so that the client
 is not what is measured), after a one-second warm-up each, in ``--rounds``

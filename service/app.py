@@ -19,76 +19,18 @@ import anyio
 from fastapi import FastAPI
 
 from service import openapi
-from service.errors import DatabaseRefused, LoadConflict
 from service.handlers import LastResortMiddleware, install_handlers
+from service.loading import load_async, pointer_target, poll_pointer
 from service.metrics import Metrics, MetricsMiddleware
 from service.routers import BENCH_ROUTER, ROUTERS
 from service.settings import Settings
-from service.state import DatabaseState, load_database, pointer_signature, read_pointer
+from service.state import DatabaseState
 
 log = logging.getLogger("shapedb.service")
 
 
-def _pointer_target(settings: Settings) -> tuple[str, str | None] | None:
-    """(path, version) of the pointer file if it names a directory under db_root."""
-    if settings.pointer_path is None:
-        return None
-    ptr = read_pointer(settings.pointer_path)
-    if ptr is None:
-        return None
-    try:
-        path = settings.under_root(ptr["path"])
-    except ValueError:
-        log.warning("ignoring the pointer file: %s is not under %s", ptr["path"], settings.db_root)
-        return None
-    version = ptr.get("version")
-    return str(path), version if isinstance(version, str) else None
-
-
-async def _load(app: FastAPI, path: str, version: str | None, source: str):
-    settings: Settings = app.state.settings
-    db = await anyio.to_thread.run_sync(
-        lambda: load_database(app.state.db, path, settings.max_readers, source=source, verify=False,
-                              expect_version=version))
-    app.state.metrics.set_database(db)
-    return db
-
-
-async def poll_pointer(app: FastAPI) -> None:
-    """Follow the pointer file: stat it every ``poll_interval`` s, load and swap when it changes."""
-    settings: Settings = app.state.settings
-    state: DatabaseState = app.state.db
-    seen = pointer_signature(settings.pointer_path)
-    while True:
-        await asyncio.sleep(settings.poll_interval)
-        sig = pointer_signature(settings.pointer_path)
-        if sig is None or sig == seen:
-            continue
-        target = _pointer_target(settings)
-        if target is None:
-            seen = sig
-            continue
-        path, version = target
-        cur = state.current
-        if cur is not None and cur.path == path and (version is None or version == cur.version):
-            seen = sig
-            continue
-        try:
-            await _load(app, path, version, "pointer")
-            seen = sig
-        except LoadConflict:
-            pass  # another load runs, or the old env is still draining: retry next tick
-        except DatabaseRefused as exc:
-            seen = sig
-            app.state.metrics.load_failures.inc()
-            log.error("worker %d: pointer target refused: %s", os.getpid(), exc)
-        except Exception:  # noqa: BLE001 - the poller must survive anything
-            seen = sig
-            log.exception("worker %d: pointer load failed", os.getpid())
-
-
 def add_routes(app: FastAPI, settings: Settings) -> None:
-    """Include the resource routers, after the benchmark's baselines when
+    """Include the resource routers, preceded by the benchmark's baselines when
     ``settings.bench_routes`` enables them (ahead of /v1/match, so that a baseline
     is never routed at more cost than the query it is compared with)."""
     for router in ((BENCH_ROUTER,) if settings.bench_routes else ()) + ROUTERS:
@@ -102,15 +44,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
         anyio.to_thread.current_default_thread_limiter().total_tokens = settings.threads
-        app.state.db = DatabaseState()
-        target = _pointer_target(settings)
+        state = app.state.db = DatabaseState()
+        metrics: Metrics = app.state.metrics
+        target = pointer_target(settings)
         if target is None and settings.db is not None:
             target = (str(settings.db), None)
         if target is not None:
-            await _load(app, target[0], target[1], "startup")
+            await load_async(state, settings, metrics, target[0], target[1], "startup")
         else:
             log.warning("no database configured: not ready until an admin load")
-        poller = asyncio.create_task(poll_pointer(app)) if settings.pointer_path is not None else None
+        poller = (asyncio.create_task(poll_pointer(state, settings, metrics))
+                  if settings.pointer_path is not None else None)
         try:
             yield
         finally:

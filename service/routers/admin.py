@@ -10,21 +10,15 @@ done: 200, or the refusal (422) with the reason.
 
 from __future__ import annotations
 
-import logging
-import threading
-import time
-
 from fastapi import APIRouter, Request
 from starlette.concurrency import run_in_threadpool
 
+from service import loading
 from service.codecs import JSON, MSGPACK, decode_body, encode_response, media_type, read_body
 from service.deps import AdminDep, MetricsDep, SettingsDep, StateDep
-from service.errors import DatabaseRefused, LoadConflict, PathForbidden
+from service.errors import PathForbidden
 from service.openapi import errors, msgpack_too, request_body
 from service.schemas import LoadRequest
-from service.state import LoadStatus, load_database, write_pointer
-
-log = logging.getLogger("shapedb.service")
 
 router = APIRouter(prefix="/v1/admin", tags=["admin"])
 
@@ -34,23 +28,6 @@ def _status(state) -> dict:
     return {"load": state.status.as_dict(),
             "current": None if cur is None else {"path": cur.path, "name": cur.name, "version": cur.version,
                                                  "entries": cur.entries}}
-
-
-def _load(state, settings, metrics, path):
-    """Load (lock already held), publish to the other workers, update metrics."""
-    try:
-        db = load_database(state, path, settings.max_readers, source="admin", verify=True, lock_held=True)
-    except DatabaseRefused:
-        metrics.load_failures.inc()
-        raise
-    metrics.set_database(db)
-    if settings.pointer_path is not None:
-        try:
-            write_pointer(settings.pointer_path, db.path, db.version)
-        except OSError as exc:
-            log.error("cannot write the pointer file %s: %s", settings.pointer_path, exc)
-            state.status.error = {"code": "pointer_write_failed", "message": str(exc)}
-    return db
 
 
 @router.post("/databases/load", responses={**msgpack_too(), 202: {"description": "Load started (wait=false)",
@@ -64,24 +41,10 @@ async def load(request: Request, _: AdminDep, settings: SettingsDep, state: Stat
         path = settings.under_root(req.path)
     except ValueError:
         raise PathForbidden(f"{req.path!r} does not resolve to a directory under the database root") from None
-    if not state.load_lock.acquire(blocking=False):
-        raise LoadConflict("another database load is in progress")
     if req.wait:
-        await run_in_threadpool(_load, state, settings, metrics, path)
+        await run_in_threadpool(loading.admin_load, state, settings, metrics, path, True)
         return encode_response(request, _status(state))
-
-    def background():
-        try:
-            _load(state, settings, metrics, path)
-        except Exception:  # noqa: BLE001 - the outcome is in the status
-            log.exception("background load of %s failed", path)
-
-    state.status = LoadStatus("loading", str(path), None, time.time(), None, None, "admin")
-    try:
-        threading.Thread(target=background, name="shapedb-load", daemon=True).start()
-    except BaseException:
-        state.load_lock.release()
-        raise
+    loading.admin_load(state, settings, metrics, path, False)  # starts a thread and returns
     out = _status(state)
     out["status_url"] = "/v1/admin/databases/status"
     return encode_response(request, out, status=202)

@@ -9,17 +9,21 @@ import asyncio
 from service.app import create_app
 from service.routers import BENCH_ROUTER, ROUTERS
 from service.settings import Settings
+from service.state import DatabaseState
 
 DOCS = {"/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
 
 
 def _app(**kw):
-    return create_app(Settings(db=None, **kw))
+    """An app with no database loaded (its lifespan not run): the routes answer, typed."""
+    app = create_app(Settings(db=None, **kw))
+    app.state.db = DatabaseState()
+    return app
 
 
 def _routed(app, method: str, path: str):
     """``(route, status)``: the route the app dispatches ``method path`` to (None if none), and
-    the status it answers (no lifespan: a route that reads the database fails, typed)."""
+    the status it answers (no database: a route that reads it answers 503)."""
     scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method, "path": path,
              "raw_path": path.encode(), "root_path": "", "scheme": "http", "query_string": b"",
              "headers": [(b"host", b"test")], "client": ("127.0.0.1", 1), "server": ("test", 80)}
@@ -33,7 +37,13 @@ def _routed(app, method: str, path: str):
             statuses.append(message["status"])
 
     asyncio.run(app(scope, receive, send))
-    return scope.get("route"), statuses[0]
+    return _declared(scope.get("route")), statuses[0]
+
+
+def _declared(route):
+    """What identifies a route across FastAPI versions (``include_router`` may copy it):
+    its path, methods and endpoint."""
+    return None if route is None else (route.path, frozenset(route.methods), route.endpoint)
 
 
 def _requests(routers):
@@ -68,7 +78,7 @@ def test_each_request_reaches_its_route():
     """Every declared (method, path) is dispatched to the route that declares it."""
     app = _app()
     for route, method, path in _requests(ROUTERS):
-        assert _routed(app, method, path)[0] is route, (method, path)
+        assert _routed(app, method, path)[0] == _declared(route), (method, path)
 
 
 def test_bench_routes_only_when_enabled():
@@ -77,7 +87,7 @@ def test_bench_routes_only_when_enabled():
     off, on = _app(), _app(bench_routes=True)
     for route, method, path in _requests([BENCH_ROUTER]):
         assert _routed(off, method, path) == (None, 404), (method, path)
-        assert _routed(on, method, path) == (route, 200), (method, path)
+        assert _routed(on, method, path) == (_declared(route), 200), (method, path)
     for route, method, path in _requests(ROUTERS):
-        assert _routed(on, method, path)[0] is route, (method, path)
+        assert _routed(on, method, path)[0] == _declared(route), (method, path)
     assert not any(p.startswith("/v1/_empty") for p in on.openapi()["paths"])
