@@ -18,7 +18,7 @@ $(VENV)/.installed: pyproject.toml setup.py clients/python/pyproject.toml
 
 # The compiled index scan: the editable install builds it once; rebuild it
 # in place when its source changes.
-$(VENV)/.scan: service/index/_scan.c service/index/_fastmatch.c service/index/_scan.h $(VENV)/.installed
+$(VENV)/.scan: service/index/_scan.c service/index/_scan.h service/fastpath/_fastmatch.c $(VENV)/.installed
 	$(PY) setup.py -q build_ext --inplace
 	touch $@
 

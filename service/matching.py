@@ -146,7 +146,9 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
     """The response tree of one validated query (see docs/api.md, POST /v1/match).
 
     Exactly ``MatchResponse(...).model_dump(exclude_none=True)``: the same
-    keys, in field order, and the same value types, built directly.
+    keys, in field order, and the same value types, built directly
+    (:class:`service.schemas.MatchResponse` is the list of the keys; the
+    compiled path writes the same, tests/service/test_fastmatch.py).
     """
     o, d = q.options, q.descriptor
     vi, res, mode, micros = search(db, q, settings)

@@ -136,6 +136,13 @@ class QueryMassOut(BaseModel):
 
 
 class MatchResponse(BaseModel):
+    """The match response: its fields, in this order, and those of the nested models are the one
+    list of its keys. :func:`service.matching.run` builds its tree in this order, and the compiled
+    path (service/fastpath/_fastmatch.c) writes the same keys; tests/service/test_fastmatch.py
+    checks both against this model. The first 14 are always sent, then ``physics``
+    (``include_physics``) or ``physics_ref`` (otherwise), and ``link`` (a mesh query answered in
+    the query's frame)."""
+
     entry_id: int
     distance: float
     kind: str

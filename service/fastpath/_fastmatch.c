@@ -85,6 +85,49 @@ typedef struct {
     PyObject *mode_name[2];        /* "paper", "exact" */
 } FastMatch;
 
+/* ------------------------------------------------------------ field tables
+ *
+ * Every key this file reads or writes, in one place. The module exposes them
+ * (DESCRIPTOR_FIELDS, ...), and tests/service/test_fastmatch.py compares them
+ * with the Python field lists: shapedb.wire.DESCRIPTOR_FIELDS and
+ * FRAME_FIELDS, service.schemas.MatchRequest and MatchResponse (with its
+ * nested models). A field added on one side only fails that test. */
+
+/* The request's fields this path accepts (a subset of MatchRequest's). */
+enum { Q_DESCRIPTOR, Q_KIND, Q_OCC, Q_MODE, Q_RADIUS, Q_K, Q_PHYSICS, Q_FRAME, Q_OPEN_MESH, N_REQUEST };
+static const char *const REQUEST_FIELDS[N_REQUEST] = {"descriptor", "kind", "occupancy", "mode", "radius", "k",
+                                                      "include_physics", "frame", "open_mesh"};
+
+/* The descriptor's wire fields (shapedb.wire.DESCRIPTOR_FIELDS, in its order) and which are required. */
+enum { D_PROTOCOL, D_KIND, D_GRID, D_OCC, D_VOLUME, D_CENTER, D_SCALE, D_MOMENTS, D_INERTIA, D_GENUS, D_FLAGS,
+       D_FRAMES, N_DESCRIPTOR };
+static const char *const DESCRIPTOR_FIELDS[N_DESCRIPTOR] = {"protocol", "kind",    "grid",    "occupancy",
+                                                            "volume",   "center",  "scale",   "moments",
+                                                            "inertia",  "genus",   "flags",   "frames"};
+static const int DESCRIPTOR_REQUIRED[N_DESCRIPTOR] = {1, 1, 1, 0, 1, 1, 1, 1, 0, 0, 0, 1};
+
+/* A frame's fields (shapedb.wire.FRAME_FIELDS): T always; bits and centroids by kind. */
+enum { F_T, F_BITS, F_CENTROIDS, N_FRAME };
+static const char *const FRAME_FIELDS[N_FRAME] = {"T", "bits", "centroids"};
+
+/* A typed array (service.schemas.TypedArray; shapedb.wire.encode_array). */
+enum { A_DTYPE, A_SHAPE, A_DATA, N_ARRAY };
+static const char *const TYPED_ARRAY_KEYS[N_ARRAY] = {"dtype", "shape", "data"};
+
+/* The response (service.schemas.MatchResponse, in field order; its last, link, is never
+ * sent here: this path answers no mesh query), then its nested maps. */
+enum { R_ENTRY_ID, R_DISTANCE, R_KIND, R_OCC, R_FRAME, R_T, R_T_INV, R_SCALE, R_QUERY_MASS, R_FLAGS, R_DATABASE,
+       R_SEARCH, R_HITS, R_PHYSICS_FRAME, R_PHYSICS, R_PHYSICS_REF, N_RESPONSE };
+static const char *const RESPONSE_KEYS[N_RESPONSE] = {
+    "entry_id", "distance", "kind",   "occupancy", "frame", "T",             "T_inv",   "scale",
+    "query_mass", "flags",  "database", "search",  "hits",  "physics_frame", "physics", "physics_ref"};
+enum { M_VOLUME, M_CENTER, M_INERTIA, N_QUERY_MASS };
+static const char *const QUERY_MASS_KEYS[N_QUERY_MASS] = {"volume", "center", "inertia"};
+enum { S_MODE, S_VISITED, S_SCANNED, S_MICROS, N_SEARCH };
+static const char *const SEARCH_KEYS[N_SEARCH] = {"mode", "buckets_visited", "entries_scanned", "micros"};
+enum { H_ENTRY_ID, H_DISTANCE, H_FRAME, H_PHYSICS_REF, N_HIT };
+static const char *const HIT_KEYS[N_HIT] = {"entry_id", "distance", "frame", "physics_ref"};
+
 /* ------------------------------------------------------------ msgpack reader */
 
 typedef struct {
@@ -320,22 +363,22 @@ static int vector3(const uint8_t *pos, const uint8_t *e, double out[3])
 static const uint8_t *typed(const uint8_t *pos, const uint8_t *e, const char *dtype, int ndim,
                             const int64_t *shape, uint64_t nbytes)
 {
-    static const char *const names[] = {"dtype", "shape", "data"};
-    const uint8_t *p[3];
+    const uint8_t *p[N_ARRAY];
     Rd r;
     Val v;
-    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || v.n != 3 || fields(&r, 3, names, 3, p) < 0)
+    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || v.n != N_ARRAY
+        || fields(&r, N_ARRAY, TYPED_ARRAY_KEYS, N_ARRAY, p) < 0)
         return NULL;
-    if (at(p[0], e, &r, &v) < 0 || !str_is(&v, dtype))
+    if (at(p[A_DTYPE], e, &r, &v) < 0 || !str_is(&v, dtype))
         return NULL;
-    if (at(p[1], e, &r, &v) < 0 || v.t != V_ARR || v.n != (uint32_t)ndim)
+    if (at(p[A_SHAPE], e, &r, &v) < 0 || v.t != V_ARR || v.n != (uint32_t)ndim)
         return NULL;
     for (int i = 0; i < ndim; i++) {
         int64_t d;
         if (rd(&r, &v) < 0 || integer(&v, shape[i], shape[i], &d) < 0)
             return NULL;
     }
-    if (at(p[2], e, &r, &v) < 0 || v.t != V_BIN || v.n != nbytes)
+    if (at(p[A_DATA], e, &r, &v) < 0 || v.t != V_BIN || v.n != nbytes)
         return NULL;
     return v.s;
 }
@@ -402,7 +445,6 @@ static int is_similarity(const double t[16], double tol)
 
 static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
 {
-    static const char *const names[] = {"T", "bits", "centroids"};
     static const int64_t shape_t[2] = {4, 4};
     const int cells = fm->grid * fm->grid * fm->grid, nb = fm->n_bytes;
     const unsigned pad = cells % 8 ? (0xFFu << (cells % 8)) & 0xFFu : 0u;
@@ -413,11 +455,11 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
         return -1;
     q->nf = (int)a.n;
     for (int f = 0; f < q->nf; f++) {
-        const uint8_t *p[3];
+        const uint8_t *p[N_FRAME];
         Val m;
-        if (rd(&r, &m) < 0 || m.t != V_MAP || fields(&r, m.n, names, 3, p) < 0 || p[0] == NULL)
+        if (rd(&r, &m) < 0 || m.t != V_MAP || fields(&r, m.n, FRAME_FIELDS, N_FRAME, p) < 0 || p[F_T] == NULL)
             return -1;
-        const uint8_t *t = typed(p[0], e, "<f8", 2, shape_t, 128);
+        const uint8_t *t = typed(p[F_T], e, "<f8", 2, shape_t, 128);
         if (t == NULL)
             return -1;
         double T[16];
@@ -429,11 +471,11 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
             return -1;
         q->T[f] = t;
         if (q->kind == K_MOMENT) {
-            if (p[1] != NULL || p[2] != NULL)
+            if (p[F_BITS] != NULL || p[F_CENTROIDS] != NULL)
                 return -1;
             continue;
         }
-        const uint8_t *b = p[1] ? typed(p[1], e, "|u1", 1, shape_b, (uint64_t)nb) : NULL;
+        const uint8_t *b = p[F_BITS] ? typed(p[F_BITS], e, "|u1", 1, shape_b, (uint64_t)nb) : NULL;
         if (b == NULL || (pad && (b[nb - 1] & pad)))
             return -1;
         int64_t count = 0;
@@ -444,12 +486,12 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
         q->bits[f] = b;
         q->count[f] = count;
         if (q->kind == K_VOXEL) {
-            if (p[2] != NULL)
+            if (p[F_CENTROIDS] != NULL)
                 return -1;
             continue;
         }
         const int64_t shape_c[2] = {count, 3};
-        const uint8_t *c = p[2] ? typed(p[2], e, "<f8", 2, shape_c, 24 * (uint64_t)count) : NULL;
+        const uint8_t *c = p[F_CENTROIDS] ? typed(p[F_CENTROIDS], e, "<f8", 2, shape_c, 24 * (uint64_t)count) : NULL;
         if (c == NULL)
             return -1;
         for (int64_t i = 0; i < 3 * count; i++) {
@@ -480,86 +522,81 @@ static const uint8_t *parse_inertia(const uint8_t *pos, const uint8_t *e)
 
 static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
 {
-    enum { PROTOCOL, KIND, GRID, OCC, VOLUME, CENTER, SCALE, MOMENTS, INERTIA, GENUS, FLAGS, FRAMES, N };
-    static const char *const names[N] = {"protocol", "kind",    "grid",    "occupancy", "volume",  "center",
-                                         "scale",    "moments", "inertia", "genus",     "flags",   "frames"};
-    const uint8_t *p[N];
+    const uint8_t *p[N_DESCRIPTOR];
     Rd r;
     Val v;
     int64_t x;
-    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, names, N, p) < 0)
+    if (at(pos, e, &r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, DESCRIPTOR_FIELDS, N_DESCRIPTOR, p) < 0)
         return -1;
-    if (!p[PROTOCOL] || at(p[PROTOCOL], e, &r, &v) < 0 || integer(&v, 1, 1, &x) < 0)
+    for (int i = 0; i < N_DESCRIPTOR; i++)
+        if (DESCRIPTOR_REQUIRED[i] && p[i] == NULL)
+            return -1;
+    if (at(p[D_PROTOCOL], e, &r, &v) < 0 || integer(&v, 1, 1, &x) < 0)
         return -1;
-    if (!p[KIND] || at(p[KIND], e, &r, &v) < 0 || (q->kind = name_of(&v, fm->kinds, N_KINDS)) < 0)
+    if (at(p[D_KIND], e, &r, &v) < 0 || (q->kind = name_of(&v, fm->kinds, N_KINDS)) < 0)
         return -1;
-    if (!p[GRID] || at(p[GRID], e, &r, &v) < 0 || integer(&v, fm->grid, fm->grid, &x) < 0)
+    if (at(p[D_GRID], e, &r, &v) < 0 || integer(&v, fm->grid, fm->grid, &x) < 0)
         return -1;
     q->occ = fm->surface;
-    if (p[OCC] && (at(p[OCC], e, &r, &v) < 0 || (q->occ = name_of(&v, fm->occs, N_OCCS)) < 0))
+    if (p[D_OCC] && (at(p[D_OCC], e, &r, &v) < 0 || (q->occ = name_of(&v, fm->occs, N_OCCS)) < 0))
         return -1;
-    if (!p[VOLUME] || at(p[VOLUME], e, &r, &v) < 0 || number(&v, &q->volume) < 0 || !isfinite(q->volume)
-        || !(q->volume > 0))
+    if (at(p[D_VOLUME], e, &r, &v) < 0 || number(&v, &q->volume) < 0 || !isfinite(q->volume) || !(q->volume > 0))
         return -1;
-    if (!p[SCALE] || at(p[SCALE], e, &r, &v) < 0 || number(&v, &q->scale) < 0 || !isfinite(q->scale)
-        || !(q->scale > 0))
+    if (at(p[D_SCALE], e, &r, &v) < 0 || number(&v, &q->scale) < 0 || !isfinite(q->scale) || !(q->scale > 0))
         return -1;
-    if (!p[CENTER] || vector3(p[CENTER], e, q->center) < 0 || !p[MOMENTS] || vector3(p[MOMENTS], e, q->moments) < 0)
+    if (vector3(p[D_CENTER], e, q->center) < 0 || vector3(p[D_MOMENTS], e, q->moments) < 0)
         return -1;
     q->inertia = NULL;
-    if (p[INERTIA] && (q->inertia = parse_inertia(p[INERTIA], e)) == NULL)
+    if (p[D_INERTIA] && (q->inertia = parse_inertia(p[D_INERTIA], e)) == NULL)
         return -1;
     q->genus = -1;
-    if (p[GENUS] && (at(p[GENUS], e, &r, &v) < 0 || integer(&v, 0, INT32_MAX, &q->genus) < 0))
+    if (p[D_GENUS] && (at(p[D_GENUS], e, &r, &v) < 0 || integer(&v, 0, INT32_MAX, &q->genus) < 0))
         return -1;
     if (!(0.0 <= q->moments[0] && q->moments[0] <= q->moments[1] && q->moments[1] <= q->moments[2]))
         return -1;
     q->nflags = 0;
-    if (p[FLAGS] && parse_flags(p[FLAGS], e, q) < 0)
+    if (p[D_FLAGS] && parse_flags(p[D_FLAGS], e, q) < 0)
         return -1;
-    return p[FRAMES] ? parse_frames(fm, p[FRAMES], e, q) : -1;
+    return parse_frames(fm, p[D_FRAMES], e, q);
 }
 
 /* 0 and q filled: a request the Python path answers (up to the search); -1: not shown here. */
 static int parse_request(const FastMatch *fm, const uint8_t *buf, Py_ssize_t len, int64_t max_k,
                          int64_t default_radius, Req *q)
 {
-    enum { DESC, KIND, OCC, MODE, RADIUS, K, PHYSICS, FRAME, OPEN_MESH, N };
-    static const char *const names[N] = {"descriptor", "kind", "occupancy", "mode", "radius",
-                                         "k", "include_physics", "frame", "open_mesh"};
-    const uint8_t *p[N], *e = buf + len;
+    const uint8_t *p[N_REQUEST], *e = buf + len;
     Rd r = {buf, e};
     Val v;
-    if (rd(&r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, names, N, p) < 0 || r.p != e)
+    if (rd(&r, &v) < 0 || v.t != V_MAP || fields(&r, v.n, REQUEST_FIELDS, N_REQUEST, p) < 0 || r.p != e)
         return -1;
     int kind = -1, occ = -1;
-    if (p[KIND] && (at(p[KIND], e, &r, &v) < 0 || (v.t != V_NIL && (kind = name_of(&v, fm->kinds, N_KINDS)) < 0)))
+    if (p[Q_KIND] && (at(p[Q_KIND], e, &r, &v) < 0 || (v.t != V_NIL && (kind = name_of(&v, fm->kinds, N_KINDS)) < 0)))
         return -1;
-    if (p[OCC] && (at(p[OCC], e, &r, &v) < 0 || (v.t != V_NIL && (occ = name_of(&v, fm->occs, N_OCCS)) < 0)))
+    if (p[Q_OCC] && (at(p[Q_OCC], e, &r, &v) < 0 || (v.t != V_NIL && (occ = name_of(&v, fm->occs, N_OCCS)) < 0)))
         return -1;
     q->exact = 1;
-    if (p[MODE]) {
-        if (at(p[MODE], e, &r, &v) < 0 || !(str_is(&v, "exact") || str_is(&v, "paper")))
+    if (p[Q_MODE]) {
+        if (at(p[Q_MODE], e, &r, &v) < 0 || !(str_is(&v, "exact") || str_is(&v, "paper")))
             return -1;
         q->exact = str_is(&v, "exact");
     }
     q->radius = default_radius;
-    if (p[RADIUS] && (at(p[RADIUS], e, &r, &v) < 0 || (v.t != V_NIL && integer(&v, 0, MAX_RADIUS, &q->radius) < 0)))
+    if (p[Q_RADIUS] && (at(p[Q_RADIUS], e, &r, &v) < 0 || (v.t != V_NIL && integer(&v, 0, MAX_RADIUS, &q->radius) < 0)))
         return -1;
     q->k = 1;
-    if (p[K] && (at(p[K], e, &r, &v) < 0 || integer(&v, 1, max_k < MAX_K ? max_k : MAX_K, &q->k) < 0))
+    if (p[Q_K] && (at(p[Q_K], e, &r, &v) < 0 || integer(&v, 1, max_k < MAX_K ? max_k : MAX_K, &q->k) < 0))
         return -1;
     q->include_physics = 1;
-    if (p[PHYSICS]) {
-        if (at(p[PHYSICS], e, &r, &v) < 0 || (v.t != V_TRUE && v.t != V_FALSE))
+    if (p[Q_PHYSICS]) {
+        if (at(p[Q_PHYSICS], e, &r, &v) < 0 || (v.t != V_TRUE && v.t != V_FALSE))
             return -1;
         q->include_physics = v.t == V_TRUE;
     }
-    if (p[FRAME] && (at(p[FRAME], e, &r, &v) < 0 || !str_is(&v, "normalized")))
+    if (p[Q_FRAME] && (at(p[Q_FRAME], e, &r, &v) < 0 || !str_is(&v, "normalized")))
         return -1;
-    if (p[OPEN_MESH] && (at(p[OPEN_MESH], e, &r, &v) < 0 || !(str_is(&v, "hull") || str_is(&v, "reject"))))
+    if (p[Q_OPEN_MESH] && (at(p[Q_OPEN_MESH], e, &r, &v) < 0 || !(str_is(&v, "hull") || str_is(&v, "reject"))))
         return -1;
-    if (!p[DESC] || parse_descriptor(fm, p[DESC], e, q) < 0)
+    if (!p[Q_DESCRIPTOR] || parse_descriptor(fm, p[Q_DESCRIPTOR], e, q) < 0)
         return -1;
     return (kind >= 0 && kind != q->kind) || (occ >= 0 && occ != q->occ) ? -1 : 0;
 }
@@ -696,14 +733,14 @@ static void w_val(Wr *w, const Val *v)
 /* {"dtype": "<f8", "shape": [n] or [n, n], "data": 8 n^ndim bytes} */
 static void w_f8(Wr *w, const uint8_t *data, int ndim, int n)
 {
-    w_map(w, 3);
-    w_str(w, "dtype");
+    w_map(w, N_ARRAY);
+    w_str(w, TYPED_ARRAY_KEYS[A_DTYPE]);
     w_str(w, "<f8");
-    w_str(w, "shape");
+    w_str(w, TYPED_ARRAY_KEYS[A_SHAPE]);
     w_arr(w, (uint64_t)ndim);
     for (int i = 0; i < ndim; i++)
         w_uint(w, (uint64_t)n);
-    w_str(w, "data");
+    w_str(w, TYPED_ARRAY_KEYS[A_DATA]);
     w_bin(w, data, (size_t)(ndim == 1 ? 8 * n : 8 * n * n));
 }
 
@@ -732,13 +769,13 @@ static void w_query_mass(Wr *w, const Req *q)
         memcpy(T0, q->T[0], sizeof T0);
         moments_inertia(q->moments, T0, q->scale, j);
     }
-    w_str(w, "query_mass");
-    w_map(w, 3);
-    w_str(w, "volume");
+    w_str(w, RESPONSE_KEYS[R_QUERY_MASS]);
+    w_map(w, N_QUERY_MASS);
+    w_str(w, QUERY_MASS_KEYS[M_VOLUME]);
     w_f64(w, q->volume);
-    w_str(w, "center");
+    w_str(w, QUERY_MASS_KEYS[M_CENTER]);
     w_f8(w, (const uint8_t *)q->center, 1, 3);
-    w_str(w, "inertia");
+    w_str(w, QUERY_MASS_KEYS[M_INERTIA]);
     w_f8(w, (const uint8_t *)j, 2, 3);
 }
 
@@ -856,65 +893,65 @@ static int answer(const FastMatch *fm, const Req *q, const uint8_t *dbref, size_
     memcpy(T, q->T[frame], sizeof T);
     invert_similarity(T, inv);
     char ref[160];
-    w_map(w, 15);
-    w_str(w, "entry_id");
+    w_map(w, N_RESPONSE - 1); /* physics or physics_ref */
+    w_str(w, RESPONSE_KEYS[R_ENTRY_ID]);
     w_int(w, ans->entry_id);
-    w_str(w, "distance");
+    w_str(w, RESPONSE_KEYS[R_DISTANCE]);
     w_f64(w, top.d[0]);
-    w_str(w, "kind");
+    w_str(w, RESPONSE_KEYS[R_KIND]);
     w_str(w, fm->kinds[var->kind]);
-    w_str(w, "occupancy");
+    w_str(w, RESPONSE_KEYS[R_OCC]);
     w_str(w, fm->occs[q->occ]);
-    w_str(w, "frame");
+    w_str(w, RESPONSE_KEYS[R_FRAME]);
     w_int(w, frame);
-    w_str(w, "T");
+    w_str(w, RESPONSE_KEYS[R_T]);
     w_matrix(w, q->T[frame]);
-    w_str(w, "T_inv");
+    w_str(w, RESPONSE_KEYS[R_T_INV]);
     w_matrix(w, (const uint8_t *)inv);
-    w_str(w, "scale");
+    w_str(w, RESPONSE_KEYS[R_SCALE]);
     w_f64(w, q->scale);
     w_query_mass(w, q);
-    w_str(w, "flags");
+    w_str(w, RESPONSE_KEYS[R_FLAGS]);
     w_map(w, (uint64_t)q->nflags);
     for (int i = 0; i < q->nflags; i++) {
         w_val(w, &q->fkey[i]);
         w_val(w, &q->fval[i]);
     }
-    w_str(w, "database");
+    w_str(w, RESPONSE_KEYS[R_DATABASE]);
     uint8_t *p = w_room(w, dbref_len);
     if (p != NULL)
         memcpy(p, dbref, dbref_len);
-    w_str(w, "search");
-    w_map(w, 4);
-    w_str(w, "mode");
+    w_str(w, RESPONSE_KEYS[R_SEARCH]);
+    w_map(w, N_SEARCH);
+    w_str(w, SEARCH_KEYS[S_MODE]);
     w_str(w, ans->mode_exact ? "exact" : "paper");
-    w_str(w, "buckets_visited");
+    w_str(w, SEARCH_KEYS[S_VISITED]);
     w_int(w, st.visited);
-    w_str(w, "entries_scanned");
+    w_str(w, SEARCH_KEYS[S_SCANNED]);
     w_int(w, st.scanned);
-    w_str(w, "micros");
+    w_str(w, SEARCH_KEYS[S_MICROS]);
     w_int(w, ans->micros);
-    w_str(w, "hits");
+    w_str(w, RESPONSE_KEYS[R_HITS]);
     w_arr(w, (uint64_t)top.m);
     for (int i = 0; i < top.m; i++) {
         const int64_t eid = rows[top.id[i]];
-        w_map(w, 4);
-        w_str(w, "entry_id");
+        w_map(w, N_HIT);
+        w_str(w, HIT_KEYS[H_ENTRY_ID]);
         w_int(w, eid);
-        w_str(w, "distance");
+        w_str(w, HIT_KEYS[H_DISTANCE]);
         w_f64(w, top.d[i]);
-        w_str(w, "frame");
+        w_str(w, HIT_KEYS[H_FRAME]);
         w_int(w, top.frame[i]);
-        w_str(w, "physics_ref");
+        w_str(w, HIT_KEYS[H_PHYSICS_REF]);
         snprintf(ref, sizeof ref, "%s%lld%s", fm->ref_head, (long long)eid, fm->ref_tail);
         w_str(w, ref);
     }
-    w_str(w, "physics_frame");
+    w_str(w, RESPONSE_KEYS[R_PHYSICS_FRAME]);
     w_str(w, "normalized");
     if (q->include_physics) {
-        w_str(w, "physics"); /* the caller appends the payload (bin) */
+        w_str(w, RESPONSE_KEYS[R_PHYSICS]); /* the caller appends the payload (bin) */
     } else {
-        w_str(w, "physics_ref");
+        w_str(w, RESPONSE_KEYS[R_PHYSICS_REF]);
         snprintf(ref, sizeof ref, "%s%lld%s", fm->ref_head, (long long)ans->entry_id, fm->ref_tail);
         w_str(w, ref);
     }
@@ -1199,6 +1236,34 @@ static struct PyModuleDef fastmatch_module = {
     NULL,
 };
 
+/* The field table names[0..n) as a tuple of str, or with required, of (str, bool) pairs. */
+static PyObject *table(const char *const *names, const int *required, int n)
+{
+    PyObject *t = PyTuple_New(n);
+    for (int i = 0; t != NULL && i < n; i++) {
+        PyObject *item = required ? Py_BuildValue("(sO)", names[i], required[i] ? Py_True : Py_False)
+                                  : PyUnicode_FromString(names[i]);
+        if (item == NULL) {
+            Py_CLEAR(t);
+            break;
+        }
+        PyTuple_SET_ITEM(t, i, item);
+    }
+    return t;
+}
+
+/* Add obj to m as name; on failure the reference is dropped. */
+static int add(PyObject *m, const char *name, PyObject *obj)
+{
+    if (obj == NULL)
+        return -1;
+    if (PyModule_AddObject(m, name, obj) < 0) {
+        Py_DECREF(obj);
+        return -1;
+    }
+    return 0;
+}
+
 PyMODINIT_FUNC PyInit__fastmatch(void)
 {
     api = PyCapsule_Import(SCAN_CAPSULE, 0);
@@ -1216,8 +1281,15 @@ PyMODINIT_FUNC PyInit__fastmatch(void)
     if (m == NULL)
         return NULL;
     Py_INCREF(&FastMatchType);
-    if (PyModule_AddObject(m, "FastMatch", (PyObject *)&FastMatchType) < 0) {
-        Py_DECREF(&FastMatchType);
+    if (add(m, "FastMatch", (PyObject *)&FastMatchType) < 0
+        || add(m, "REQUEST_FIELDS", table(REQUEST_FIELDS, NULL, N_REQUEST)) < 0
+        || add(m, "DESCRIPTOR_FIELDS", table(DESCRIPTOR_FIELDS, DESCRIPTOR_REQUIRED, N_DESCRIPTOR)) < 0
+        || add(m, "FRAME_FIELDS", table(FRAME_FIELDS, NULL, N_FRAME)) < 0
+        || add(m, "TYPED_ARRAY_KEYS", table(TYPED_ARRAY_KEYS, NULL, N_ARRAY)) < 0
+        || add(m, "RESPONSE_KEYS", table(RESPONSE_KEYS, NULL, N_RESPONSE)) < 0
+        || add(m, "QUERY_MASS_KEYS", table(QUERY_MASS_KEYS, NULL, N_QUERY_MASS)) < 0
+        || add(m, "SEARCH_KEYS", table(SEARCH_KEYS, NULL, N_SEARCH)) < 0
+        || add(m, "HIT_KEYS", table(HIT_KEYS, NULL, N_HIT)) < 0) {
         Py_DECREF(m);
         return NULL;
     }

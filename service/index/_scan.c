@@ -999,32 +999,20 @@ static struct PyModuleDef scan_module = {
     PyModuleDef_HEAD_INIT, "_scan", "Compiled exact scan of the voxel indexes.", -1, NULL,
 };
 
-/* Add obj to m as name; on failure the reference is dropped. */
-static int add(PyObject *m, const char *name, PyObject *obj)
-{
-    if (obj == NULL)
-        return -1;
-    if (PyModule_AddObject(m, name, obj) < 0) {
-        Py_DECREF(obj);
-        return -1;
-    }
-    return 0;
-}
-
 PyMODINIT_FUNC PyInit__scan(void)
 {
     if (PyType_Ready(&VoxelScanType) < 0 || PyType_Ready(&MomentScanType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&scan_module);
-    if (m == NULL)
-        return NULL;
-    Py_INCREF(&VoxelScanType);
-    Py_INCREF(&MomentScanType);
-    if (add(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0 || add(m, "MomentScan", (PyObject *)&MomentScanType) < 0
-        || add(m, "_C_API", PyCapsule_New(&scan_api, SCAN_CAPSULE, NULL)) < 0
-        || PyModule_AddIntConstant(m, "MAX_FRAMES", MAX_FRAMES) < 0 || PyModule_AddIntConstant(m, "MAX_K", MAX_K) < 0) {
-        Py_DECREF(m);
+    PyObject *api = PyCapsule_New(&scan_api, SCAN_CAPSULE, NULL);
+    if (m == NULL || api == NULL || PyModule_AddObjectRef(m, "VoxelScan", (PyObject *)&VoxelScanType) < 0
+        || PyModule_AddObjectRef(m, "MomentScan", (PyObject *)&MomentScanType) < 0
+        || PyModule_AddObjectRef(m, "_C_API", api) < 0 || PyModule_AddIntConstant(m, "MAX_FRAMES", MAX_FRAMES) < 0
+        || PyModule_AddIntConstant(m, "MAX_K", MAX_K) < 0) {
+        Py_XDECREF(api);
+        Py_XDECREF(m);
         return NULL;
     }
+    Py_DECREF(api);
     return m;
 }

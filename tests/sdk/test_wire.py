@@ -11,7 +11,8 @@ from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry import describe, distance
 from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.tolerances import SIMILARITY_TOL
-from shapedb.wire import decode_array, descriptor_from_wire, descriptor_to_wire, encode_array
+from shapedb.wire import (DESCRIPTOR_FIELDS, FRAME_FIELDS, decode_array, descriptor_from_wire, descriptor_to_wire,
+                          encode_array)
 
 BOX = trimesh.creation.box((2.0, 1.0, 0.5))
 
@@ -163,7 +164,7 @@ def test_similarity_tolerance_is_relative_to_the_scale():
 
 @pytest.mark.parametrize("binary", [True, False])
 def test_descriptor_rejects_a_frame_that_is_not_a_similarity(binary):
-    """Both decoders (the fast one declines, the checked one raises) refuse it, in any frame."""
+    """The decoder refuses it, in any frame, and names the frame."""
     d = describe(BOX.vertices, BOX.faces, kind="improved_voxel")
     for f in range(len(d.frames)):
         w = descriptor_to_wire(d, binary)
@@ -174,3 +175,33 @@ def test_descriptor_rejects_a_frame_that_is_not_a_similarity(binary):
             w = msgpack.unpackb(msgpack.packb(w))
         with pytest.raises(DescriptorError, match=rf"frames\[{f}\]\.T is not a similarity"):
             descriptor_from_wire(w)
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_the_encoder_writes_the_field_list(binary):
+    """descriptor_to_wire writes DESCRIPTOR_FIELDS in their order (every one, for a descriptor with
+    inertia and genus), and each frame FRAME_FIELDS, by kind."""
+    names = [f.name for f in FRAME_FIELDS]
+    for kind, n_frame_keys in [("moment", 1), ("voxel", 2), ("improved_voxel", 3)]:
+        w = descriptor_to_wire(describe(BOX.vertices, BOX.faces, kind=kind), binary)
+        assert list(w) == [f.name for f in DESCRIPTOR_FIELDS]
+        assert all(list(fr) == names[:n_frame_keys] for fr in w["frames"])
+
+
+@pytest.mark.parametrize("kind", ["moment", "voxel", "improved_voxel"])
+def test_the_decoder_requires_what_the_field_list_requires(kind):
+    """Without a required field a descriptor gets a typed error; without an optional one it decodes.
+    Frames: each field a kind's frames carry (T always, bits and centroids by kind) is required."""
+    w = descriptor_to_wire(describe(BOX.vertices, BOX.faces, kind=kind), binary=True)
+    for field in DESCRIPTOR_FIELDS:
+        bare = {k: v for k, v in w.items() if k != field.name}
+        if field.required:
+            with pytest.raises((DescriptorError, WireError), match=field.name):
+                descriptor_from_wire(bare)
+        else:
+            descriptor_from_wire(bare)
+    for field in FRAME_FIELDS:
+        if field.name in w["frames"][0]:  # the fields this kind's frames carry: each one needed
+            bare = {**w, "frames": [{k: v for k, v in fr.items() if k != field.name} for fr in w["frames"]]}
+            with pytest.raises(DescriptorError, match=field.name):
+                descriptor_from_wire(bare)

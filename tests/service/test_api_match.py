@@ -485,7 +485,7 @@ def test_every_answer_carries_the_query_mass(http, server):
         assert mass == pytest.approx(2700.0 * d.volume, rel=1e-15)
 
 
-# ------------------------------------------------ descriptor wire fast path
+# ------------------------------------------------ descriptor wire decoding
 
 def _same_descriptor(a, b):
     assert (a.kind, a.grid, a.occupancy, a.volume, a.scale, a.flags) == (b.kind, b.grid, b.occupancy, b.volume,
@@ -505,7 +505,7 @@ def _same_descriptor(a, b):
 
 
 def _mutations(wire):
-    """Wire dicts the SDK rejects or may treat differently: the fast path must defer to it."""
+    """Wire dicts the SDK rejects, or accepts as another valid descriptor."""
     import copy
 
     fr = "frames"
@@ -556,30 +556,22 @@ def _mutations(wire):
 
 
 @pytest.mark.parametrize("kind", ["improved_voxel", "voxel", "moment"])
-def test_descriptor_fast_path_agrees_with_the_sdk(kind):
-    """The SDK's fast decoding accepts only what its checked decoding accepts, and builds the same."""
+def test_descriptor_decoding_is_one_for_both_forms(kind):
+    """The SDK's decoder builds the same descriptor from the msgpack and the JSON form, and a
+    mutated one either gets a typed error or decodes to what it re-encodes to."""
     from shapedb.errors import ShapedbError
-    from shapedb.wire import _descriptor_checked, _descriptor_fast
-
-    def descriptor_fast(w):
-        return _descriptor_fast(w, 16)
-
-    def descriptor_from_wire(w):
-        return _descriptor_checked(w, 16)
+    from shapedb.wire import descriptor_from_wire
 
     for mesh in (trimesh.creation.box((2.0, 1.1, 0.6)), trimesh.creation.icosphere(1)):
         d = describe(np.asarray(mesh.vertices), np.asarray(mesh.faces), grid=9, kind=kind)
         for binary in (True, False):
             wire = descriptor_to_wire(d, binary)
-            fast = descriptor_fast(wire)
-            assert fast is not None
-            _same_descriptor(fast, descriptor_from_wire(wire))
+            got = descriptor_from_wire(wire)
+            assert got is not None
+            _same_descriptor(got, descriptor_from_wire(descriptor_to_wire(d, not binary)))
             for bad in _mutations(wire):
-                fast = descriptor_fast(bad)
                 try:
                     sdk = descriptor_from_wire(bad)
                 except ShapedbError:
-                    assert fast is None
-                else:
-                    if fast is not None:
-                        _same_descriptor(fast, sdk)
+                    continue
+                _same_descriptor(sdk, descriptor_from_wire(descriptor_to_wire(sdk, binary)))

@@ -135,6 +135,42 @@ def test_physics_blob_is_the_stored_payload(db, descriptors):
     assert got["physics"] == db.reader.payload_bytes(got["entry_id"])
 
 
+# ------------------------------------------------------------- field lists
+
+def test_c_field_tables_are_the_python_field_lists():
+    """Every key _fastmatch.c reads or writes is the Python list's, both ways: the descriptor's
+    fields (shapedb.wire, with which are required), a frame's and a typed array's, the request's
+    (a subset: this path declines mesh queries and their options) and the response's, nested
+    models too (MatchResponse's fields but its last, link: this path answers no mesh query)."""
+    from service.fastpath import _fastmatch as c
+    from service.schemas import HitOut, MatchRequest, MatchResponse, QueryMassOut, SearchInfo, TypedArray
+    from shapedb.wire import DESCRIPTOR_FIELDS, FRAME_FIELDS, encode_array
+
+    assert c.DESCRIPTOR_FIELDS == tuple((f.name, f.required) for f in DESCRIPTOR_FIELDS)
+    assert c.FRAME_FIELDS == tuple(f.name for f in FRAME_FIELDS)
+    assert c.TYPED_ARRAY_KEYS == tuple(TypedArray.model_fields) == tuple(encode_array(np.zeros(1)))
+    assert set(c.REQUEST_FIELDS) <= set(MatchRequest.model_fields) and "mesh" not in c.REQUEST_FIELDS
+    assert c.RESPONSE_KEYS + ("link",) == tuple(MatchResponse.model_fields)
+    assert c.QUERY_MASS_KEYS == tuple(QueryMassOut.model_fields)
+    assert c.SEARCH_KEYS == tuple(SearchInfo.model_fields)
+    assert c.HIT_KEYS == tuple(HitOut.model_fields)
+
+
+@pytest.mark.parametrize("include_physics", [True, False])
+def test_python_response_follows_the_model(db, descriptors, include_physics):
+    """matching.run builds its tree in MatchResponse's field order, nested models too."""
+    from service.schemas import HitOut, MatchResponse, QueryMassOut, SearchInfo
+
+    raw = body(descriptors["box", "improved_voxel", "surface"], k=2, include_physics=include_physics)
+    status, tree = python_path(db, raw)
+    assert status == 200
+    assert list(tree) == [k for k in MatchResponse.model_fields if k in tree]
+    assert {"physics", "physics_ref"} & set(tree) == {"physics" if include_physics else "physics_ref"}
+    assert list(tree["query_mass"]) == list(QueryMassOut.model_fields)
+    assert list(tree["search"]) == list(SearchInfo.model_fields)
+    assert all(list(h) == list(HitOut.model_fields) for h in tree["hits"])
+
+
 # ------------------------------------------------------ other valid encodings
 
 def pack_wide(obj) -> bytes:

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from service import fastmatch, matching
+from service import fastpath, matching
 from service.codecs import MSGPACK, decode_body, dumps
 from service.index import BruteForceMoment, BruteForceVoxel, MomentIndex, VoxelIndex
 from service.settings import Settings
@@ -159,7 +159,7 @@ def _answer(db, d, k):
     raw = msgpack.packb({"descriptor": descriptor_to_wire(d, True), "k": k, "include_physics": False},
                         use_bin_type=True)
     tree = matching.run(db, matching.parse_request(decode_body(raw, MSGPACK), db, SETTINGS), SETTINGS)
-    fast = fastmatch.respond(db, raw, SETTINGS, lambda *a: None)
+    fast = fastpath.respond(db, raw, SETTINGS, lambda *a: None)
     assert fast is not None
     tree["search"]["micros"] = msgpack.unpackb(fast)["search"]["micros"]
     assert fast == dumps(tree, True)  # the compiled path ranks the same way, byte for byte

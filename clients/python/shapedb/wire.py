@@ -3,11 +3,19 @@
 An array travels as ``{"dtype", "shape", "data"}``: ``data`` is the C-order,
 little-endian raw bytes (msgpack ``bin``) or their base64 text (JSON). Decoding
 checks every field; nothing is ever unpickled.
+
+:data:`DESCRIPTOR_FIELDS` and :data:`FRAME_FIELDS` are the one list of the
+descriptor's wire fields. Everything else that reads or writes a descriptor
+is checked against them: this module's encoder and decoder
+(tests/sdk/test_wire.py) and the service's compiled match path
+(service/fastpath/_fastmatch.c, tests/service/test_fastmatch.py). docs/api.md,
+"Changing the wire", lists every place a change must reach.
 """
 
 import base64
 import binascii
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -15,12 +23,43 @@ from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
 from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
-from shapedb.geometry.tolerances import GENUS_MAX, GRID_MAX, GRID_MIN
+from shapedb.geometry.tolerances import GENUS_MAX, GRID_MAX, GRID_MIN, MAX_FRAMES
 
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "<i8": np.int64, "<i4": np.int32, "<u4": np.uint32, "|u1": np.uint8}
 #: Largest array accepted on decode, in bytes, unless the caller sets another.
 MAX_ARRAY_BYTES = 256 * 1024 * 1024
 PROTOCOL = 1
+
+
+class WireField(NamedTuple):
+    """One field of a descriptor's wire form (docs/descriptors.md, section 5)."""
+
+    name: str
+    form: str  #: its value on the wire
+    required: bool  #: whether every descriptor (every frame) must carry it
+
+
+#: The descriptor's fields, in the order :func:`descriptor_to_wire` writes them.
+DESCRIPTOR_FIELDS = (
+    WireField("protocol", f"int, {PROTOCOL}", True),
+    WireField("kind", "str, one of KINDS", True),
+    WireField("grid", f"int in [{GRID_MIN}, {GRID_MAX}]", True),
+    WireField("occupancy", "str, one of OCCUPANCY_RULES; absent: surface", False),
+    WireField("volume", "finite number > 0", True),
+    WireField("center", "list of 3 finite numbers", True),
+    WireField("scale", "finite number > 0", True),
+    WireField("moments", "list of 3 finite numbers, 0 <= m0 <= m1 <= m2", True),
+    WireField("inertia", "typed array <f8 (3, 3), finite and symmetric; absent: implied by the moments", False),
+    WireField("genus", f"int in [0, {GENUS_MAX}]; absent: unknown", False),
+    WireField("flags", "map; absent: {}", False),
+    WireField("frames", f"list of 1 to {MAX_FRAMES} frames (FRAME_FIELDS)", True),
+)
+#: A frame's fields: T in every frame, bits for the voxel kinds, centroids for improved_voxel only.
+FRAME_FIELDS = (
+    WireField("T", "typed array <f8 (4, 4), finite, a similarity", True),
+    WireField("bits", "typed array |u1 (n_bytes(grid),), padding bits clear, a cell set (voxel kinds)", False),
+    WireField("centroids", "typed array <f8 (count, 3) in [0, 1], count = cells set (improved_voxel)", False),
+)
 
 
 def encode_array(arr, binary=True):
@@ -142,19 +181,14 @@ def _vector3(obj, key):
     return np.array([_number({key: x}, key) for x in v])
 
 
-def descriptor_from_wire(obj, max_frames=16):
-    """Descriptor from its wire dict, fully validated.
+def descriptor_from_wire(obj, max_frames=MAX_FRAMES):
+    """Descriptor from its wire dict (:data:`DESCRIPTOR_FIELDS`), every field validated.
 
     Raises
     ------
     DescriptorError, WireError
+        naming the first field found invalid, frame by frame.
     """
-    fast = _descriptor_fast(obj, max_frames)
-    return fast if fast is not None else _descriptor_checked(obj, max_frames)
-
-
-def _descriptor_checked(obj, max_frames):
-    """The checked decoding: every field validated, typed errors with clear messages."""
     if not isinstance(obj, dict):
         raise DescriptorError("a descriptor must be an object")
     if type(obj.get("protocol")) is not int or obj.get("protocol") != PROTOCOL:
@@ -204,137 +238,3 @@ def _descriptor_checked(obj, max_frames):
         raise DescriptorError("flags must be an object")
     return Descriptor(kind, grid, occ, volume, center, scale, moments, tuple(frames), dict(flags), _inertia(obj),
                       _genus(obj))
-
-
-# ---------------------------------------------------------------- fast path
-# Well-formed descriptors from the wire (the service's hot path) are decoded
-# with one numpy pass over all frames. The fast path only ever *accepts*; any
-# doubt falls through to the checked path, so every error is the checked
-# path's, with its type, code and message (tests/sdk/test_wire.py checks parity).
-
-_ARRAY_KEYS = frozenset(("dtype", "shape", "data"))
-#: Set bits of each byte value (numpy < 2 has no ``np.bitwise_count``).
-_POPCOUNT8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.int64)
-
-
-def _raw(obj, code: str, shape: list, nbytes: int) -> bytes | None:
-    """The raw bytes of a typed array of exactly ``code`` and ``shape`` (``nbytes`` long), else None."""
-    if type(obj) is not dict or len(obj) != 3 or obj.get("dtype") != code or obj.get("shape") != shape:
-        return None
-    shp = obj["shape"]
-    if type(shp) is not list or any(type(d) is not int for d in shp):  # == also admits 2.0 or True
-        return None
-    data = obj.get("data")
-    if type(data) is str:
-        data = base64.b64decode(data, validate=True)  # binascii.Error -> the SDK reports it
-    elif type(data) is not bytes:
-        return None
-    return data if len(data) == nbytes else None
-
-
-def _finite_number(v, positive: bool = False) -> bool:
-    return type(v) in (int, float) and math.isfinite(v) and (not positive or v > 0)
-
-
-def _descriptor_fast(obj, max_frames) -> Descriptor | None:
-    """The descriptor of a wire dict that the checked path accepts, or None.
-
-    Same checks as the checked path of :func:`descriptor_from_wire` (at least as
-    strict: exact Python types, raw ``bytes`` or base64 ``str`` data), done
-    once over all frames with numpy, and an equal :class:`Descriptor` (same
-    values, dtypes and shapes; the frames' arrays are views of one stacked,
-    writable array per field). None means "not shown valid here": the checked
-    path then builds it or raises its typed error.
-    """
-    try:
-        return _decode_fast_unguarded(obj, max_frames)
-    except (binascii.Error, ValueError, TypeError, KeyError, OverflowError):
-        return None  # unusual input: the checked path below judges it and raises its typed error
-
-
-def _decode_fast_unguarded(obj, max_frames) -> Descriptor | None:
-    if type(obj) is not dict:
-        return None
-    kind, occ, grid = obj.get("kind"), obj.get("occupancy", "surface"), obj.get("grid")
-    if (type(obj.get("protocol")) is not int or obj["protocol"] != PROTOCOL or kind not in KINDS
-            or occ not in OCCUPANCY_RULES or type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX):
-        return None
-    volume, scale = obj.get("volume"), obj.get("scale")
-    center, moments = obj.get("center"), obj.get("moments")
-    if not (_finite_number(volume, True) and _finite_number(scale, True)):
-        return None
-    for v in (center, moments):
-        if type(v) is not list or len(v) != 3 or not all(_finite_number(x) for x in v):
-            return None
-    m0, m1, m2 = (float(x) for x in moments)
-    if not 0.0 <= m0 <= m1 <= m2:
-        return None
-    center = np.array([float(x) for x in center])
-    moments = np.array([m0, m1, m2])
-    inertia = genus = None
-    if "inertia" in obj:
-        j = _raw(obj["inertia"], "<f8", [3, 3], 72)
-        if j is None:
-            return None
-        inertia = np.frombuffer(j, dtype="<f8").reshape(3, 3).astype(np.float64)
-        if not (np.isfinite(inertia).all() and np.array_equal(inertia, inertia.T)):
-            return None
-    if "genus" in obj:
-        genus = obj["genus"]
-        if type(genus) is not int or not 0 <= genus <= GENUS_MAX:
-            return None
-    flags = obj.get("flags", {})
-    frames_in = obj.get("frames")
-    if type(flags) is not dict or type(frames_in) is not list or not 1 <= len(frames_in) <= max_frames:
-        return None
-    n = len(frames_in)
-    cells = grid ** 3
-    nb = (cells + 7) // 8
-    shape_t, shape_b = [4, 4], [nb]
-    t_raw, b_raw = [], []
-    voxel = kind != "moment"
-    for fr in frames_in:
-        if type(fr) is not dict:
-            return None
-        t = _raw(fr.get("T"), "<f8", shape_t, 128)
-        if t is None:
-            return None
-        t_raw.append(t)
-        if voxel:
-            b = _raw(fr.get("bits"), "|u1", shape_b, nb)
-            if b is None:
-                return None
-            b_raw.append(b)
-    ts = np.frombuffer(b"".join(t_raw), dtype="<f8").reshape(n, 4, 4).astype(np.float64)
-    if not np.isfinite(ts).all() or not similarity_mask(ts).all():
-        return None
-    if not voxel:
-        frames = tuple(Frame(ts[i]) for i in range(n))
-        return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags),
-                          inertia, genus)
-    pad = (0xFF << (cells % 8)) & 0xFF if cells % 8 else 0
-    if pad and any(b[-1] & pad for b in b_raw):
-        return None
-    bits = np.frombuffer(b"".join(b_raw), dtype=np.uint8).reshape(n, nb).copy()
-    counts = _POPCOUNT8[bits].sum(axis=1).tolist()  # no padding bits: the occupied cells
-    if not all(counts):
-        return None
-    cents = [None] * n
-    if kind == "improved_voxel":
-        c_raw = []
-        for fr, a in zip(frames_in, counts):
-            c = _raw(fr.get("centroids"), "<f8", [a, 3], 24 * a)
-            if c is None:
-                return None
-            c_raw.append(c)
-        allc = np.frombuffer(b"".join(c_raw), dtype="<f8").reshape(-1, 3).astype(np.float64)
-        # min and max propagate NaN (then both comparisons fail); +-inf fails the range.
-        if not (allc.min() >= 0.0 and allc.max() <= 1.0):
-            return None
-        cents, o = [], 0
-        for a in counts:
-            cents.append(allc[o:o + a])
-            o += a
-    frames = tuple(map(Frame, ts, bits, cents))  # iterating the stacks yields the per-frame views
-    return Descriptor(kind, grid, occ, float(volume), center, float(scale), moments, frames, dict(flags), inertia,
-                      genus)
