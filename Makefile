@@ -26,7 +26,7 @@ venv: $(VENV)/.installed
 
 # Build the default database if it is absent or unfinished (the build resumes), then serve it.
 db: $(VENV)/.installed $(VENV)/.scan
-	@$(PY) -c "from service.store import DatabaseReader; DatabaseReader('$(DB)').close()" 2>/dev/null \
+	@$(PY) -c "from store import DatabaseReader; DatabaseReader('$(DB)').close()" 2>/dev/null \
 	  || $(VENV)/bin/shapedb build --preset demo --out $(DB)
 
 run: db

@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from service.store.reader import DatabaseReader  # noqa: E402
+from store.reader import DatabaseReader  # noqa: E402
 from shapedb.geometry import describe  # noqa: E402
 from shapedb.payload import decode_physics  # noqa: E402
 

@@ -67,7 +67,7 @@ from bench.eval_topology import mismatch, topology  # noqa: E402
 from bench.ground_truth import default_cache_dir, ground_truths  # noqa: E402
 from bench.queries import SETS, db_families, query_sets  # noqa: E402
 from service.index import PAPER_RADIUS, VoxelIndex  # noqa: E402
-from service.store.reader import DatabaseReader  # noqa: E402
+from store.reader import DatabaseReader  # noqa: E402
 from shapedb.geometry import prepare_solid  # noqa: E402
 from shapedb.geometry.descriptor import solid_genus  # noqa: E402
 from shapedb.payload import decode_physics  # noqa: E402

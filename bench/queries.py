@@ -501,7 +501,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.db:
-        from service.store.reader import DatabaseReader
+        from store.reader import DatabaseReader
 
         reader = DatabaseReader(args.db)
         families, k = db_families(reader.manifest)

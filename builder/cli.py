@@ -46,7 +46,7 @@ def descriptor_ram(reader):
 
 def inspect_summary(path):
     """A dict describing a database (manifest summary, counts, sizes)."""
-    from service.store import DatabaseReader, layout
+    from store import DatabaseReader, layout
 
     reader = DatabaseReader(path, require_complete=False)
     try:
@@ -102,7 +102,7 @@ def _inspect(args):
 
 
 def _verify(args):
-    from builder.verify import verify_database
+    from store.verify import verify_database
 
     problems = verify_database(args.db)
     if problems:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime
 import hashlib
 import json
 import os
@@ -10,16 +9,11 @@ import os
 from builder.collision import COACD_THRESHOLD
 from builder.pipeline import VARIANTS
 from builder.shapes import FAMILIES, family_specs, user_mesh_files
-from service.store import layout
 from shapedb.wire import PROTOCOL
+from store import layout
 
 BUILDER_VERSION = "0.1.0"
 """Bump when the pipeline's output changes: a database of another version is rebuilt, not resumed."""
-
-
-def utc_now():
-    """ISO 8601 UTC timestamp, seconds precision, e.g. ``2026-12-12T14:00:00Z``."""
-    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def _file_digest(path):
@@ -78,7 +72,7 @@ def initial_manifest(name, preset, options, key, tasks, families, created=None):
         "preset": preset,
         "build_key": key,
         "complete": False,
-        "created": created or utc_now(),
+        "created": created or layout.utc_now(),
         "completed": None,
         "protocol": PROTOCOL,
         "grid": options.grid,

@@ -16,29 +16,37 @@ Stages (names used in timings and failure records)::
     describe      the five descriptor variants of the normalized surface, canonical frame
     modal         free-free modal analysis (builder.modal)
     collision     convex pieces + primitives (sectors for ring families, else hull/CoACD)
-    encode        msgpack records
+    encode        msgpack records (payload_record, meta_record; packed by store.layout.pack)
 """
 
 from __future__ import annotations
 
 import hashlib
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 
-import msgpack
 import numpy as np
 
-from builder.collision import collision_shape
+from builder.collision import CollisionShape, collision_shape
 from builder.errors import BuilderError
 from builder.masscheck import check_mass, envelope_bounds
 from builder.materials import STEEL, Material
-from builder.modal import modal_analysis
+from builder.modal import ModalResult, modal_analysis
 from builder.sectors import sector_collision_shape
 from builder.tetra import tetrahedralize, thin_edge_length_fac
 from shapedb.errors import ShapedbError
-from shapedb.geometry import describe_solid, normalization_of, prepare_solid, tet_mass_properties
+from shapedb.geometry import (
+    MassProperties,
+    Solid,
+    describe_solid,
+    normalization_of,
+    prepare_solid,
+    tet_mass_properties,
+)
 from shapedb.payload import PAYLOAD_FORMAT
 from shapedb.wire import encode_array
+from store.layout import pack
 
 VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
 STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
@@ -102,10 +110,6 @@ class TaskResult:
     stage: str = ""
     reason: str = ""
     timings: dict = field(default_factory=dict)
-
-
-def _pack(obj):
-    return msgpack.packb(obj, use_bin_type=True)
 
 
 def apply_transform(T, points):
@@ -190,8 +194,128 @@ def _collision(task, normalized, source_T, options):
 
 def failure_record(task, stage, reason, timings):
     """The ``failures`` record (msgpack bytes) of docs/database.md."""
-    return _pack({"task": task.id, "family": task.family, "params": dict(task.params), "name": task.name,
-                  "source": task.source, "stage": stage, "reason": reason, "timings": dict(timings)})
+    return pack({"task": task.id, "family": task.family, "params": dict(task.params), "name": task.name,
+                 "source": task.source, "stage": stage, "reason": reason, "timings": dict(timings)})
+
+
+@dataclass
+class EntryParts:
+    """What the stages of one task produce: the inputs of its records.
+
+    solid : the prepared source mesh
+    source_T : (4, 4) float64, the source frame -> the normalized (canonical) frame
+    normalized : the normalized surface
+    tet_vertices : (p, 3) float64, tets : (m, 4) int, the tetrahedra of ``normalized``
+    tet_mass : mass properties of the tetrahedra
+    descriptors : :func:`descriptor_record` of ``normalized``
+    modes : the modal analysis, with sensitivities
+    collision : the collision shape
+    """
+
+    solid: Solid
+    source_T: np.ndarray
+    normalized: Solid
+    tet_vertices: np.ndarray
+    tets: np.ndarray
+    tet_mass: MassProperties
+    descriptors: dict
+    modes: ModalResult
+    collision: CollisionShape
+
+
+def payload_record(entry_id, parts, material):
+    """The ``payloads`` record (dict, before packing) of docs/database.md.
+
+    Parameters
+    ----------
+    entry_id : int
+    parts : EntryParts
+    material : Material of the modal analysis
+    """
+    normalized, modes = parts.normalized, parts.modes
+    return {
+        "format": PAYLOAD_FORMAT, "id": entry_id,
+        "surface": {"vertices": encode_array(normalized.vertices.astype(np.float64)),
+                    "faces": encode_array(normalized.faces.astype(np.int32))},
+        "tets": {"vertices": encode_array(parts.tet_vertices.astype(np.float64)),
+                 "tets": encode_array(parts.tets.astype(np.int32))},
+        "mass": _mass_dict(parts.tet_mass, normalized.mass, parts.source_T, parts.solid.mass.volume),
+        "modes": {"material": asdict(material),
+                  "eigenvalues": encode_array(modes.eigenvalues.astype(np.float64)),
+                  "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
+                  "shapes": encode_array(modes.modes.astype(np.float32)),
+                  "rigid_removed": int(modes.n_rigid_removed),
+                  "element_order": int(modes.order),
+                  "sensitivities": encode_array(modes.sensitivities.astype(np.float64))},
+        "collision": collision_dict(parts.collision),
+    }
+
+
+def meta_record(task, parts, payload):
+    """The ``meta`` record (dict, before packing, without ``timings``) of docs/database.md.
+
+    Parameters
+    ----------
+    task : builder.shapes.Task
+    parts : EntryParts
+    payload : bytes, the packed payload record (its size and SHA-256 are recorded)
+    """
+    normalized = parts.normalized
+    return {
+        "id": task.id, "family": task.family, "params": {k: float(v) for k, v in task.params.items()},
+        "name": task.name, "source": {"volume": float(parts.solid.mass.volume), "T": encode_array(parts.source_T),
+                                      "file": task.source},
+        "counts": {"surface_vertices": int(len(normalized.vertices)), "surface_faces": int(len(normalized.faces)),
+                   "tet_vertices": int(len(parts.tet_vertices)), "tets": int(len(parts.tets)),
+                   "pieces": int(len(parts.collision.pieces))},
+        "frequencies_hz": encode_array(parts.modes.frequencies_hz.astype(np.float64)),
+        "payload_bytes": len(payload), "payload_sha256": hashlib.sha256(payload).hexdigest(),
+    }
+
+
+class StageTimer:
+    """Seconds per stage of one task, and the stage running now (named in a failure record).
+
+    clock : callable() -> float seconds
+    """
+
+    def __init__(self, clock):
+        self.clock = clock
+        self.stage = "load"
+        self.timings = {}
+
+    @contextmanager
+    def timed(self, stage):
+        """Run a block as ``stage``; its seconds are recorded only when it finishes without raising."""
+        self.stage = stage
+        t = self.clock()
+        yield
+        self.timings[stage] = self.clock() - t
+
+
+def _run_stages(task, options, timer):
+    """The stages ``prepare`` .. ``collision`` of one task: EntryParts. A failing stage raises."""
+    with timer.timed("prepare"):
+        solid = prepare_solid(task.vertices, task.faces, open_mesh="reject")
+    with timer.timed("normalize"):
+        source_T = normalization_of(solid).transform(0)
+        normalized = prepare_solid(apply_transform(source_T, solid.vertices), solid.faces, open_mesh="reject")
+    with timer.timed("tetrahedralize"):
+        edge = thin_edge_length_fac(normalized.vertices, options.edge_length_fac, options.thickness_fac)
+        tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces, edge_length_fac=edge,
+                                     epsilon=options.epsilon)
+    with timer.timed("mass_check"):
+        tet_mass = tet_mass_properties(tet_v, tets)
+        check_mass(tet_mass, normalized.mass,
+                   envelope_bounds(normalized.vertices, normalized.faces, normalized.mass, options.epsilon))
+    with timer.timed("describe"):
+        descriptors = descriptor_record(normalized, options.grid)
+    with timer.timed("modal"):
+        modes = modal_analysis(tet_v, tets, options.material, options.n_modes, order=options.element_order,
+                               stretch=True)
+    with timer.timed("collision"):
+        shape = _collision(task, normalized, source_T, options)
+    return EntryParts(solid, source_T, normalized, tet_v, tets, tet_mass, descriptors, modes, shape)
 
 
 def run_task(task, options=BuildOptions(), clock=None):
@@ -208,80 +332,22 @@ def run_task(task, options=BuildOptions(), clock=None):
     -------
     TaskResult; a failing stage gives ``ok=False`` with its stage and reason.
     """
-    timings = {}
-    stage = "load"
-    now = clock or time.perf_counter
+    timer = StageTimer(clock or time.perf_counter)
 
     def fail(reason):
-        return TaskResult(task.id, task.family, task.name, False, failure=failure_record(task, stage, reason, timings),
-                          stage=stage, reason=reason, timings=timings)
+        return TaskResult(task.id, task.family, task.name, False,
+                          failure=failure_record(task, timer.stage, reason, timer.timings),
+                          stage=timer.stage, reason=reason, timings=timer.timings)
 
     if task.load_error:
         return fail(task.load_error)
     try:
-        t = now()
-        stage = "prepare"
-        solid = prepare_solid(task.vertices, task.faces, open_mesh="reject")
-        timings[stage] = now() - t
-
-        t, stage = now(), "normalize"
-        source_T = normalization_of(solid).transform(0)
-        normalized = prepare_solid(apply_transform(source_T, solid.vertices), solid.faces, open_mesh="reject")
-        timings[stage] = now() - t
-
-        t, stage = now(), "tetrahedralize"
-        edge = thin_edge_length_fac(normalized.vertices, options.edge_length_fac, options.thickness_fac)
-        tet_v, tets = tetrahedralize(normalized.vertices, normalized.faces, edge_length_fac=edge,
-                                     epsilon=options.epsilon)
-        timings[stage] = now() - t
-
-        t, stage = now(), "mass_check"
-        tet_mass = tet_mass_properties(tet_v, tets)
-        check_mass(tet_mass, normalized.mass,
-                   envelope_bounds(normalized.vertices, normalized.faces, normalized.mass, options.epsilon))
-        timings[stage] = now() - t
-
-        t, stage = now(), "describe"
-        descriptors = descriptor_record(normalized, options.grid)
-        timings[stage] = now() - t
-
-        t, stage = now(), "modal"
-        modes = modal_analysis(tet_v, tets, options.material, options.n_modes, order=options.element_order,
-                               stretch=True)
-        timings[stage] = now() - t
-
-        t, stage = now(), "collision"
-        shape = _collision(task, normalized, source_T, options)
-        timings[stage] = now() - t
+        parts = _run_stages(task, options, timer)
     except STAGE_ERRORS as exc:
         return fail(f"{type(exc).__name__}: {exc}")
 
-    t, stage = now(), "encode"
-    payload = _pack({
-        "format": PAYLOAD_FORMAT, "id": task.id,
-        "surface": {"vertices": encode_array(normalized.vertices.astype(np.float64)),
-                    "faces": encode_array(normalized.faces.astype(np.int32))},
-        "tets": {"vertices": encode_array(tet_v.astype(np.float64)), "tets": encode_array(tets.astype(np.int32))},
-        "mass": _mass_dict(tet_mass, normalized.mass, source_T, solid.mass.volume),
-        "modes": {"material": asdict(options.material),
-                  "eigenvalues": encode_array(modes.eigenvalues.astype(np.float64)),
-                  "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
-                  "shapes": encode_array(modes.modes.astype(np.float32)),
-                  "rigid_removed": int(modes.n_rigid_removed),
-                  "element_order": int(modes.order),
-                  "sensitivities": encode_array(modes.sensitivities.astype(np.float64))},
-        "collision": collision_dict(shape),
-    })
-    meta = {
-        "id": task.id, "family": task.family, "params": {k: float(v) for k, v in task.params.items()},
-        "name": task.name, "source": {"volume": float(solid.mass.volume), "T": encode_array(source_T),
-                                      "file": task.source},
-        "counts": {"surface_vertices": int(len(normalized.vertices)), "surface_faces": int(len(normalized.faces)),
-                   "tet_vertices": int(len(tet_v)), "tets": int(len(tets)), "pieces": int(len(shape.pieces))},
-        "frequencies_hz": encode_array(modes.frequencies_hz.astype(np.float64)),
-        "payload_bytes": len(payload), "payload_sha256": hashlib.sha256(payload).hexdigest(),
-    }
-    timings[stage] = now() - t
-    meta = _pack(dict(meta, timings=dict(timings)))
-    records = (meta, _pack(descriptors), payload)
-    return TaskResult(task.id, task.family, task.name, True, records=records, timings=timings)
+    with timer.timed("encode"):
+        payload = pack(payload_record(task.id, parts, options.material))
+        meta = meta_record(task, parts, payload)
+    records = (pack(dict(meta, timings=dict(timer.timings))), pack(parts.descriptors), payload)
+    return TaskResult(task.id, task.family, task.name, True, records=records, timings=timer.timings)

@@ -19,8 +19,7 @@ from builder.manifest import build_key, families_summary, initial_manifest
 from builder.pipeline import BuildOptions, run_task
 from builder.report import build_report
 from builder.shapes import PRESETS, ShapeSpecError, task_count, task_list, user_mesh_files
-from builder.writer import DatabaseWriter
-from service.store import layout
+from store import DatabaseWriter, layout
 
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
               "NUMEXPR_NUM_THREADS")

@@ -7,8 +7,9 @@
 # pulls in none of them.
 #
 # Usage: image-steps.sh REPO VENV
-#   REPO  the repository checkout (only pyproject.toml, setup.py, service/
-#         and clients/python/ are staged and installed; builder/ is left out)
+#   REPO  the repository checkout (only pyproject.toml, setup.py, service/,
+#         store/ and clients/python/ are staged and installed; builder/ is
+#         left out)
 #   VENV  the virtual environment to create (or reuse) and install into
 # Environment:
 #   PYTHON      interpreter creating the venv (default python3)
@@ -41,6 +42,7 @@ fi
 mkdir -p "$STAGE/clients"
 cp "$REPO/pyproject.toml" "$REPO/setup.py" "$STAGE/"
 cp -R "$REPO/service" "$STAGE/service"
+cp -R "$REPO/store" "$STAGE/store"
 cp -R "$REPO/clients/python" "$STAGE/clients/python"
 find "$STAGE" \( -name '__pycache__' -o -name '*.egg-info' -o -name 'build' -o -name '*.so' \) -prune -exec rm -rf {} +
 

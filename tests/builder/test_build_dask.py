@@ -1,7 +1,7 @@
 """The same tasks on a Dask LocalCluster (two worker processes)."""
 
 from builder.runner import build
-from builder.verify import verify_database
+from store.verify import verify_database
 
 
 def test_dask_build(tmp_path):

@@ -4,8 +4,8 @@ import numpy as np
 import trimesh
 
 from builder.runner import build
-from builder.verify import verify_database
-from service.store import DatabaseReader
+from store.verify import verify_database
+from store import DatabaseReader
 
 
 def test_failures_are_recorded(tmp_path):

@@ -67,8 +67,8 @@ def test_an_older_format_is_refused_by_name(small_db, tmp_path):
     import lmdb
     import msgpack
 
-    from service.store import UnsupportedFormatError, layout
-    from service.store.reader import DatabaseReader
+    from store import UnsupportedFormatError, layout
+    from store.reader import DatabaseReader
 
     old = str(tmp_path / "old")
     shutil.copytree(small_db, old)

@@ -30,7 +30,7 @@ SWITCH_BOUND = 60.0
 def root(tmp_path_factory):
     """A root with the tiny DB, a derived DB (one entry fewer: another version) and a corrupt copy."""
     root, db = make_root(tmp_path_factory.mktemp("admin"))
-    from service.store import DatabaseReader
+    from store import DatabaseReader
 
     r = DatabaseReader(str(db))
     ids = [i for i, _ in r.iter_descriptors()]

@@ -21,7 +21,7 @@ import pytest
 import trimesh
 
 from service.index import BruteForceMoment, BruteForceVoxel, record_genus
-from service.store import DatabaseReader
+from store import DatabaseReader
 from shapedb.geometry import describe, improved_voxel_distance, surface_mass_properties
 from shapedb.payload import decode_physics
 from shapedb.wire import decode_array, descriptor_to_wire, encode_array
@@ -289,7 +289,7 @@ def test_physics_normalized_is_the_raw_blob(http, reader):
 
 
 def test_reader_with_payload_reads_the_blob_in_place(reader):
-    from service.store import EntryNotFoundError
+    from store import EntryNotFoundError
 
     for entry_id, _ in list(reader.iter_descriptors())[:5]:
         assert reader.with_payload(entry_id, bytes) == reader.payload_bytes(entry_id)

@@ -17,7 +17,7 @@ from pathlib import Path
 import lmdb
 import msgpack
 
-from service.store import layout
+from store import layout
 from tests.liveserver import REPO, START_TIMEOUT, TOKEN, Server, free_port  # noqa: F401 (re-exported)
 
 #: Seconds a server gets to become ready (index build of the tiny DB included).

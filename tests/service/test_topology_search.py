@@ -23,7 +23,7 @@ from service.codecs import MSGPACK, decode_body, dumps
 from service.index import BruteForceMoment, BruteForceVoxel, MomentIndex, VoxelIndex
 from service.settings import Settings
 from service.state import LoadedDatabase
-from service.store import layout
+from store import layout
 from shapedb.geometry import describe, distance, surface_topology
 from shapedb.payload import decode_physics
 from shapedb.wire import descriptor_to_wire
@@ -133,7 +133,7 @@ def dbs(tmp_path_factory):
 def test_built_records_carry_the_surface_genus():
     """Where the tiny database's records carry a genus (builds since descriptor_record stores it), it is
     the genus of the entry's stored surface."""
-    from service.store import DatabaseReader
+    from store import DatabaseReader
 
     reader = DatabaseReader(tiny_db())
     try:

@@ -1,4 +1,4 @@
-"""Typed errors of the storage layer."""
+"""Typed errors of the storage layer (reading and writing a database)."""
 
 from shapedb.errors import ShapedbError
 
@@ -26,3 +26,15 @@ class EntryNotFoundError(DatabaseError, KeyError):
 
     def __str__(self):  # KeyError would quote the message
         return str(self.args[0]) if self.args else "entry not found"
+
+
+class BuildMismatchError(ShapedbError):
+    """The output directory holds a database built by another command or builder version."""
+
+    code = "build_mismatch"
+
+
+class WriterError(ShapedbError):
+    """The output database cannot be opened or written."""
+
+    code = "database_write"

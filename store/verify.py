@@ -15,8 +15,8 @@ import signal
 
 import lmdb
 
-from service.store import DatabaseReader
-from service.store.errors import CorruptDatabaseError, DatabaseError
+from store.errors import CorruptDatabaseError, DatabaseError
+from store.reader import DatabaseReader
 
 
 def truncation_problem(path):

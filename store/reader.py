@@ -3,7 +3,7 @@
 One ``DatabaseReader`` per process and database: LMDB environments must not
 be opened twice in a process nor used across ``fork``. Read transactions are
 short (one record); the service closes a reader only after its last request
-has finished (see ``service/state.py``).
+has finished (the service's ``LoadedDatabase``).
 """
 
 import hashlib
@@ -12,8 +12,8 @@ import os
 import lmdb
 import msgpack
 
-from service.store import layout
-from service.store.errors import (
+from store import layout
+from store.errors import (
     CorruptDatabaseError,
     DatabaseError,
     EntryNotFoundError,
@@ -22,10 +22,14 @@ from service.store.errors import (
 )
 
 
+_DECODE_ERRORS = (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError)
+"""What msgpack raises for bytes that are not one well-formed record."""
+
+
 def _unpack(raw, what):
     try:
-        return msgpack.unpackb(raw, raw=False, strict_map_key=False)
-    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError) as exc:
+        return layout.unpack(raw)
+    except _DECODE_ERRORS as exc:
         raise CorruptDatabaseError(f"{what} does not decode: {exc}") from None
 
 
@@ -154,8 +158,8 @@ class DatabaseReader:
                 for key, value in txn.cursor(db=self._dbs[name]):
                     keys[name].add(bytes(key))
                     try:
-                        rec = msgpack.unpackb(bytes(value), raw=False, strict_map_key=False)
-                    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError):
+                        rec = layout.unpack(value)
+                    except _DECODE_ERRORS:
                         problems.append(f"{name.decode()} record {layout.decode_id(key)} does not decode")
                         continue
                     if name == layout.DB_META and isinstance(rec, dict):

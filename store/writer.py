@@ -7,7 +7,7 @@
 * The manifest is written with ``complete: false`` when the build starts and
   rewritten with ``complete: true``, the counts, the content checksum and the
   report when it ends.
-* Resuming: the manifest holds the build key (``builder.manifest.build_key``).
+* Resuming: the manifest holds the build key (the builder's ``build_key``).
   Reopening with the same key skips the ids already present in ``meta`` or
   ``failures``; another key is refused with a message saying what to do.
 """
@@ -17,30 +17,9 @@ from __future__ import annotations
 import os
 
 import lmdb
-import msgpack
 
-from service.store import layout
-from shapedb.errors import ShapedbError
-
-
-class BuildMismatchError(ShapedbError):
-    """The output directory holds a database built by another command or builder version."""
-
-    code = "build_mismatch"
-
-
-class WriterError(ShapedbError):
-    """The output database cannot be opened or written."""
-
-    code = "database_write"
-
-
-def _pack(obj):
-    return msgpack.packb(obj, use_bin_type=True)
-
-
-def _unpack(raw):
-    return msgpack.unpackb(bytes(raw), raw=False, strict_map_key=False)
+from store import layout
+from store.errors import BuildMismatchError, WriterError
 
 
 class DatabaseWriter:
@@ -49,7 +28,7 @@ class DatabaseWriter:
     Parameters
     ----------
     path : str, the database directory (created if missing)
-    manifest : dict, the initial manifest (``builder.manifest.initial_manifest``)
+    manifest : dict, the initial manifest (docs/database.md), holding ``build_key`` and ``created``
 
     Raises
     ------
@@ -68,7 +47,7 @@ class DatabaseWriter:
         self.dbs = {name: self.env.open_db(name, create=True) for name in layout.ALL_DBS}
         with self.env.begin(db=self.dbs[layout.DB_MANIFEST]) as txn:
             raw = txn.get(layout.MANIFEST_KEY)
-        old = _unpack(raw) if raw is not None else None
+        old = layout.unpack(raw) if raw is not None else None
         if old is not None and old.get("build_key") != manifest["build_key"]:
             self.env.close()
             raise BuildMismatchError(
@@ -85,7 +64,7 @@ class DatabaseWriter:
 
     def _put_manifest(self, manifest):
         with self.env.begin(write=True) as txn:
-            txn.put(layout.MANIFEST_KEY, _pack(manifest), db=self.dbs[layout.DB_MANIFEST])
+            txn.put(layout.MANIFEST_KEY, layout.pack(manifest), db=self.dbs[layout.DB_MANIFEST])
 
     def done_ids(self):
         """Set of ids (int) already written to ``meta`` or ``failures``."""
@@ -113,7 +92,7 @@ class DatabaseWriter:
         """Yield (id, decoded record) of a sub-database in id order."""
         with self.env.begin() as txn:
             for key, value in txn.cursor(db=self.dbs[name]):
-                yield layout.decode_id(key), _unpack(value)
+                yield layout.decode_id(key), layout.unpack(value)
 
     def counts(self):
         """Entries in meta and failures (ints)."""
@@ -126,12 +105,10 @@ class DatabaseWriter:
 
     def finish(self, report):
         """Write the final manifest (complete, counts, checksum, report) and return it."""
-        from builder.manifest import utc_now
-
         entries, failures = self.counts()
         with self.env.begin() as txn:
             checksum = layout.content_checksum(txn, self.dbs)
-        manifest = dict(self.manifest, complete=True, completed=utc_now(), entries=entries, failures=failures,
+        manifest = dict(self.manifest, complete=True, completed=layout.utc_now(), entries=entries, failures=failures,
                         checksum=checksum, report=report)
         self._put_manifest(manifest)
         self.env.sync(True)

@@ -1,7 +1,10 @@
-"""Layout of a database (docs/database.md): sub-database names, keys, checksum."""
+"""Layout of a database (docs/database.md): sub-database names, keys, records, checksum."""
 
+import datetime
 import hashlib
 import struct
+
+import msgpack
 
 FORMAT_VERSION = 2
 """The on-disk format this code writes and reads (docs/database.md)."""
@@ -36,6 +39,21 @@ def decode_id(key):
     if len(key) != 8:
         raise ValueError(f"an entry key has 8 bytes, got {len(key)}")
     return _ID.unpack(bytes(key))[0]
+
+
+def pack(obj):
+    """The msgpack bytes of a record (a map; ``bytes`` as msgpack ``bin``)."""
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def unpack(raw):
+    """The record (dict, ...) of msgpack bytes or a buffer (memoryview); msgpack's errors propagate."""
+    return msgpack.unpackb(raw, raw=False, strict_map_key=False)
+
+
+def utc_now():
+    """The manifest's timestamp (``created``, ``completed``): ISO 8601 UTC, seconds, e.g. ``2026-12-12T14:00:00Z``."""
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def checksum_update(h, key, value):
