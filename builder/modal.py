@@ -393,13 +393,32 @@ def modal_analysis(
     n_modes = int(n_modes)
     stiffness, mass, basis = _assemble(v, t, material, order)
     n_dofs = basis.N
-    n_wanted = n_modes + N_RIGID
-    if n_wanted >= n_dofs - 1:
+    if n_modes + N_RIGID >= n_dofs - 1:
         raise ValueError(f"mesh has {n_dofs} DOFs, too few for {n_modes} elastic modes")
 
-    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    sigma = -SIGMA_REL * material.shear_modulus / (material.density * diag**2)
-    v0 = np.random.default_rng(_RNG_SEED).standard_normal(n_dofs)
+    evals, evecs = _lowest_eigenpairs(stiffness, mass, n_modes + N_RIGID, _shift(v, material))
+    rigid, is_rigid = _rigid_modes(basis, mass, evals, evecs)
+    ritz_vals, phi = _elastic_modes(stiffness, mass, evecs[:, ~is_rigid], rigid, n_modes)
+    sens = _sensitivities(basis, material, phi, ritz_vals) if stretch else None
+    return ModalResult(
+        eigenvalues=ritz_vals.astype(np.float64),
+        frequencies_hz=np.sqrt(ritz_vals) / (2.0 * math.pi),
+        modes=_vertex_modes(basis, phi),
+        n_rigid_removed=N_RIGID,
+        order=order,
+        sensitivities=sens,
+    )
+
+
+def _shift(vertices: np.ndarray, material: Material) -> float:
+    """The shift of the solve: ``-SIGMA_REL * mu / (rho * D^2)``, ``D`` the bounding-box diagonal (module docstring)."""
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    return -SIGMA_REL * material.shear_modulus / (material.density * diag**2)
+
+
+def _lowest_eigenpairs(stiffness, mass, n_wanted: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n_wanted`` eigenpairs of ``K x = lambda M x`` nearest ``sigma``: (k,) ascending, (N, k) M-normalized."""
+    v0 = np.random.default_rng(_RNG_SEED).standard_normal(stiffness.shape[0])
     try:
         evals, evecs = scipy.sparse.linalg.eigsh(
             stiffness, k=n_wanted, M=mass, sigma=sigma, which="LM", v0=v0, tol=EIGSH_TOL,
@@ -409,10 +428,17 @@ def modal_analysis(
         raise ModalAnalysisError(f"eigsh failed: {exc}") from exc
     order_idx = np.argsort(evals)
     evals, evecs = evals[order_idx], evecs[:, order_idx]
+    return evals, evecs / np.sqrt(np.einsum("ij,ij->j", evecs, mass @ evecs))
 
+
+def _rigid_modes(basis, mass, evals: np.ndarray, evecs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The M-orthonormal rigid basis (N, 6) and which computed pairs are rigid ((k,) bool).
+
+    A pair is rigid when its eigenvalue is small AND its vector lies in the
+    rigid subspace; both tests must agree on exactly ``N_RIGID`` pairs.
+    """
     positions, components = dof_layout(basis)
     rigid = _m_orthonormalize(rigid_basis(positions, components), mass)
-    evecs = evecs / np.sqrt(np.einsum("ij,ij->j", evecs, mass @ evecs))
     rigid_fraction = np.sum((rigid.T @ (mass @ evecs)) ** 2, axis=0)
     small = evals < RIGID_EIG_REL_TOL * evals[-1]
     in_rigid_space = rigid_fraction >= 1.0 - RIGID_PROJ_TOL
@@ -423,8 +449,16 @@ def modal_analysis(
             "the rigid subspace (disconnected mesh or inaccurate solve?) "
             f"lowest eigenvalues: {evals[: N_RIGID + 2]}"
         )
+    return rigid, small
 
-    elastic = evecs[:, ~small]
+
+def _elastic_modes(stiffness, mass, elastic: np.ndarray, rigid: np.ndarray,
+                   n_modes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rayleigh-Ritz on the elastic vectors made M-orthogonal to ``rigid``: eigenvalues (k,), modes (N, k).
+
+    Raises ModalAnalysisError for a non-positive eigenvalue or modes that are
+    not mass-orthonormal within ``ORTHONORMALITY_TOL``.
+    """
     elastic = elastic - rigid @ (rigid.T @ (mass @ elastic))
     m_basis = _m_orthonormalize(elastic, mass)
     k_red = m_basis.T @ (stiffness @ m_basis)
@@ -437,21 +471,14 @@ def modal_analysis(
     error = float(np.max(np.abs(gram - np.eye(n_modes))))
     if error > ORTHONORMALITY_TOL:
         raise ModalAnalysisError(f"modes are not mass-orthonormal (max error {error:g})")
+    return ritz_vals, phi
 
-    sens = None
-    if stretch:
-        sens = _sensitivities(basis, material, phi, ritz_vals)
 
+def _vertex_modes(basis, phi: np.ndarray) -> np.ndarray:
+    """Displacements (k, p, 3) float64 of the ``p`` mesh vertices per mode, from DOF vectors (N, k)."""
     nodal = np.asarray(basis.nodal_dofs)
     modes = np.stack([phi[nodal[c]] for c in range(3)], axis=-1)  # (p, k, 3)
-    return ModalResult(
-        eigenvalues=ritz_vals.astype(np.float64),
-        frequencies_hz=np.sqrt(ritz_vals) / (2.0 * math.pi),
-        modes=np.ascontiguousarray(modes.transpose(1, 0, 2)),
-        n_rigid_removed=N_RIGID,
-        order=order,
-        sensitivities=sens,
-    )
+    return np.ascontiguousarray(modes.transpose(1, 0, 2))
 
 
 def _sensitivities(basis, material, phi, eigenvalues) -> np.ndarray:

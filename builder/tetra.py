@@ -296,12 +296,32 @@ def tetrahedralize(
         If pytetwild is missing, the extension raises, or no valid tet is produced.
     """
     v, f = _validate_surface(vertices, faces)
+    _check_parameters(edge_length_fac, epsilon, num_threads)
+    tet_v, tet_t = _run_ftetwild(v, f, edge_length_fac, epsilon, optimize, num_threads)
+    out_v, out_t = _clean_tets(tet_v, tet_t)
+    if out_t.shape[0] == 0:
+        raise TetrahedralizationError("fTetWild produced only degenerate (zero-volume) tetrahedra")
+    return out_v, out_t
+
+
+def _check_parameters(edge_length_fac, epsilon, num_threads) -> None:
+    """ValueError naming the first parameter of :func:`tetrahedralize` out of its range."""
     if not 0.0 < edge_length_fac <= 1.0:
         raise ValueError(f"edge_length_fac must be in (0, 1], got {edge_length_fac!r}")
     if not 0.0 < epsilon < 1.0:
         raise ValueError(f"epsilon must be in (0, 1), got {epsilon!r}")
     if isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 0:
         raise ValueError(f"num_threads must be an int >= 0, got {num_threads!r}")
+
+
+def _run_ftetwild(v: np.ndarray, f: np.ndarray, edge_length_fac: float, epsilon: float, optimize: bool,
+                  num_threads: int) -> tuple[np.ndarray, np.ndarray]:
+    """fTetWild's raw output for a validated surface: vertices (p, 3) float64 and tets (q, 4), q > 0.
+
+    Runs in a scratch directory (fTetWild writes files to the working
+    directory). Raises TetrahedralizationError when the extension is missing
+    or raises, or returns other shapes or no tetrahedra.
+    """
     ext = _load_extension()
     try:
         with _in_scratch_directory():
@@ -337,7 +357,4 @@ def tetrahedralize(
         raise TetrahedralizationError(
             "fTetWild produced no tetrahedra (is the surface closed and non-degenerate?)"
         )
-    out_v, out_t = _clean_tets(tet_v, tet_t)
-    if out_t.shape[0] == 0:
-        raise TetrahedralizationError("fTetWild produced only degenerate (zero-volume) tetrahedra")
-    return out_v, out_t
+    return tet_v, tet_t
