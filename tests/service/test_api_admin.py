@@ -18,7 +18,7 @@ import pytest
 
 from shapedb.geometry import describe
 from shapedb.wire import descriptor_to_wire
-from test_api_support import REPO, TOKEN, Server, copy_db, corrupt_db, derive_db, make_root, tiny_db
+from support import REPO, TOKEN, Server, copy_db, corrupt_db, derive_db, make_root, tiny_db
 from tests.conftest import reference_shapes
 
 MSGPACK = "application/msgpack"

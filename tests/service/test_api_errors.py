@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from shapedb.geometry import describe
 from shapedb.wire import descriptor_to_wire, encode_array
-from test_api_support import Server, make_root
+from support import Server, make_root
 from tests.conftest import reference_shapes
 
 MSGPACK = "application/msgpack"

@@ -30,7 +30,7 @@ from service.state import LoadedDatabase, VariantIndex
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import descriptor_to_wire
-from test_api_support import tiny_db
+from support import tiny_db
 from tests.conftest import reference_shapes
 
 SETTINGS = Settings()

@@ -26,7 +26,7 @@ from schemathesis.checks import positive_data_acceptance
 from service.app import create_app
 from service.codecs import MESH_FILE_TYPES, MSGPACK, MSGPACK_TYPES
 from service.settings import Settings
-from test_api_support import Server, make_root
+from support import Server, make_root
 from tests.liveserver import TOKEN
 
 

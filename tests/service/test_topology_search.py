@@ -27,7 +27,7 @@ from store import layout
 from shapedb.geometry import describe, distance, surface_topology
 from shapedb.payload import decode_physics
 from shapedb.wire import descriptor_to_wire
-from test_api_support import _open_rw, _rewrite_manifest, copy_db, tiny_db
+from support import _open_rw, _rewrite_manifest, copy_db, tiny_db
 from tests.sdk.test_query_mass import voronoi_fragment
 
 SETTINGS = Settings()

@@ -1,4 +1,4 @@
-"""Helpers of the API tests (no tests here): databases under a root, and a real uvicorn server.
+"""Fixtures and helpers of the service tests (no tests here): databases under a root, and a real uvicorn server.
 
 The database is the builder's tiny one (``tests/tinydb.py: tiny_db_path()``).
 Variants of it (an entry removed, a payload corrupted) are derived with the
