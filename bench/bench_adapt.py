@@ -28,9 +28,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from store.reader import DatabaseReader  # noqa: E402
 from shapedb.geometry import describe  # noqa: E402
 from shapedb.payload import decode_physics  # noqa: E402
+from store.reader import DatabaseReader  # noqa: E402
 
 
 def median_us(fn, repeats):

@@ -23,7 +23,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from builder.pipeline import STAGES, BuildOptions, run_task  # noqa: E402
-from builder.shapes import FAMILIES, Task, make_shape, preset_specs, shape_name  # noqa: E402
+from builder.shapes import Task, make_shape, preset_specs, shape_name  # noqa: E402
 
 BASELINE_REPEATS = 5
 

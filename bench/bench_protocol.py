@@ -17,6 +17,7 @@ import numpy as np
 import trimesh
 
 from shapedb.geometry import describe, distance, surface_mass_properties
+
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 from tests.conftest import reference_shapes, rotation_from_quaternion
 
@@ -36,7 +37,7 @@ def invariance(n_poses=20):
                 worst = max(worst, distance(describe(vv, f, kind=kind, occupancy=occ), ref)[0])
             row.append(worst)
         rows.append(row)
-    print("\n## Invariance: max distance to itself over %d random poses\n" % n_poses)
+    print(f"\n## Invariance: max distance to itself over {n_poses} random poses\n")
     print("| shape | moment | voxel | improved | voxel (nodes) | improved (nodes) |")
     print("|---|---|---|---|---|---|")
     for r in rows:

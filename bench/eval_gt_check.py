@@ -92,7 +92,7 @@ def cases():
 def table(settings, cache=None, names=None):
     """Markdown lines of the check (every case, every level, then the evaluation's verdict)."""
     cache = cache or GTCache(None)
-    L = ["| case | compared modes | edge length | tets | P%d error per mode | solve s |" % settings.order,
+    L = [f"| case | compared modes | edge length | tets | P{settings.order} error per mode | solve s |",
          "|---|---|---|---|---|---|"]
     verdicts = []
     for name, (v, f, ref, err, label, levels) in cases().items():

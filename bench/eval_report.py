@@ -364,8 +364,15 @@ def family_table(results):
             def med(sel, key):
                 return _f(median([sel(q)["errors"][key] for q in fq]), True)
 
-            d, m = (lambda q: q["variants"][lab]), (lambda q: q["variants"]["moment"])
-            o = (lambda q: q["oracle"]["physics"]["similarity"])
+            def d(q):
+                return q["variants"][lab]
+
+            def m(q):
+                return q["variants"]["moment"]
+
+            def o(q):
+                return q["oracle"]["physics"]["similarity"]
+
             L.append(f"| {s} | {fam} | {len(fq)} | {med(d, 'inertia')} / {med(o, 'inertia')} / {med(m, 'inertia')} | "
                      f"{med(d, 'freq')} / {med(o, 'freq')} / {med(m, 'freq')} | "
                      f"{_f(mean(d(q)['within'] for q in fq), True)} |")

@@ -181,7 +181,7 @@ def synthetic_descriptors(bits, centroids, offsets, grid, size, seed=0, flips=3,
     n_cells = grid ** 3
     n = len(bits)
     out_bits, out_cents = [], []
-    for j in range(size):
+    for _ in range(size):
         i = int(rng.integers(n))
         occ = np.unpackbits(bits[i], bitorder="little")[:n_cells].astype(bool)
         cents = np.zeros((n_cells, 3), dtype=np.float32)

@@ -67,10 +67,10 @@ from bench.eval_topology import mismatch, topology  # noqa: E402
 from bench.ground_truth import default_cache_dir, ground_truths  # noqa: E402
 from bench.queries import SETS, db_families, query_sets  # noqa: E402
 from service.index import PAPER_RADIUS, VoxelIndex  # noqa: E402
-from store.reader import DatabaseReader  # noqa: E402
 from shapedb.geometry import prepare_solid  # noqa: E402
 from shapedb.geometry.descriptor import solid_genus  # noqa: E402
 from shapedb.payload import decode_physics  # noqa: E402
+from store.reader import DatabaseReader  # noqa: E402
 
 WITHIN = 0.01
 """A retrieved entry is 'within 1 %' of the oracle when IoU >= (1 - WITHIN) x oracle IoU."""

@@ -45,9 +45,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
-from shapedb.geometry import surface_mass_properties
 
 from builder.errors import CollisionError
+from shapedb.geometry import surface_mass_properties
 
 CONVEX_REL_TOL = 0.01
 """The shape is convex iff (V_hull - V_mesh) <= this * V_mesh."""

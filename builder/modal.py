@@ -69,11 +69,11 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse
 import scipy.sparse.linalg
-from shapedb.geometry import tet_volumes
 
 from builder.arrays import check_cells
 from builder.errors import ModalAnalysisError
 from builder.materials import Material
+from shapedb.geometry import tet_volumes
 
 N_RIGID = 6
 """Number of rigid-body modes of a free, connected 3D body."""

@@ -45,7 +45,7 @@ def sector_pieces(vertices, y_scale, n_sectors):
     width = 2.0 * math.pi / n_sectors
     out = []
     for i in range(n_sectors):
-        lo, hi = i * width, (i + 1) * width
+        lo = i * width
         d_lo = np.mod(angle - lo + ANGLE_TOL, 2.0 * math.pi) - ANGLE_TOL   # angle past lo
         inside = (d_lo >= -ANGLE_TOL) & (d_lo <= width + ANGLE_TOL)
         out.append(np.flatnonzero(inside))

@@ -51,10 +51,9 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
-from shapedb.geometry import tet_volumes
-
 from builder.arrays import check_cells
 from builder.errors import TetrahedralizationError
+from shapedb.geometry import tet_volumes
 
 EXTENSION_NAME = "PyfTetWildWrapper"
 """Module name of pytetwild's compiled fTetWild binding."""

@@ -15,8 +15,8 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shapedb.errors import DescriptorError, MeshError, ShapedbError, WireError
 from service.index.errors import IndexBuildError, IndexQueryError
+from shapedb.errors import DescriptorError, MeshError, ShapedbError, WireError
 from store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError
 
 

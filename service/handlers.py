@@ -14,9 +14,9 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shapedb.errors import ShapedbError
 from service.codecs import encode_response
 from service.errors import error_body
+from shapedb.errors import ShapedbError
 
 log = logging.getLogger("shapedb.service")
 

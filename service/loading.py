@@ -20,8 +20,15 @@ import anyio
 from service.errors import DatabaseRefused, LoadConflict
 from service.metrics import Metrics
 from service.settings import Settings
-from service.state import (DatabaseState, LoadedDatabase, LoadStatus, load_database, pointer_signature,
-                           read_pointer, write_pointer)
+from service.state import (
+    DatabaseState,
+    LoadedDatabase,
+    LoadStatus,
+    load_database,
+    pointer_signature,
+    read_pointer,
+    write_pointer,
+)
 
 log = logging.getLogger("shapedb.service")
 

@@ -21,7 +21,6 @@ from store.errors import (
     UnsupportedFormatError,
 )
 
-
 _DECODE_ERRORS = (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError)
 """What msgpack raises for bytes that are not one well-formed record."""
 

@@ -8,7 +8,6 @@ message naming the expected shape and dtype and what was received.
 from __future__ import annotations
 
 import math
-
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral

@@ -9,8 +9,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from service import fastpath, matching
-from service.codecs import (JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, receive_body, request_head,
-                            wants_msgpack)
+from service.codecs import JSON, MESH_FILE_TYPES, MSGPACK, decode_body, dumps, receive_body, request_head, wants_msgpack
 from service.deps import CtxDep, require_loaded
 from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, error_body
 from service.openapi import errors, msgpack_too, request_body

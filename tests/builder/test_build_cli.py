@@ -1,7 +1,6 @@
 """End to end: ``shapedb build --preset tiny`` into a temporary directory, then verify and inspect."""
 
 import json
-import os
 import subprocess
 import sys
 

@@ -1,11 +1,10 @@
 """A shape that fails (open mesh, unreadable file via --from-meshes) is recorded, the build goes on."""
 
-import numpy as np
 import trimesh
 
 from builder.runner import build
-from store.verify import verify_database
 from store import DatabaseReader
+from store.verify import verify_database
 
 
 def test_failures_are_recorded(tmp_path):

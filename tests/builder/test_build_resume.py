@@ -9,8 +9,8 @@ import time
 import lmdb
 
 from builder.runner import build
-from store.verify import verify_database
 from store import DatabaseReader
+from store.verify import verify_database
 
 LIMIT = 10
 SCRIPT = "import sys; from builder.runner import build; build('tiny', sys.argv[1], workers=2, limit={limit}, progress=False)"

@@ -1,6 +1,5 @@
 """Tet mass properties agree with the surface integrals on every shape family."""
 
-import numpy as np
 import pytest
 
 from builder.masscheck import check_mass, envelope_bounds

@@ -12,9 +12,22 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from builder.shapes import (
-    FAMILY_BY_NAME, FRAGMENT_FAMILIES, FRAGMENT_MIN_AXIS_RATIO, FRAGMENT_MIN_VOLUME_REL, FRAGMENT_PLANS,
-    GRID_FAMILIES, PRESETS, ShapeSpecError, cell_axis_ratio, family_params, fracture_cells, fracture_solid,
-    make_shape, preset_specs, shape_name, task_count,
+    FAMILY_BY_NAME,
+    FRAGMENT_FAMILIES,
+    FRAGMENT_MIN_AXIS_RATIO,
+    FRAGMENT_MIN_VOLUME_REL,
+    FRAGMENT_PLANS,
+    GRID_FAMILIES,
+    PRESETS,
+    ShapeSpecError,
+    cell_axis_ratio,
+    family_params,
+    fracture_cells,
+    fracture_solid,
+    make_shape,
+    preset_specs,
+    shape_name,
+    task_count,
 )
 from shapedb.geometry import is_closed, prepare_solid, surface_mass_properties
 

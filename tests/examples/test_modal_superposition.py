@@ -62,7 +62,7 @@ def test_impulse_response_amplitude():
     osc.impulse([J])
     dt = 1.0 / (f * 400)
     qs = []
-    for n in range(1, 2001):
+    for _ in range(2000):
         osc.step(dt)
         qs.append(osc.q[0])
     t = dt * np.arange(1, 2001)

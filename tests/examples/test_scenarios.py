@@ -145,7 +145,7 @@ def test_no_convex_fragment_is_answered_by_a_holed_entry(many_fragments):
     families = [fam for *_, fam in many_fragments]
     assert all(families), "every entry's metadata names its family"
     assert not [fam for fam in families if fam in HOLED_FAMILIES]
-    for v, f, res, _ in many_fragments:
+    for _, _, res, _ in many_fragments:
         ph = res.physics_in_query_frame(fracture.DENSITY)
         assert surface_topology(ph.surface_faces, len(ph.surface_vertices))[1] == 0
 

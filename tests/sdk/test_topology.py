@@ -13,8 +13,8 @@ import trimesh
 
 from shapedb.geometry import describe, prepare_solid, surface_topology
 from shapedb.wire import descriptor_from_wire, descriptor_to_wire
-from tests.vectors.generate import voxel_surface
 from tests.sdk.test_query_mass import voronoi_fragment
+from tests.vectors.generate import voxel_surface
 
 
 def _topology(mesh, open_mesh="reject"):

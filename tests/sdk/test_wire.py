@@ -11,8 +11,14 @@ from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry import describe, distance
 from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.tolerances import SIMILARITY_TOL
-from shapedb.wire import (DESCRIPTOR_FIELDS, FRAME_FIELDS, decode_array, descriptor_from_wire, descriptor_to_wire,
-                          encode_array)
+from shapedb.wire import (
+    DESCRIPTOR_FIELDS,
+    FRAME_FIELDS,
+    decode_array,
+    descriptor_from_wire,
+    descriptor_to_wire,
+    encode_array,
+)
 
 BOX = trimesh.creation.box((2.0, 1.0, 0.5))
 

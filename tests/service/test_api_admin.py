@@ -15,10 +15,10 @@ import time
 
 import msgpack
 import pytest
+from support import REPO, TOKEN, Server, copy_db, corrupt_db, derive_db, make_root, tiny_db
 
 from shapedb.geometry import describe
 from shapedb.wire import descriptor_to_wire
-from support import REPO, TOKEN, Server, copy_db, corrupt_db, derive_db, make_root, tiny_db
 from tests.conftest import reference_shapes
 
 MSGPACK = "application/msgpack"

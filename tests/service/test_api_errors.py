@@ -17,11 +17,10 @@ import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import Server, make_root
 
 from shapedb.geometry import describe
 from shapedb.wire import descriptor_to_wire, encode_array
-from support import Server, make_root
-from tests.conftest import reference_shapes
 
 MSGPACK = "application/msgpack"
 LIMITS = {"SHAPEDB_MAX_BODY_BYTES": "200000", "SHAPEDB_MAX_VERTICES": "3000", "SHAPEDB_MAX_FACES": "6000",

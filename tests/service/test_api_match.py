@@ -19,13 +19,13 @@ import msgpack
 import numpy as np
 import pytest
 import trimesh
+from support import Server, derive_db, descriptors, make_root, payload_sha
 
 from service.index import BruteForceMoment, BruteForceVoxel, record_genus
-from store import DatabaseReader
 from shapedb.geometry import describe, improved_voxel_distance, surface_mass_properties
 from shapedb.payload import decode_physics
 from shapedb.wire import decode_array, descriptor_to_wire, encode_array
-from support import Server, derive_db, descriptors, make_root, payload_sha
+from store import DatabaseReader
 from tests.conftest import reference_shapes, rotation_from_quaternion
 
 FRAME_QUERY_TOL = 0.01

@@ -19,7 +19,10 @@ import struct
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings as hsettings, strategies as st
+from hypothesis import HealthCheck, given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
+from support import tiny_db
 
 from service import fastpath, matching
 from service.codecs import MSGPACK, decode_body, dumps
@@ -30,7 +33,6 @@ from service.state import LoadedDatabase, VariantIndex
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import descriptor_to_wire
-from support import tiny_db
 from tests.conftest import reference_shapes
 
 SETTINGS = Settings()

@@ -26,8 +26,8 @@ from service.index import (
     MomentIndex,
     SearchResult,
     VoxelIndex,
+    bitops,
 )
-from service.index import bitops
 from service.index.distance import (
     improved_count_bound,
     improved_occupancy_bound,
@@ -170,7 +170,7 @@ def voxel_cases(draw, improved: bool):
     else:
         base_cent = f32(rng.random((n_base, cells, 3)))
     flags = np.zeros((n_entries, cells), dtype=bool)
-    cents, src = [], []
+    cents = []
     for j in range(n_entries):
         if j and rng.random() < dup_prob:
             i = int(rng.integers(j))

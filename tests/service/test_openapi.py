@@ -22,11 +22,11 @@ import pytest
 import schemathesis
 from hypothesis import HealthCheck, reject, settings
 from schemathesis.checks import positive_data_acceptance
+from support import Server, make_root
 
 from service.app import create_app
 from service.codecs import MESH_FILE_TYPES, MSGPACK, MSGPACK_TYPES
 from service.settings import Settings
-from support import Server, make_root
 from tests.liveserver import TOKEN
 
 

@@ -17,17 +17,17 @@ import msgpack
 import numpy as np
 import pytest
 import trimesh
+from support import _open_rw, _rewrite_manifest, copy_db, tiny_db
 
 from service import fastpath, matching
 from service.codecs import MSGPACK, decode_body, dumps
 from service.index import BruteForceMoment, BruteForceVoxel, MomentIndex, VoxelIndex
 from service.settings import Settings
 from service.state import LoadedDatabase
-from store import layout
 from shapedb.geometry import describe, distance, surface_topology
 from shapedb.payload import decode_physics
 from shapedb.wire import descriptor_to_wire
-from support import _open_rw, _rewrite_manifest, copy_db, tiny_db
+from store import layout
 from tests.sdk.test_query_mass import voronoi_fragment
 
 SETTINGS = Settings()

@@ -14,8 +14,8 @@ from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, half_side, occupa
 from shapedb.geometry.mass import MassProperties
 from shapedb.geometry.mesh import Solid, prepare_solid
 from shapedb.geometry.sampling import spacing, surface_samples
-from shapedb.geometry.topology import surface_topology
 from shapedb.geometry.tolerances import DEFAULT_GRID, N_REF
+from shapedb.geometry.topology import surface_topology
 
 KINDS = ("moment", "voxel", "improved_voxel")
 
