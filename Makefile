@@ -7,7 +7,7 @@ DB     ?= data/demo
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
-.PHONY: run test venv test-python test-c test-asan db clean
+.PHONY: run test venv lint test-python test-c test-asan db clean
 
 $(VENV)/.installed: pyproject.toml setup.py clients/python/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -32,12 +32,17 @@ db: $(VENV)/.installed $(VENV)/.scan
 run: db
 	$(VENV)/bin/shapedb serve --db $(DB) --host $(HOST) --port $(PORT)
 
-# The C suites first (release, then ASan+UBSan); pytest then also runs the C
+# The lint, then the C suites (release, then ASan+UBSan); pytest then also runs the C
 # client against a live server and requires its build.
 test: $(VENV)/.installed $(VENV)/.scan
+	$(MAKE) lint
 	$(MAKE) test-c
 	SHAPEDB_REQUIRE_C=1 $(MAKE) test-python
 	$(MAKE) test-asan
+
+# The lint: ruff, configured in pyproject.toml.
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
 
 test-python: $(VENV)/.installed $(VENV)/.scan
 	$(PY) -m pytest -q

@@ -24,7 +24,8 @@ VOLUME /data
 CMD ["shapedb", "build", "--preset", "demo", "--out", "/data/demo"]
 
 # ----------------------------------------------------- service install stage
-# gcc compiles the index scan (service/index/_scan.c); the service image
+# gcc compiles the index scan (service/index/_scan.c) and the match fast path
+# (service/fastpath/_fastmatch.c); the service image
 # below gets only the installed venv, no compiler.
 FROM base AS service-build
 RUN apt-get update && apt-get install -y --no-install-recommends gcc libc6-dev \

@@ -20,8 +20,9 @@
 #               on the venv's path with a .pth file instead of pip-installing
 #               them (the offline test: no build backend, no index needed;
 #               third-party packages must then be visible to the venv); the
-#               compiled index scan (service/index/_scan.c) is then built in
-#               place with setup.py build_ext
+#               compiled extensions (service/index/_scan.c,
+#               service/fastpath/_fastmatch.c) are then built in place
+#               with setup.py build_ext
 # Both ways need a C compiler and the Python headers (the Dockerfile's
 # service-build stage installs gcc; the service image itself has none).
 set -eu
