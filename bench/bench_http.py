@@ -2,7 +2,7 @@
 
 Starts ``shapedb serve`` (uvicorn) on 127.0.0.1 with the bench-only routes
 ``/v1/_empty`` enabled (``SHAPEDB_BENCH_ROUTES=1``: same app, same
-middleware, no work): ``GET /v1/_empty``, the issue's empty endpoint, and
+middleware, no work): ``GET /v1/_empty``, an empty endpoint, and
 ``POST /v1/_empty`` with the query's body, read and dropped (the cost of
 carrying the query, which a descriptor query cannot avoid). Both are in
 their own router (service/routers/bench.py), which the setting includes
