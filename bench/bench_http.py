@@ -194,7 +194,8 @@ def main(argv=None) -> int:
             phases["batch"] = request_bytes("POST", "/v1/match/batch", msgpack.packb(
                 {"queries": [query(info["grid"], args.physics, args.kind)] * args.batch}, use_bin_type=True))
         print(f"database {info['database']['name']} ({info['entries']} entries), workers {args.workers}, "
-              f"concurrency {args.concurrency}, {args.rounds} rounds of {args.seconds:.0f} s per phase, cpus {os.cpu_count()}"
+              f"concurrency {args.concurrency}, {args.rounds} rounds of {args.seconds:.0f} s per phase, "
+              f"cpus {os.cpu_count()}"
               f"{' (server pinned to one, load generator to the rest)' if pin else ''}, "
               f"kind {args.kind}, physics {'on' if args.physics else 'off'}, query body {len(body)} B, "
               f"{'Python' if args.python_path else 'compiled'} match path")

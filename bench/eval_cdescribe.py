@@ -47,7 +47,8 @@ class CDescribe:
         self.lib.shapedb_ctx_free.argtypes = [ctypes.c_void_p]
         self.lib.shapedb_describe.restype = ctypes.c_int
         self.lib.shapedb_describe.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p,
-                                              ctypes.c_size_t, ctypes.c_void_p, ctypes.POINTER(ctypes.POINTER(_Descriptor))]
+                                              ctypes.c_size_t, ctypes.c_void_p,
+                                              ctypes.POINTER(ctypes.POINTER(_Descriptor))]
         self.lib.shapedb_descriptor_free.argtypes = [ctypes.POINTER(_Descriptor)]
         self.lib.shapedb_grid_bytes.restype = ctypes.c_size_t
         self.lib.shapedb_grid_bytes.argtypes = [ctypes.c_int]

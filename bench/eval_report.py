@@ -55,7 +55,8 @@ def _header(results):
         "# shapedb evaluation\n",
         f"Database `{results['db_name']}` ({results['entries']} entries, in-family families "
         f"{', '.join(results['families'])}, preset k = {results['preset_k']}); {len(results['queries'])} queries "
-        f"({results['queries_per_set']} per set, seed {results['seed']}){' — QUICK MODE (smoke test, coarse grids)' if q else ''}. "
+        f"({results['queries_per_set']} per set, seed {results['seed']})"
+        f"{' — QUICK MODE (smoke test, coarse grids)' if q else ''}. "
         f"Machine: {results['machine']['cpus']} CPUs, Python {results['machine']['python']}. "
         f"Run time {results['runtime_s']:.0f} s, of which ground truth {results['ground_truth_wall_s']:.0f} s "
         f"(cached levels are not recomputed). Produced by `{results.get('command', 'python bench/evaluate.py')}`; "
@@ -141,8 +142,8 @@ def _physics_tables(results):
                          f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | "
                          f"{_f(st['cents_median'])} / {_f(st['cents_p90'])} | "
                          f"{_f(st['iou_median'])} / {_f(st['iou_p10'])} | {_f(st['own_inertia_median'], True)} | "
-                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} / {st['stretch_too_far']} |" if adapt == "affine"
-                            else "- |"))
+                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} / {st['stretch_too_far']} |"
+                            if adapt == "affine" else "- |"))
     L.append("")
     return L
 
@@ -161,7 +162,8 @@ def _ground_truth_section(results):
          f"solved; converged = their first {g['n_freq']} frequencies agree within {100 * g['tol']:g}%; otherwise "
          "the next level is solved and compared once. The finest level solved is the ground truth.\n",
          f"- converged: {len(conv)}/{len(gts)}; failed: {sum(not x['ok'] for x in gts)}.",
-         f"- compute per query (sum of its levels' solve times, {results.get('gt_workers', 1)} worker(s)): median {_f(median(secs))} s, max "
+         f"- compute per query (sum of its levels' solve times, {results.get('gt_workers', 1)} worker(s)): "
+         f"median {_f(median(secs))} s, max "
          f"{_f(max(secs, default=float('nan')))} s, total {_f(float(np.sum(secs)) if secs else float('nan'))} s.",
          f"- finest-level tets: median {_f(median([x['levels'][-1]['tets'] for x in gts if x['levels']]))}; "
          f"agreement of the last two levels: median {_f(median([x['disagreement'] for x in gts]), True)}.", ""]
@@ -235,7 +237,8 @@ def _descriptor_tables(results):
                      f"{_f(st['volume_gt_median'], True)} |")
         o = oracle_stats(results, s)
         L.append(f"| *oracle entry (largest IoU)* | {_f(o['iou_median'])} | 0 | 0 | 100% | 100% | 100% | - | "
-                 f"{_f(o['inertia_median'], True)} / {_f(o['inertia_p90'], True)} | {_f(o['inertia_tensor_median'], True)} | "
+                 f"{_f(o['inertia_median'], True)} / {_f(o['inertia_p90'], True)} | "
+                 f"{_f(o['inertia_tensor_median'], True)} | "
                  f"{_f(o['freq_median'], True)} / {_f(o['freq_p90'], True)} | {_f(o['volume_median'], True)} | "
                  f"{_f(o['volume_gt_median'], True)} |")
         L.append("")
@@ -277,7 +280,8 @@ def _timing(results):
          "HTTP speed-up median |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in (*sets_present(results), None):
         tm = timing_stats(results, s)
-        L.append(f"| {s or 'all'} | {tm['online_n']} | {_f(tm['online_median_s'])} s | {_f(tm['lookup_median_s'] * 1e3)} ms | "
+        L.append(f"| {s or 'all'} | {tm['online_n']} | {_f(tm['online_median_s'])} s | "
+                 f"{_f(tm['lookup_median_s'] * 1e3)} ms | "
                  f"{_f(tm['describe_median_s'] * 1e3)} ms | {_f(tm['search_median_s'] * 1e3)} ms | "
                  f"{_f(tm['payload_median_s'] * 1e3)} ms | {_f(tm['speedup_median'])}x | {_f(tm['speedup_min'])}x | "
                  f"{_f(tm['c_describe_median_s'] * 1e3)} ms | {_f(tm['c_lookup_median_s'] * 1e3)} ms | "
@@ -289,14 +293,20 @@ def _timing(results):
              ", ".join(f"{k} {_f(v)}" for k, v in st.items()) + ".\n")
     c = results.get("c_describe", {})
     if c.get("available"):
-        L.append(f"C describe: `shapedb_describe` of `{os.path.relpath(c['library'], os.path.dirname(os.path.dirname(os.path.abspath(__file__))))}` through ctypes "
+        repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        L.append(f"C describe: `shapedb_describe` of `{os.path.relpath(c['library'], repo)}` through ctypes "
                  f"(`bench/eval_cdescribe.py`); its canonical occupancy equals the Python SDK's on "
                  f"{c['bits_agree']}/{c['queries']} queries. \"Lookup with C describe\" = C describe + the same "
                  "search + payload.\n")
     else:
         L.append(f"C describe: not measured ({c.get('reason', 'disabled')}).\n")
     h = results["http"]
-    L.append(f"HTTP: {'`Client.match` against ' + h['url'] + ' (descriptor computed client-side, payload inlined, adapted to the query frame)' if h.get('available') else 'not measured: ' + (h.get('reason') or 'disabled')}.\n")
+    if h.get("available"):
+        how = ("`Client.match` against " + h["url"]
+               + " (descriptor computed client-side, payload inlined, adapted to the query frame)")
+    else:
+        how = "not measured: " + (h.get("reason") or "disabled")
+    L.append(f"HTTP: {how}.\n")
     return L
 
 
@@ -347,7 +357,8 @@ def family_table(results):
     r1 = (1.0 / RATIO_MIN) ** (1.0 / max(k - 1, 1))
     r2 = (LENGTH_RANGE[1] / LENGTH_RANGE[0]) ** (1.0 / max(math.ceil(k / 2) - 1, 1))
     L = ["## Per family (in-family and on-grid queries)\n",
-         "Medians per family, similarity adaptation, converged ground truths; *default* = improved/surface/10, *oracle* = the entry of largest IoU, *moment* = "
+         "Medians per family, similarity adaptation, converged ground truths; *default* = improved/surface/10, "
+         "*oracle* = the entry of largest IoU, *moment* = "
          f"the moment descriptor. The preset's grid (k = {k}) puts neighbouring ratios {r1:.2f}x apart, but the "
          f"half-length of the cylinder, wedge and tube families only {math.ceil(k / 2)} values {r2:.2f}x apart, "
          f"so an off-grid query lies up to {math.sqrt(r1):.2f}x ({math.sqrt(r2):.2f}x) from its nearest entry "

@@ -247,7 +247,8 @@ def run_gt_only(args):
         f"cache {args.gt_cache or '(none)'}")
     gts = ground_truths(queries, settings, args.gt_cache or None, workers=args.gt_workers, progress=log)
     secs = [sum(r["seconds"] for r in g.levels) for g in gts]
-    log(f"done: {sum(g.converged for g in gts)}/{len(gts)} converged; compute per query median {np.median(secs):.0f} s, "
+    log(f"done: {sum(g.converged for g in gts)}/{len(gts)} converged; "
+        f"compute per query median {np.median(secs):.0f} s, "
         f"max {np.max(secs):.0f} s, total {np.sum(secs):.0f} s")
     return {"ground_truth": gt_summary(gts), "settings": settings, "wall_s": time.time() - t_start}
 

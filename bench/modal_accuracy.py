@@ -98,14 +98,17 @@ def main(argv=None):
             r2, c2 = timed(lambda: modal_analysis(v, t, STEEL, 20, order=2, stretch=True))
             rows.append((len(t), np.max(np.abs(errors(r1, v, t))), np.max(np.abs(errors(r2, v, t))), c1, c2))
         a = np.array(rows)
-        print(f"| {name} | {int(a[:, 0].min())}-{int(a[:, 0].max())} | {100 * a[:, 1].min():.1f}-{100 * a[:, 1].max():.1f} % "
-              f"| {100 * a[:, 2].min():.2f}-{100 * a[:, 2].max():.2f} % | {np.median(a[:, 3]):.2f} | {np.median(a[:, 4]):.2f} |")
+        print(f"| {name} | {int(a[:, 0].min())}-{int(a[:, 0].max())} | "
+              f"{100 * a[:, 1].min():.1f}-{100 * a[:, 1].max():.1f} % "
+              f"| {100 * a[:, 2].min():.2f}-{100 * a[:, 2].max():.2f} % | "
+              f"{np.median(a[:, 3]):.2f} | {np.median(a[:, 4]):.2f} |")
     print()
     print("Structured refinement, beam L/h = 20 (6 tets per hex), P2, first two bending pairs:")
     print("| hexes | tets | pair 1 error | pair 2 error |")
     print("|---|---:|---:|---:|")
     for nx, ny in ((10, 1), (20, 2), (40, 4)):
-        mesh = MeshTet.init_tensor(np.linspace(0, 1, nx + 1), np.linspace(0, 0.05, ny + 1), np.linspace(0, 0.05, ny + 1))
+        mesh = MeshTet.init_tensor(np.linspace(0, 1, nx + 1), np.linspace(0, 0.05, ny + 1),
+                                   np.linspace(0, 0.05, ny + 1))
         r = modal_analysis(mesh.p.T.copy(), mesh.t.T.astype(np.int64), STEEL, 6)
         e = beam_errors(r, 0.05)
         print(f"| {nx}x{ny}x{ny} | {mesh.t.shape[1]} | {100 * e[0]:+.3f} % | {100 * e[1]:+.3f} % |")

@@ -267,7 +267,8 @@ def run(url, out, steps=480, seed=0, size=(480, 320), coarse_every=8, slow_motio
             rep.bodies.append(br)
         for br in rep.bodies:
             say(f"  {br.name}: impulse {br.impulse:.2f} N s, max displacement {1e6 * br.max_displacement:.1f} um "
-                f"(shown x{br.exaggeration:.0f}), modal energy peak {br.peak_energy:.3g} J -> end {br.end_energy:.3g} J "
+                f"(shown x{br.exaggeration:.0f}), modal energy peak {br.peak_energy:.3g} J "
+                f"-> end {br.end_energy:.3g} J "
                 f"({br.end_energy / br.peak_energy if br.peak_energy else 0:.2%})")
         say(f"contact from step {rep.first_contact_step} to {rep.last_contact_step} "
             f"({1e3 * rep.first_contact_step * DT:.2f}-{1e3 * (rep.last_contact_step + 1) * DT:.2f} ms); "
@@ -286,7 +287,8 @@ def run(url, out, steps=480, seed=0, size=(480, 320), coarse_every=8, slow_motio
             for s in chosen:
                 for h, b, br in zip(handles, bodies, rep.bodies):
                     r.set_vertices(h, b.deformed_world(s, br.exaggeration))
-                img = render.caption(r.image(), f"t = {1e3 * (s + 1) * DT:6.2f} ms   deformation x{rep.bodies[0].exaggeration:.0f}"
+                img = render.caption(r.image(), f"t = {1e3 * (s + 1) * DT:6.2f} ms   "
+                                                f"deformation x{rep.bodies[0].exaggeration:.0f}"
                                                 f" (rod), x{rep.bodies[1].exaggeration:.0f} (sphere)")
                 path = os.path.join(out, f"deform_{len(images):03d}.png")
                 render.save_png(img, path)

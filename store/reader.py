@@ -163,7 +163,8 @@ class DatabaseReader:
                         continue
                     if name == layout.DB_META and isinstance(rec, dict):
                         payload = txn.get(bytes(key), db=self._dbs[layout.DB_PAYLOADS])
-                        if payload is not None and hashlib.sha256(bytes(payload)).hexdigest() != rec.get("payload_sha256"):
+                        if (payload is not None
+                                and hashlib.sha256(bytes(payload)).hexdigest() != rec.get("payload_sha256")):
                             problems.append(f"payload {layout.decode_id(key)} does not match its sha256")
         for a in layout.CHECKSUMMED[1:]:
             if keys[a] != keys[layout.DB_META]:

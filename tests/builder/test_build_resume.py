@@ -13,7 +13,8 @@ from store import DatabaseReader
 from store.verify import verify_database
 
 LIMIT = 10
-SCRIPT = "import sys; from builder.runner import build; build('tiny', sys.argv[1], workers=2, limit={limit}, progress=False)"
+SCRIPT = ("import sys; from builder.runner import build; "
+          "build('tiny', sys.argv[1], workers=2, limit={limit}, progress=False)")
 
 
 def _written(path):

@@ -41,7 +41,8 @@ def server():
 
 
 def test_c_and_python_clients_agree(server):
-    out = subprocess.run([str(BINARY), str(REPO / "tests" / "vectors")], env={**os.environ, "SHAPEDB_TEST_URL": server.url},
+    out = subprocess.run([str(BINARY), str(REPO / "tests" / "vectors")],
+                         env={**os.environ, "SHAPEDB_TEST_URL": server.url},
                          cwd=str(BINARY.parent), capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
     rows = [json.loads(line) for line in out.stdout.splitlines() if line.startswith("{")]

@@ -5,7 +5,8 @@ or none) must give distance ~0 to rounding; rotationally symmetric shapes
 (cylinder, disc, sphere, torus) have an in-plane angle chosen from the input
 frame, so their surface samples move relative to the grid and a small
 distance remains (bench/bench_protocol.py measures up to 0.03; hypothesis has
-found 0.032 for the improved torus; different shapes are 0.4 and more apart). The `nodes` rule is only exact for the first group.
+found 0.032 for the improved torus; different shapes are 0.4 and more apart).
+The `nodes` rule is only exact for the first group.
 """
 
 import numpy as np

@@ -14,7 +14,8 @@ def _pair(kind, occ, coarse, fine):
 
 
 CASES = {
-    "box_subdivided": (trimesh.creation.box((2.0, 1.0, 0.5)), trimesh.creation.box((2.0, 1.0, 0.5)).subdivide().subdivide()),
+    "box_subdivided": (trimesh.creation.box((2.0, 1.0, 0.5)),
+                       trimesh.creation.box((2.0, 1.0, 0.5)).subdivide().subdivide()),
     "cylinder_subdivided": (trimesh.creation.cylinder(0.4, 2.0, sections=24),
                             trimesh.creation.cylinder(0.4, 2.0, sections=24).subdivide().subdivide()),
     "plate_subdivided": (trimesh.creation.box((3.0, 2.0, 0.2)), trimesh.creation.box((3.0, 2.0, 0.2)).subdivide()),

@@ -130,7 +130,8 @@ def shapes():
 
 
 def _signature(desc):
-    return (desc.flags["degenerate"], len(desc.frames), [None if f.bits is None else f.bits.tobytes() for f in desc.frames])
+    return (desc.flags["degenerate"], len(desc.frames),
+            [None if f.bits is None else f.bits.tobytes() for f in desc.frames])
 
 
 def check_knife_edge(name, v, f, kind, occ):

@@ -17,7 +17,8 @@ INSIDE_TOL = 1e-9
 BLOCK = 256
 
 
-def link_points(points: ArrayLike, tet_vertices: ArrayLike, tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def link_points(points: ArrayLike, tet_vertices: ArrayLike,
+                tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tetrahedron index and barycentric weights of every point.
 
     Parameters

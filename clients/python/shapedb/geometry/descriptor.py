@@ -135,8 +135,8 @@ def _samples(solid: Solid, grid: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return q_vertices, pts, w
 
 
-def describe_solid(solid: Solid, kind: str = "improved_voxel", grid: int = DEFAULT_GRID, occupancy_rule: str = "surface",
-                   norm: Normalization | None = None) -> Descriptor:
+def describe_solid(solid: Solid, kind: str = "improved_voxel", grid: int = DEFAULT_GRID,
+                   occupancy_rule: str = "surface", norm: Normalization | None = None) -> Descriptor:
     """Descriptor of a prepared solid.
 
     Parameters

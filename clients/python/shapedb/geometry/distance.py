@@ -96,7 +96,8 @@ def distance(query: Descriptor, entry: Descriptor) -> tuple[float, int]:
     """
     if query.kind != entry.kind or query.grid != entry.grid or query.occupancy != entry.occupancy:
         raise DescriptorError(
-            f"cannot compare {query.kind}/{query.grid}/{query.occupancy} with {entry.kind}/{entry.grid}/{entry.occupancy}")
+            f"cannot compare {query.kind}/{query.grid}/{query.occupancy} "
+            f"with {entry.kind}/{entry.grid}/{entry.occupancy}")
     dists = [frame_distance(query.kind, query.grid, f, entry.frames[0], query.moments, entry.moments)
              for f in query.frames]
     best = min(dists)

@@ -75,7 +75,8 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, delta: float) -> tu
     for group in np.split(order, boundaries):
         kk = int(k[group[0]])
         lat = lattice(kk)
-        pts = a[group][:, None, :] + lat[None, :, 0:1] * e1[group][:, None, :] + lat[None, :, 1:2] * e2[group][:, None, :]
+        pts = (a[group][:, None, :] + lat[None, :, 0:1] * e1[group][:, None, :]
+               + lat[None, :, 1:2] * e2[group][:, None, :])
         rows = (offsets[group][:, None] + np.arange(kk * kk)[None, :]).reshape(-1)
         points[rows] = pts.reshape(-1, 3)
         weights[rows] = np.repeat(area[group] / (kk * kk), kk * kk)
