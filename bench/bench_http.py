@@ -23,8 +23,8 @@ default: the search path; ``--physics`` adds the payload blob).
 through the Python path, for comparison).
 
 Prints requests/s, p50 and p99 latency of each (medians over rounds), and
-the ratios of match to both baselines (the target, >= 0.8, is against ``GET
-/v1/_empty``). Bounded: ``--seconds`` and ``--max-requests`` per phase and
+the ratios of match to both baselines (the headline ratio is the one against
+``GET /v1/_empty``). Bounded: ``--seconds`` and ``--max-requests`` per phase and
 round. Not a test.
 
     .venv/bin/python bench/bench_http.py --db data/tiny
