@@ -151,16 +151,17 @@ static void cleanup(parser *p)
     free(p->poly.data);
 }
 
-int obj_read(FILE *fp, obj_mesh *out, char *err, size_t err_len)
+/* Parse pre (npre bytes already read), then the rest of fp. */
+static int read_stream(const unsigned char *pre, size_t npre, FILE *fp, obj_mesh *out, char *err, size_t err_len)
 {
     parser p;
     char *line = NULL;
-    size_t cap = 0, len = 0;
+    size_t cap = 0, len = 0, ipre = 0;
     int c, rc = 0;
     memset(out, 0, sizeof *out);
     init(&p, err, err_len);
     for (;;) {
-        c = fgetc(fp);
+        c = ipre < npre ? pre[ipre++] : fgetc(fp);
         if (c == EOF || c == '\n') {
             if (len || c == '\n') {
                 p.line++;
@@ -197,18 +198,133 @@ int obj_read(FILE *fp, obj_mesh *out, char *err, size_t err_len)
     return -1;
 }
 
+int obj_read(FILE *fp, obj_mesh *out, char *err, size_t err_len)
+{
+    return read_stream(NULL, 0, fp, out, err, err_len);
+}
+
+/* Bytes sniffed at the start of a file. */
+#define SNIFF_BYTES 512
+
+static int starts_with(const unsigned char *s, size_t n, const char *prefix)
+{
+    size_t k = strlen(prefix);
+    return n >= k && memcmp(s, prefix, k) == 0;
+}
+
+const char *obj_sniff_format(const unsigned char *head, size_t n, long long size)
+{
+    size_t i = 0, t;
+    if (n >= 84 && size >= 84) {
+        unsigned long long count = (unsigned long long)head[80] | (unsigned long long)head[81] << 8
+                                   | (unsigned long long)head[82] << 16 | (unsigned long long)head[83] << 24;
+        if ((unsigned long long)size == 84 + 50 * count)
+            return "binary STL"; /* its 80-byte header may well begin with "solid" */
+    }
+    if (starts_with(head, n, "glTF"))
+        return "binary glTF";
+    if (starts_with(head, n, "Kaydara FBX Binary"))
+        return "binary FBX";
+    if (starts_with(head, n, "PK\003\004"))
+        return "a ZIP archive (as 3MF and USDZ are)";
+    if (starts_with(head, n, "\xef\xbb\xbf"))
+        i = 3; /* a UTF-8 byte order mark */
+    while (i < n && is_space((char)head[i]))
+        i++;
+    head += i;
+    n -= i;
+    if (starts_with(head, n, "solid") && (n == 5 || is_space((char)head[5])))
+        return memchr(head, '\0', n) ? "binary STL" : "ASCII STL";
+    if (starts_with(head, n, "ply") && n > 3 && (head[3] == '\n' || head[3] == '\r'))
+        return "PLY";
+    for (t = 0; t < n && t < 8 && !is_space((char)head[t]); t++)
+        ;
+    if (t >= 3 && t <= 6 && (t == n || is_space((char)head[t])) && memcmp(head + t - 3, "OFF", 3) == 0)
+        return "OFF"; /* OFF, COFF, NOFF, STOFF, 4OFF, ... */
+    if (starts_with(head, n, "ISO-10303-21"))
+        return "STEP";
+    if (starts_with(head, n, "#VRML"))
+        return "VRML";
+    if (starts_with(head, n, "; FBX"))
+        return "ASCII FBX";
+    if (starts_with(head, n, "<"))
+        return "XML (as COLLADA and X3D are)";
+    if (starts_with(head, n, "{"))
+        return "JSON (as glTF is)";
+    return memchr(head, '\0', n) ? "binary data" : NULL;
+}
+
+const char *obj_format_of_name(const char *path)
+{
+    static const char *const names[][2] = {
+        {"stl", "STL"}, {"ply", "PLY"}, {"off", "OFF"}, {"glb", "binary glTF"}, {"gltf", "glTF"},
+        {"3mf", "3MF"}, {"fbx", "FBX"}, {"dae", "COLLADA"}, {"3ds", "3DS"}, {"step", "STEP"},
+        {"stp", "STEP"}, {"iges", "IGES"}, {"igs", "IGES"}, {"wrl", "VRML"}, {"x3d", "X3D"},
+        {"usd", "USD"}, {"usda", "USD"}, {"usdc", "USD"}, {"usdz", "USD"}, {"blend", "Blender"},
+        {"dxf", "DXF"}, {"amf", "AMF"}, {"msh", "a Gmsh mesh"}, {"vtk", "VTK"}, {"vtu", "VTK"},
+    };
+    const char *base = strrchr(path, '/'), *dot;
+    size_t i, k;
+    base = base ? base + 1 : path;
+    dot = strrchr(base, '.');
+    if (!dot || dot == base)
+        return NULL;
+    dot++;
+    for (i = 0; i < sizeof names / sizeof names[0]; i++) {
+        const char *e = names[i][0];
+        for (k = 0; e[k] && dot[k] && (dot[k] | 0x20) == e[k]; k++)
+            ;
+        if (!e[k] && !dot[k])
+            return names[i][1];
+    }
+    return NULL;
+}
+
+static int other_format(const char *path, const char *format, const char *how, char *err, size_t err_len)
+{
+    if (err && err_len)
+        snprintf(err, err_len, "%s is %s%s", path, format, how);
+    return OBJ_OTHER_FORMAT;
+}
+
 int obj_read_file(const char *path, obj_mesh *out, char *err, size_t err_len)
 {
     FILE *fp = fopen(path, "rb");
+    unsigned char head[SNIFF_BYTES];
+    const char *format;
+    long long size = -1;
+    size_t n;
     int rc;
+    memset(out, 0, sizeof *out);
     if (!fp) {
-        memset(out, 0, sizeof *out);
         if (err && err_len)
             snprintf(err, err_len, "cannot open %s", path);
         return -1;
     }
-    rc = obj_read(fp, out, err, err_len);
+    n = fread(head, 1, sizeof head, fp);
+    if (fseek(fp, 0, SEEK_END) == 0) { /* a regular file: its size, then back */
+        long end = ftell(fp);
+        size = end;
+        if (fseek(fp, (long)n, SEEK_SET) != 0)
+            size = -2;
+    }
+    if (size == -2 || ferror(fp)) {
+        fclose(fp);
+        if (err && err_len)
+            snprintf(err, err_len, "cannot read %s", path);
+        return -1;
+    }
+    format = obj_sniff_format(head, n, size);
+    if (format) {
+        fclose(fp);
+        return other_format(path, format, "", err, err_len);
+    }
+    rc = read_stream(head, n, fp, out, err, err_len);
     fclose(fp);
+    if (rc == 0 && out->n_faces == 0 && (format = obj_format_of_name(path)) != NULL) {
+        obj_free(out);
+        return other_format(path, format, " (by its name; it holds no OBJ face)", err, err_len);
+    }
     return rc;
 }
 

@@ -1,5 +1,7 @@
 /* shapedb_query: read an OBJ file, compute its descriptor locally, send it to
- * the service and print the best match.
+ * the service and print the best match. It reads Wavefront OBJ only, and
+ * refuses a file in another format by name (STL, PLY, OFF, glTF, ...: see
+ * obj_sniff_format); exit status 1 for an input it cannot read, 2 for usage.
  *
  *   shapedb_query [-u URL] [-k kind] [-g grid] [-n] [-m] [-p] mesh.obj
  *     -u  service URL (default $SHAPEDB_URL or http://127.0.0.1:8000)
@@ -85,7 +87,12 @@ int main(int argc, char **argv)
         usage();
         return 2;
     }
-    if (obj_read_file(path, &mesh, err, sizeof err) != 0) {
+    rc = obj_read_file(path, &mesh, err, sizeof err);
+    if (rc == OBJ_OTHER_FORMAT) {
+        fprintf(stderr, "shapedb_query reads OBJ only: %s\n", err);
+        return 1;
+    }
+    if (rc != 0) {
         fprintf(stderr, "%s: %s\n", path, err);
         return 1;
     }
