@@ -17,7 +17,7 @@ from shapedb.errors import (
 )
 from shapedb.geometry.hull import convex_hull
 from shapedb.geometry.mass import MassProperties, surface_mass_properties
-from shapedb.geometry.tolerances import VOLUME_MIN_REL
+from shapedb.geometry.tolerances import COORD_MAX, EXTENT_MIN, VOLUME_MIN_REL
 
 OPEN_MESH_POLICIES = ("hull", "reject")
 
@@ -42,8 +42,21 @@ class Solid:
     inverted: bool
 
 
+def check_extent(lo: np.ndarray, hi: np.ndarray) -> None:
+    """DegenerateMeshError when the bounding box lo, hi ((3,) float64 corners) is smaller than EXTENT_MIN.
+
+    Its largest side is compared (no squares, which would underflow). Zero
+    passes: a mesh whose vertices coincide fails later, on its face count.
+    """
+    side = float(np.max(hi - lo))
+    if 0.0 < side < EXTENT_MIN:
+        raise DegenerateMeshError(f"the mesh is too small: its bounding box's largest side {side:.3g} is below "
+                                  f"EXTENT_MIN = {EXTENT_MIN:g}; scale it up (mass integrals reach the 7th power "
+                                  "of the size)")
+
+
 def check_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Validate shapes, dtypes, finiteness and index range.
+    """Validate shapes, dtypes, finiteness, coordinate range, extent and index range.
 
     Parameters
     ----------
@@ -74,6 +87,13 @@ def check_arrays(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray, np.
     if not np.all(np.isfinite(v)):
         bad = int(np.argwhere(~np.isfinite(v))[0, 0])
         raise NonFiniteError(f"vertex {bad} has a NaN or infinite coordinate")
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    if max(-float(lo.min()), float(hi.max())) > COORD_MAX:
+        bad = int(np.argmax(np.abs(v).max(axis=1)))
+        raise NonFiniteError(f"vertex {bad} has a coordinate of magnitude {float(np.abs(v[bad]).max()):.3g}, beyond "
+                             f"COORD_MAX = {COORD_MAX:g}; scale the mesh down (mass integrals reach the 7th power "
+                             "of the size)")
+    check_extent(lo, hi)
     if f_in.min() < 0 or f_in.max() >= len(v):
         raise FaceIndexError(f"face indices must lie in [0, {len(v) - 1}], got [{int(f_in.min())}, {int(f_in.max())}]")
     return v, f_in.astype(np.int64)
@@ -146,7 +166,9 @@ def prepare_solid(vertices: ArrayLike, faces: ArrayLike, open_mesh: str = "hull"
         f = convex_hull(v)
         v, f = clean(v, f)
         hull_fallback = True
-    diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    check_extent(lo, hi)
+    diag = float(np.linalg.norm(hi - lo))
     mass = surface_mass_properties(v, f)
     inverted = False
     if mass.volume < 0:
