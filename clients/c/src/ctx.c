@@ -1,12 +1,16 @@
 /* The context: error state, limits, and the owner of its workspace and
- * transport (which it knows only through workspace.h and http.h). */
+ * transport (which it knows only through workspace.h and http.h).
+ * SHAPEDB_NO_TRANSPORT builds it without http.c (the Python SDK's compiled
+ * describe, clients/python/setup.py): a context is then offline only. */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "ctx.h"
+#ifndef SHAPEDB_NO_TRANSPORT
 #include "http.h"
+#endif
 #include "workspace.h"
 
 #define SHAPEDB_ERRSTR_LEN 256
@@ -17,7 +21,7 @@ struct shapedb_ctx {
     long http_status;
     char server_code[64];
     shapedb_limits limits;
-    sdb_transport *transport; /* NULL: no base URL */
+    struct sdb_transport *transport; /* NULL: no base URL */
     sdb_ws ws;
 };
 
@@ -54,10 +58,17 @@ shapedb_ctx *shapedb_ctx_new(const char *base_url)
     if (!ctx)
         return NULL;
     ctx->limits = DEFAULT_LIMITS;
+#ifdef SHAPEDB_NO_TRANSPORT
+    if (base_url) { /* built without a transport */
+        free(ctx);
+        return NULL;
+    }
+#else
     if (base_url && !(ctx->transport = sdb_transport_new(base_url))) {
         free(ctx);
         return NULL;
     }
+#endif
     return ctx;
 }
 
@@ -65,7 +76,9 @@ void shapedb_ctx_free(shapedb_ctx *ctx)
 {
     if (!ctx)
         return;
+#ifndef SHAPEDB_NO_TRANSPORT
     sdb_transport_free(ctx->transport);
+#endif
     sdb_ws_release(&ctx->ws);
     free(ctx);
 }
@@ -91,7 +104,7 @@ const shapedb_limits *sdb_limits(const shapedb_ctx *ctx)
     return ctx ? &ctx->limits : &DEFAULT_LIMITS;
 }
 
-sdb_transport *sdb_ctx_transport(shapedb_ctx *ctx)
+struct sdb_transport *sdb_ctx_transport(shapedb_ctx *ctx)
 {
     return ctx ? ctx->transport : NULL;
 }

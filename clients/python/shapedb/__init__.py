@@ -1,7 +1,11 @@
 """shapedb SDK: the geometry protocol and the HTTP client.
 
 The geometry protocol (``shapedb.geometry``) is specified in
-``docs/descriptors.md``; it depends on numpy only.
+``docs/descriptors.md``; it depends on numpy only. Its ``describe`` runs the
+C client's describe compiled into the SDK when the install built it:
+``shapedb.describe_backend`` is ``"c"`` or ``"numpy"``, and
+``shapedb.set_describe_backend`` (or ``SHAPEDB_DESCRIBE=c|numpy``) forces one
+(``shapedb.geometry.native``).
 """
 
 from shapedb.errors import ShapedbError
@@ -9,14 +13,32 @@ from shapedb.errors import ShapedbError
 __version__ = "0.1.0"
 PROTOCOL_VERSION = 1
 
-__all__ = ["ShapedbError", "PROTOCOL_VERSION", "__version__", "Client", "AsyncClient", "MatchResult", "Physics"]
+__all__ = ["ShapedbError", "PROTOCOL_VERSION", "__version__", "Client", "AsyncClient", "MatchResult", "Physics",
+           "describe_backend", "set_describe_backend"]
 
 _LAZY = {"Client": "shapedb.client", "AsyncClient": "shapedb.client", "MatchResult": "shapedb.results",
          "Physics": "shapedb.payload"}
 
 
+def set_describe_backend(name: str | None) -> str | None:
+    """Force the backend of ``shapedb.geometry.describe`` ("c" or "numpy"; None: the default).
+
+    Returns the previously forced one (or None). See ``shapedb.geometry.native``.
+    """
+    from shapedb.geometry import native
+
+    return native.set_backend(name)
+
+
 def __getattr__(name: str) -> object:
-    """Import the HTTP client lazily: the geometry protocol needs numpy only."""
+    """Import the HTTP client lazily: the geometry protocol needs numpy only.
+
+    ``describe_backend`` is computed on each access: the backend ``describe`` uses now.
+    """
+    if name == "describe_backend":
+        from shapedb.geometry import native
+
+        return native.active_backend()
     if name in _LAZY:
         import importlib
 

@@ -8,11 +8,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shapedb.errors import DescriptorError
+from shapedb.errors import DescriptorError, NotWatertightError
+from shapedb.geometry import native
 from shapedb.geometry.frames import Normalization, invert_transform, normalize
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, half_side, occupancy
 from shapedb.geometry.mass import MassProperties
-from shapedb.geometry.mesh import Solid, prepare_solid
+from shapedb.geometry.mesh import OPEN_MESH_POLICIES, Solid, check_arrays, prepare_solid
 from shapedb.geometry.sampling import spacing, surface_samples
 from shapedb.geometry.tolerances import DEFAULT_GRID, N_REF
 from shapedb.geometry.topology import surface_topology
@@ -193,7 +194,7 @@ def solid_genus(solid: Solid) -> int | None:
 
 
 def describe(vertices: ArrayLike, faces: ArrayLike, kind: str = "improved_voxel", grid: int = DEFAULT_GRID,
-             occupancy: str = "surface", open_mesh: str = "hull") -> Descriptor:
+             occupancy: str = "surface", open_mesh: str = "hull", backend: str | None = None) -> Descriptor:
     """Validate a surface mesh and compute its descriptor.
 
     Parameters
@@ -202,12 +203,51 @@ def describe(vertices: ArrayLike, faces: ArrayLike, kind: str = "improved_voxel"
     faces : (m, 3) int64 array_like
     kind, grid, occupancy : see :func:`describe_solid`
     open_mesh : {"hull", "reject"}
+    backend : {"c", "numpy"} or None
+        None: the active one (``shapedb.describe_backend``, see
+        :mod:`shapedb.geometry.native`). The C path computes the same
+        descriptor; it hands the call to numpy for an open mesh under
+        ``open_mesh="hull"`` (the convex hull is computed in numpy), for
+        invalid options (so the error is numpy's) and past a C context limit.
 
     Returns
     -------
     Descriptor
     """
+    if native.active_backend(backend) == "c":
+        desc = _c_describe(vertices, faces, kind, grid, occupancy, open_mesh)
+        if desc is not None:
+            return desc
     return describe_solid(prepare_solid(vertices, faces, open_mesh), kind, grid, occupancy)
+
+
+def _c_describe(vertices: ArrayLike, faces: ArrayLike, kind: str, grid: int, occupancy_rule: str,
+                open_mesh: str) -> Descriptor | None:
+    """:func:`describe` on the C path, or None where it hands the call to numpy."""
+    if open_mesh not in OPEN_MESH_POLICIES or kind not in KINDS or occupancy_rule not in OCCUPANCY_RULES:
+        return None
+    try:
+        grid = check_grid(grid)
+    except DescriptorError:
+        return None
+    v, f = check_arrays(vertices, faces)  # the numpy path's checks, messages and conversions
+    try:
+        raw = native.c_describe(np.ascontiguousarray(v), np.ascontiguousarray(f), kind, grid, occupancy_rule)
+    except NotWatertightError:
+        if open_mesh == "hull":
+            return None
+        raise
+    if raw is None:
+        return None
+    volume, center, scale, moments, c_frames, inertia, genus, closed, hull_fallback, inverted, degenerate = raw
+    frames = tuple(Frame(np.frombuffer(T).reshape(4, 4),
+                         None if bits is None else np.frombuffer(bits, dtype=np.uint8),
+                         None if cent is None else np.frombuffer(cent).reshape(-1, 3))
+                   for T, bits, cent in c_frames)
+    flags = {"closed": bool(closed), "hull_fallback": bool(hull_fallback), "inverted": bool(inverted),
+             "degenerate": degenerate}
+    return Descriptor(kind, grid, occupancy_rule, volume, np.frombuffer(center), scale, np.frombuffer(moments),
+                      frames, flags, None if inertia is None else np.frombuffer(inertia).reshape(3, 3), genus)
 
 
 def normalization_of(solid: Solid) -> Normalization:
