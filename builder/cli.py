@@ -18,7 +18,8 @@ def _build(args):
     options = BuildOptions(n_modes=args.modes) if args.modes is not None else None
     manifest = build(args.preset, args.out, workers=args.workers, dask_address=args.dask,
                      from_meshes=args.from_meshes, name=args.name, options=options, limit=args.limit,
-                     progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr))
+                     progress=not args.no_progress, log=lambda m: print(m, file=sys.stderr),
+                     progress_file=args.progress_file)
     print(format_report(manifest))
     return 0
 
@@ -116,7 +117,7 @@ def _verify(args):
 def register(sub):
     """Add build, inspect and verify to an argparse subparsers object."""
     p = sub.add_parser("build", help="build (or resume) a shape database")
-    p.add_argument("--preset", required=True, help="tiny (~50 shapes), demo (~550) or paper (~4700)")
+    p.add_argument("--preset", required=True, help="starter (17 shapes), tiny (60), demo (642) or paper (5040)")
     p.add_argument("--out", required=True, help="database directory (created; a rerun resumes)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
     p.add_argument("--dask", default=None, metavar="ADDRESS", help="run the tasks on this Dask scheduler")
@@ -126,6 +127,8 @@ def register(sub):
     p.add_argument("--limit", type=int, default=None, metavar="N",
                    help="only the first N shapes of the preset (tests, benchmarks)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--progress-file", default=None, metavar="FILE",
+                   help="keep a JSON progress record in FILE (tasks done of total; docs/api.md, 'Background build')")
     p.set_defaults(func=_build)
 
     p = sub.add_parser("inspect", help="summary of a database: manifest, counts, sizes")

@@ -20,6 +20,7 @@ from builder.pipeline import BuildOptions, run_task
 from builder.report import build_report
 from builder.shapes import PRESETS, ShapeSpecError, task_count, task_list, user_mesh_files
 from store import DatabaseWriter, layout
+from store.progress import new_progress, read_progress, write_progress
 
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
               "NUMEXPR_NUM_THREADS")
@@ -90,8 +91,27 @@ def _run_dask(tasks, options, address, sink):
     return workers
 
 
+class _ProgressFile:
+    """The progress record of a build (store/progress.py), rewritten as tasks finish; a no-op without a path."""
+
+    def __init__(self, path, preset, out, total):
+        self.path = path
+        self.record = new_progress("building", preset, out, total, pid=os.getpid())
+        before = read_progress(path) if path is not None else None
+        if before is not None and before["state"] == "starting" and before["path"] == self.record["path"]:
+            self.record["started"] = before["started"]  # the launcher's record (shapedb serve --build)
+
+    def update(self, state=None, done=None, failed=None, error=None):
+        if self.path is None:
+            return
+        for key, value in (("state", state), ("done", done), ("failed", failed), ("error", error)):
+            if value is not None:
+                self.record[key] = value
+        write_progress(self.path, self.record)
+
+
 def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=None, options=None, limit=None,
-          progress=True, log=None):
+          progress=True, log=None, progress_file=None):
     """Build (or resume) a database.
 
     Parameters
@@ -106,6 +126,9 @@ def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=N
     limit : int or None, keep only the first ``limit`` preset shapes (tests, benchmarks)
     progress : bool, show a tqdm bar on stderr
     log : callable(str) or None, where to print one-line status messages
+    progress_file : str or None, a file to keep the progress record in (store/progress.py): state
+        ``building`` with the tasks done (entries + failures) of ``total`` after every task, ``built``
+        once the manifest is complete, ``failed`` with the error if the build raises
 
     Returns
     -------
@@ -126,11 +149,18 @@ def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=N
     key = build_key(preset, options, from_meshes, limit)
     manifest = initial_manifest(name or preset, preset, options, key, n_tasks,
                                 families_summary(preset, limit, n_user))
-    writer = DatabaseWriter(out, manifest)
+    record = _ProgressFile(progress_file, preset, out, n_tasks)
+    try:
+        writer = DatabaseWriter(out, manifest)
+    except Exception as exc:
+        record.update(state="failed", error=f"{type(exc).__name__}: {exc}")
+        raise
     try:
         if writer.was_complete:
             if log:
                 log(f"{writer.path} is already complete; nothing to do")
+            entries, failures = writer.counts()
+            record.update(state="built", done=entries + failures, failed=failures)
             return writer.manifest
         done = writer.done_ids()
         if log and done:
@@ -138,13 +168,18 @@ def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=N
         t0 = time.perf_counter()
         bar = _progress(n_tasks - len(done), progress)
         failed = [0]
+        counts = [len(done), writer.counts()[1]]  # tasks done, failures (resumed ones included)
+        record.update(done=counts[0], failed=counts[1])
 
         def sink(result):
             writer.write(result)
+            counts[0] += 1
             if not result.ok:
                 failed[0] += 1
+                counts[1] += 1
             bar.update(1)
             bar.set_postfix(failed=failed[0], refresh=False)
+            record.update(done=counts[0], failed=counts[1])
 
         tasks = _pending(preset, from_meshes, limit, done)
         if dask_address:
@@ -155,6 +190,11 @@ def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=N
         bar.close()
         report = build_report(writer.iter_records(layout.DB_META), writer.iter_records(layout.DB_FAILURES),
                               time.perf_counter() - t0, writer.data_bytes(), used, backend, len(done))
-        return writer.finish(report)
+        final = writer.finish(report)
+        record.update(state="built", done=final["entries"] + final["failures"], failed=final["failures"])
+        return final
+    except BaseException as exc:
+        record.update(state="failed", error=f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         writer.close()

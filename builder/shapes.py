@@ -282,6 +282,7 @@ def _fragment_maker(kind):
 
 
 FRAGMENT_PLANS = {
+    "starter": (("plate", 4, 1004, 0, 1), ("beam", 4, 1004, 0, 1), ("ball", 8, 1058, 1, 1)),
     "tiny": (("plate", 4, 1004, 0, 3), ("beam", 4, 1004, 0, 2), ("ball", 8, 1058, 1, 3)),
     "demo": tuple((solid, n, seed, impact, take) for solid in FRAGMENT_SOLIDS
                   for n, seed, impact, take in ((4, 1004, 0, 4), (8, 1008, 0, 8), (16, 1066, 1, 10),
@@ -345,8 +346,9 @@ FAMILIES = GRID_FAMILIES + FRAGMENT_FAMILIES
 FAMILY_BY_NAME = {f.name: f for f in FAMILIES}
 
 #: Values per axis (k) of each preset's grid families: triangle families give k(k+1)/2 shapes,
-#: rect k*ceil(k/2). The fragment families follow FRAGMENT_PLANS.
-PRESETS = {"tiny": 4, "demo": 13, "paper": 39}
+#: rect k*ceil(k/2). The fragment families follow FRAGMENT_PLANS. ``starter`` (17 shapes) is what
+#: ``make run`` serves while the default database (``demo``) builds.
+PRESETS = {"starter": 2, "tiny": 4, "demo": 13, "paper": 39}
 
 
 def family_params(family, k):

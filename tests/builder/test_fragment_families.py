@@ -32,8 +32,8 @@ from builder.shapes import (
 from shapedb.geometry import is_closed, prepare_solid, surface_mass_properties
 
 # docs/shapes.md, "Fragment families": cells per family and preset (plate, beam, ball).
-DOCUMENTED = {"tiny": (3, 2, 3), "demo": (32, 32, 32), "paper": (120, 120, 120)}
-DOCUMENTED_TOTAL = {"tiny": 60, "demo": 642, "paper": 5040}
+DOCUMENTED = {"starter": (1, 1, 1), "tiny": (3, 2, 3), "demo": (32, 32, 32), "paper": (120, 120, 120)}
+DOCUMENTED_TOTAL = {"starter": 17, "tiny": 60, "demo": 642, "paper": 5040}
 FRACTURES = sorted({plan[:4] for plans in FRAGMENT_PLANS.values() for plan in plans})
 
 
