@@ -4,6 +4,8 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 DB     ?= data/demo
+PRESET ?= demo
+STARTER ?= data/starter
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 
@@ -24,13 +26,16 @@ $(VENV)/.scan: service/index/_scan.c service/index/_scan.h service/fastpath/_fas
 
 venv: $(VENV)/.installed
 
-# Build the default database if it is absent or unfinished (the build resumes), then serve it.
+# Build the default database in the foreground if it is absent or unfinished (the build resumes).
 db: $(VENV)/.installed $(VENV)/.scan
 	@$(PY) -c "from store import DatabaseReader; DatabaseReader('$(DB)').close()" 2>/dev/null \
-	  || $(VENV)/bin/shapedb build --preset demo --out $(DB)
+	  || $(VENV)/bin/shapedb build --preset $(PRESET) --out $(DB)
 
-run: db
-	$(VENV)/bin/shapedb serve --db $(DB) --host $(HOST) --port $(PORT)
+# Serve $(DB) if it is complete. Otherwise build the small starter database ($(STARTER), 17 shapes)
+# and serve it at once, build $(DB) in the background (nice 19; it resumes after an interruption)
+# and swap it in once it is complete and verified (docs/api.md, "Background build").
+run: $(VENV)/.installed $(VENV)/.scan
+	$(VENV)/bin/shapedb serve --db $(DB) --build $(PRESET) --starter $(STARTER) --host $(HOST) --port $(PORT)
 
 # The lint, then the C suites (release, then ASan+UBSan); pytest then also runs the C
 # client against a live server and requires its build.

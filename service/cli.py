@@ -4,18 +4,53 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
 import sys
+
+
+def _starter_database(args) -> str | None:
+    """The complete starter database of ``--build`` (built first in the foreground when it is
+    not complete), or None when that build fails."""
+    from service.autobuild import cli_command, database_complete
+
+    starter = args.starter or os.path.join(os.path.dirname(os.path.abspath(args.db)), "starter")
+    if database_complete(starter):
+        return starter
+    print(f"shapedb serve: {args.db} is not built yet; building the {args.starter_preset!r} database "
+          f"{starter} to serve meanwhile", file=sys.stderr, flush=True)
+    cmd = cli_command("build", "--preset", args.starter_preset, "--out", starter)
+    if args.build_workers is not None:
+        cmd += ["--workers", str(args.build_workers)]
+    if subprocess.run(cmd, stdin=subprocess.DEVNULL).returncode != 0:
+        print(f"shapedb serve: the build of {starter} failed", file=sys.stderr)
+        return None
+    return starter
+
+
+def _exit_on_signal(signum, frame):
+    raise SystemExit(128 + signum)
 
 
 def _serve(args) -> int:
     import uvicorn
 
+    from service.autobuild import BackgroundBuild, database_complete
     from service.settings import Settings
     from service.state import read_pointer, write_pointer
+    from store.progress import remove_progress
 
-    env = {"SHAPEDB_DB": args.db, "SHAPEDB_WORKERS": str(args.workers)}
-    if args.db_root:
-        env["SHAPEDB_DB_ROOT"] = args.db_root
+    served, db_root = args.db, args.db_root
+    background = args.build is not None and not database_complete(args.db)
+    if background:
+        served = _starter_database(args)
+        if served is None:
+            return 1
+        if not db_root:  # the pointer file and the progress record live in the root of both
+            db_root = os.path.commonpath([os.path.realpath(args.db), os.path.realpath(served)])
+    env = {"SHAPEDB_DB": served, "SHAPEDB_WORKERS": str(args.workers)}
+    if db_root:
+        env["SHAPEDB_DB_ROOT"] = db_root
     os.environ.update(env)
     settings = Settings()  # fails here, with the setting named, before any worker starts
     if settings.pointer_path is not None:
@@ -26,9 +61,26 @@ def _serve(args) -> int:
         except ValueError:
             if read_pointer(settings.pointer_path) is not None:
                 os.remove(settings.pointer_path)
-    uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
-                workers=args.workers if args.workers > 1 else None, log_level=args.log_level,
-                timeout_graceful_shutdown=10)
+        remove_progress(settings.build_record_path)
+    build = None
+    if background:
+        # uvicorn re-raises the SIGTERM it shut down on once it has restored this handler:
+        # an exception here, so that the build is stopped below rather than left running.
+        signal.signal(signal.SIGTERM, _exit_on_signal)
+    try:
+        if background:
+            build = BackgroundBuild(args.build, os.path.abspath(args.db), settings, workers=args.build_workers,
+                                    limit=args.build_limit)
+            build.start()
+            print(f"shapedb serve: serving {served} now; building {args.db} (preset {args.build!r}) in the "
+                  f"background at nice {build.nice}, then swapping it in (progress: GET /readyz; log: "
+                  f"{build.log_path})", file=sys.stderr, flush=True)
+        uvicorn.run("service.app:app_from_env", factory=True, host=args.host, port=args.port,
+                    workers=args.workers if args.workers > 1 else None, log_level=args.log_level,
+                    timeout_graceful_shutdown=10)
+    finally:
+        if build is not None:
+            build.stop()
     return 0
 
 
@@ -70,6 +122,18 @@ def register(sub) -> None:
                    help="admin loads stay under this directory (default: $SHAPEDB_DB_ROOT); "
                         "the admin token comes from $SHAPEDB_ADMIN_TOKEN")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    p.add_argument("--build", default=None, metavar="PRESET",
+                   help="if --db is not a complete database: serve --starter at once, build --db from PRESET "
+                        "in the background (nice 19) and swap it in once it is complete and verified")
+    p.add_argument("--starter", default=None, metavar="DIR",
+                   help="with --build: the database served meanwhile, built first (foreground) when it is not "
+                        "complete (default: DIR 'starter' beside --db)")
+    p.add_argument("--starter-preset", default="starter", metavar="PRESET",
+                   help="with --build: the preset of --starter (default: starter, 17 shapes)")
+    p.add_argument("--build-workers", type=int, default=None, metavar="N",
+                   help="with --build: worker processes of the builds (default: CPU count)")
+    p.add_argument("--build-limit", type=int, default=None, metavar="N",
+                   help="with --build: only the first N shapes of PRESET (tests)")
     p.set_defaults(func=_serve)
 
     p = sub.add_parser("load", help="make a running service switch to another database (admin route)")

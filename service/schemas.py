@@ -13,6 +13,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from store.progress import STATES as PROGRESS_STATES
+
 Kind = Literal["moment", "voxel", "improved_voxel"]
 Occupancy = Literal["surface", "nodes"]
 
@@ -176,6 +178,20 @@ class VariantInfo(BaseModel):
     ram_bytes: int
 
 
+class BuildProgress(BaseModel):
+    """The background build's progress record (store/progress.py; docs/api.md, "Background build")."""
+    state: Literal[PROGRESS_STATES]  # the tuple's members
+    preset: str | None
+    path: str | None
+    done: int | None
+    failed: int | None
+    total: int | None
+    started: float | None
+    updated: float | None
+    error: str | None
+    pid: int | None
+
+
 class InfoResponse(BaseModel):
     database: DatabaseRef
     path: str
@@ -190,3 +206,4 @@ class InfoResponse(BaseModel):
     pid: int
     manifest: dict
     limits: dict
+    build: BuildProgress | None = None

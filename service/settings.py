@@ -17,6 +17,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 MIN_TOKEN_CHARS = 16
 #: Name of the pointer file (in ``db_root``) that every worker polls.
 POINTER_NAME = ".shapedb-current"
+#: Name of the progress record (in ``db_root``) of the background build of ``shapedb serve --build``.
+BUILD_RECORD_NAME = ".shapedb-build.json"
 
 
 class Settings(BaseSettings):
@@ -106,6 +108,19 @@ class Settings(BaseSettings):
     @property
     def pointer_path(self) -> Path | None:
         return None if self.db_root is None else self.db_root / POINTER_NAME
+
+    @property
+    def build_record_path(self) -> Path | None:
+        """The background build's progress record (store/progress.py), reported by /readyz and /v1/info."""
+        return None if self.db_root is None else self.db_root / BUILD_RECORD_NAME
+
+    def display_path(self, path) -> str:
+        """``path`` relative to ``db_root`` when it lies under it, else as given (str)."""
+        path = str(path)
+        root = self.db_root
+        if root is not None and path.startswith(str(root) + os.sep):
+            return os.path.relpath(path, root)
+        return path
 
     def under_root(self, path) -> Path:
         """The realpath of ``path`` (relative paths are taken from ``db_root``) if under ``db_root``.

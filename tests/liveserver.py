@@ -26,10 +26,11 @@ def free_port() -> int:
 
 
 class Server:
-    """``shapedb serve`` in a subprocess on 127.0.0.1 and a random free port."""
+    """``shapedb serve`` in a subprocess on 127.0.0.1 and a random free port (``args``: more
+    ``shapedb serve`` arguments, e.g. ``("--build", "tiny")``)."""
 
     def __init__(self, db: Path | None, db_root: Path, workers: int = 1, token: str | None = TOKEN,
-                 env: dict | None = None, wait_ready: bool = True):
+                 env: dict | None = None, wait_ready: bool = True, args: tuple = ()):
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         e = dict(os.environ)
@@ -43,7 +44,7 @@ class Server:
                    "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning"]
         else:
             cmd = [sys.executable, "-m", "shapedb.cli", "serve", "--db", str(db), "--host", "127.0.0.1",
-                   "--port", str(self.port), "--workers", str(workers), "--log-level", "warning"]
+                   "--port", str(self.port), "--workers", str(workers), "--log-level", "warning", *args]
         e.update(env or {})
         self.log = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(cmd, env=e, cwd=str(REPO), stdout=self.log, stderr=subprocess.STDOUT,

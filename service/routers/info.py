@@ -1,4 +1,5 @@
-"""GET /v1/info: the database served, RAM held by descriptors, payload bytes on disk, manifest."""
+"""GET /v1/info: the database served, RAM held by descriptors, payload bytes on disk, manifest,
+the background build."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import os
 
 from fastapi import APIRouter, Request
 
+from service.autobuild import build_progress
 from service.codecs import encode_response
 from service.deps import DbDep, SettingsDep, StateDep
 from service.openapi import errors, msgpack_too
@@ -16,10 +18,9 @@ router = APIRouter(prefix="/v1", tags=["info"])
 
 @router.get("/info", response_model=InfoResponse, responses={**msgpack_too(InfoResponse), **errors(503)})
 async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateDep):
-    root = settings.db_root
-    path = os.path.relpath(db.path, root) if root is not None and db.path.startswith(str(root) + os.sep) else db.path
     out = InfoResponse(
-        database=DatabaseRef(name=db.name, version=db.version), path=path, entries=db.entries, grid=db.grid,
+        database=DatabaseRef(name=db.name, version=db.version), path=settings.display_path(db.path),
+        entries=db.entries, grid=db.grid,
         variants={v: VariantInfo(entries=len(vi.row_ids), ram_bytes=vi.index.nbytes) for v, vi in db.indexes.items()},
         descriptor_ram_bytes=db.descriptor_ram_bytes, payload_disk_bytes=db.payload_disk_bytes,
         load_seconds=db.load_seconds, loaded_at=db.loaded_at, swaps=state.swaps, pid=os.getpid(),
@@ -28,5 +29,6 @@ async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateD
                 "max_faces": settings.max_faces, "max_batch": settings.max_batch, "max_k": settings.max_k,
                 "search_radius": settings.search_radius, "default_kind": settings.default_kind,
                 "default_occupancy": settings.default_occupancy},
+        build=build_progress(settings),
     )
     return encode_response(request, out.model_dump())
