@@ -1,4 +1,4 @@
-"""Descriptor computation time, C client vs the Python SDK, on the same meshes.
+"""Descriptor computation time, C client vs the Python SDK's numpy describe, on the same meshes.
 
 Run: ``.venv/bin/python bench/bench_descriptor_c.py`` (builds clients/c if
 needed). Meshes of 1k, 10k and 100k triangles are generated into a temporary
@@ -7,7 +7,9 @@ hull (near-symmetric: four frames) and a torus (a degenerate pair, harmonic
 frames). Both sides are timed in process CPU time (the machine may be shared),
 min and median over repeated runs; the C side runs ``clients/c/build/shapedb_bench``.
 The C descriptor of every mesh is decoded and compared with Python's (frame
-count, occupancy bits, max |dT|).
+count, occupancy bits, max |dT|). The Python side is the numpy backend
+(``describe(..., backend="numpy")``); the SDK's compiled backend is this C
+code itself (``bench/bench_sdk.py`` compares the two backends).
 """
 
 import argparse
@@ -95,7 +97,7 @@ def time_python(v, f, kind, occ, min_seconds):
     desc = None
     while len(times) < 3 or (time.process_time() - start < min_seconds and len(times) < 200):
         t = time.process_time()
-        desc = describe(v, f, kind=kind, grid=10, occupancy=occ, open_mesh="reject")
+        desc = describe(v, f, kind=kind, grid=10, occupancy=occ, open_mesh="reject", backend="numpy")
         times.append(time.process_time() - t)
     return min(times), statistics.median(times), desc
 
