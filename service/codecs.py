@@ -3,7 +3,9 @@
 One response tree serves both encodings: typed arrays are built with raw
 ``bytes`` in ``data`` (the SDK's ``encode_array(..., binary=True)``) and raw
 blobs are ``bytes``; msgpack writes them as ``bin``, JSON as base64 text,
-which is exactly the SDK's JSON typed-array form (``binary=False``).
+which is exactly the SDK's JSON typed-array form (``binary=False``). With
+``arrays=lists`` a JSON answer carries its small arrays as nested lists
+instead (:func:`arrays_as_lists`).
 
 Bodies are read with the size limit enforced while reading: the read stops
 with a 413 as soon as the limit is passed, whatever Content-Length claims.
@@ -23,6 +25,7 @@ from fastapi.responses import Response
 from starlette.requests import ClientDisconnect
 
 from service.errors import BodyTooLarge, MalformedBody, UnsupportedMediaType
+from shapedb.wire import decode_array
 
 JSON = "application/json"
 MSGPACK = "application/msgpack"
@@ -211,6 +214,28 @@ def dumps(tree, binary: bool) -> bytes:
     except ValueError:
         return json.dumps(_finite_floats(tree), default=_json_default, allow_nan=False,
                           separators=(",", ":")).encode()
+
+
+def arrays_as_lists(tree, paths):
+    """The response tree with the typed arrays at key ``paths`` (tuples of keys) as nested lists.
+
+    JSON's plain form of the small arrays (``arrays=lists``, docs/api.md
+    "Arrays"): the dicts on those paths are copied, the rest is shared; a path
+    absent from the tree is skipped.
+    """
+    for path in paths:
+        tree = _at_path(tree, path)
+    return tree
+
+
+def _at_path(node, path):
+    if not path:
+        return decode_array(node, "response array").tolist() if isinstance(node, dict) else node
+    if not isinstance(node, dict) or path[0] not in node:
+        return node
+    out = dict(node)
+    out[path[0]] = _at_path(node[path[0]], path[1:])
+    return out
 
 
 def encode_response(request: Request, tree, status: int = 200, headers: dict | None = None) -> Response:

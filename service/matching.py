@@ -17,8 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.codecs import arrays_as_lists
 from service.errors import GridMismatch, InvalidRequest, MeshTooLarge, NoMatch, VariantUnavailable
-from service.schemas import MatchOptions, MatchRequest, physics_ref
+from service.schemas import MATCH_LIST_ARRAYS, MatchOptions, MatchRequest, physics_ref
 from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.errors import MeshShapeError, WireError
@@ -140,6 +141,13 @@ def query_mass_tree(d) -> dict:
     """``query_mass`` of a response: the query's own volume, centre and inertia (unit density, its frame)."""
     m = query_mass(d)
     return {"volume": float(m.volume), "center": _arr(m.center, np.float64), "inertia": _arr(m.inertia, np.float64)}
+
+
+def answer(db: LoadedDatabase, q: Query, settings: Settings, observe, binary: bool) -> dict:
+    """The response tree of one validated query, in the encoding's form: :func:`run`'s, with
+    the small arrays as nested lists for a JSON answer to a query with ``arrays=lists``."""
+    tree = run(db, q, settings, observe)
+    return tree if binary or q.options.arrays != "lists" else arrays_as_lists(tree, MATCH_LIST_ARRAYS)
 
 
 def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:

@@ -48,6 +48,8 @@ class MatchOptions(_Strict):
     adapt: Literal["affine", "similarity"] = "affine"
     density: float | None = Field(None, gt=0.0, le=MAX_DENSITY, allow_inf_nan=False)
     open_mesh: Literal["hull", "reject"] = "hull"
+    #: JSON answers: ``lists`` writes the small arrays (:data:`MATCH_LIST_ARRAYS`) as nested lists.
+    arrays: Literal["typed", "lists"] = "typed"
 
 
 class MatchRequest(MatchOptions):
@@ -102,6 +104,19 @@ class TypedArray(BaseModel):
     data: bytes
 
 
+#: A small array of a response: typed, or (JSON with ``arrays=lists``) nested lists of numbers.
+Vector = TypedArray | list[float | None]
+Matrix = TypedArray | list[list[float | None]]
+
+#: Key paths of the small arrays that ``arrays=lists`` writes as nested
+#: lists in a JSON match answer (``physics``: the frame=query map), and in an entry's metadata.
+MATCH_LIST_ARRAYS = (("T",), ("T_inv",), ("query_mass", "center"), ("query_mass", "inertia"),
+                     ("physics", "mass", "center"), ("physics", "mass", "inertia"),
+                     ("physics", "mass", "surface_inertia"), ("physics", "modes", "frequencies_hz"),
+                     ("physics", "modes", "eigenvalues"))
+ENTRY_LIST_ARRAYS = (("meta", "source", "T"), ("meta", "frequencies_hz"))
+
+
 class DatabaseRef(BaseModel):
     name: str
     version: str
@@ -133,8 +148,8 @@ class QueryMassOut(BaseModel):
     """The query's own mass properties: unit density, in the query's frame (docs/api.md)."""
 
     volume: float
-    center: TypedArray
-    inertia: TypedArray
+    center: Vector
+    inertia: Matrix
 
 
 class MatchResponse(BaseModel):
@@ -150,8 +165,8 @@ class MatchResponse(BaseModel):
     kind: str
     occupancy: str
     frame: int
-    T: TypedArray
-    T_inv: TypedArray
+    T: Matrix
+    T_inv: Matrix
     scale: float
     query_mass: QueryMassOut
     flags: dict

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import hashlib
+from typing import Literal
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from service.codecs import MSGPACK, encode_response
+from service.codecs import MSGPACK, arrays_as_lists, encode_response, wants_msgpack
 from service.deps import DbDep, EntryId
 from service.openapi import errors, msgpack_too
-from service.schemas import physics_ref
+from service.schemas import ENTRY_LIST_ARRAYS, physics_ref
 
 router = APIRouter(prefix="/v1/entries", tags=["entries"])
 
@@ -28,10 +29,14 @@ def _etag_matches(header: str | None, etag: str) -> bool:
 # Sync handlers: FastAPI runs them in the threadpool, so LMDB page faults do
 # not stall the event loop.
 @router.get("/{entry_id}", responses={**msgpack_too(), **errors(404, 422, 503)})
-def entry(entry_id: EntryId, db: DbDep, request: Request):
+def entry(entry_id: EntryId, db: DbDep, request: Request, arrays: Literal["typed", "lists"] = "typed"):
+    """An entry's metadata; ``arrays=lists``: its small arrays as nested lists in JSON (docs/api.md, "Arrays")."""
     meta = db.reader.meta(entry_id)
-    return encode_response(request, {"entry_id": entry_id, "database": {"name": db.name, "version": db.version},
-                                     "meta": meta, "physics_ref": physics_ref(entry_id)})
+    tree = {"entry_id": entry_id, "database": {"name": db.name, "version": db.version}, "meta": meta,
+            "physics_ref": physics_ref(entry_id)}
+    if arrays == "lists" and not wants_msgpack(request):
+        tree = arrays_as_lists(tree, ENTRY_LIST_ARRAYS)
+    return encode_response(request, tree)
 
 
 @router.get("/{entry_id}/physics", response_class=Response,

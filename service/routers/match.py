@@ -24,9 +24,9 @@ OCTET = "application/octet-stream"
 
 
 async def _respond(request: Request, work, inline: bool = False) -> Response:
-    """Run ``work`` (query -> tree) and its encoding, in the threadpool unless ``inline``."""
+    """Run ``work`` (binary -> tree) and its encoding, in the threadpool unless ``inline``."""
     binary = wants_msgpack(request)
-    body = dumps(work(), binary) if inline else await run_in_threadpool(lambda: dumps(work(), binary))
+    body = dumps(work(binary), binary) if inline else await run_in_threadpool(lambda: dumps(work(binary), binary))
     return Response(body, media_type=MSGPACK if binary else JSON)
 
 
@@ -71,17 +71,19 @@ async def _match(request: Request, db, head, raw: bytes, settings, metrics) -> R
         if ftype is None:
             raise InvalidRequest("an application/octet-stream body needs ?format=obj|stl|ply|off|glb")
 
-        def work():
+        def work(binary):
             v, f = load_mesh_bytes(raw, ftype)
             matching.check_mesh(v, f, settings)
-            return matching.run(db, matching.mesh_query(v, f, opts, db, settings), settings, metrics.observe_search)
+            return matching.answer(db, matching.mesh_query(v, f, opts, db, settings), settings,
+                                   metrics.observe_search, binary)
     else:
         if request.scope.get("query_string") and request.query_params:
             raise InvalidRequest("query parameters apply to mesh-file bodies only; put options in the body")
         obj = decode_body(raw, mt)
 
-        def work():
-            return matching.run(db, matching.parse_request(obj, db, settings), settings, metrics.observe_search)
+        def work(binary):
+            return matching.answer(db, matching.parse_request(obj, db, settings), settings, metrics.observe_search,
+                                   binary)
         return await _respond(request, work, inline=_runs_on_event_loop(obj))
     return await _respond(request, work)
 
@@ -107,15 +109,17 @@ async def match_batch(request: Request, ctx: CtxDep):
     if len(req.queries) > settings.max_batch:
         raise BatchTooLarge(f"{len(req.queries)} queries, over the limit of {settings.max_batch}")
 
-    def work():
-        return {"database": db.ref, "results": [_batch_item(db, q, settings, metrics) for q in req.queries]}
+    def work(binary):
+        return {"database": db.ref, "results": [_batch_item(db, q, settings, metrics, binary) for q in req.queries]}
     return await _respond(request, work)
 
 
-def _batch_item(db, item, settings, metrics) -> dict:
-    """The response tree of one batch query, or its typed error ``{"error": {...}, "status": int}``."""
+def _batch_item(db, item, settings, metrics, binary: bool = True) -> dict:
+    """The response tree of one batch query (``binary``: for msgpack), or its typed error
+    ``{"error": {...}, "status": int}``."""
     try:
-        return matching.run(db, matching.parse_request(item, db, settings), settings, metrics.observe_search)
+        return matching.answer(db, matching.parse_request(item, db, settings), settings, metrics.observe_search,
+                               binary)
     except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
         status, body = error_body(exc)
         if status >= 500:

@@ -98,7 +98,8 @@ def _mutate(path, value):
     (("inertia",), {"dtype": "<f8", "shape": [3, 3], "data": base64.b64encode(np.full(9, np.inf).tobytes()).decode()},
      "NaN or infinite"),
     (("inertia",), {"dtype": "<f8", "shape": [9], "data": base64.b64encode(np.eye(3).tobytes()).decode()}, "shape"),
-    (("inertia",), [[1.0, 0.0, 0.0]] * 3, "exactly dtype"),
+    (("inertia",), [[1.0, 0.0, 0.0]] * 2, "shape must be"),  # nested lists are read, of the right shape only
+    (("inertia",), [[1.0, 0.0, 0.0], [0.0, True, 0.0], [0.0, 0.0, 1.0]], "numbers"),
     (("genus",), -1, "genus"),
     (("genus",), 1.0, "genus"),
     (("genus",), True, "genus"),

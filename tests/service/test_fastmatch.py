@@ -284,7 +284,7 @@ def _mutations(desc):
     nan_j[1, 1] = np.nan
     yield "inertia nan", {"descriptor": {**desc, "inertia": {**desc["inertia"], "data": nan_j.tobytes()}}}
     yield "inertia shape", {"descriptor": {**desc, "inertia": {**desc["inertia"], "shape": [9]}}}
-    yield "inertia list", {"descriptor": {**desc, "inertia": j.tolist()}}
+    yield "inertia of 9 numbers", {"descriptor": {**desc, "inertia": j.ravel().tolist()}}
     yield "genus negative", {"descriptor": {**desc, "genus": -1}}
     yield "genus float", {"descriptor": {**desc, "genus": 1.0}}
     yield "genus bool", {"descriptor": {**desc, "genus": True}}
@@ -372,6 +372,11 @@ def test_unusual_valid_bodies_fall_back(db, descriptors, kind):
                                                                        base64.b64encode(f0["T"]["data"]).decode()}}]}},
         "nested flags": {"descriptor": {**desc, "flags": {"list": [1, 2]}}},
         "density": {"descriptor": desc, "density": 1000.0},
+        "inertia as lists": {"descriptor": {**desc, "inertia": np.frombuffer(desc["inertia"]["data"], "<f8")
+                                            .reshape(3, 3).tolist()}},
+        "T as lists": {"descriptor": {**desc, "frames": [{**f0, "T": np.frombuffer(f0["T"]["data"], "<f8")
+                                                          .reshape(4, 4).tolist()}]}},
+        "arrays option": {"descriptor": desc, "arrays": "lists"},
     }
     for label, req in cases.items():
         raw = msgpack.packb(req, use_bin_type=True)

@@ -75,17 +75,21 @@ def encode_array(arr, binary=True):
 
 
 def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_BYTES):
-    """numpy array from its typed-array form, checked.
+    """numpy array from its typed-array form, or from nested lists when ``dtype`` is given, checked.
 
     Parameters
     ----------
-    obj : dict with "dtype", "shape", "data" (bytes or base64 str)
+    obj : dict with "dtype", "shape", "data" (bytes or base64 str); or, when
+        ``dtype`` is given, nested lists of numbers (JSON's plain form, docs/api.md "Arrays")
     name : str, used in error messages
     dtype : str, optional, required dtype code
     shape : tuple, optional, required shape (None entries match any size)
     """
+    if isinstance(obj, list) and dtype is not None:
+        return _from_lists(obj, name, dtype, shape, max_bytes)
     if not isinstance(obj, dict) or set(obj) != {"dtype", "shape", "data"}:
-        raise WireError(f"{name} must be an object with exactly dtype, shape and data")
+        raise WireError(f"{name} must be an object with exactly dtype, shape and data"
+                        + (" or nested lists of numbers" if dtype is not None else ""))
     code, shp, data = obj["dtype"], obj["shape"], obj["data"]
     if code not in DTYPES:
         raise WireError(f"{name}: dtype must be one of {sorted(DTYPES)}, got {code!r}")
@@ -95,7 +99,7 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
             or not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d < 2**40 for d in shp)):
         raise WireError(f"{name}: shape must be a list of at most 4 non-negative integers, got {shp!r}")
     if shape is not None and (len(shape) != len(shp) or any(e is not None and e != d for e, d in zip(shape, shp))):
-        raise WireError(f"{name}: shape must be {tuple('n' if e is None else e for e in shape)}, got {tuple(shp)}")
+        raise _shape_error(name, shape, shp)
     if isinstance(data, str):
         try:
             data = base64.b64decode(data, validate=True)
@@ -110,6 +114,47 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
     if len(data) != expected:
         raise WireError(f"{name}: data has {len(data)} bytes, shape {tuple(shp)} of {code} needs {expected}")
     return np.frombuffer(bytes(data), dtype=np.dtype(code)).reshape(shp).astype(DTYPES[code])
+
+
+def _shape_error(name, shape, got):
+    return WireError(f"{name}: shape must be {tuple('n' if e is None else e for e in shape)}, got {tuple(got)}")
+
+
+def _from_lists(obj, name, code, shape, max_bytes):
+    """The array of dtype ``code`` that nested lists of numbers ``obj`` hold (see :func:`decode_array`).
+
+    Every element must be an int or a float (not a bool, not a string; ints
+    only for an integer dtype) and fit the dtype; the lists must nest evenly.
+    """
+    if code not in DTYPES:
+        raise WireError(f"{name}: dtype must be one of {sorted(DTYPES)}, got {code!r}")
+    target = np.dtype(DTYPES[code])
+    try:
+        arr = np.array(obj, dtype=object)
+    except (ValueError, RecursionError):
+        raise WireError(f"{name}: nested lists of uneven lengths") from None
+    if arr.ndim > 4:
+        raise WireError(f"{name}: at most 4 nested levels, got {arr.ndim}")
+    if shape is not None and (arr.ndim != len(shape) or any(e is not None and e != d
+                                                            for e, d in zip(shape, arr.shape))):
+        raise _shape_error(name, shape, arr.shape)
+    if arr.size * target.itemsize > max_bytes:
+        raise WireError(f"{name}: shape {arr.shape} needs {arr.size * target.itemsize} bytes, over the limit of "
+                        f"{max_bytes}")
+    numbers = (int, float) if target.kind == "f" else (int,)
+    if not all(type(x) in numbers for x in arr.flat):
+        raise WireError(f"{name}: nested lists of {'numbers' if target.kind == 'f' else 'integers'} "
+                        "of even lengths expected")
+    if arr.size:
+        info = np.finfo(target) if target.kind == "f" else np.iinfo(target)
+        kind = float if target.kind == "f" else int  # Python numbers compare exactly, without warnings
+        try:
+            if min(arr.flat) < kind(info.min) or max(arr.flat) > kind(info.max):
+                raise OverflowError
+            return arr.astype(target)
+        except OverflowError:  # also float() of an int beyond float64
+            raise WireError(f"{name}: a value is out of the range of {code}") from None
+    return arr.astype(target)
 
 
 def _finite(arr, name):
