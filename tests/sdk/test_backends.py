@@ -287,3 +287,30 @@ def test_forcing_c_without_the_extension(monkeypatch):
     monkeypatch.setenv(native.ENV_VAR, "c")
     with pytest.raises(ImportError, match="not installed"):
         describe(V, F)
+
+
+@needs_c
+@pytest.mark.parametrize("mesh", ["valid", "degenerate"])
+def test_extension_does_not_leak(mesh):
+    import tracemalloc
+
+    v = np.ascontiguousarray(V if mesh == "valid" else V * [1.0, 1.0, 0.0])
+    f = np.ascontiguousarray(F, dtype=np.int64)
+
+    def run(n):
+        for _ in range(n):
+            try:
+                native._cdescribe.describe(v, f, "improved_voxel", 10, "surface")
+            except native._cdescribe.Error:
+                pass
+
+    run(50)
+    tracemalloc.start()
+    try:
+        run(10)
+        before = tracemalloc.get_traced_memory()[0]
+        run(2000)
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 20_000, f"{grown} bytes kept after 2000 calls"

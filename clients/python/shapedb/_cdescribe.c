@@ -131,8 +131,13 @@ static PyObject *py_describe(PyObject *self, PyObject *args)
     Py_END_ALLOW_THREADS
     if (rc == SHAPEDB_OK)
         out = build_result(d);
-    else
-        PyErr_SetObject(CDescribeError, Py_BuildValue("(iss)", rc, shapedb_status_name(rc), shapedb_errstr(ctx)));
+    else {
+        PyObject *err = Py_BuildValue("(iss)", rc, shapedb_status_name(rc), shapedb_errstr(ctx));
+        if (err) {
+            PyErr_SetObject(CDescribeError, err); /* does not steal err */
+            Py_DECREF(err);
+        }
+    }
     shapedb_descriptor_free(d);
     if (!cached_ctx)
         cached_ctx = ctx;
