@@ -9,7 +9,8 @@ both, while each call follows calls of its own backend as in an application:
 1. ``Client.match`` over loopback: ``shapedb serve --db DB`` on 127.0.0.1
    (one worker), the SDK's default options (local descriptor, improved
    voxel, grid 10, physics included), for a posed 10,000-triangle torus.
-   Median and p99 per backend, and the describe alone on the same mesh.
+   Median and p99 per backend, the describe alone on the same mesh, and the
+   request alone (the match of the descriptor computed beforehand).
 2. ``describe`` (default options) of the evaluation's queries: the query sets
    of ``bench/queries.py`` for a preset (``--queries`` per set, with the
    ``on_grid`` diagnostic set, as ``bench/evaluate.py`` draws them) and every
@@ -126,6 +127,8 @@ def bench_match(db: str, repeats: int, block: int, seed: int) -> None:
                     answers[b] = client.match(v, f)
             times = {b: [] for b in BACKENDS}
             desc = {b: [] for b in BACKENDS}
+            request = []  # the same match with the descriptor computed beforehand: the request alone
+            precomputed = describe(v, f)
             for i in range(0, repeats, block):
                 for b in BACKENDS if (i // block) % 2 == 0 else BACKENDS[::-1]:
                     native.set_backend(b)
@@ -133,6 +136,9 @@ def bench_match(db: str, repeats: int, block: int, seed: int) -> None:
                         times[b].append(timed(client.match, v, f)[0])
                     for _ in range(min(block, repeats - i)):
                         desc[b].append(timed(describe, v, f)[0])
+                    if b == "c":
+                        for _ in range(min(block, repeats - i)):
+                            request.append(timed(client.match, descriptor=precomputed)[0])
     finally:
         native.set_backend(None)
         proc.terminate()
@@ -145,6 +151,9 @@ def bench_match(db: str, repeats: int, block: int, seed: int) -> None:
         target = "  (target: median <= 3 ms with C)" if name == "Client.match" else ""
         print(f"   {name:>14}: c median {cm:7.2f} ms p99 {cp:7.2f} ms | numpy median {nm:7.2f} ms p99 {npp:7.2f} ms"
               f" | numpy / c: median {nm / cm:5.1f}x, p99 {npp / cp:5.1f}x{target}")
+    rm, rp = stats_ms(request)
+    print(f"   {'request alone':>14}: median {rm:7.2f} ms p99 {rp:7.2f} ms (Client.match(descriptor=...), the "
+          "descriptor computed beforehand; in the c blocks)")
     if not same:
         raise SystemExit("the backends answered differently")
 
