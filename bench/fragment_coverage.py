@@ -16,7 +16,9 @@ Databases
 Queries
     The evaluation's held-out fragments, :func:`bench.queries.fragment_queries`
     (other slab and beam, 20 to 100 pieces around an impact, seeds below
-    1000).
+    1000); or, as a diagnostic (``--queries-from pool``), cells of the
+    databases' own solids and plan from fractures no database holds
+    (seeds from :data:`POOL_QUERY_SEED_BASE`).
 Search
     Each entry is described like a database entry, in its canonical frame
     (``shapedb.geometry.describe``, improved voxel / surface / 10, frame 0;
@@ -42,7 +44,7 @@ IoU
     with the similarity and (unless too large) the stretch; so the oracle is
     at least the served answer's IoU by construction.
 
-``python bench/fragment_coverage.py [--sizes 60 200 600 2000 6000] [--queries 30]``
+``python bench/fragment_coverage.py [--sizes 60 200 600 2000 6000] [--queries 30] [--queries-from pool]``
 prints the command, the machine's load and one row per N, and fits the
 median's distance to 1 as a power law of N to tell where it reaches
 :data:`TARGET` (``bench.eval_stats.IOU_MEDIAN_TARGET["fragment"]``).
@@ -68,7 +70,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bench.eval_iou import StackedSurfaces, iou_against  # noqa: E402
 from bench.eval_stats import IOU_MEDIAN_TARGET  # noqa: E402
 from bench.evaluate import ORACLE_CANDIDATES  # noqa: E402
-from bench.queries import FRAGMENT_SEED_LIMIT, fragment_queries  # noqa: E402
+from bench.queries import FRAGMENT_SEED_LIMIT, Query, fragment_queries  # noqa: E402
 from builder.pipeline import apply_transform  # noqa: E402
 from builder.shapes import FRAGMENT_PLANS, FRAGMENT_SOLIDS, fracture_cells  # noqa: E402
 from shapedb.adapt import MAX_DISTANCE, MAX_LOG_STRETCH, residual_stretch  # noqa: E402
@@ -79,6 +81,11 @@ SIZES = (60, 200, 600, 2000, 6000)
 """Database sizes (fragment entries) of the default run."""
 SEED_BASE = 10 * FRAGMENT_SEED_LIMIT
 """Fracture seed of round 0; round r uses SEED_BASE + r (the queries' seeds are below FRAGMENT_SEED_LIMIT)."""
+POOL_QUERY_SEED_BASE = 20 * FRAGMENT_SEED_LIMIT
+"""Fracture seed of round 0 of the ``--queries-from pool`` queries (other fractures than any database's)."""
+QUERY_SOURCES = ("fragments", "pool")
+"""``fragments``: bench.queries.fragment_queries (held out: other solids); ``pool``: cells of the database's own
+solids and plan with other fracture seeds (in distribution), a diagnostic."""
 TARGET = IOU_MEDIAN_TARGET["fragment"]
 """Median adapted IoU the fragment set must reach."""
 KIND = "improved_voxel"
@@ -131,11 +138,11 @@ class Entries:
         return len(self.names)
 
 
-def fragment_pool(n_cells, plan=None, seed=0):
+def fragment_pool(n_cells, plan=None, seed=0, seed_base=SEED_BASE):
     """``n_cells`` admissible Voronoi cells of the fragment families' solids, shuffled: list of (name, v, f).
 
     Round r breaks each of ``FRAGMENT_SOLIDS`` once per ``(cells, impact)`` of ``plan`` with fracture
-    seed ``SEED_BASE + r``; rounds are added until the pool holds ``n_cells``, then a permutation
+    seed ``seed_base + r``; rounds are added until the pool holds ``n_cells``, then a permutation
     seeded by ``seed`` orders it and the first ``n_cells`` are returned.
     """
     plan = default_plan() if plan is None else tuple(plan)
@@ -146,8 +153,8 @@ def fragment_pool(n_cells, plan=None, seed=0):
     while len(pool) < n_cells:
         for kind in FRAGMENT_SOLIDS:
             for n, impact in plan:
-                cells, kept = fracture_cells(kind, n, SEED_BASE + r, bool(impact))
-                pool += [(f"{kind}-n{n}-seed{SEED_BASE + r}-impact{impact}-cell{c}", *cells[c]) for c in kept]
+                cells, kept = fracture_cells(kind, n, seed_base + r, bool(impact))
+                pool += [(f"{kind}-n{n}-seed{seed_base + r}-impact{impact}-cell{c}", *cells[c]) for c in kept]
         r += 1
     order = np.random.default_rng([seed, 7]).permutation(len(pool))[:n_cells]
     return [pool[i] for i in order]
@@ -298,17 +305,32 @@ def build_minutes(n_entries, cpu_per_entry=CPU_S_PER_ENTRY, workers=BUILD_WORKER
     return n_entries * cpu_per_entry / workers / 60.0
 
 
-def run(sizes=SIZES, n_queries=30, seed=0, plan=None, iou_n=64, coarse_n=16, progress=None):
+def pool_queries(n, plan=None, seed=0):
+    """``n`` in-distribution queries: cells of the database's solids and plan, other fracture seeds.
+
+    Returns
+    -------
+    list of bench.queries.Query (set ``pool``, kind the solid, in the solid's frame)
+    """
+    return [Query(f"pool-{i:03d}", "pool", name.split("-")[0], v, f, {"cell": name})
+            for i, (name, v, f) in enumerate(fragment_pool(n, plan, seed + 1, POOL_QUERY_SEED_BASE))]
+
+
+def run(sizes=SIZES, n_queries=30, seed=0, plan=None, iou_n=64, coarse_n=16, progress=None,
+        query_source="fragments"):
     """The measurement: dict with ``rows`` (:func:`summarize`), ``per_query``, ``fit`` and timings."""
     sizes = sorted({int(s) for s in sizes})
     if not sizes or sizes[0] < 1:
         raise ValueError(f"sizes must be positive, got {sizes}")
+    if query_source not in QUERY_SOURCES:
+        raise ValueError(f"query_source must be one of {QUERY_SOURCES}, got {query_source!r}")
     t0 = time.time()
     pool = fragment_pool(sizes[-1], plan, seed)
     t1 = time.time()
     entries = describe_entries(pool)
     t2 = time.time()
-    queries = fragment_queries(n_queries, seed)
+    queries = fragment_queries(n_queries, seed) if query_source == "fragments" else pool_queries(n_queries, plan,
+                                                                                                 seed)
     per_query = []
     for i, q in enumerate(queries):
         per_query.append(query_coverage(q, entries, sizes, iou_n, coarse_n))
@@ -367,18 +389,21 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0, help="seed of the queries and of the pool's order")
     ap.add_argument("--plan", type=parse_plan, default=None,
                     help="fractures per solid and round, 'cells:impact,...' (default: the demo preset's)")
+    ap.add_argument("--queries-from", choices=QUERY_SOURCES, default="fragments",
+                    help="held-out fragments (default) or in-distribution cells of the database's own generators")
     ap.add_argument("--quick", action="store_true", help="IoU grids 32 / 8 instead of 64 / 16")
     args = ap.parse_args(argv)
     iou_n, coarse_n = (32, 8) if args.quick else (64, 16)
     print("command: " + " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]))
     print(f"machine: {platform.node()}, {os.cpu_count()} cores; before: {_uptime()}")
-    res = run(args.sizes, args.queries, args.seed, args.plan, iou_n, coarse_n, progress=print)
+    res = run(args.sizes, args.queries, args.seed, args.plan, iou_n, coarse_n, progress=print,
+              query_source=args.queries_from)
     print(f"after: {_uptime()}")
     plan = ", ".join(f"{n}:{i}" for n, i in res["plan"])
     s = res["seconds"]
     print(f"plan (cells:impact per solid and round): {plan}; IoU grid {iou_n}^3, oracle pass {coarse_n}^3; "
-          f"{args.queries} queries; fracture {s['fracture']:.0f} s, describe {s['describe']:.0f} s, "
-          f"queries {s['queries']:.0f} s, total {s['total']:.0f} s")
+          f"{args.queries} queries ({args.queries_from}); fracture {s['fracture']:.0f} s, "
+          f"describe {s['describe']:.0f} s, queries {s['queries']:.0f} s, total {s['total']:.0f} s")
     print(format_table(res["rows"]))
     print(format_fit("adapted IoU median", res["fit"]))
     print(format_fit("oracle median", res["fit_oracle"]))

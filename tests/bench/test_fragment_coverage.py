@@ -113,3 +113,16 @@ def test_plan_parsing():
     for bad in ("4", "4:2", "x:1", "0:1"):
         with pytest.raises(ValueError, match="cells:impact"):
             fc.parse_plan(bad)
+
+
+def test_pool_queries_are_other_fractures_than_the_databases():
+    qs = fc.pool_queries(4)
+    assert len({q.qid for q in qs}) == 4
+    seeds = [int(q.params["cell"].split("seed")[1].split("-")[0]) for q in qs]
+    assert all(s >= fc.POOL_QUERY_SEED_BASE for s in seeds)
+    db_names = {name for name, _, _ in fc.fragment_pool(200)}
+    assert not db_names & {q.params["cell"] for q in qs}
+    res = fc.run((4,), 2, iou_n=IOU_N, coarse_n=COARSE_N, query_source="pool")
+    assert all(0.0 <= r["served"] <= r["oracle"] <= 1.0 for recs in res["per_query"] for r in recs)
+    with pytest.raises(ValueError, match="query_source"):
+        fc.run((4,), 1, query_source="cad")
