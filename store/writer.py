@@ -10,6 +10,8 @@
 * Resuming: the manifest holds the build key (the builder's ``build_key``).
   Reopening with the same key skips the ids already present in ``meta`` or
   ``failures``; another key is refused with a message saying what to do.
+  Reopening a complete database leaves it untouched, and ``manifest`` is the
+  stored final one.
 """
 
 from __future__ import annotations
@@ -34,6 +36,12 @@ class DatabaseWriter:
     ------
     BuildMismatchError if ``path`` holds a database with another build key.
     WriterError if the environment cannot be opened.
+
+    Attributes
+    ----------
+    manifest : dict, the manifest as stored: the final one when ``was_complete``, else the initial one
+    resumed : bool, whether ``path`` already held a database of this build key
+    was_complete : bool, whether that database was complete (nothing is written then)
     """
 
     def __init__(self, path, manifest):
@@ -56,11 +64,13 @@ class DatabaseWriter:
                 "rerun the same command to resume it, or choose another --out (or delete the directory)")
         self.resumed = old is not None
         self.was_complete = bool(old and old.get("complete"))
-        if old is not None:
-            manifest = dict(manifest, created=old.get("created", manifest["created"]))
-        self.manifest = manifest
-        if not self.was_complete:
-            self._put_manifest(dict(manifest, complete=False))
+        if self.was_complete:
+            self.manifest = old  # the stored final manifest: counts, checksum and report of the build
+        else:
+            if old is not None:
+                manifest = dict(manifest, created=old.get("created", manifest["created"]))
+            self.manifest = dict(manifest, complete=False)
+            self._put_manifest(self.manifest)
 
     def _put_manifest(self, manifest):
         with self.env.begin(write=True) as txn:
