@@ -20,8 +20,9 @@
  *     0..32768), k (1..max_k), include_physics (bool), frame ("normalized"),
  *     open_mesh ("hull" | "reject"); nothing after it;
  *   descriptor map: protocol 1, kind, grid (the database's), occupancy
- *     (default "surface"), volume and scale (finite > 0), center and moments
- *     (3 finite numbers; 0 <= m0 <= m1 <= m2), inertia (optional: <f8 [3, 3]
+ *     (default "surface"), volume and scale (numbers in the SDK's VOLUME_RANGE,
+ *     SCALE_RANGE), center and moments (3 numbers in CENTER_RANGE, MOMENT_RANGE;
+ *     m0 <= m1 <= m2), inertia (optional: <f8 [3, 3]
  *     finite, exactly symmetric), genus (optional: 0..2^31-1), flags (at most 15 ASCII keys
  *     to nil, bool, integer, float or ASCII string), frames (1..16 maps of T
  *     and, by kind, bits and centroids, as typed arrays {dtype, shape, data}
@@ -73,6 +74,11 @@ typedef struct {
     int kind;       /* the variant's kind (K_*) */
 } Variant;
 
+/* A closed range [lo, hi] of a descriptor's number (NaN is in none). */
+typedef struct {
+    double lo, hi;
+} Range;
+
 typedef struct {
     PyObject_HEAD
     int grid, n_bytes, surface;
@@ -82,6 +88,7 @@ typedef struct {
     PyObject *dbref;               /* bytes: the msgpack of {"name", "version"} */
     char ref_head[64], ref_tail[64]; /* physics_ref = head + entry id + tail */
     double sim_tol;                  /* the SDK's SIMILARITY_TOL */
+    Range volume, scale, center, moment; /* the SDK's VOLUME_RANGE, SCALE_RANGE, ... (shapedb.wire) */
     PyObject *mode_name[2];        /* "paper", "exact" */
 } FastMatch;
 
@@ -345,15 +352,21 @@ static int integer(const Val *v, int64_t lo, int64_t hi, int64_t *x)
     return *x >= lo && *x <= hi ? 0 : -1;
 }
 
-/* A list of 3 finite numbers. */
-static int vector3(const uint8_t *pos, const uint8_t *e, double out[3])
+/* A number in the range b (shapedb.wire._number). */
+static int in_range(const Val *v, Range b, double *x)
+{
+    return number(v, x) < 0 || !(b.lo <= *x && *x <= b.hi) ? -1 : 0;
+}
+
+/* A list of 3 numbers in the range b. */
+static int vector3(const uint8_t *pos, const uint8_t *e, Range b, double out[3])
 {
     Rd r;
     Val v;
     if (at(pos, e, &r, &v) < 0 || v.t != V_ARR || v.n != 3)
         return -1;
     for (int i = 0; i < 3; i++)
-        if (rd(&r, &v) < 0 || number(&v, &out[i]) < 0 || !isfinite(out[i]))
+        if (rd(&r, &v) < 0 || in_range(&v, b, &out[i]) < 0)
             return -1;
     return 0;
 }
@@ -540,11 +553,11 @@ static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8
     q->occ = fm->surface;
     if (p[D_OCC] && (at(p[D_OCC], e, &r, &v) < 0 || (q->occ = name_of(&v, fm->occs, N_OCCS)) < 0))
         return -1;
-    if (at(p[D_VOLUME], e, &r, &v) < 0 || number(&v, &q->volume) < 0 || !isfinite(q->volume) || !(q->volume > 0))
+    if (at(p[D_VOLUME], e, &r, &v) < 0 || in_range(&v, fm->volume, &q->volume) < 0)
         return -1;
-    if (at(p[D_SCALE], e, &r, &v) < 0 || number(&v, &q->scale) < 0 || !isfinite(q->scale) || !(q->scale > 0))
+    if (at(p[D_SCALE], e, &r, &v) < 0 || in_range(&v, fm->scale, &q->scale) < 0)
         return -1;
-    if (vector3(p[D_CENTER], e, q->center) < 0 || vector3(p[D_MOMENTS], e, q->moments) < 0)
+    if (vector3(p[D_CENTER], e, fm->center, q->center) < 0 || vector3(p[D_MOMENTS], e, fm->moment, q->moments) < 0)
         return -1;
     q->inertia = NULL;
     if (p[D_INERTIA] && (q->inertia = parse_inertia(p[D_INERTIA], e)) == NULL)
@@ -552,7 +565,7 @@ static int parse_descriptor(const FastMatch *fm, const uint8_t *pos, const uint8
     q->genus = -1;
     if (p[D_GENUS] && (at(p[D_GENUS], e, &r, &v) < 0 || integer(&v, 0, INT32_MAX, &q->genus) < 0))
         return -1;
-    if (!(0.0 <= q->moments[0] && q->moments[0] <= q->moments[1] && q->moments[1] <= q->moments[2]))
+    if (!(q->moments[0] <= q->moments[1] && q->moments[1] <= q->moments[2]))
         return -1;
     q->nflags = 0;
     if (p[D_FLAGS] && parse_flags(p[D_FLAGS], e, q) < 0)
@@ -1147,15 +1160,21 @@ static int set_variant(FastMatch *self, int slot, PyObject *item)
 static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
     static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", "physics_ref",
-                             "similarity_tol", NULL};
+                             "similarity_tol", "volume_range", "scale_range", "center_range", "moment_range",
+                             NULL};
     int grid;
     PyObject *kinds, *occs, *variants, *dbref;
     const char *ref;
     Py_ssize_t ref_len;
     double sim_tol;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#d", kwlist, &grid, &kinds, &occs, &variants, &dbref, &ref,
-                                     &ref_len, &sim_tol))
+    Range rg[4];
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#d(dd)(dd)(dd)(dd)", kwlist, &grid, &kinds, &occs, &variants,
+                                     &dbref, &ref, &ref_len, &sim_tol, &rg[0].lo, &rg[0].hi, &rg[1].lo, &rg[1].hi,
+                                     &rg[2].lo, &rg[2].hi, &rg[3].lo, &rg[3].hi))
         return NULL;
+    for (int i = 0; i < 4; i++)
+        if (!(isfinite(rg[i].lo) && isfinite(rg[i].hi) && rg[i].lo <= rg[i].hi))
+            return PyErr_Format(PyExc_ValueError, "%s must be (lo, hi), finite, lo <= hi", kwlist[7 + i]);
     if (grid < 4 || grid > 32)
         return PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
     if (!(sim_tol >= 0.0 && sim_tol < 1.0))
@@ -1174,6 +1193,10 @@ static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
     self->grid = grid;
     self->n_bytes = (grid * grid * grid + 7) / 8;
     self->sim_tol = sim_tol;
+    self->volume = rg[0];
+    self->scale = rg[1];
+    self->center = rg[2];
+    self->moment = rg[3];
     memcpy(self->ref_head, ref, (size_t)(hole - ref));
     self->ref_head[hole - ref] = '\0';
     strcpy(self->ref_tail, hole + 2);
@@ -1222,8 +1245,9 @@ static PyTypeObject FastMatchType = {
     .tp_name = "service.fastpath._fastmatch.FastMatch",
     .tp_basicsize = sizeof(FastMatch),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref, similarity_tol): the\n"
-              "compiled path of a msgpack descriptor query (see service/fastpath/__init__.py).",
+    .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref, similarity_tol,\n"
+              "volume_range, scale_range, center_range, moment_range): the compiled path of a msgpack\n"
+              "descriptor query (see service/fastpath/__init__.py).",
     .tp_new = FastMatch_new,
     .tp_dealloc = (destructor)FastMatch_dealloc,
     .tp_methods = FastMatch_methods,

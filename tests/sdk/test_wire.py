@@ -1,6 +1,7 @@
 """Wire forms round-trip, and malformed input gets a typed error."""
 
 import base64
+import re
 
 import msgpack
 import numpy as np
@@ -8,12 +9,17 @@ import pytest
 import trimesh
 
 from shapedb.errors import DescriptorError, WireError
-from shapedb.geometry import describe, distance
+from shapedb.geometry import describe, distance, native
+from shapedb.geometry.descriptor import query_mass
 from shapedb.geometry.frames import similarity_mask
-from shapedb.geometry.tolerances import SIMILARITY_TOL
+from shapedb.geometry.tolerances import COORD_MAX, EXTENT_MIN, SIMILARITY_TOL, VOLUME_MIN_REL
 from shapedb.wire import (
+    CENTER_RANGE,
     DESCRIPTOR_FIELDS,
     FRAME_FIELDS,
+    MOMENT_RANGE,
+    SCALE_RANGE,
+    VOLUME_RANGE,
     decode_array,
     descriptor_from_wire,
     descriptor_to_wire,
@@ -216,3 +222,85 @@ def test_the_decoder_requires_what_the_field_list_requires(kind):
             bare = {**w, "frames": [{k: v for k, v in fr.items() if k != field.name} for fr in w["frames"]]}
             with pytest.raises(DescriptorError, match=field.name):
                 descriptor_from_wire(bare)
+
+
+# ------------------------------------------------ the ranges of the numbers
+
+#: Each number of a descriptor and its range; vectors have three numbers in it.
+RANGES = {"volume": VOLUME_RANGE, "scale": SCALE_RANGE, "center": CENTER_RANGE, "moments": MOMENT_RANGE}
+BACKENDS = ["numpy"] + (["c"] if native.compiled() else [])
+
+
+def _with(key, x):
+    w = _wire()
+    w[key] = [x, x, x] if isinstance(w[key], list) else x
+    return w
+
+
+def test_the_ranges_follow_from_the_mesh_limits():
+    """Written out from docs/descriptors.md, sections 1 and 5, independently of shapedb.wire."""
+    assert (VOLUME_MIN_REL, EXTENT_MIN, COORD_MAX) == (1e-9, 1e-40, 1e40)
+    assert VOLUME_RANGE == pytest.approx((1e-129, 8e120), rel=1e-13)
+    assert SCALE_RANGE == pytest.approx((1e-43, 2e40), rel=1e-13)
+    assert CENTER_RANGE == (-COORD_MAX, COORD_MAX)
+    assert MOMENT_RANGE == pytest.approx((0.0, 1e6), rel=1e-13)
+
+
+@pytest.mark.parametrize("key", sorted(RANGES))
+@pytest.mark.parametrize("end", [0, 1])
+def test_numbers_at_the_ends_of_their_range_decode(key, end):
+    x = RANGES[key][end]
+    d = descriptor_from_wire(_with(key, x))
+    assert np.all(np.asarray(getattr(d, key)) == x)
+    m = query_mass(d)  # what the service answers as query_mass: finite at the ends
+    assert np.all(np.isfinite(m.inertia)) and np.isfinite(m.volume) and np.all(np.isfinite(m.center))
+
+
+@pytest.mark.parametrize("key", sorted(RANGES))
+@pytest.mark.parametrize("binary", [True, False])
+def test_numbers_outside_their_range_are_refused(key, binary):
+    lo, hi = RANGES[key]
+    outside = [float(np.nextafter(lo, -np.inf)), float(np.nextafter(hi, np.inf)), 1e300, -1e300, float("inf"),
+               float("nan"), True, "1"] + ([-1.0] if lo >= 0 else []) + ([0.0] if lo > 0 else [])
+    huge = [10**400, -(10**400)]  # JSON integers beyond float64 (msgpack has none)
+    for x in outside + ([] if binary else huge):
+        w = _with(key, x)
+        if binary:
+            w = msgpack.unpackb(msgpack.packb(w))
+        msg = f"{key} must be a number in [{float(lo)!r}, {float(hi)!r}], got"
+        with pytest.raises(DescriptorError, match=re.escape(msg)):
+            descriptor_from_wire(w)
+
+
+def test_scale_out_of_range_is_refused_with_or_without_inertia():
+    """A scale of 1e300 would give an infinite inertia L^7 M^T diag(l) M without the exact inertia."""
+    w = _wire()
+    for bare in (w, {k: v for k, v in w.items() if k != "inertia"}):
+        for x in (1e300, 0.0, -1.0, 1e-300):
+            with pytest.raises(DescriptorError, match="scale must be a number in"):
+                descriptor_from_wire({**bare, "scale": x})
+
+
+def _box(sides, center=(0.0, 0.0, 0.0)):
+    m = trimesh.creation.box((1.0, 1.0, 1.0))
+    return m.vertices * np.asarray(sides) + np.asarray(center), m.faces
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("name,sides,center", [
+    ("the largest cube", (2 * COORD_MAX,) * 3, (0.0, 0.0, 0.0)),
+    ("a needle across the whole range", (2 * COORD_MAX, 3.2e-5 * 2 * COORD_MAX, 3.2e-5 * 2 * COORD_MAX), (0, 0, 0)),
+    ("a small cube at the corner", (COORD_MAX / 4,) * 3, (COORD_MAX * 7 / 8,) * 3),
+    ("the smallest cube", (EXTENT_MIN,) * 3, (0.0, 0.0, 0.0)),
+    # largest side EXTENT_MIN, volume 1.024 VOLUME_MIN_REL diagonal^3: near both lower ends
+    ("the thinnest needle", (EXTENT_MIN, 3.2e-5 * EXTENT_MIN, 3.2e-5 * EXTENT_MIN), (0.0, 0.0, 0.0)),
+])
+def test_every_mesh_the_sdk_accepts_gives_numbers_in_range(backend, name, sides, center):
+    """Meshes at the edges of section 1's limits: their descriptors decode (both describe backends)."""
+    v, f = _box(sides, center)
+    assert np.abs(v).max() <= COORD_MAX
+    for kind in ("moment", "improved_voxel"):
+        d = describe(v, f, kind=kind, backend=backend)
+        back = descriptor_from_wire(msgpack.unpackb(msgpack.packb(descriptor_to_wire(d))))
+        assert back.scale == d.scale and back.volume == d.volume, name
+        assert np.all(np.isfinite(query_mass(back).inertia)), name

@@ -20,7 +20,8 @@ from hypothesis import strategies as st
 from support import Server, make_root
 
 from shapedb.geometry import describe
-from shapedb.wire import descriptor_to_wire, encode_array
+from shapedb.geometry.tolerances import COORD_MAX
+from shapedb.wire import MOMENT_RANGE, descriptor_to_wire, encode_array
 
 MSGPACK = "application/msgpack"
 LIMITS = {"SHAPEDB_MAX_BODY_BYTES": "200000", "SHAPEDB_MAX_VERTICES": "3000", "SHAPEDB_MAX_FACES": "6000",
@@ -139,10 +140,27 @@ def bad_bodies(binary):
         ("descriptor T not a similarity", {"descriptor": shear_t}, 422, "invalid_descriptor"),
         ("descriptor nan volume", {"descriptor": dict(d, volume=float("nan"))} if binary else
          {"descriptor": dict(d, volume="NaN")}, 422, "invalid_descriptor"),
+        *((f"descriptor {name}", {"descriptor": body}, 422, "invalid_descriptor")
+          for name, body in out_of_range(d)),
         ("descriptor grid 8", {"descriptor": wire_desc(binary, grid=8)}, 422, "grid_mismatch"),
         ("descriptor grid 99", {"descriptor": dict(d, grid=99)}, 422, "invalid_descriptor"),
         ("kind differs from descriptor", {"descriptor": d, "kind": "voxel"}, 422, "invalid_request"),
         ("query params with a body", None, 422, "invalid_request"),
+    ]
+
+
+def out_of_range(d):
+    """(name, descriptor) of descriptors with a number outside its range (shapedb.wire, VOLUME_RANGE ...)."""
+    bare = {k: v for k, v in d.items() if k != "inertia"}
+    return [
+        ("scale 1e300", dict(d, scale=1e300)),
+        ("scale 1e300, no inertia", dict(bare, scale=1e300)),
+        ("scale 0", dict(d, scale=0.0)),
+        ("scale negative, no inertia", dict(bare, scale=-2.0)),
+        ("scale 1e-300, no inertia", dict(bare, scale=1e-300)),
+        ("volume 1e300", dict(d, volume=1e300)),
+        ("center beyond COORD_MAX", dict(d, center=[0.0, 10 * COORD_MAX, 0.0])),
+        ("moments beyond the range", dict(bare, moments=[0.1, 0.2, 2 * MOMENT_RANGE[1]])),
     ]
 
 
@@ -167,6 +185,25 @@ def test_same_error_in_json_and_msgpack(http):
         ej = check_error(send(http, bj, False), sj)
         em = check_error(send(http, bm, True), sm)
         assert ej["code"] == em["code"], name
+
+
+def test_numbers_out_of_range_get_one_error_on_every_path(http):
+    """A msgpack body answered in msgpack is offered to the compiled path first; in JSON, or answered in
+    JSON, it is not: all three get the same 422, code and message, one per request and per batch slot."""
+    for (name, dj), (_, dm) in zip(out_of_range(wire_desc(False)), out_of_range(wire_desc(True))):
+        errors = [check_error(send(http, {"descriptor": dj}, False), 422, "invalid_descriptor"),
+                  check_error(send(http, {"descriptor": dm}, True), 422, "invalid_descriptor"),
+                  check_error(http.post("/v1/match", content=msgpack.packb({"descriptor": dm}, use_bin_type=True),
+                                        headers={"Content-Type": MSGPACK, "Accept": "application/json"}),
+                              422, "invalid_descriptor")]
+        assert len({(e["code"], e["message"]) for e in errors}) == 1, (name, errors)
+        key = name.split()[0]
+        assert errors[0]["message"].startswith(f"{key} must be a number in ["), (name, errors[0])
+        r = send(http, {"queries": [{"descriptor": dm}, {"descriptor": wire_desc(True)}]}, True,
+                 path="/v1/match/batch")
+        assert r.status_code == 200, r.content[:300]
+        slots = msgpack.unpackb(r.content)["results"]
+        assert slots[0] == {"error": errors[0], "status": 422} and "entry_id" in slots[1], (name, slots)
 
 
 def test_malformed_bodies(http):

@@ -32,7 +32,7 @@ from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import SIMILARITY_TOL
-from shapedb.wire import descriptor_to_wire
+from shapedb.wire import CENTER_RANGE, MOMENT_RANGE, SCALE_RANGE, VOLUME_RANGE, descriptor_to_wire
 from tests.conftest import reference_shapes
 
 SETTINGS = Settings()
@@ -270,6 +270,19 @@ def _mutations(desc):
     yield "kind", {"descriptor": {**desc, "kind": "voxels"}}
     yield "occupancy", {"descriptor": {**desc, "occupancy": "volume"}}
     yield "scale 0", {"descriptor": {**desc, "scale": 0.0}}
+    no_inertia = {k: v for k, v in desc.items() if k != "inertia"}
+    for key, (lo, hi) in NUMBER_RANGES.items():
+        for x in (float(np.nextafter(lo, -np.inf)), float(np.nextafter(hi, np.inf)), 1e300, -1e300):
+            if not lo <= x <= hi:
+                value = [x] * 3 if key in ("center", "moments") else x
+                yield f"{key} {x!r}", {"descriptor": {**desc, key: value}}
+                yield f"{key} {x!r}, no inertia", {"descriptor": {**no_inertia, key: value}}
+    yield "scale negative", {"descriptor": {**desc, "scale": -1.0}}
+    yield "scale 0, no inertia", {"descriptor": {**no_inertia, "scale": 0.0}}
+    yield "moment 2 beyond the range", {"descriptor": {**desc, "moments": [0.1, 0.2, 2 * MOMENT_RANGE[1]]}}
+    yield "volume int 0", {"descriptor": {**desc, "volume": 0}}
+    yield "scale int negative", {"descriptor": {**desc, "scale": -3}}
+    yield "moments int beyond the range", {"descriptor": {**desc, "moments": [0, 1, 2**40]}}
     yield "volume inf", {"descriptor": {**desc, "volume": float("inf")}}
     yield "volume bool", {"descriptor": {**desc, "volume": True}}
     yield "center 2", {"descriptor": {**desc, "center": [0.0, 1.0]}}
@@ -330,6 +343,10 @@ def _mutations(desc):
     yield "bad utf-8", good.replace(b"\xa4kind", b"\xa4k\xffnd", 1)
 
 
+#: The descriptor's numbers and their ranges (shapedb.wire).
+NUMBER_RANGES = {"volume": VOLUME_RANGE, "scale": SCALE_RANGE, "center": CENTER_RANGE, "moments": MOMENT_RANGE}
+
+
 @pytest.mark.parametrize("kind", ["moment", "voxel", "improved_voxel"])
 def test_refused_bodies_are_declined(db, descriptors, kind):
     desc = descriptors["l_shape", kind, "surface"]
@@ -338,6 +355,32 @@ def test_refused_bodies_are_declined(db, descriptors, kind):
         status, err = python_path(db, raw)
         assert 400 <= status < 500, f"{label}: the reference accepts it, the case tests nothing"
         assert fast_path(db, raw) is None, f"{label}: answered by the compiled path"
+
+
+@pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
+@pytest.mark.parametrize("inertia", [True, False])
+def test_numbers_at_the_ends_of_their_range(db, descriptors, kind, inertia):
+    """At each end of a number's range both paths answer, with the same bytes and finite arrays;
+    one step beyond it, the Python path's typed 422 (invalid_descriptor, naming the number and
+    its range) is the answer and the compiled path declines."""
+    desc = descriptors["box", kind, "surface"]
+    if not inertia:
+        desc = {k: v for k, v in desc.items() if k != "inertia"}
+    for key, (lo, hi) in NUMBER_RANGES.items():
+        for end, beyond in ((lo, np.nextafter(lo, -np.inf)), (hi, np.nextafter(hi, np.inf))):
+            for x, inside in ((end, True), (float(beyond), False)):
+                value = [x] * 3 if key in ("center", "moments") else x
+                raw = body({**desc, key: value}, include_physics=False)
+                if inside:
+                    got = msgpack.unpackb(assert_same(db, raw))
+                    for name, arr in (("T_inv", got["T_inv"]), ("inertia", got["query_mass"]["inertia"])):
+                        assert np.all(np.isfinite(np.frombuffer(arr["data"], "<f8"))), (key, x, name)
+                else:
+                    status, err = python_path(db, raw)
+                    assert status == 422 and err["error"]["code"] == "invalid_descriptor", (key, x, err)
+                    msg = f"{key} must be a number in [{float(lo)!r}, {float(hi)!r}], got"
+                    assert err["error"]["message"].startswith(msg), err
+                    assert fast_path(db, raw) is None, (key, x)
 
 
 @pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
@@ -506,23 +549,29 @@ def test_build_checks_its_inputs(db):
     good = (vi.index.scan, vi.row_ids, 1, vi.variant)
     kinds, occs = ("moment", "voxel", "improved_voxel"), ("surface", "nodes")
     ref = b"/v1/entries/{}/physics"
-    TOL = SIMILARITY_TOL
-    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, TOL)
+    LIMITS = SIMILARITY_TOL, VOLUME_RANGE, SCALE_RANGE, CENTER_RANGE, MOMENT_RANGE
+    FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):  # a voxel scan offered as improved
         FastMatch(db.grid, kinds, occs, (None, None, None, None, (vi.index.scan, vi.row_ids, 2, "x"), None),
-                  b"\x80", ref, TOL)
+                  b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):  # row ids of another length
         FastMatch(db.grid, kinds, occs, (None, None, (vi.index.scan, vi.row_ids[:-1], 1, "x"), None, None, None),
-                  b"\x80", ref, TOL)
+                  b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):  # another grid
-        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, TOL)
+        FastMatch(db.grid + 1, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):
-        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80", ref, TOL)
+        FastMatch(db.grid, ("voxel", "moment", "improved_voxel"), occs, (None,) * 6, b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):  # no place for the id
-        FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", b"/v1/entries/physics", TOL)
+        FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", b"/v1/entries/physics", *LIMITS)
     for bad in (-1e-6, 1.0, float("nan")):
         with pytest.raises(ValueError, match="similarity_tol"):
-            FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, bad)
+            FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, bad, *LIMITS[1:])
+    for i, name in enumerate(("volume_range", "scale_range", "center_range", "moment_range")):
+        for bad in ((1.0, 0.0), (float("nan"), 1.0), (0.0, float("inf"))):
+            ranges = list(LIMITS[1:])
+            ranges[i] = bad
+            with pytest.raises(ValueError, match=name):
+                FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, SIMILARITY_TOL, *ranges)
 
 
 # -------------------------------------------------------------------- batch

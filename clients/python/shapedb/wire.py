@@ -23,12 +23,39 @@ from shapedb.errors import DescriptorError, WireError
 from shapedb.geometry.descriptor import KINDS, Descriptor, Frame
 from shapedb.geometry.frames import similarity_mask
 from shapedb.geometry.grid import OCCUPANCY_RULES, check_grid, n_bytes, unpack
-from shapedb.geometry.tolerances import GENUS_MAX, GRID_MAX, GRID_MIN, MAX_FRAMES
+from shapedb.geometry.tolerances import (
+    COORD_MAX,
+    EXTENT_MIN,
+    GENUS_MAX,
+    GRID_MAX,
+    GRID_MIN,
+    MAX_FRAMES,
+    VOLUME_MIN_REL,
+)
 
 DTYPES = {"<f8": np.float64, "<f4": np.float32, "<i8": np.int64, "<i4": np.int32, "<u4": np.uint32, "|u1": np.uint8}
 #: Largest array accepted on decode, in bytes, unless the caller sets another.
 MAX_ARRAY_BYTES = 256 * 1024 * 1024
 PROTOCOL = 1
+
+#: The admissible closed range of each number of a descriptor: what a mesh the SDK
+#: accepts can give (docs/descriptors.md, sections 1 and 5). Its coordinates lie within
+#: +-COORD_MAX, so its volume is at most (2 COORD_MAX)^3 and its centre within +-COORD_MAX;
+#: its largest side is at least EXTENT_MIN and its volume above VOLUME_MIN_REL times its
+#: diagonal cubed, so the volume is above VOLUME_MIN_REL EXTENT_MIN^3 and the moments of its
+#: unit-volume copy (diagonal below VOLUME_MIN_REL^(-1/3)) below VOLUME_MIN_REL^(-2/3). The
+#: scale L = V^(1/3) is computed from the volume's bounds as normalization computes it. Within
+#: these, whatever the service derives (the inertia L^7 M^T diag(l) M, physics scaled by L^5)
+#: stays finite.
+VOLUME_RANGE = (VOLUME_MIN_REL * EXTENT_MIN**3, (2.0 * COORD_MAX) ** 3)
+SCALE_RANGE = tuple(1.0 / v ** (-1.0 / 3.0) for v in VOLUME_RANGE)
+CENTER_RANGE = (-COORD_MAX, COORD_MAX)
+MOMENT_RANGE = (0.0, VOLUME_MIN_REL ** (-2.0 / 3.0))
+
+
+def _range(r):
+    """``[lo, hi]``, each as the shortest text that reads back as the same float."""
+    return f"[{float(r[0])!r}, {float(r[1])!r}]"
 
 
 class WireField(NamedTuple):
@@ -45,10 +72,10 @@ DESCRIPTOR_FIELDS = (
     WireField("kind", "str, one of KINDS", True),
     WireField("grid", f"int in [{GRID_MIN}, {GRID_MAX}]", True),
     WireField("occupancy", "str, one of OCCUPANCY_RULES; absent: surface", False),
-    WireField("volume", "finite number > 0", True),
-    WireField("center", "list of 3 finite numbers", True),
-    WireField("scale", "finite number > 0", True),
-    WireField("moments", "list of 3 finite numbers, 0 <= m0 <= m1 <= m2", True),
+    WireField("volume", f"number in VOLUME_RANGE {_range(VOLUME_RANGE)}", True),
+    WireField("center", f"list of 3 numbers in CENTER_RANGE {_range(CENTER_RANGE)}", True),
+    WireField("scale", f"number in SCALE_RANGE {_range(SCALE_RANGE)}", True),
+    WireField("moments", f"list of 3 numbers in MOMENT_RANGE {_range(MOMENT_RANGE)}, m0 <= m1 <= m2", True),
     WireField("inertia", "typed array <f8 (3, 3), finite and symmetric; absent: implied by the moments", False),
     WireField("genus", f"int in [0, {GENUS_MAX}]; absent: unknown", False),
     WireField("flags", "map; absent: {}", False),
@@ -212,18 +239,19 @@ def _genus(obj):
     return g
 
 
-def _number(obj, key, positive=False):
+def _number(obj, key, bounds):
+    """The number ``obj[key]`` (an int or a float, not a bool) as a float in the closed range ``bounds``."""
     v = obj.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or (positive and v <= 0):
-        raise DescriptorError(f"{key} must be a finite{' positive' if positive else ''} number, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not bounds[0] <= v <= bounds[1]:  # NaN fails
+        raise DescriptorError(f"{key} must be a number in {_range(bounds)}, got {v!r}")
     return float(v)
 
 
-def _vector3(obj, key):
+def _vector3(obj, key, bounds):
     v = obj.get(key)
     if not isinstance(v, list) or len(v) != 3:
         raise DescriptorError(f"{key} must be a list of 3 numbers")
-    return np.array([_number({key: x}, key) for x in v])
+    return np.array([_number({key: x}, key, bounds) for x in v])
 
 
 def descriptor_from_wire(obj, max_frames=MAX_FRAMES):
@@ -244,10 +272,10 @@ def descriptor_from_wire(obj, max_frames=MAX_FRAMES):
     if occ not in OCCUPANCY_RULES:
         raise DescriptorError(f"occupancy must be one of {OCCUPANCY_RULES}, got {occ!r}")
     grid = check_grid(obj.get("grid"))
-    volume, scale = _number(obj, "volume", True), _number(obj, "scale", True)
-    center, moments = _vector3(obj, "center"), _vector3(obj, "moments")
-    if np.any(moments < 0) or np.any(np.diff(moments) < 0):
-        raise DescriptorError("moments must be non-negative and sorted ascending")
+    volume, scale = _number(obj, "volume", VOLUME_RANGE), _number(obj, "scale", SCALE_RANGE)
+    center, moments = _vector3(obj, "center", CENTER_RANGE), _vector3(obj, "moments", MOMENT_RANGE)
+    if np.any(np.diff(moments) < 0):
+        raise DescriptorError("moments must be sorted ascending")
     frames_in = obj.get("frames")
     if not isinstance(frames_in, list) or not 1 <= len(frames_in) <= max_frames:
         raise DescriptorError(f"frames must be a list of 1 to {max_frames} frames")
