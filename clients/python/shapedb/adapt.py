@@ -178,7 +178,8 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
     Returns
     -------
     Physics, still in the normalized frame, without sensitivities (they
-    describe the unstretched entry).
+    describe the unstretched entry); its mode shapes are the mixing's
+    float64 (not rounded back to the payload's float32).
     """
     if ph.frame != "normalized":
         raise ValueError("stretch_physics applies to normalized physics")
@@ -198,7 +199,7 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
         surface_inertia=stretch_inertia(ph.surface_inertia, s),
         eigenvalues=eig,
         frequencies_hz=np.sqrt(eig) / (2.0 * math.pi),
-        mode_shapes=shapes.astype(np.float32),
+        mode_shapes=shapes,
         pieces=[(v * s, f) for v, f in ph.pieces],
         primitives=[stretch_primitive(p, s) for p in ph.primitives],
         sensitivities=None,

@@ -22,6 +22,9 @@ from shapedb.wire import decode_array, encode_array
 PAYLOAD_FORMAT = 2
 """The payload format this SDK decodes (docs/database.md)."""
 
+SHAPES_DTYPE = {"normalized": np.float32, "query": np.float64}
+"""Wire dtype of the mode shapes per frame (:func:`encode_physics`)."""
+
 
 @dataclass(frozen=True)
 class Physics:
@@ -31,7 +34,10 @@ class Physics:
     tet_vertices (p, 3) float64, tets (q, 4) int32
     volume float, center (3,) float64, inertia (3, 3) float64 (unit density, from the tets)
     surface_inertia (3, 3) float64, the surface's (unit density; the stretch is fitted on it)
-    frequencies_hz (k,) float64, eigenvalues (k,) float64, mode_shapes (k, p, 3) float32
+    frequencies_hz (k,) float64, eigenvalues (k,) float64
+    mode_shapes (k, p, 3): float32 as stored (decoded payload), float64 once computed (stretched or
+        in the query frame: mass-normalized shapes scale as (rho L^3)^-1/2, beyond float32's range
+        for a query under about 1e-26 m or over about 1e24 m at 2500 kg/m^3)
     element_order int, the tetrahedra's polynomial order of the modal solve (2)
     sensitivities (3, k, k) float64 or None, the stretch sensitivities (normalized, unstretched entries)
     material dict (name, young, poisson, density)
@@ -144,7 +150,7 @@ class Physics:
             surface_inertia=(R.T @ self.surface_inertia @ R) * L**5 * (rho / self.density),
             frequencies_hz=freq,
             eigenvalues=(2 * np.pi * freq) ** 2,
-            mode_shapes=shapes.astype(np.float32),
+            mode_shapes=shapes,
             pieces=[(pos(v), f) for v, f in self.pieces],
             primitives=primitives,
             sensitivities=None,  # they describe the entry along its normalized axes
@@ -206,7 +212,11 @@ def decode_physics(blob: bytes | bytearray | memoryview | dict[str, Any]) -> Phy
 
 
 def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
-    """Wire dict of a Physics (normalized or query frame), same layout as the payload."""
+    """Wire dict of a Physics (normalized or query frame), same layout as the payload.
+
+    Mode shapes are ``<f4`` in the normalized frame (the payload's format) and ``<f8`` in the
+    query frame, where their scale ``(rho L^3)^-1/2`` can leave float32's range.
+    """
     def a(x: Any, dt: Any = None) -> Any:
         return encode_array(np.asarray(x, dtype=dt) if dt else np.asarray(x), binary)
 
@@ -220,7 +230,8 @@ def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
         "mass": {"volume": ph.volume, "mass": ph.mass, "center": a(ph.center, np.float64),
                  "inertia": a(ph.inertia, np.float64), "surface_inertia": a(ph.surface_inertia, np.float64)},
         "modes": {"material": ph.material, "eigenvalues": a(ph.eigenvalues, np.float64),
-                  "frequencies_hz": a(ph.frequencies_hz, np.float64), "shapes": a(ph.mode_shapes, np.float32),
+                  "frequencies_hz": a(ph.frequencies_hz, np.float64),
+                  "shapes": a(ph.mode_shapes, SHAPES_DTYPE[ph.frame]),
                   "element_order": ph.element_order,
                   **({} if ph.sensitivities is None else {"sensitivities": a(ph.sensitivities, np.float64)})},
         "collision": {"method": ph.collision_method,
