@@ -13,6 +13,7 @@ HEADER = Path(__file__).resolve().parents[2] / "clients" / "c" / "src" / "tolera
 def test_c_constants_equal_the_python_ones():
     defines = dict(re.findall(r"^#define\s+([A-Z][A-Z0-9_]*)\s+(\S+)\s*$", HEADER.read_text(), re.M))
     shared = sorted(n for n in defines if isinstance(getattr(tolerances, n, None), (int, float)))
-    assert {"SIMILARITY_TOL", "SKEW_TIE", "DEGENERATE_GAP", "GRID_MAX", "FRAME_TIE"} <= set(shared)
+    required = {"SIMILARITY_TOL", "SKEW_TIE", "DEGENERATE_GAP", "GRID_MAX", "FRAME_TIE", "COORD_MAX", "EXTENT_MIN"}
+    assert required <= set(shared)
     for name in shared:
         assert float(defines[name]) == float(getattr(tolerances, name)), name

@@ -7,7 +7,8 @@ import msgpack
 import numpy as np
 import pytest
 
-from shapedb.geometry import describe, distance, prepare_solid, surface_topology
+from shapedb.errors import MeshError
+from shapedb.geometry import describe, distance, native, prepare_solid, surface_topology
 from shapedb.wire import decode_array, descriptor_from_wire
 
 HERE = os.path.join(os.path.dirname(__file__), "..", "vectors")
@@ -65,3 +66,16 @@ def test_pairwise_distances():
                 assert d == pytest.approx(dist[i, j], abs=1e-9)
                 assert fi == frame[i, j]
         assert np.allclose(np.diag(dist), 0.0, atol=1e-9)  # each vector matches itself
+
+
+@pytest.mark.parametrize("backend", [pytest.param("c", marks=pytest.mark.skipif(
+    not native.compiled(), reason="shapedb was installed without its compiled describe")), "numpy"])
+def test_rejections(backend):
+    # errors/errors.msgpack: the meshes refused, with the code and message the C client gives too
+    cases = _load(os.path.join(HERE, "errors", "errors.msgpack"))["cases"]
+    assert len(cases) >= 5
+    for case in cases:
+        v, f = decode_array(case["vertices"]), decode_array(case["faces"])
+        with pytest.raises(MeshError) as exc:
+            describe(v, f, backend=backend)
+        assert (exc.value.code, str(exc.value)) == (case["code"], case["message"]), case["name"]

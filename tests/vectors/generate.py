@@ -14,6 +14,7 @@ import msgpack
 import numpy as np
 import trimesh
 
+from shapedb.errors import MeshError
 from shapedb.geometry import describe, distance
 from shapedb.geometry.mesh import prepare_solid
 from shapedb.geometry.topology import surface_topology
@@ -129,6 +130,49 @@ def shapes():
     return out
 
 
+def rejected():
+    """Meshes every implementation refuses, by name: (name, vertices (n, 3) float64, faces (m, 3) int64).
+
+    Around the coordinate range (COORD_MAX, EXTENT_MIN: before cleaning, and
+    the extent again after it), plus one of each earlier check.
+    """
+    box = trimesh.creation.box((2.0, 1.0, 0.5))
+    v, f = np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)
+    beyond = v.copy()
+    beyond[5, 1] = -3e40
+    nan = v.copy()
+    nan[3, 2] = np.nan
+    high = f.copy()
+    high[4, 1] = len(v)
+    return [
+        ("coordinate_beyond_coord_max", beyond, f),
+        ("scaled_1e100", v * 1e100, f),
+        ("scaled_1e150", v * 1e150, f),
+        ("scaled_1e-100", v * 1e-100, f),
+        ("too_small_after_cleaning", np.vstack([v * 1e-45, [[1.0, 1.0, 1.0]]]), f),  # the extra vertex is unused
+        ("nan_coordinate", nan, f),
+        ("face_index_high", v, high),
+        ("three_faces", v, f[:3]),
+    ]
+
+
+def write_errors():
+    """errors/errors.msgpack: each rejected mesh with the SDK's error code and message."""
+    cases = []
+    for name, v, f in rejected():
+        try:
+            describe(v, f, backend="numpy")
+        except MeshError as exc:
+            cases.append({"name": name, "vertices": encode_array(v), "faces": encode_array(f),
+                          "code": exc.code, "message": str(exc)})
+        else:
+            raise SystemExit(f"error vector {name} is accepted by the SDK")
+    os.makedirs(os.path.join(HERE, "errors"), exist_ok=True)
+    with open(os.path.join(HERE, "errors", "errors.msgpack"), "wb") as fh:
+        fh.write(msgpack.packb({"cases": cases}, use_bin_type=True))
+    return len(cases)
+
+
 def _signature(desc):
     return (desc.flags["degenerate"], len(desc.frames),
             [None if f.bits is None else f.bits.tobytes() for f in desc.frames])
@@ -179,7 +223,8 @@ def main():
         pairs[f"{kind}/{occ}"] = {"distance": encode_array(dist), "frame": encode_array(frame)}
     with open(os.path.join(HERE, "pairs.msgpack"), "wb") as fh:
         fh.write(msgpack.packb({"names": names, "grid": GRID, "pairs": pairs}, use_bin_type=True))
-    print(f"wrote {len(names)} vectors and pairs.msgpack to {HERE}", file=sys.stderr)
+    n_errors = write_errors()
+    print(f"wrote {len(names)} vectors, pairs.msgpack and {n_errors} rejections (errors/) to {HERE}", file=sys.stderr)
 
 
 if __name__ == "__main__":

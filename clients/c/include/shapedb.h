@@ -71,9 +71,10 @@ typedef enum shapedb_status {
     /* Mesh validation (docs/descriptors.md section 1), in check order. */
     SHAPEDB_ERR_SHAPE = 1,          /* mesh_shape: NULL arrays, bad counts   */
     SHAPEDB_ERR_EMPTY = 2,          /* empty_mesh: no vertex or no face      */
-    SHAPEDB_ERR_NONFINITE = 3,      /* non_finite: NaN or infinite coordinate */
+    SHAPEDB_ERR_NONFINITE = 3,      /* non_finite: NaN, infinite, |x| > 1e40  */
     SHAPEDB_ERR_INDEX = 4,          /* face_index: index < 0 or >= n          */
-    SHAPEDB_ERR_DEGENERATE = 5,     /* degenerate_mesh: < 4 faces, no volume  */
+    SHAPEDB_ERR_DEGENERATE = 5,     /* degenerate_mesh: box side < 1e-40,
+                                     * < 4 faces, no volume                   */
     SHAPEDB_ERR_NOT_WATERTIGHT = 6, /* not_watertight: open (policy reject)   */
     /* Descriptors and encodings. */
     SHAPEDB_ERR_DESCRIPTOR = 7,     /* invalid_descriptor: bad field/value    */

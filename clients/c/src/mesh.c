@@ -319,6 +319,46 @@ static void bounds(const double *v, size_t n, double lo[3], double hi[3])
     }
 }
 
+/* The largest side of the bounding box lo, hi (3 corners) within
+ * EXTENT_MIN, or SHAPEDB_ERR_DEGENERATE (mesh.py check_extent). No squares,
+ * which would underflow; zero passes: a mesh whose vertices coincide fails
+ * later, on its face count. */
+static int check_extent(shapedb_ctx *ctx, const double lo[3], const double hi[3])
+{
+    double side = hi[0] - lo[0];
+    int r;
+    for (r = 1; r < 3; r++)
+        side = hi[r] - lo[r] > side ? hi[r] - lo[r] : side;
+    if (0.0 < side && side < EXTENT_MIN)
+        return sdb_error(ctx, SHAPEDB_ERR_DEGENERATE,
+                         "the mesh is too small: its bounding box's largest side %.3g is below EXTENT_MIN = %g; "
+                         "scale it up (mass integrals reach the 7th power of the size)",
+                         side, EXTENT_MIN);
+    return SHAPEDB_OK;
+}
+
+/* Every |coordinate| of the n finite vertices within COORD_MAX, given their
+ * bounding box, or SHAPEDB_ERR_NONFINITE naming the first vertex that holds
+ * the largest magnitude (mesh.py check_arrays). */
+static int check_range(shapedb_ctx *ctx, const double *v, size_t n, const double lo[3], const double hi[3])
+{
+    double big = 0.0;
+    size_t i;
+    int r;
+    for (r = 0; r < 3; r++) {
+        big = -lo[r] > big ? -lo[r] : big;
+        big = hi[r] > big ? hi[r] : big;
+    }
+    if (!(big > COORD_MAX))
+        return SHAPEDB_OK;
+    for (i = 0; i < 3 * n && fabs(v[i]) != big; i++)
+        ;
+    return sdb_error(ctx, SHAPEDB_ERR_NONFINITE,
+                     "vertex %zu has a coordinate of magnitude %.3g, beyond COORD_MAX = %g; scale the mesh down "
+                     "(mass integrals reach the 7th power of the size)",
+                     i / 3, big, COORD_MAX);
+}
+
 int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
                       const int64_t *faces, size_t nf, sdb_solid *out)
 {
@@ -327,6 +367,7 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     uint32_t *rep = NULL, *deg = NULL;
     int64_t *f = NULL;
     double *v = NULL;
+    double lo[3], hi[3]; /* the bounding box of the input, then of the cleaned vertices */
     size_t i, m = 0, n = 0, r, merged = 0;
     int rc, closed;
 
@@ -343,6 +384,9 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
         for (i = 0; i < 3 * nv; i++)
             if (!isfinite(vertices[i]))
                 return sdb_error(ctx, SHAPEDB_ERR_NONFINITE, "vertex %zu has a NaN or infinite coordinate", i / 3);
+    bounds(vertices, nv, lo, hi);
+    if ((rc = check_range(ctx, vertices, nv, lo, hi)) != SHAPEDB_OK || (rc = check_extent(ctx, lo, hi)) != SHAPEDB_OK)
+        return rc;
     {
         int64_t lo, hi;
         index_range(faces, 3 * nf, &lo, &hi);
@@ -460,9 +504,13 @@ int sdb_prepare_solid(shapedb_ctx *ctx, const double *vertices, size_t nv,
     rep = NULL;
     deg = NULL;
     out->closed = 1;
-    {
-        double lo[3], hi[3], d2 = 0.0, diag;
+    if (n < nv) { /* cleaning dropped vertices: the box may have shrunk */
         bounds(v, n, lo, hi);
+        if ((rc = check_extent(ctx, lo, hi)) != SHAPEDB_OK)
+            goto fail;
+    }
+    {
+        double d2 = 0.0, diag;
         for (r = 0; r < 3; r++)
             d2 += (hi[r] - lo[r]) * (hi[r] - lo[r]);
         diag = sqrt(d2);

@@ -5,6 +5,11 @@
 
 /* A volume at or below this times the bounding-box diagonal cubed is degenerate. */
 #define VOLUME_MIN_REL 1e-9
+/* Largest coordinate magnitude, and smallest largest side of the bounding box, of a mesh:
+ * the mass integrals and the inertia of a frame reach the 7th power of the
+ * size, which stays within double's normal range (1e+-280 of 2.2e-308..1.8e308). */
+#define COORD_MAX 1e40
+#define EXTENT_MIN 1e-40
 /* Relative eigenvalue gap (over the largest) below which two moments are equal. */
 #define DEGENERATE_GAP 5e-3
 /* Skewness below which an axis sign is decided by the generic direction. */

@@ -4,6 +4,7 @@
 #include <string.h>
 
 #include "testutil.h"
+#include "tolerances.h"
 
 static const double CUBE_V[] = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0, 0, 0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1};
 static const int64_t CUBE_F[] = {0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7, 0, 1, 5, 0, 5, 4,
@@ -52,6 +53,44 @@ int main(void)
     expect(ctx, "NaN coordinate", v, 8, CUBE_F, 12, SHAPEDB_ERR_NONFINITE, "vertex 5");
     v[3 * 5 + 1] = -INFINITY;
     expect(ctx, "infinite coordinate", v, 8, CUBE_F, 12, SHAPEDB_ERR_NONFINITE, "vertex 5");
+
+    /* The coordinate range and the extent (COORD_MAX, EXTENT_MIN), checked
+     * before cleaning and, for the extent, again after it. */
+    memcpy(v, CUBE_V, sizeof CUBE_V);
+    v[3 * 5 + 1] = -2e40;
+    expect(ctx, "coordinate beyond -COORD_MAX", v, 8, CUBE_F, 12, SHAPEDB_ERR_NONFINITE,
+           "vertex 5 has a coordinate of magnitude 2e+40, beyond COORD_MAX = 1e+40");
+    for (i = 0; i < 24; i++)
+        v[i] = CUBE_V[i] * 1e100;
+    expect(ctx, "cube scaled by 1e100", v, 8, CUBE_F, 12, SHAPEDB_ERR_NONFINITE, "vertex 1 has a coordinate");
+    for (i = 0; i < 24; i++)
+        v[i] = CUBE_V[i] * 1e150;
+    expect(ctx, "cube scaled by 1e150", v, 8, CUBE_F, 12, SHAPEDB_ERR_NONFINITE, "beyond COORD_MAX");
+    for (i = 0; i < 24; i++)
+        v[i] = CUBE_V[i] * 1e-100;
+    expect(ctx, "cube scaled by 1e-100", v, 8, CUBE_F, 12, SHAPEDB_ERR_DEGENERATE,
+           "largest side 1e-100 is below EXTENT_MIN = 1e-40");
+    for (i = 0; i < 24; i++)
+        v[i] = CUBE_V[i] * 1e-45;
+    v[24] = v[25] = v[26] = 1.0; /* unreferenced: the input's box has side 1, the cleaned one 1e-45 */
+    expect(ctx, "too small after cleaning", v, 9, CUBE_F, 12, SHAPEDB_ERR_DEGENERATE,
+           "largest side 1e-45 is below EXTENT_MIN");
+    {
+        /* the limits themselves are accepted, with the analytic volume */
+        static const double S[2] = {COORD_MAX, EXTENT_MIN};
+        shapedb_mass mp;
+        size_t t;
+        for (t = 0; t < 2; t++) {
+            for (i = 0; i < 24; i++)
+                v[i] = CUBE_V[i] * S[t];
+            expect(ctx, t ? "cube of side EXTENT_MIN" : "cube of side COORD_MAX", v, 8, CUBE_F, 12, SHAPEDB_OK,
+                   NULL);
+            CHECK(shapedb_mass_properties(ctx, v, 8, CUBE_F, 12, &mp) == SHAPEDB_OK
+                      && fabs(mp.volume / (S[t] * S[t] * S[t]) - 1.0) < 1e-12
+                      && fabs(mp.inertia[0] / (S[t] * S[t] * S[t] * S[t] * S[t] / 6.0) - 1.0) < 1e-12,
+                  "cube of side %g: volume %g", S[t], mp.volume);
+        }
+    }
 
     memcpy(f, CUBE_F, sizeof CUBE_F);
     f[7] = 8;

@@ -1,5 +1,6 @@
 /* (1) The shared protocol vectors: recompute every descriptor variant from the
- * mesh and compare with the Python reference; then the pairwise distances. */
+ * mesh and compare with the Python reference; then the pairwise distances,
+ * and the meshes refused with the SDK's error code and message. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -258,6 +259,69 @@ static void pairs(const char *dir, vec *vs, size_t nvec)
     shapedb_ctx_free(ctx);
 }
 
+static int str_is(const msgpack_object *o, const char *s)
+{
+    return o && o->type == MSGPACK_OBJECT_STR && o->via.str.size == strlen(s)
+           && memcmp(o->via.str.ptr, s, o->via.str.size) == 0;
+}
+
+/* errors/errors.msgpack: meshes the SDK refuses, with its error code and
+ * message; describe and mass_properties refuse each with the same status
+ * name and the same message. */
+static void rejections(const char *dir)
+{
+    char path[4096];
+    size_t len, i, n = 0;
+    uint8_t *buf;
+    msgpack_unpacked u;
+    const msgpack_object *cases;
+    shapedb_ctx *ctx = shapedb_ctx_new(NULL);
+
+    snprintf(path, sizeof path, "%s/errors/errors.msgpack", dir);
+    buf = tu_read_file(path, &len);
+    CHECK(buf != NULL, "cannot read %s", path);
+    if (!buf || sdb_unpack(ctx, buf, len, &u) != SHAPEDB_OK) {
+        CHECK(0, "%s: %s", path, shapedb_errstr(ctx));
+        free(buf);
+        shapedb_ctx_free(ctx);
+        return;
+    }
+    cases = sdb_map_get(&u.data, "cases", NULL);
+    CHECK(cases && cases->type == MSGPACK_OBJECT_ARRAY && cases->via.array.size >= 5, "%s layout", path);
+    for (i = 0; cases && cases->type == MSGPACK_OBJECT_ARRAY && i < cases->via.array.size; i++) {
+        const msgpack_object *c = &cases->via.array.ptr[i], *nm = sdb_map_get(c, "name", NULL);
+        const msgpack_object *code = sdb_map_get(c, "code", NULL), *msg = sdb_map_get(c, "message", NULL);
+        const int nlen = nm && nm->type == MSGPACK_OBJECT_STR ? (int)nm->via.str.size : 1;
+        const char *name = nm && nm->type == MSGPACK_OBJECT_STR ? nm->via.str.ptr : "?";
+        size_t nv, nf;
+        double *v = tu_f64(c, "vertices", &nv);
+        int64_t *f = tu_i64(c, "faces", &nf);
+        CHECK(v && f && code && code->type == MSGPACK_OBJECT_STR && msg && msg->type == MSGPACK_OBJECT_STR,
+              "%.*s: missing fields", nlen, name);
+        if (v && f && code && msg) {
+            shapedb_descriptor *d = NULL;
+            shapedb_mass mass;
+            int k;
+            for (k = 0; k < 2; k++) {
+                const int rc = k ? shapedb_mass_properties(ctx, v, nv / 3, f, nf / 3, &mass)
+                                 : shapedb_describe(ctx, v, nv / 3, f, nf / 3, NULL, &d);
+                CHECK(str_is(code, shapedb_status_name(rc)) && str_is(msg, shapedb_errstr(ctx)),
+                      "%.*s (%s): %s '%s', the SDK's %.*s '%.*s'", nlen, name, k ? "mass" : "describe",
+                      shapedb_status_name(rc), shapedb_errstr(ctx), (int)code->via.str.size, code->via.str.ptr,
+                      (int)msg->via.str.size, msg->via.str.ptr);
+                CHECK(d == NULL, "%.*s: a descriptor for a refused mesh", nlen, name);
+            }
+            n++;
+        }
+        free(v);
+        free(f);
+    }
+    fprintf(stderr, "rejections: %zu meshes, the SDK's code and message\n", n);
+    msgpack_unpacked_destroy(&u);
+    free(buf);
+    shapedb_ctx_free(ctx);
+}
+
 int main(int argc, char **argv)
 {
     const char *dir = argc > 1 ? argv[1] : "../../tests/vectors";
@@ -270,6 +334,7 @@ int main(int argc, char **argv)
         one_vector(files[i], &vs[i], worst);
     fprintf(stderr, "vectors: %zu files, worst |dT| %.3g, worst |dcentroid| %.3g\n", n, worst[0], worst[1]);
     pairs(dir, vs, n < MAXV ? n : MAXV);
+    rejections(dir);
     for (i = 0; i < n; i++)
         for (k = 0; k < 5; k++)
             shapedb_descriptor_free(vs[i].mine[k]);
