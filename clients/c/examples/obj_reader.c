@@ -212,21 +212,48 @@ static int starts_with(const unsigned char *s, size_t n, const char *prefix)
     return n >= k && memcmp(s, prefix, k) == 0;
 }
 
+/* A magic prefix and the format it names. */
+typedef struct magic {
+    const char *prefix, *format;
+} magic;
+
+/* At the very start of the file (before a byte order mark or blanks). */
+static const magic BINARY_MAGIC[] = {
+    {"glTF", "binary glTF"},
+    {"Kaydara FBX Binary", "binary FBX"},
+    {"PK\003\004", "a ZIP archive (as 3MF and USDZ are)"},
+};
+/* After a byte order mark and blanks, and after STL, PLY and OFF. */
+static const magic TEXT_MAGIC[] = {
+    {"ISO-10303-21", "STEP"},
+    {"#VRML", "VRML"},
+    {"; FBX", "ASCII FBX"},
+    {"<", "XML (as COLLADA and X3D are)"},
+    {"{", "JSON (as glTF is)"},
+};
+
+/* The format of the first of the count magics that s (n bytes) starts with, or NULL. */
+static const char *match_magic(const unsigned char *s, size_t n, const magic *table, size_t count)
+{
+    size_t i;
+    for (i = 0; i < count; i++)
+        if (starts_with(s, n, table[i].prefix))
+            return table[i].format;
+    return NULL;
+}
+
 const char *obj_sniff_format(const unsigned char *head, size_t n, long long size)
 {
     size_t i = 0, t;
+    const char *format;
     if (n >= 84 && size >= 84) {
         unsigned long long count = (unsigned long long)head[80] | (unsigned long long)head[81] << 8
                                    | (unsigned long long)head[82] << 16 | (unsigned long long)head[83] << 24;
         if ((unsigned long long)size == 84 + 50 * count)
             return "binary STL"; /* its 80-byte header may well begin with "solid" */
     }
-    if (starts_with(head, n, "glTF"))
-        return "binary glTF";
-    if (starts_with(head, n, "Kaydara FBX Binary"))
-        return "binary FBX";
-    if (starts_with(head, n, "PK\003\004"))
-        return "a ZIP archive (as 3MF and USDZ are)";
+    if ((format = match_magic(head, n, BINARY_MAGIC, sizeof BINARY_MAGIC / sizeof BINARY_MAGIC[0])))
+        return format;
     if (starts_with(head, n, "\xef\xbb\xbf"))
         i = 3; /* a UTF-8 byte order mark */
     while (i < n && is_space((char)head[i]))
@@ -241,16 +268,8 @@ const char *obj_sniff_format(const unsigned char *head, size_t n, long long size
         ;
     if (t >= 3 && t <= 6 && (t == n || is_space((char)head[t])) && memcmp(head + t - 3, "OFF", 3) == 0)
         return "OFF"; /* OFF, COFF, NOFF, STOFF, 4OFF, ... */
-    if (starts_with(head, n, "ISO-10303-21"))
-        return "STEP";
-    if (starts_with(head, n, "#VRML"))
-        return "VRML";
-    if (starts_with(head, n, "; FBX"))
-        return "ASCII FBX";
-    if (starts_with(head, n, "<"))
-        return "XML (as COLLADA and X3D are)";
-    if (starts_with(head, n, "{"))
-        return "JSON (as glTF is)";
+    if ((format = match_magic(head, n, TEXT_MAGIC, sizeof TEXT_MAGIC / sizeof TEXT_MAGIC[0])))
+        return format;
     return memchr(head, '\0', n) ? "binary data" : NULL;
 }
 
