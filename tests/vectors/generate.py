@@ -179,12 +179,12 @@ def _signature(desc):
 
 
 def check_knife_edge(name, v, f, kind, occ):
-    ref = describe(v, f, kind=kind, grid=GRID, occupancy=occ)
+    ref = describe(v, f, kind=kind, grid=GRID, occupancy=occ, backend="numpy")  # the reference implementation
     for seed in (1.0, 2.0, 3.0):
         # A function of the coordinates, so that equal vertices stay equal.
         noise = np.sin(v @ np.array([12.9898, 78.233, 37.719]) * 1000.0 * seed)[:, None]
         pert = v * (1.0 + 1e-12 * noise)
-        if _signature(describe(pert, f, kind=kind, grid=GRID, occupancy=occ)) != _signature(ref):
+        if _signature(describe(pert, f, kind=kind, grid=GRID, occupancy=occ, backend="numpy")) != _signature(ref):
             raise SystemExit(f"vector {name} ({kind}/{occ}) sits on a knife edge: choose another transform")
     return ref
 
