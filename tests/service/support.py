@@ -1,4 +1,6 @@
-"""Fixtures and helpers of the service tests (no tests here): databases under a root, and a real uvicorn server.
+"""Helpers of the service tests (no tests here): databases under a root, a real uvicorn server, requests.
+
+The fixtures that start a server per module are in tests/service/conftest.py.
 
 The database is the builder's tiny one (``tests/tinydb.py: tiny_db_path()``).
 Variants of it (an entry removed, a payload corrupted) are derived with the
@@ -17,6 +19,7 @@ from pathlib import Path
 import lmdb
 import msgpack
 
+from service.codecs import MSGPACK
 from store import layout
 from tests.liveserver import REPO, START_TIMEOUT, TOKEN, Server, free_port  # noqa: F401 (re-exported)
 
@@ -106,3 +109,23 @@ def corrupt_db(src: Path, dst: Path) -> None:
 
 def payload_sha(blob: bytes) -> str:
     return hashlib.sha256(blob).hexdigest()
+
+
+def post_json(http, body, path="/v1/match"):
+    """POST ``body`` as JSON, asking for a JSON answer."""
+    return http.post(path, json=body, headers={"Accept": "application/json"})
+
+
+def post_msgpack(http, body, path="/v1/match"):
+    """POST ``body`` as msgpack, asking for a msgpack answer."""
+    return http.post(path, content=msgpack.packb(body, use_bin_type=True),
+                     headers={"Content-Type": MSGPACK, "Accept": MSGPACK})
+
+
+def strip_timing(tree):
+    """A response tree without its measured ``micros`` (the one key two equal answers may differ in)."""
+    if isinstance(tree, dict):
+        return {k: strip_timing(v) for k, v in tree.items() if k != "micros"}
+    if isinstance(tree, list):
+        return [strip_timing(v) for v in tree]
+    return tree

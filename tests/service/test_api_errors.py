@@ -17,7 +17,6 @@ import pytest
 import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support import Server, make_root
 
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import COORD_MAX
@@ -31,16 +30,8 @@ FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCh
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    root, db = make_root(tmp_path_factory.mktemp("errors"))
-    with Server(db, root, env=LIMITS) as s:
-        yield s
-
-
-@pytest.fixture(scope="module")
-def http(server):
-    with server.client() as c:
-        yield c
+def server_env():
+    return LIMITS
 
 
 def box():

@@ -17,7 +17,6 @@ import warnings
 import msgpack
 import numpy as np
 import pytest
-from support import Server, make_root
 
 from shapedb import Client
 from shapedb.errors import DegenerateMeshError, NonFiniteError, RequestRejectedError
@@ -27,19 +26,6 @@ from tests.conftest import reference_shapes
 
 MSGPACK = "application/msgpack"
 REL = 1e-9
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    root, db = make_root(tmp_path_factory.mktemp("extreme"))
-    with Server(db, root) as s:
-        yield s
-
-
-@pytest.fixture(scope="module")
-def http(server):
-    with server.client() as c:
-        yield c
 
 
 @pytest.mark.parametrize("s,code", [(1e300, "non_finite"), (10 * COORD_MAX, "non_finite"),

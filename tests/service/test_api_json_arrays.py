@@ -16,7 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 import trimesh
-from support import Server, make_root
+from support import post_json, post_msgpack, strip_timing
 
 from shapedb import messages
 from shapedb.geometry import describe
@@ -29,28 +29,6 @@ MATCH_PATHS = [("T",), ("T_inv",), ("query_mass", "center"), ("query_mass", "ine
 QUERY_PHYSICS_PATHS = [("physics", "mass", "center"), ("physics", "mass", "inertia"),
                        ("physics", "mass", "surface_inertia"), ("physics", "modes", "frequencies_hz"),
                        ("physics", "modes", "eigenvalues")]
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    root, db = make_root(tmp_path_factory.mktemp("json_arrays"))
-    with Server(db, root) as s:
-        yield s
-
-
-@pytest.fixture(scope="module")
-def http(server):
-    with server.client() as c:
-        yield c
-
-
-def post_json(http, body, path="/v1/match"):
-    return http.post(path, json=body, headers={"Accept": "application/json"})
-
-
-def post_msgpack(http, body):
-    return http.post("/v1/match", content=msgpack.packb(body, use_bin_type=True),
-                     headers={"Content-Type": MSGPACK, "Accept": MSGPACK})
 
 
 def typed_to_list(typed):
@@ -70,14 +48,6 @@ def put(tree, path, value):
     for key in path[:-1]:
         tree = tree[key]
     tree[path[-1]] = value
-
-
-def strip_timing(tree):
-    if isinstance(tree, dict):
-        return {k: strip_timing(v) for k, v in tree.items() if k != "micros"}
-    if isinstance(tree, list):
-        return [strip_timing(v) for v in tree]
-    return tree
 
 
 def expected_lists(typed_answer, paths):

@@ -19,7 +19,7 @@ import msgpack
 import numpy as np
 import pytest
 import trimesh
-from support import Server, derive_db, descriptors, make_root, payload_sha
+from support import Server, derive_db, descriptors, make_root, payload_sha, post_json, post_msgpack, strip_timing
 
 from service.index import BruteForceMoment, BruteForceVoxel, record_genus
 from shapedb.geometry import describe, improved_voxel_distance, surface_mass_properties
@@ -54,25 +54,10 @@ def server(db_root):
 
 
 @pytest.fixture(scope="module")
-def http(server):
-    with server.client() as c:
-        yield c
-
-
-@pytest.fixture(scope="module")
 def reader(db_root):
     r = DatabaseReader(str(db_root[1]))
     yield r
     r.close()
-
-
-def post_json(http, body, path="/v1/match"):
-    return http.post(path, json=body, headers={"Accept": "application/json"})
-
-
-def post_msgpack(http, body, path="/v1/match"):
-    return http.post(path, content=msgpack.packb(body, use_bin_type=True),
-                     headers={"Content-Type": MSGPACK, "Accept": MSGPACK})
 
 
 def unjson(tree, key=None):
@@ -85,14 +70,6 @@ def unjson(tree, key=None):
         return [unjson(v) for v in tree]
     if key == "physics" and isinstance(tree, str):
         return base64.b64decode(tree)
-    return tree
-
-
-def strip_timing(tree):
-    if isinstance(tree, dict):
-        return {k: strip_timing(v) for k, v in tree.items() if k != "micros"}
-    if isinstance(tree, list):
-        return [strip_timing(v) for v in tree]
     return tree
 
 

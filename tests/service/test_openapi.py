@@ -18,23 +18,14 @@ from __future__ import annotations
 import base64
 
 import msgpack
-import pytest
 import schemathesis
 from hypothesis import HealthCheck, reject, settings
 from schemathesis.checks import positive_data_acceptance
-from support import Server, make_root
 
 from service.app import create_app
 from service.codecs import MESH_FILE_TYPES, MSGPACK, MSGPACK_TYPES
 from service.settings import Settings
 from tests.liveserver import TOKEN
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    root, db = make_root(tmp_path_factory.mktemp("openapi"))
-    with Server(db, root) as s:
-        yield s
 
 
 def _schema():
