@@ -9,8 +9,10 @@ the task positions, so the order of commits does not matter). Workers run
 from __future__ import annotations
 
 import concurrent.futures
+import ctypes
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from contextlib import contextmanager
@@ -28,6 +30,28 @@ THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VEC
 
 IN_FLIGHT_PER_WORKER = 2
 """Tasks queued per worker: enough to keep it busy, few enough to bound memory."""
+
+PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal a Linux process gets when the thread that started it ends."""
+
+
+def _end_with_the_build(build_pid):
+    """Initializer of a pool worker: on Linux it gets SIGKILL when the build process ends, however
+    it ends (a SIGKILL of the build included); a worker whose build is already gone exits.
+
+    Workers are started by the build's main thread (``ProcessPoolExecutor.submit`` with the spawn
+    context), which lives as long as the build.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            prctl = ctypes.CDLL(None, use_errno=True).prctl
+        except (OSError, AttributeError):
+            prctl = None
+        if prctl is not None:
+            prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+            prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != build_pid:
+        os._exit(1)
 
 
 @contextmanager
@@ -60,7 +84,8 @@ def _pending(preset, from_meshes, limit, done):
 
 def _run_pool(tasks, options, workers, sink):
     ctx = multiprocessing.get_context("spawn")
-    with _single_threaded_children(), concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+    with _single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_end_with_the_build, initargs=(os.getpid(),)) as pool:
         in_flight = set()
         for task in tasks:
             in_flight.add(pool.submit(run_task, task, options))

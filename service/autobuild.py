@@ -8,7 +8,9 @@ per-session scheduling groups do not cancel the niceness). When the build exits 
 ``shapedb verify DIR`` checks it (also niced); then the pointer file of ``db_root``
 (service/loading.py) is pointed at DIR with its manifest checksum, and every worker's pointer
 poller loads it and swaps it in, as after an admin load. A build or a verification that fails
-leaves SMALL served; the progress record says why.
+leaves SMALL served; the progress record says why. The build and its verification end with
+the server however it ends (on Linux, ``prctl(PR_SET_PDEATHSIG)``: a SIGKILL of the server
+kills the build too, and the build's own workers end with the build, builder/runner.py).
 
 The progress record (store/progress.py, ``db_root/.shapedb-build.json``) is written here
 before the build starts and after it ends, and by the build itself as tasks finish;
@@ -18,6 +20,7 @@ build"). The build's output goes to ``db_root/.shapedb-build.log``.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -38,6 +41,44 @@ LOG_NAME = ".shapedb-build.log"
 
 STOP_SECONDS = 10.0
 """How long :meth:`BackgroundBuild.stop` waits for the build to exit after SIGTERM (then SIGKILL)."""
+
+PR_SET_PDEATHSIG = 1
+"""prctl(2) option: the signal a Linux process gets when the thread that started it ends."""
+
+
+def _prctl():
+    """libc's ``prctl`` (a ctypes function), or None off Linux."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+def child_ends_with_us(own_group: bool = False):
+    """A ``preexec_fn`` for ``subprocess``: the child gets SIGKILL when this process ends, even by
+    SIGKILL (Linux; elsewhere only ``own_group`` applies). ``nice`` and Python keep it across exec.
+
+    The signal comes when the *thread* that starts the child ends: start the child from a thread
+    that outlives it (one that waits for it). ``own_group`` also puts the child in a process group
+    of its own (its workers inherit it), as ``process_group=0`` does. The child exits at once if
+    this process is already gone when it sets the signal.
+    """
+    prctl, parent = _prctl(), os.getpid()  # looked up here: the child only calls it
+
+    def preexec() -> None:
+        if own_group:
+            os.setpgid(0, 0)
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+    return preexec
 
 
 def cli_command(*args: str) -> list[str]:
@@ -146,19 +187,19 @@ class BackgroundBuild:
               f"{self.settings.db}: {error} (log: {self.log_path})", file=sys.stderr, flush=True)
 
     def _spawn(self, log) -> subprocess.Popen | None:
-        """Start the build in its own process group (None if :meth:`stop` came first)."""
-        group = {"process_group": 0} if sys.version_info >= (3, 11) else {"preexec_fn": os.setpgrp}
+        """Start the build in its own process group, ending with this process (None if :meth:`stop`
+        came first). Called from the build's thread, which waits for it."""
         with self._lock:
             if self._stopping.is_set():
                 return None
             self._proc = subprocess.Popen(self.build_command(), stdin=subprocess.DEVNULL, stdout=log,
-                                          stderr=subprocess.STDOUT, **group)
+                                          stderr=subprocess.STDOUT, preexec_fn=child_ends_with_us(own_group=True))
             return self._proc
 
     def _verify(self) -> str | None:
         """None if ``shapedb verify`` finds the database sound, else its first problem."""
         check = subprocess.run(self._niced(cli_command("verify", self.out)), stdin=subprocess.DEVNULL,
-                               capture_output=True, text=True)
+                               capture_output=True, text=True, preexec_fn=child_ends_with_us())
         if check.returncode == 0:
             return None
         lines = check.stderr.strip().splitlines()

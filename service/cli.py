@@ -12,7 +12,7 @@ import sys
 def _starter_database(args) -> str | None:
     """The complete starter database of ``--build`` (built first in the foreground when it is
     not complete), or None when that build fails."""
-    from service.autobuild import cli_command, database_complete
+    from service.autobuild import child_ends_with_us, cli_command, database_complete
 
     starter = args.starter or os.path.join(os.path.dirname(os.path.abspath(args.db)), "starter")
     if database_complete(starter):
@@ -22,17 +22,35 @@ def _starter_database(args) -> str | None:
     cmd = cli_command("build", "--preset", args.starter_preset, "--out", starter)
     if args.build_workers is not None:
         cmd += ["--workers", str(args.build_workers)]
-    if subprocess.run(cmd, stdin=subprocess.DEVNULL).returncode != 0:
+    if subprocess.run(cmd, stdin=subprocess.DEVNULL, preexec_fn=child_ends_with_us()).returncode != 0:
         print(f"shapedb serve: the build of {starter} failed", file=sys.stderr)
         return None
     return starter
 
 
-def _exit_on_signal(signum, frame):
-    raise SystemExit(128 + signum)
+class _Stopped(Exception):
+    """SIGTERM outside uvicorn's own handler: before it serves, or the SIGTERM that uvicorn raises
+    again once it has shut down gracefully (single process)."""
+
+
+def _stop_on_sigterm(signum, frame):
+    raise _Stopped()
 
 
 def _serve(args) -> int:
+    """``shapedb serve``: 0 after a shutdown on SIGTERM or SIGINT (Ctrl-C), as uvicorn's own
+    supervisor (``--workers`` > 1) and its SIGINT; a single uvicorn process would otherwise end
+    by the SIGTERM it raises again (exit status 143). A background build is stopped first."""
+    previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
+    try:
+        return _serve_until_stopped(args)
+    except (_Stopped, KeyboardInterrupt):
+        return 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _serve_until_stopped(args) -> int:
     import uvicorn
 
     from service.autobuild import BackgroundBuild, database_complete
@@ -63,10 +81,6 @@ def _serve(args) -> int:
                 os.remove(settings.pointer_path)
         remove_progress(settings.build_record_path)
     build = None
-    if background:
-        # uvicorn re-raises the SIGTERM it shut down on once it has restored this handler:
-        # an exception here, so that the build is stopped below rather than left running.
-        signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
         if background:
             build = BackgroundBuild(args.build, os.path.abspath(args.db), settings, workers=args.build_workers,
