@@ -24,7 +24,7 @@ from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
 from shapedb.geometry.grid import OCCUPANCY_RULES
 from shapedb.geometry.tolerances import SIMILARITY_TOL
-from shapedb.wire import CENTER_RANGE, MOMENT_RANGE, SCALE_RANGE, VOLUME_RANGE
+from shapedb.wire import CENTER_RANGE, FRAME_ORIGIN_MAX, MOMENT_RANGE, SCALE_RANGE, VOLUME_RANGE
 
 _BATCH_HEAD = b"\x82" + msgpack.packb("database")  # a 2-entry map: database, results
 _RESULTS = msgpack.packb("results")
@@ -39,7 +39,7 @@ def build(db) -> FastMatch:
             variants.append(None if vi is None else (vi.index.scan, vi.row_ids, KINDS.index(vi.kind), vi.variant))
     return FastMatch(db.grid, KINDS, OCCUPANCY_RULES, tuple(variants), msgpack.packb(db.ref, use_bin_type=True),
                      PHYSICS_REF.encode("ascii"), SIMILARITY_TOL, VOLUME_RANGE, SCALE_RANGE, CENTER_RANGE,
-                     MOMENT_RANGE)
+                     MOMENT_RANGE, FRAME_ORIGIN_MAX)
 
 
 def applies(head, settings) -> bool:

@@ -26,7 +26,8 @@
  *     finite, exactly symmetric), genus (optional: 0..2^31-1), flags (at most 15 ASCII keys
  *     to nil, bool, integer, float or ASCII string), frames (1..16 maps of T
  *     and, by kind, bits and centroids, as typed arrays {dtype, shape, data}
- *     with bin data: T <f8 [4, 4] finite; bits |u1 [B], padding clear, at
+ *     with bin data: T <f8 [4, 4] finite, a similarity scaling by 1 / scale, its origin
+ *     within FRAME_ORIGIN_MAX / scale; bits |u1 [B], padding clear, at
  *     least one cell; centroids <f8 [count, 3] in [0, 1]).
  *
  * The response: the 15-entry map of matching.run(), in its order, with
@@ -89,6 +90,7 @@ typedef struct {
     char ref_head[64], ref_tail[64]; /* physics_ref = head + entry id + tail */
     double sim_tol;                  /* the SDK's SIMILARITY_TOL */
     Range volume, scale, center, moment; /* the SDK's VOLUME_RANGE, SCALE_RANGE, ... (shapedb.wire) */
+    double origin_max;                   /* the SDK's FRAME_ORIGIN_MAX */
     PyObject *mode_name[2];        /* "paper", "exact" */
 } FastMatch;
 
@@ -456,6 +458,15 @@ static int is_similarity(const double t[16], double tol)
     return 1;
 }
 
+/* Whether the similarity t scales by 1 / scale (its rows' squared norm times scale^2 within tol
+ * of 1) and moves the origin within origin_max / scale (shapedb.wire._frame_in_range). */
+static int frame_in_range(const double t[16], double scale, double tol, double origin_max)
+{
+    const double s2 = (t[0] * t[0] + t[1] * t[1]) + t[2] * t[2];
+    const double b = fmax(fmax(fabs(t[3]), fabs(t[7])), fabs(t[11]));
+    return fabs(s2 * (scale * scale) - 1.0) <= tol && b * scale <= origin_max;
+}
+
 static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *e, Req *q)
 {
     static const int64_t shape_t[2] = {4, 4};
@@ -480,7 +491,7 @@ static int parse_frames(const FastMatch *fm, const uint8_t *pos, const uint8_t *
         for (int i = 0; i < 16; i++)
             if (!isfinite(T[i]))
                 return -1;
-        if (!is_similarity(T, fm->sim_tol))
+        if (!is_similarity(T, fm->sim_tol) || !frame_in_range(T, q->scale, fm->sim_tol, fm->origin_max))
             return -1;
         q->T[f] = t;
         if (q->kind == K_MOMENT) {
@@ -1161,17 +1172,19 @@ static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
     static char *kwlist[] = {"grid", "kinds", "occupancies", "variants", "database", "physics_ref",
                              "similarity_tol", "volume_range", "scale_range", "center_range", "moment_range",
-                             NULL};
+                             "frame_origin_max", NULL};
     int grid;
     PyObject *kinds, *occs, *variants, *dbref;
     const char *ref;
     Py_ssize_t ref_len;
-    double sim_tol;
+    double sim_tol, origin_max;
     Range rg[4];
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#d(dd)(dd)(dd)(dd)", kwlist, &grid, &kinds, &occs, &variants,
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOSy#d(dd)(dd)(dd)(dd)d", kwlist, &grid, &kinds, &occs, &variants,
                                      &dbref, &ref, &ref_len, &sim_tol, &rg[0].lo, &rg[0].hi, &rg[1].lo, &rg[1].hi,
-                                     &rg[2].lo, &rg[2].hi, &rg[3].lo, &rg[3].hi))
+                                     &rg[2].lo, &rg[2].hi, &rg[3].lo, &rg[3].hi, &origin_max))
         return NULL;
+    if (!(isfinite(origin_max) && origin_max > 0.0))
+        return PyErr_Format(PyExc_ValueError, "frame_origin_max must be a finite number > 0");
     for (int i = 0; i < 4; i++)
         if (!(isfinite(rg[i].lo) && isfinite(rg[i].hi) && rg[i].lo <= rg[i].hi))
             return PyErr_Format(PyExc_ValueError, "%s must be (lo, hi), finite, lo <= hi", kwlist[7 + i]);
@@ -1197,6 +1210,7 @@ static PyObject *FastMatch_new(PyTypeObject *type, PyObject *args, PyObject *kw)
     self->scale = rg[1];
     self->center = rg[2];
     self->moment = rg[3];
+    self->origin_max = origin_max;
     memcpy(self->ref_head, ref, (size_t)(hole - ref));
     self->ref_head[hole - ref] = '\0';
     strcpy(self->ref_tail, hole + 2);
@@ -1246,8 +1260,8 @@ static PyTypeObject FastMatchType = {
     .tp_basicsize = sizeof(FastMatch),
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "FastMatch(grid, kinds, occupancies, variants, database, physics_ref, similarity_tol,\n"
-              "volume_range, scale_range, center_range, moment_range): the compiled path of a msgpack\n"
-              "descriptor query (see service/fastpath/__init__.py).",
+              "volume_range, scale_range, center_range, moment_range, frame_origin_max): the compiled\n"
+              "path of a msgpack descriptor query (see service/fastpath/__init__.py).",
     .tp_new = FastMatch_new,
     .tp_dealloc = (destructor)FastMatch_dealloc,
     .tp_methods = FastMatch_methods,

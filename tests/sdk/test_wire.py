@@ -17,6 +17,7 @@ from shapedb.wire import (
     CENTER_RANGE,
     DESCRIPTOR_FIELDS,
     FRAME_FIELDS,
+    FRAME_ORIGIN_MAX,
     MOMENT_RANGE,
     SCALE_RANGE,
     VOLUME_RANGE,
@@ -232,9 +233,20 @@ BACKENDS = ["numpy"] + (["c"] if native.compiled() else [])
 
 
 def _with(key, x):
+    """The box's wire descriptor with ``key`` set to x (each of three for a vector); a new scale
+    takes T along (T scales by 1 / scale) when x is a float."""
     w = _wire()
+    if key == "scale" and isinstance(x, float) and np.isfinite(x) and x > 0:
+        w["frames"] = [{**fr, "T": _times(fr["T"], w["scale"] / x)} for fr in w["frames"]]
     w[key] = [x, x, x] if isinstance(w[key], list) else x
     return w
+
+
+def _times(typed, factor, rows=slice(0, 3), cols=slice(0, 4)):
+    """The JSON typed (4, 4) array ``typed`` with ``[rows, cols]`` times ``factor``."""
+    t = decode_array(typed, "T", "<f8", (4, 4)).copy()
+    t[rows, cols] *= factor
+    return encode_array(t, binary=False)
 
 
 def test_the_ranges_follow_from_the_mesh_limits():
@@ -304,3 +316,39 @@ def test_every_mesh_the_sdk_accepts_gives_numbers_in_range(backend, name, sides,
         back = descriptor_from_wire(msgpack.unpackb(msgpack.packb(descriptor_to_wire(d))))
         assert back.scale == d.scale and back.volume == d.volume, name
         assert np.all(np.isfinite(query_mass(back).inertia)), name
+
+
+def test_frames_scale_by_one_over_scale():
+    """T = [[R / L, -R c / L], [0, 1]]: a frame whose scale is not 1 / scale is refused (a T of 1e140
+    with a scale of 1e10 would give an infinite inertia), within SIMILARITY_TOL either way."""
+    w = _wire()
+    bare = {k: v for k, v in w.items() if k != "inertia"}
+    for factor, ok in ((1e140, False), (1e-140, False), (10.0, False),
+                       (np.sqrt(1 + 2 * SIMILARITY_TOL), False), (np.sqrt(1 - 2 * SIMILARITY_TOL), False),
+                       (np.sqrt(1 + SIMILARITY_TOL / 2), True), (np.sqrt(1 - SIMILARITY_TOL / 2), True)):
+        for base in (w, bare):
+            changed = {**base, "frames": [{**fr, "T": _times(fr["T"], factor)} for fr in base["frames"]]}
+            if ok:
+                assert np.all(np.isfinite(query_mass(descriptor_from_wire(changed)).inertia))
+            else:
+                with pytest.raises(DescriptorError, match=r"frames\[0\]\.T must scale by 1 / scale"):
+                    descriptor_from_wire(changed)
+
+
+def test_frame_origins_within_the_range():
+    """|T[i, 3]| scale <= FRAME_ORIGIN_MAX (sqrt(3) COORD_MAX with the tolerance): the query frame's origin
+    is a point whose offset from the centre is within the coordinate range."""
+    w = _wire()
+    scale = w["scale"]
+    for row in range(3):
+        for x, ok in ((FRAME_ORIGIN_MAX * 0.999, True), (-FRAME_ORIGIN_MAX * 0.999, True),
+                      (FRAME_ORIGIN_MAX * 1.001, False), (-FRAME_ORIGIN_MAX * 1.001, False), (1e300, False)):
+            t = decode_array(w["frames"][0]["T"], "T", "<f8", (4, 4)).copy()
+            t[row, 3] = x / scale
+            changed = {**w, "frames": [{**w["frames"][0], "T": encode_array(t, binary=False)}]}
+            if ok:
+                back = descriptor_from_wire(changed)
+                assert np.all(np.isfinite(back.frames[0].T_inv))
+            else:
+                with pytest.raises(DescriptorError, match=r"frames\[0\]\.T moves the origin beyond"):
+                    descriptor_from_wire(changed)

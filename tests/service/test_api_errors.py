@@ -76,6 +76,8 @@ def bad_bodies(binary):
     sheared = np.eye(4)
     sheared[0, 1] = 0.5
     shear_t = dict(d, frames=[dict(d["frames"][0], T=encode_array(sheared, binary))])
+    huge = np.diag([1e140, 1e140, 1e140, 1.0])  # a similarity, but not of scale 1 / scale
+    huge_t = dict(d, scale=1e10, frames=[dict(d["frames"][0], T=encode_array(huge, binary))])
     flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
     big_v = np.random.default_rng(0).normal(size=(3001, 3))
     return [
@@ -129,6 +131,7 @@ def bad_bodies(binary):
         ("descriptor bits length", {"descriptor": short_bits}, 422, "invalid_encoding"),
         ("descriptor no frames", {"descriptor": dict(d, frames=[])}, 422, "invalid_descriptor"),
         ("descriptor T not a similarity", {"descriptor": shear_t}, 422, "invalid_descriptor"),
+        ("descriptor T not of scale 1 / scale", {"descriptor": huge_t}, 422, "invalid_descriptor"),
         ("descriptor nan volume", {"descriptor": dict(d, volume=float("nan"))} if binary else
          {"descriptor": dict(d, volume="NaN")}, 422, "invalid_descriptor"),
         *((f"descriptor {name}", {"descriptor": body}, 422, "invalid_descriptor")

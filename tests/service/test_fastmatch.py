@@ -32,7 +32,14 @@ from service.settings import Settings
 from service.state import LoadedDatabase, VariantIndex
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import SIMILARITY_TOL
-from shapedb.wire import CENTER_RANGE, MOMENT_RANGE, SCALE_RANGE, VOLUME_RANGE, descriptor_to_wire
+from shapedb.wire import (
+    CENTER_RANGE,
+    FRAME_ORIGIN_MAX,
+    MOMENT_RANGE,
+    SCALE_RANGE,
+    VOLUME_RANGE,
+    descriptor_to_wire,
+)
 from tests.conftest import reference_shapes
 
 SETTINGS = Settings()
@@ -262,6 +269,14 @@ def _mutations(desc):
         t = t0.copy()
         change(t)
         yield what, {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "data": t.tobytes()}}]}}
+    for what, factor in (("T scaled by 1e140", 1e140), ("T scaled by 1e-140", 1e-140),
+                         ("T scaled by 1 + 2 SIMILARITY_TOL", np.sqrt(1 + 2 * SIMILARITY_TOL))):
+        yield what, {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"], "data": rescaled(f0["T"]["data"],
+                                                                                                factor)}}]}}
+    far = t0.copy()
+    far[1, 3] = 2 * FRAME_ORIGIN_MAX / desc["scale"]
+    yield "T origin beyond the range", {"descriptor": {**desc, "frames": [{**f0, "T": {**f0["T"],
+                                                                                        "data": far.tobytes()}}]}}
     yield "no frames", {"descriptor": {**desc, "frames": []}}
     yield "17 frames", {"descriptor": {**desc, "frames": [f0] * 17}}
     yield "grid", {"descriptor": {**desc, "grid": desc["grid"] + 1}}
@@ -343,6 +358,13 @@ def _mutations(desc):
     yield "bad utf-8", good.replace(b"\xa4kind", b"\xa4k\xffnd", 1)
 
 
+def rescaled(data: bytes, factor: float) -> bytes:
+    """The <f8 (4, 4) T of ``data`` with its first three rows times ``factor``."""
+    t = np.frombuffer(data, "<f8").reshape(4, 4).copy()
+    t[:3] *= factor
+    return t.tobytes()
+
+
 #: The descriptor's numbers and their ranges (shapedb.wire).
 NUMBER_RANGES = {"volume": VOLUME_RANGE, "scale": SCALE_RANGE, "center": CENTER_RANGE, "moments": MOMENT_RANGE}
 
@@ -370,7 +392,11 @@ def test_numbers_at_the_ends_of_their_range(db, descriptors, kind, inertia):
         for end, beyond in ((lo, np.nextafter(lo, -np.inf)), (hi, np.nextafter(hi, np.inf))):
             for x, inside in ((end, True), (float(beyond), False)):
                 value = [x] * 3 if key in ("center", "moments") else x
-                raw = body({**desc, key: value}, include_physics=False)
+                changed = {**desc, key: value}
+                if key == "scale":  # T scales by 1 / scale: rescaled with it
+                    changed["frames"] = [{**fr, "T": {**fr["T"], "data": rescaled(fr["T"]["data"], desc["scale"] / x)}}
+                                         for fr in desc["frames"]]
+                raw = body(changed, include_physics=False)
                 if inside:
                     got = msgpack.unpackb(assert_same(db, raw))
                     for name, arr in (("T_inv", got["T_inv"]), ("inertia", got["query_mass"]["inertia"])):
@@ -381,6 +407,28 @@ def test_numbers_at_the_ends_of_their_range(db, descriptors, kind, inertia):
                     msg = f"{key} must be a number in [{float(lo)!r}, {float(hi)!r}], got"
                     assert err["error"]["message"].startswith(msg), err
                     assert fast_path(db, raw) is None, (key, x)
+
+
+@pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
+def test_frame_scale_and_origin_decided_as_the_python_path_decides(db, descriptors, kind):
+    """T's three rows times sqrt(1 + x SIMILARITY_TOL) (then s2 scale^2 - 1 is about x SIMILARITY_TOL),
+    or its origin moved to y FRAME_ORIGIN_MAX / scale, x and y around 1 (the edges): the compiled path
+    answers exactly when the Python path does, with its bytes."""
+    desc = descriptors["box", kind, "surface"]
+    f0 = desc["frames"][0]
+    t0 = np.frombuffer(f0["T"]["data"], "<f8").reshape(4, 4)
+    for edge in ("scale", "origin"):
+        seen = set()
+        for x in (0.0, 0.5, 0.999, 0.9999999, 1.0, 1.0000001, 1.001, 2.0, -0.5, -1.0000001, -2.0):
+            t = t0.copy()
+            if edge == "scale":
+                t[:3, :3] *= np.sqrt(1.0 + x * SIMILARITY_TOL)
+            else:
+                t[0, 3] = x * FRAME_ORIGIN_MAX / desc["scale"]
+            raw = body({**desc, "frames": [{**f0, "T": {**f0["T"], "data": t.tobytes()}}]}, include_physics=False)
+            seen.add(python_path(db, raw)[0])
+            assert_same(db, raw)  # answered and equal where the Python path answers, declined where it refuses
+        assert seen == {200, 422}, edge  # both sides of the edge are tried
 
 
 @pytest.mark.parametrize("kind", ["moment", "improved_voxel"])
@@ -490,10 +538,11 @@ class SyntheticDB:
 
 def synthetic_query(rng, kind: str, n_frames: int, near_bits=None) -> dict:
     frames = []
+    scale = float(rng.uniform(0.1, 3.0))
     for _ in range(n_frames):
         q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         T = np.eye(4)
-        T[:3, :3] = rng.uniform(0.5, 2.0) * q
+        T[:3, :3] = q / scale
         T[:3, 3] = rng.normal(size=3)
         fr = {"T": {"dtype": "<f8", "shape": [4, 4], "data": T.tobytes()}}
         if kind != "moment":
@@ -507,7 +556,7 @@ def synthetic_query(rng, kind: str, n_frames: int, near_bits=None) -> dict:
                 fr["centroids"] = {"dtype": "<f8", "shape": [a, 3], "data": rng.random((a, 3)).tobytes()}
         frames.append(fr)
     return {"protocol": 1, "kind": kind, "grid": GRID, "occupancy": "surface", "volume": 1.0,
-            "center": [0.0, 0.0, 0.0], "scale": float(rng.uniform(0.1, 3.0)),
+            "center": [0.0, 0.0, 0.0], "scale": scale,
             "moments": sorted(rng.random(3).tolist()), "frames": frames}
 
 
@@ -549,7 +598,7 @@ def test_build_checks_its_inputs(db):
     good = (vi.index.scan, vi.row_ids, 1, vi.variant)
     kinds, occs = ("moment", "voxel", "improved_voxel"), ("surface", "nodes")
     ref = b"/v1/entries/{}/physics"
-    LIMITS = SIMILARITY_TOL, VOLUME_RANGE, SCALE_RANGE, CENTER_RANGE, MOMENT_RANGE
+    LIMITS = SIMILARITY_TOL, VOLUME_RANGE, SCALE_RANGE, CENTER_RANGE, MOMENT_RANGE, FRAME_ORIGIN_MAX
     FastMatch(db.grid, kinds, occs, (None, None, good, None, None, None), b"\x80", ref, *LIMITS)
     with pytest.raises(ValueError):  # a voxel scan offered as improved
         FastMatch(db.grid, kinds, occs, (None, None, None, None, (vi.index.scan, vi.row_ids, 2, "x"), None),
@@ -572,6 +621,9 @@ def test_build_checks_its_inputs(db):
             ranges[i] = bad
             with pytest.raises(ValueError, match=name):
                 FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, SIMILARITY_TOL, *ranges)
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="frame_origin_max"):
+            FastMatch(db.grid, kinds, occs, (None,) * 6, b"\x80", ref, *LIMITS[:-1], bad)
 
 
 # -------------------------------------------------------------------- batch

@@ -30,6 +30,7 @@ from shapedb.geometry.tolerances import (
     GRID_MAX,
     GRID_MIN,
     MAX_FRAMES,
+    SIMILARITY_TOL,
     VOLUME_MIN_REL,
 )
 
@@ -51,6 +52,11 @@ VOLUME_RANGE = (VOLUME_MIN_REL * EXTENT_MIN**3, (2.0 * COORD_MAX) ** 3)
 SCALE_RANGE = tuple(1.0 / v ** (-1.0 / 3.0) for v in VOLUME_RANGE)
 CENTER_RANGE = (-COORD_MAX, COORD_MAX)
 MOMENT_RANGE = (0.0, VOLUME_MIN_REL ** (-2.0 / 3.0))
+#: A frame's T maps the query's frame onto the normalized one, x -> R (x - c) / L: its rows'
+#: squared norm s2 is 1 / L^2 (s2 L^2 within SIMILARITY_TOL of 1), and the query frame's
+#: origin lands at T[:3, 3] = -R c / L, each coordinate within sqrt(3) COORD_MAX / L (this
+#: bound on |T[i, 3]| L, with the tolerance). Both keep T's inverse and the inertia finite.
+FRAME_ORIGIN_MAX = 3.0**0.5 * COORD_MAX * (1.0 + SIMILARITY_TOL)
 
 
 def _range(r):
@@ -83,7 +89,8 @@ DESCRIPTOR_FIELDS = (
 )
 #: A frame's fields: T in every frame, bits for the voxel kinds, centroids for improved_voxel only.
 FRAME_FIELDS = (
-    WireField("T", "typed array <f8 (4, 4), finite, a similarity", True),
+    WireField("T", "typed array <f8 (4, 4), finite, a similarity scaling by 1 / scale, |T[i, 3]| scale <= "
+                   "FRAME_ORIGIN_MAX", True),
     WireField("bits", "typed array |u1 (n_bytes(grid),), padding bits clear, a cell set (voxel kinds)", False),
     WireField("centroids", "typed array <f8 (count, 3) in [0, 1], count = cells set (improved_voxel)", False),
 )
@@ -254,6 +261,19 @@ def _vector3(obj, key, bounds):
     return np.array([_number({key: x}, key, bounds) for x in v])
 
 
+def _frame_in_range(T, scale, i):
+    """DescriptorError unless the similarity T ((4, 4) float64) of frame i scales by 1 / ``scale`` and
+    moves the origin within FRAME_ORIGIN_MAX / ``scale`` (:data:`FRAME_ORIGIN_MAX`; the C path
+    evaluates the same IEEE operations)."""
+    (a0, a1, a2, b0), (_, _, _, b1), (_, _, _, b2) = T[:3].tolist()
+    s2 = a0 * a0 + a1 * a1 + a2 * a2
+    if not abs(s2 * (scale * scale) - 1.0) <= SIMILARITY_TOL:
+        raise DescriptorError(f"frames[{i}].T must scale by 1 / scale: the squared norm of its rows times "
+                              f"scale^2 is {s2 * (scale * scale)!r}, not 1 within SIMILARITY_TOL")
+    if not max(abs(b0), abs(b1), abs(b2)) * scale <= FRAME_ORIGIN_MAX:
+        raise DescriptorError(f"frames[{i}].T moves the origin beyond sqrt(3) COORD_MAX / scale")
+
+
 def descriptor_from_wire(obj, max_frames=MAX_FRAMES):
     """Descriptor from its wire dict (:data:`DESCRIPTOR_FIELDS`), every field validated.
 
@@ -288,6 +308,7 @@ def descriptor_from_wire(obj, max_frames=MAX_FRAMES):
         if not similarity_mask(T[None])[0]:
             raise DescriptorError(f"frames[{i}].T is not a similarity: the rows of its 3x3 block must be "
                                   f"orthogonal and of equal nonzero norm, its last row 0 0 0 1")
+        _frame_in_range(T, scale, i)
         bits = cent = None
         if kind != "moment":
             if "bits" not in fr:
