@@ -6,7 +6,9 @@ distance between coarse and fine tessellations for both occupancy rules, and
 the time to describe meshes of growing size against a baseline measured in
 the same run (the surface mass properties alone, one vectorized pass).
 
-Run: .venv/bin/python bench/bench_protocol.py
+Run: .venv/bin/python bench/bench_protocol.py (the SDK's active describe
+backend; ``SHAPEDB_DESCRIBE=numpy`` for the numpy reference, which
+docs/descriptors.md quotes).
 """
 
 import os
