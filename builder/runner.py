@@ -87,14 +87,19 @@ def _run_pool(tasks, options, workers, sink):
     with _single_threaded_children(), concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=ctx, initializer=_end_with_the_build, initargs=(os.getpid(),)) as pool:
         in_flight = set()
-        for task in tasks:
-            in_flight.add(pool.submit(run_task, task, options))
-            if len(in_flight) >= IN_FLIGHT_PER_WORKER * workers:
-                finished, in_flight = concurrent.futures.wait(in_flight, return_when="FIRST_COMPLETED")
-                for fut in finished:
-                    sink(fut.result())
-        for fut in concurrent.futures.as_completed(in_flight):
-            sink(fut.result())
+        try:
+            for task in tasks:
+                in_flight.add(pool.submit(run_task, task, options))
+                if len(in_flight) >= IN_FLIGHT_PER_WORKER * workers:
+                    finished, in_flight = concurrent.futures.wait(in_flight, return_when="FIRST_COMPLETED")
+                    for fut in finished:
+                        sink(fut.result())
+            for fut in concurrent.futures.as_completed(in_flight):
+                sink(fut.result())
+        except BaseException:
+            for fut in in_flight:  # a refused write stops the build: queued tasks never start
+                fut.cancel()
+            raise
 
 
 def _run_dask(tasks, options, address, sink):

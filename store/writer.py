@@ -12,16 +12,72 @@
   ``failures``; another key is refused with a message saying what to do.
   Reopening a complete database leaves it untouched, and ``manifest`` is the
   stored final one.
+* A write the disk refuses (ENOSPC, EIO, ...) aborts its transaction, so the
+  entries committed before it stay; it raises :class:`WriterError` naming the
+  errno and the space left, and a rerun of the same build resumes.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+from contextlib import contextmanager
 
 import lmdb
 
 from store import layout
 from store.errors import BuildMismatchError, WriterError
+
+FULL_DISK_BYTES = 1 << 20
+"""Free space (bytes) below which a refused write is reported as a full disk (an entry is ~0.2 MiB)."""
+
+_ERRNO_OF_MESSAGE = {os.strerror(code): code for code in errno.errorcode}
+"""errno by its strerror text: py-lmdb's ``lmdb.Error`` carries only ``"mdb_call: <strerror>"``."""
+
+
+def lmdb_errno(exc):
+    """The errno (int) an ``lmdb.Error`` reports in its message, or None when it names none."""
+    text = str(exc)
+    for message in (text.rsplit(": ", 1)[-1], text):
+        if message in _ERRNO_OF_MESSAGE:
+            return _ERRNO_OF_MESSAGE[message]
+    return None
+
+
+def _errno_name(exc):
+    code = lmdb_errno(exc)
+    return f"{errno.errorcode[code]} ({os.strerror(code)})" if code is not None else f"{type(exc).__name__}: {exc}"
+
+
+def _free_bytes(path):
+    try:
+        st = os.statvfs(path)
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
+
+
+@contextmanager
+def disk_write(path, what):
+    """Turn an ``lmdb.Error`` raised while writing ``what`` (str) to ``path`` into a WriterError
+    naming the errno and the free space of the file system; its ``errno`` attribute is the errno or None.
+
+    LMDB reports a short write (the usual form of a full disk) as EIO, so a disk with no room left
+    is named as such whatever the errno.
+    """
+    try:
+        yield
+    except lmdb.Error as exc:
+        code = lmdb_errno(exc)
+        name = _errno_name(exc)
+        free = _free_bytes(path)
+        room = "" if free is None else f"; {free} bytes free on its file system"
+        if free is not None and free < FULL_DISK_BYTES:
+            room += " (the disk is full)"
+        err = WriterError(f"cannot write {what} to {path}: {name}{room}. The entries committed before it are "
+                          "kept: fix the disk and rerun the same command to resume")
+        err.errno = code
+        raise err from exc
 
 
 class DatabaseWriter:
@@ -51,8 +107,13 @@ class DatabaseWriter:
             self.env = lmdb.open(self.path, map_size=layout.MAP_SIZE, max_dbs=layout.MAX_DBS, subdir=True,
                                  sync=True, metasync=True, readahead=False)
         except lmdb.Error as exc:
-            raise WriterError(f"cannot open {self.path} for writing: {exc}") from None
-        self.dbs = {name: self.env.open_db(name, create=True) for name in layout.ALL_DBS}
+            raise WriterError(f"cannot open {self.path} for writing: {_errno_name(exc)}") from None
+        try:
+            with disk_write(self.path, "the sub-databases"):
+                self.dbs = {name: self.env.open_db(name, create=True) for name in layout.ALL_DBS}
+        except WriterError:
+            self.env.close()
+            raise
         with self.env.begin(db=self.dbs[layout.DB_MANIFEST]) as txn:
             raw = txn.get(layout.MANIFEST_KEY)
         old = layout.unpack(raw) if raw is not None else None
@@ -73,7 +134,7 @@ class DatabaseWriter:
             self._put_manifest(self.manifest)
 
     def _put_manifest(self, manifest):
-        with self.env.begin(write=True) as txn:
+        with disk_write(self.path, "the manifest"), self.env.begin(write=True) as txn:
             txn.put(layout.MANIFEST_KEY, layout.pack(manifest), db=self.dbs[layout.DB_MANIFEST])
 
     def done_ids(self):
@@ -86,9 +147,14 @@ class DatabaseWriter:
         return out
 
     def write(self, result):
-        """Commit one TaskResult (entry or failure) in one transaction."""
+        """Commit one TaskResult (entry or failure) in one transaction.
+
+        Raises
+        ------
+        WriterError when the disk refuses the write (nothing of this result is kept then).
+        """
         key = layout.encode_id(result.id)
-        with self.env.begin(write=True) as txn:
+        with disk_write(self.path, f"entry {result.id}"), self.env.begin(write=True) as txn:
             if result.ok:
                 meta, descriptors, payload = result.records
                 txn.put(key, meta, db=self.dbs[layout.DB_META])
@@ -121,7 +187,8 @@ class DatabaseWriter:
         manifest = dict(self.manifest, complete=True, completed=layout.utc_now(), entries=entries, failures=failures,
                         checksum=checksum, report=report)
         self._put_manifest(manifest)
-        self.env.sync(True)
+        with disk_write(self.path, "the final sync"):
+            self.env.sync(True)
         self.manifest = manifest
         return manifest
 
