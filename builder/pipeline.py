@@ -21,7 +21,6 @@ Stages (names used in timings and failure records)::
 
 from __future__ import annotations
 
-import hashlib
 import time
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
@@ -46,7 +45,7 @@ from shapedb.geometry import (
 )
 from shapedb.payload import PAYLOAD_FORMAT
 from shapedb.wire import encode_array
-from store.layout import pack
+from store.layout import pack, payload_checksums
 
 VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
 STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
@@ -258,7 +257,7 @@ def meta_record(task, parts, payload):
     ----------
     task : builder.shapes.Task
     parts : EntryParts
-    payload : bytes, the packed payload record (its size and SHA-256 are recorded)
+    payload : bytes, the packed payload record (its size, CRC32 and SHA-256 are recorded)
     """
     normalized = parts.normalized
     return {
@@ -269,7 +268,7 @@ def meta_record(task, parts, payload):
                    "tet_vertices": int(len(parts.tet_vertices)), "tets": int(len(parts.tets)),
                    "pieces": int(len(parts.collision.pieces))},
         "frequencies_hz": encode_array(parts.modes.frequencies_hz.astype(np.float64)),
-        "payload_bytes": len(payload), "payload_sha256": hashlib.sha256(payload).hexdigest(),
+        "payload_bytes": len(payload), **payload_checksums(payload),
     }
 
 

@@ -12,6 +12,7 @@ from store.errors import (
     DatabaseError,
     EntryNotFoundError,
     IncompleteDatabaseError,
+    PayloadCorruptError,
     UnsupportedFormatError,
     WriterError,
 )
@@ -20,5 +21,6 @@ from store.reader import DatabaseReader
 from store.writer import DatabaseWriter
 
 __all__ = ["FORMAT_VERSION", "decode_id", "encode_id", "DatabaseReader", "DatabaseWriter", "DatabaseError",
-           "CorruptDatabaseError", "EntryNotFoundError", "IncompleteDatabaseError", "UnsupportedFormatError",
+           "CorruptDatabaseError", "EntryNotFoundError", "IncompleteDatabaseError", "PayloadCorruptError",
+           "UnsupportedFormatError",
            "BuildMismatchError", "WriterError"]

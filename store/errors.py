@@ -11,6 +11,17 @@ class CorruptDatabaseError(DatabaseError):
     code = "database_corrupt"
 
 
+class PayloadCorruptError(CorruptDatabaseError):
+    """A payload blob that does not match the checksum its meta record stores (docs/database.md,
+    "Integrity at read"); ``entry_id`` names the entry. Other entries are not affected."""
+
+    code = "data_corrupt"
+
+    def __init__(self, entry_id, message):
+        super().__init__(message)
+        self.entry_id = int(entry_id)
+
+
 class UnsupportedFormatError(DatabaseError):
     """A database of another on-disk format version (docs/database.md): rebuild it."""
 

@@ -3,6 +3,7 @@
 import datetime
 import hashlib
 import struct
+import zlib
 
 import msgpack
 
@@ -27,6 +28,34 @@ MAX_DBS = 8
 MAP_SIZE = 1 << 40
 
 _ID = struct.Struct(">Q")
+
+PAYLOAD_CRC32 = "payload_crc32"
+"""Meta field: zlib.crc32 (int) of the payload blob, checked on every read. Optional: a database
+written without it is checked against ``payload_sha256`` (docs/database.md, "Integrity at read")."""
+PAYLOAD_SHA256 = "payload_sha256"
+"""Meta field: sha256 (hex str) of the payload blob; the ETag and ``shapedb verify`` use it."""
+
+
+def payload_checksums(blob):
+    """The meta fields that let a reader check ``blob`` (bytes): ``{payload_crc32, payload_sha256}``."""
+    return {PAYLOAD_CRC32: zlib.crc32(blob), PAYLOAD_SHA256: hashlib.sha256(blob).hexdigest()}
+
+
+def payload_mismatch(meta, blob):
+    """Why ``blob`` (bytes or memoryview) is not the payload ``meta`` (dict) describes, or None.
+
+    The CRC32 when the meta record has one (a few tens of microseconds per
+    100 KB, bench/bench_integrity.py), else the sha256.
+    """
+    if not isinstance(meta, dict):
+        return "its meta record is not a map"
+    crc = meta.get(PAYLOAD_CRC32)
+    if isinstance(crc, int) and not isinstance(crc, bool):
+        return None if zlib.crc32(blob) == crc else "does not match its crc32"
+    sha = meta.get(PAYLOAD_SHA256)
+    if isinstance(sha, str):
+        return None if hashlib.sha256(blob).hexdigest() == sha else "does not match its sha256"
+    return "has no checksum in its meta record"
 
 
 def encode_id(entry_id):

@@ -18,6 +18,7 @@ from store.errors import (
     DatabaseError,
     EntryNotFoundError,
     IncompleteDatabaseError,
+    PayloadCorruptError,
     UnsupportedFormatError,
 )
 
@@ -30,6 +31,17 @@ def _unpack(raw, what):
         return layout.unpack(raw)
     except _DECODE_ERRORS as exc:
         raise CorruptDatabaseError(f"{what} does not decode: {exc}") from None
+
+
+def _payload_problems(entry_id, meta, blob):
+    """``shapedb verify``'s problems with one payload: its sha256 (always checked) and its CRC32
+    (when the meta record has one). List of str."""
+    out = []
+    if hashlib.sha256(blob).hexdigest() != meta.get(layout.PAYLOAD_SHA256):
+        out.append(f"payload {entry_id} does not match its sha256")
+    if layout.PAYLOAD_CRC32 in meta and layout.payload_mismatch(meta, blob) is not None:
+        out.append(f"payload {entry_id} does not match its crc32")
+    return out
 
 
 class DatabaseReader:
@@ -95,25 +107,47 @@ class DatabaseReader:
             raise EntryNotFoundError(f"no entry {entry_id} in {self._manifest.get('name')}")
         return raw
 
-    def payload_bytes(self, entry_id):
-        """The raw msgpack payload blob (bytes) of an entry."""
-        return self._get(layout.DB_PAYLOADS, entry_id)
+    def _checked(self, txn, entry_id, view):
+        """``view`` after checking it against the checksum of the entry's meta record (same ``txn``).
 
-    def with_payload(self, entry_id, use):
+        Raises PayloadCorruptError on a mismatch or an undecodable meta record.
+        """
+        raw = txn.get(layout.encode_id(entry_id), db=self._dbs[layout.DB_META])
+        try:
+            meta = None if raw is None else layout.unpack(raw)
+        except _DECODE_ERRORS:
+            raise PayloadCorruptError(entry_id, f"payload {entry_id}: its meta record does not decode") from None
+        why = "has no meta record" if meta is None else layout.payload_mismatch(meta, view)
+        if why is not None:
+            raise PayloadCorruptError(entry_id, f"payload {entry_id} {why}")
+        return view
+
+    def payload_bytes(self, entry_id, verify=True):
+        """The raw msgpack payload blob (bytes) of an entry.
+
+        ``verify``: check it against its meta record's checksum first
+        (:func:`store.layout.payload_mismatch`); raises PayloadCorruptError.
+        """
+        return bytes(self.with_payload(entry_id, bytes, verify=verify))
+
+    def with_payload(self, entry_id, use, verify=True):
         """``use(view)`` for the raw payload blob of an entry, and its result.
 
         ``view`` is a read-only memoryview into the LMDB map, valid during the
         call only (``use`` must copy what it keeps): the blob is not copied out
-        of the map first.
+        of the map first. ``verify``: ``use`` sees only a blob that matches its
+        meta record's checksum; else PayloadCorruptError.
         """
-        with self.env.begin(db=self._dbs[layout.DB_PAYLOADS], buffers=True) as txn:
-            view = txn.get(layout.encode_id(entry_id))
+        with self.env.begin(buffers=True) as txn:
+            view = txn.get(layout.encode_id(entry_id), db=self._dbs[layout.DB_PAYLOADS])
             if view is None:
                 raise EntryNotFoundError(f"no entry {entry_id} in {self._manifest.get('name')}")
+            if verify:
+                self._checked(txn, entry_id, view)
             return use(view)
 
     def payload(self, entry_id):
-        """The decoded payload (dict of typed-array maps)."""
+        """The decoded payload (dict of typed-array maps), checked as :meth:`payload_bytes`."""
         return _unpack(self.payload_bytes(entry_id), f"payload {entry_id}")
 
     def meta(self, entry_id):
@@ -163,9 +197,8 @@ class DatabaseReader:
                         continue
                     if name == layout.DB_META and isinstance(rec, dict):
                         payload = txn.get(bytes(key), db=self._dbs[layout.DB_PAYLOADS])
-                        if (payload is not None
-                                and hashlib.sha256(bytes(payload)).hexdigest() != rec.get("payload_sha256")):
-                            problems.append(f"payload {layout.decode_id(key)} does not match its sha256")
+                        if payload is not None:
+                            problems.extend(_payload_problems(layout.decode_id(key), rec, payload))
         for a in layout.CHECKSUMMED[1:]:
             if keys[a] != keys[layout.DB_META]:
                 problems.append(f"{a.decode()} and meta hold different entry ids")
