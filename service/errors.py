@@ -17,7 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.index.errors import IndexBuildError, IndexQueryError
 from shapedb.errors import DescriptorError, MeshError, ShapedbError, WireError
-from store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError
+from store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError, PayloadCorruptError
 
 
 class ServiceError(ShapedbError):
@@ -115,6 +115,7 @@ def error_status(exc: BaseException) -> tuple[int, str, str]:
         ((InvalidRequest, DatabaseRefused), 422),
         ((MeshError, DescriptorError, WireError, IndexQueryError), 422),
         (NotReady, 503),
+        (PayloadCorruptError, 500),
         ((CorruptDatabaseError, IndexBuildError, DatabaseError), 500),
     )
     for types, status in table:

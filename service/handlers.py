@@ -17,6 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from service.codecs import encode_response
 from service.errors import error_body
 from shapedb.errors import ShapedbError
+from store.errors import PayloadCorruptError
 
 log = logging.getLogger("shapedb.service")
 
@@ -33,7 +34,7 @@ def error_headers(exc: BaseException, status: int) -> dict | None:
 async def handle(request: Request, exc: Exception):
     """The response of any exception raised while handling ``request``."""
     status, body = error_body(exc)
-    if status >= 500:
+    if status >= 500 and not isinstance(exc, PayloadCorruptError):  # that one is logged once per entry
         log.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
     return encode_response(request, body, status=status, headers=error_headers(exc, status))
 

@@ -52,13 +52,15 @@ def pointer_target(settings: Settings) -> tuple[str, str | None] | None:
 def load(state: DatabaseState, settings: Settings, metrics: Metrics, path, *, source: str, verify: bool,
          expect_version: str | None = None, lock_held: bool = False) -> LoadedDatabase:
     """:func:`service.state.load_database`, counted in ``metrics`` (a refusal in
-    ``load_failures``, the new database in the database gauges)."""
+    ``load_failures``, the new database in the database gauges, its corrupt reads in
+    ``data_corrupt``)."""
     try:
         db = load_database(state, path, settings.max_readers, source=source, verify=verify,
                            expect_version=expect_version, lock_held=lock_held)
     except DatabaseRefused:
         metrics.load_failures.inc()
         raise
+    db.on_corrupt = metrics.data_corrupt.inc
     metrics.set_database(db)
     return db
 

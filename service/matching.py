@@ -185,7 +185,7 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
     physics = link = None
     want_link = q.vertices is not None and o.frame == "query"
     if o.include_physics or want_link:
-        blob = db.reader.payload_bytes(entry_id)
+        blob = db.payload_bytes(entry_id)
         if o.frame == "normalized":
             physics = blob if o.include_physics else None
         else:

@@ -96,6 +96,9 @@ class Metrics:
                                       registry=r)
         self.swaps = Counter("shapedb_database_swaps_total", "Databases swapped in (start-up included)",
                              registry=r)
+        self.data_corrupt = Counter("shapedb_data_corrupt_total",
+                                    "Payload reads refused: the blob does not match its stored checksum",
+                                    registry=r)
         self.load_failures = Counter("shapedb_database_load_failures_total", "Databases refused", registry=r)
         Gauge("shapedb_worker_info", "This worker process (value 1)", ["pid"], registry=r).labels(
             str(os.getpid())).set(1)

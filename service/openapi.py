@@ -26,6 +26,7 @@ ERROR_STATUS = {
     413: "Body, mesh or batch over a configured limit",
     415: "Unsupported Content-Type",
     422: "Invalid request: wrong types or values, bad descriptor or mesh",
+    500: "A stored record of the served database fails its checksum (data_corrupt) or does not decode",
     503: "No database is loaded yet",
 }
 

@@ -28,7 +28,7 @@ from service.errors import DatabaseRefused, LoadConflict
 from service.index import MomentIndex, VoxelIndex, record_genus
 from shapedb.wire import decode_array
 from store import DatabaseReader, layout
-from store.errors import CorruptDatabaseError, DatabaseError
+from store.errors import CorruptDatabaseError, DatabaseError, PayloadCorruptError
 
 log = logging.getLogger("shapedb.service")
 
@@ -133,6 +133,33 @@ class LoadedDatabase:
         self._retired = False
         self._closed = False
         self._lock = threading.Lock()
+        #: Entry ids whose payload failed its checksum in this process (readiness: degraded).
+        self.corrupt_entries: set[int] = set()
+        #: Called with each corrupt read (the metrics' counter; set by service.loading).
+        self.on_corrupt = None
+
+    def with_payload(self, entry_id: int, use):
+        """:meth:`store.DatabaseReader.with_payload`, checked: a payload that fails its checksum
+        is recorded (:attr:`corrupt_entries`, ``on_corrupt``, one log line per entry) and its
+        PayloadCorruptError (``data_corrupt``) raised."""
+        try:
+            return self.reader.with_payload(entry_id, use)
+        except PayloadCorruptError as exc:
+            self._record_corrupt(exc)
+            raise
+
+    def payload_bytes(self, entry_id: int) -> bytes:
+        """The checked payload blob (bytes) of an entry (:meth:`with_payload`)."""
+        return self.with_payload(entry_id, bytes)
+
+    def _record_corrupt(self, exc: PayloadCorruptError) -> None:
+        with self._lock:
+            first = exc.entry_id not in self.corrupt_entries
+            self.corrupt_entries.add(exc.entry_id)
+        if first:
+            log.error("database %s (%s): %s; serving the other entries", self.path, self.version, exc)
+        if self.on_corrupt is not None:
+            self.on_corrupt()
 
     def variant(self, kind: str, occupancy: str) -> VariantIndex | None:
         """The index that answers descriptors of ``kind``/``occupancy`` (moments: any occupancy)."""

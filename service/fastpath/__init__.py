@@ -19,12 +19,14 @@ from __future__ import annotations
 import msgpack
 
 from service.codecs import MSGPACK, bin_header, decode_body, dumps, is_msgpack
+from service.errors import error_body
 from service.fastpath._fastmatch import FastMatch
 from service.schemas import PHYSICS_REF
 from shapedb.geometry.descriptor import KINDS
 from shapedb.geometry.grid import OCCUPANCY_RULES
 from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import CENTER_RANGE, FRAME_ORIGIN_MAX, MOMENT_RANGE, SCALE_RANGE, VOLUME_RANGE
+from store.errors import PayloadCorruptError
 
 _BATCH_HEAD = b"\x82" + msgpack.packb("database")  # a 2-entry map: database, results
 _RESULTS = msgpack.packb("results")
@@ -53,8 +55,18 @@ def _finish(db, got, observe) -> bytes:
     entry_id, head, variant, mode, micros, include_physics = got
     observe(variant, mode, micros)
     if include_physics:  # head ends with the key "physics": its value, the blob as one bin
-        return db.reader.with_payload(entry_id, lambda blob: b"".join((head, bin_header(len(blob)), blob)))
+        return db.with_payload(entry_id, lambda blob: b"".join((head, bin_header(len(blob)), blob)))
     return head
+
+
+def _finish_item(db, got, observe) -> bytes:
+    """One batch slot: :func:`_finish`, or the typed error tree of a payload that fails its checksum."""
+    try:
+        return _finish(db, got, observe)
+    except PayloadCorruptError as exc:
+        status, body = error_body(exc)
+        body["status"] = status
+        return dumps(body, True)
 
 
 def respond(db, raw: bytes, settings, observe) -> bytes | None:
@@ -86,7 +98,7 @@ def respond_batch(db, raw: bytes, settings, observe, fallback) -> bytes | None:
                 queries = decode_body(raw, MSGPACK)["queries"]
             parts.append(dumps(fallback(queries[i]), True))
         else:
-            parts.append(_finish(db, item, observe))
+            parts.append(_finish_item(db, item, observe))
     return b"".join(parts)
 
 

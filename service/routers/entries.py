@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from typing import Literal
 
 from fastapi import APIRouter, Request
@@ -40,18 +39,17 @@ def entry(entry_id: EntryId, db: DbDep, request: Request, arrays: Literal["typed
 
 
 @router.get("/{entry_id}/physics", response_class=Response,
-            responses={200: {"content": {MSGPACK: {}}}, 304: {"description": "not modified"}, **errors(404, 422, 503)})
+            responses={200: {"content": {MSGPACK: {}}}, 304: {"description": "not modified"},
+                       **errors(404, 422, 500, 503)})
 def physics(entry_id: EntryId, db: DbDep, request: Request):
+    """The payload blob, checked against its stored checksum before it is sent (500
+    ``data_corrupt`` if it does not match); ETag: the database prefix and the blob's sha256."""
     meta = db.reader.meta(entry_id)
     sha = meta.get("payload_sha256") if isinstance(meta, dict) else None
-    blob = None
-    if not isinstance(sha, str):
-        blob = db.reader.payload_bytes(entry_id)
-        sha = hashlib.sha256(blob).hexdigest()
+    if not isinstance(sha, str):  # the checked read below refuses such an entry
+        db.payload_bytes(entry_id)
     etag = f'"{db.etag_prefix}-{sha}"'
     headers = {"ETag": etag, "Cache-Control": "no-cache"}
     if _etag_matches(request.headers.get("if-none-match"), etag):
         return Response(status_code=304, headers=headers)
-    if blob is None:
-        blob = db.reader.payload_bytes(entry_id)
-    return Response(blob, media_type=MSGPACK, headers=headers)
+    return Response(db.payload_bytes(entry_id), media_type=MSGPACK, headers=headers)

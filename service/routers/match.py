@@ -15,6 +15,7 @@ from service.errors import BatchTooLarge, InvalidRequest, UnsupportedMediaType, 
 from service.openapi import errors, msgpack_too, request_body
 from service.schemas import BatchRequest, FileQuery, MatchRequest, MatchResponse
 from shapedb.meshfile import load_mesh_bytes
+from store.errors import PayloadCorruptError
 
 log = logging.getLogger("shapedb.service")
 
@@ -122,7 +123,7 @@ def _batch_item(db, item, settings, metrics, binary: bool = True) -> dict:
                                binary)
     except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
         status, body = error_body(exc)
-        if status >= 500:
+        if status >= 500 and not isinstance(exc, PayloadCorruptError):  # logged once per entry
             log.error("batch item failed", exc_info=exc)
         body["status"] = status
         return body

@@ -1,6 +1,7 @@
 """The HTTP client against a scripted transport: retries, errors, ETags, bodies."""
 
 import asyncio
+import hashlib
 
 import httpx
 import msgpack
@@ -11,6 +12,7 @@ import trimesh
 import shapedb.client as client_mod
 from shapedb import AsyncClient, Client
 from shapedb.errors import (
+    BlobMismatchError,
     MeshShapeError,
     NotFoundError,
     RequestRejectedError,
@@ -102,14 +104,49 @@ def test_retries_exhausted():
         _client(s, retries=1).info()
 
 
+def _etag(blob: bytes) -> str:
+    """The service's ETag of a blob (docs/api.md): a database prefix and the blob's sha256."""
+    return f'"0123456789abcdef-{hashlib.sha256(blob).hexdigest()}"'
+
+
 def test_physics_etag_cache():
     blob = msgpack.packb({"format": 1})
-    s = Script([httpx.Response(200, content=blob, headers={"etag": '"abc"', "content-type": "application/msgpack"}),
-                httpx.Response(304, headers={"etag": '"abc"'})])
+    tag = _etag(blob)
+    s = Script([httpx.Response(200, content=blob, headers={"etag": tag, "content-type": "application/msgpack"}),
+                httpx.Response(304, headers={"etag": tag})])
     c = _client(s)
     assert c.physics(3) == blob
     assert c.physics(3) == blob
-    assert s.requests[1].headers["if-none-match"] == '"abc"'
+    assert s.requests[1].headers["if-none-match"] == tag
+
+
+def test_physics_blob_not_matching_its_etag_is_refused_and_not_cached():
+    blob = msgpack.packb({"format": 1, "x": 1.0})
+    bad = bytearray(blob)
+    bad[-1] ^= 0x01
+    s = Script([httpx.Response(200, content=bytes(bad), headers={"etag": _etag(blob)}),
+                httpx.Response(200, content=blob, headers={"etag": _etag(blob)})])
+    c = _client(s)
+    with pytest.raises(BlobMismatchError):
+        c.physics(3)
+    assert c.physics(3) == blob
+    assert "if-none-match" not in s.requests[1].headers  # nothing was cached from the bad blob
+
+
+def test_physics_with_a_foreign_etag_is_returned_uncached():
+    blob = msgpack.packb({"format": 1})
+    s = Script([httpx.Response(200, content=blob, headers={"etag": '"abc"'})] * 2)
+    c = _client(s)
+    assert c.physics(3) == blob and c.physics(3) == blob
+    assert "if-none-match" not in s.requests[1].headers
+
+
+def test_etag_sha256_parses_the_service_form():
+    sha = hashlib.sha256(b"x").hexdigest()
+    assert client_mod.etag_sha256(f'"abcd-{sha}"') == sha
+    assert client_mod.etag_sha256(f'W/"abcd-{sha}"') == sha
+    assert client_mod.etag_sha256(f'"abcd-{sha.upper()}"') is None
+    assert client_mod.etag_sha256(f'"abcd-{sha[:-1]}"') is None
 
 
 def test_batch_keeps_order_and_json_wire():

@@ -9,6 +9,7 @@ SDK describes it and only the descriptor and T are sent.
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -18,7 +19,7 @@ import httpx
 from numpy.typing import ArrayLike
 
 from shapedb import messages
-from shapedb.errors import MeshShapeError, ServerError, ServiceUnavailableError, TransportError
+from shapedb.errors import BlobMismatchError, MeshShapeError, ServerError, ServiceUnavailableError, TransportError
 from shapedb.geometry.descriptor import Descriptor
 from shapedb.geometry.tolerances import DEFAULT_GRID
 from shapedb.results import MatchResult
@@ -27,6 +28,16 @@ DEFAULT_TIMEOUT = 10.0
 DEFAULT_RETRIES = 3
 BACKOFF = 0.05
 PHYSICS_CACHE = 256
+
+
+def etag_sha256(etag: str) -> str | None:
+    """The payload sha256 (64 lowercase hex) an ETag ``"<db prefix>-<sha256>"`` names
+    (docs/api.md), or None when the tag has another form (then the blob is not cached)."""
+    tag = etag.strip().removeprefix("W/").strip('"')
+    sha = tag.rpartition("-")[2]
+    if len(sha) == 64 and all(c in "0123456789abcdef" for c in sha):
+        return sha
+    return None
 
 
 class _Common:
@@ -93,8 +104,13 @@ class _Common:
             return cached[1]
         if resp.status_code >= 400:
             self._parse(resp)
-        if resp.headers.get("etag"):
-            self._cache_put(entry_id, resp.headers["etag"], resp.content)
+        etag = resp.headers.get("etag")
+        sha = etag_sha256(etag) if etag else None
+        if sha is not None:
+            got = hashlib.sha256(resp.content).hexdigest()
+            if got != sha:
+                raise BlobMismatchError(f"physics blob of entry {entry_id}: sha256 {got} is not its ETag's {sha}")
+            self._cache_put(entry_id, etag, resp.content)
         return resp.content
 
     def _parse(self, resp: httpx.Response) -> Any:

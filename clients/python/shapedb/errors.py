@@ -77,6 +77,13 @@ class ServiceUnavailableError(ServerError):
     """503: no database loaded yet, or the service is shutting down."""
 
 
+class BlobMismatchError(ShapedbError):
+    """A physics blob whose sha256 is not the one its ETag names (corrupted in transit or at
+    rest): the client caches nothing."""
+
+    code = "blob_mismatch"
+
+
 class TransportError(ShapedbError):
     """The service could not be reached (after retries)."""
 
