@@ -1,6 +1,8 @@
-/* LD_PRELOAD shim of the disk-fault tests: writes to a file named data.mdb fail with the errno
+/* LD_PRELOAD shim of the disk-fault tests: calls on a file named data.mdb fail with the errno
  * SHAPEDB_FAULT_ERRNO once SHAPEDB_FAULT_AFTER of them have succeeded, and every one after (a disk that
- * stays full or broken). Other files are written as usual. Build: cc -shared -fPIC -o shim.so this.c -ldl */
+ * stays full or broken). The calls are the writes (write, pwrite, writev, pwritev), or the syncs (fsync,
+ * fdatasync) when SHAPEDB_FAULT_ON is "sync". Other files, and the other kind of call, go through.
+ * Build: cc -shared -fPIC -o shim.so this.c -ldl */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <errno.h>
@@ -13,12 +15,14 @@
 
 static long writes_done = 0;
 
-static int refused(int fd) {
+static int refused_call(int fd, int is_sync) {
     const char *after = getenv("SHAPEDB_FAULT_AFTER");
+    const char *on = getenv("SHAPEDB_FAULT_ON");
     const char *code = getenv("SHAPEDB_FAULT_ERRNO");
     char link[64], target[4096];
     ssize_t n;
     if (after == NULL || code == NULL) return 0;
+    if ((on != NULL && strcmp(on, "sync") == 0) != is_sync) return 0;
     snprintf(link, sizeof link, "/proc/self/fd/%d", fd);
     n = readlink(link, target, sizeof target - 1);
     if (n < 9) return 0;
@@ -30,6 +34,22 @@ static int refused(int fd) {
     }
     errno = atoi(code);
     return 1;
+}
+
+static int refused(int fd) { return refused_call(fd, 0); }
+
+int fsync(int fd) {
+    static int (*real)(int);
+    if (!real) real = (int (*)(int))dlsym(RTLD_NEXT, "fsync");
+    if (refused_call(fd, 1)) return -1;
+    return real(fd);
+}
+
+int fdatasync(int fd) {
+    static int (*real)(int);
+    if (!real) real = (int (*)(int))dlsym(RTLD_NEXT, "fdatasync");
+    if (refused_call(fd, 1)) return -1;
+    return real(fd);
 }
 
 ssize_t write(int fd, const void *buf, size_t count) {

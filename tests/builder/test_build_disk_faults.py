@@ -1,7 +1,8 @@
 """ENOSPC and EIO during a build: a clean stop naming the errno, no committed entry lost, a resume that verifies.
 
-The faults are real failed system calls: an LD_PRELOAD shim (diskfault_shim.c) makes the writes to data.mdb
-fail after a number of them have succeeded, and, when this process may mount one, a 2 MiB tmpfs fills up.
+The faults are real failed system calls: an LD_PRELOAD shim (diskfault_shim.c) makes the writes (or the
+fdatasync of a commit) to data.mdb fail after a number of them have succeeded; and, when this process may
+mount one, a 1 MiB tmpfs fills up.
 """
 
 import errno
@@ -22,6 +23,9 @@ SHAPEDB = [sys.executable, "-m", "shapedb.cli"]
 LIMIT = 6
 WRITES_BEFORE_FAULT = 30
 """Writes to data.mdb the shim lets through: the sub-databases, the manifest and about three entries."""
+SYNCS_BEFORE_FAULT = 9
+"""Syncs of data.mdb the shim lets through (one per commit): those creating the sub-databases and the
+manifest, then three entries."""
 
 
 def _build(out, limit, progress, env=None):
@@ -63,11 +67,12 @@ def shim(tmp_path_factory):
     return so
 
 
-@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EIO])
-def test_refused_write_stops_cleanly_and_resumes(tmp_path, shim, code):
+@pytest.mark.parametrize("code, on", [(errno.ENOSPC, "write"), (errno.EIO, "write"), (errno.EIO, "sync")])
+def test_refused_write_stops_cleanly_and_resumes(tmp_path, shim, code, on):
     out, progress = str(tmp_path / "db"), str(tmp_path / "progress.json")
-    env = dict(os.environ, LD_PRELOAD=shim, SHAPEDB_FAULT_AFTER=str(WRITES_BEFORE_FAULT),
-               SHAPEDB_FAULT_ERRNO=str(code))
+    after = WRITES_BEFORE_FAULT if on == "write" else SYNCS_BEFORE_FAULT
+    env = dict(os.environ, LD_PRELOAD=shim, SHAPEDB_FAULT_AFTER=str(after), SHAPEDB_FAULT_ERRNO=str(code),
+               SHAPEDB_FAULT_ON=on)
     kept = _check_clean_stop(_build(out, LIMIT, progress, env), out, progress, errno.errorcode[code])
 
     proc = _build(out, LIMIT, progress)
