@@ -302,7 +302,7 @@ def run(args):
 
     load_before = os.getloadavg()
     log("timing the lookup in process")
-    from service.state import build_indexes
+    from service.indexes import build_indexes
 
     svc = build_indexes(reader)["improved_voxel/surface"]
     repeats = 2 if args.quick else 3

@@ -19,9 +19,10 @@ import numpy as np
 
 from service.codecs import arrays_as_lists
 from service.errors import GridMismatch, InvalidRequest, MeshTooLarge, NoMatch, VariantUnavailable
+from service.indexes import VariantIndex
 from service.schemas import MATCH_LIST_ARRAYS, MatchOptions, MatchRequest, physics_ref
 from service.settings import Settings
-from service.state import LoadedDatabase, VariantIndex
+from service.state import LoadedDatabase
 from shapedb.errors import MeshShapeError, WireError
 from shapedb.geometry import describe, invert_transform, query_mass
 from shapedb.link import link_points

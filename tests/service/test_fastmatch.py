@@ -28,8 +28,9 @@ from service import fastpath, matching
 from service.codecs import MSGPACK, decode_body, dumps
 from service.errors import error_body
 from service.index import MomentIndex, VoxelIndex
+from service.indexes import VariantIndex
 from service.settings import Settings
-from service.state import LoadedDatabase, VariantIndex
+from service.state import LoadedDatabase
 from shapedb.geometry import describe
 from shapedb.geometry.tolerances import SIMILARITY_TOL
 from shapedb.wire import (
