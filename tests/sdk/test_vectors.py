@@ -7,7 +7,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from shapedb.errors import MeshError
+from shapedb.errors import DescriptorError, MeshError, WireError
 from shapedb.geometry import describe, distance, native, prepare_solid, surface_topology
 from shapedb.wire import decode_array, descriptor_from_wire
 
@@ -79,3 +79,20 @@ def test_rejections(backend):
         with pytest.raises(MeshError) as exc:
             describe(v, f, backend=backend)
         assert (exc.value.code, str(exc.value)) == (case["code"], case["message"]), case["name"]
+
+
+def test_wire_ranges():
+    # errors/descriptors.msgpack: descriptors around each range of the wire form; the C decoder
+    # reads the same cases (clients/c/tests/test_vectors.c)
+    cases = _load(os.path.join(HERE, "errors", "descriptors.msgpack"))["cases"]
+    assert sum(c["code"] == "ok" for c in cases) >= 3 and sum(c["code"] != "ok" for c in cases) >= 15
+    for case in cases:
+        wire = msgpack.unpackb(case["descriptor"], raw=False)
+        if case["code"] == "ok":
+            descriptor_from_wire(wire)
+            continue
+        with pytest.raises((DescriptorError, WireError)) as exc:
+            descriptor_from_wire(wire)
+        field = case["field"]
+        assert exc.value.code == case["code"], case["name"]
+        assert str(exc.value)[:len(field) + 1] in (field + " ", field + ":"), (case["name"], str(exc.value))

@@ -14,11 +14,20 @@ import msgpack
 import numpy as np
 import trimesh
 
-from shapedb.errors import MeshError
+from shapedb.errors import DescriptorError, MeshError, WireError
 from shapedb.geometry import describe, distance
 from shapedb.geometry.mesh import prepare_solid
 from shapedb.geometry.topology import surface_topology
-from shapedb.wire import descriptor_to_wire, encode_array
+from shapedb.wire import (
+    CENTER_RANGE,
+    FRAME_ORIGIN_MAX,
+    MOMENT_RANGE,
+    SCALE_RANGE,
+    VOLUME_RANGE,
+    descriptor_from_wire,
+    descriptor_to_wire,
+    encode_array,
+)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 VARIANTS = [("moment", "surface"), ("voxel", "surface"), ("improved_voxel", "surface"),
@@ -173,6 +182,85 @@ def write_errors():
     return len(cases)
 
 
+def _wire_cases(base):
+    """(name, wire dict, field) of descriptors around each range of the wire form: ``field`` is the
+    field a decoder must name when it refuses the descriptor, None when it must accept it."""
+    up, down = np.inf, -np.inf
+
+    def edit(**changes):
+        w = {k: (list(v) if isinstance(v, list) else v) for k, v in base.items()}
+        w["frames"] = [dict(f) for f in base["frames"]]
+        w.update(changes)
+        return w
+
+    def frame0(**changes):
+        w = edit()
+        w["frames"][0].update(changes)
+        return w
+
+    t0 = np.asarray(descriptor_from_wire(base).frames[0].T)
+    scale = base["scale"]
+    nbits = len(descriptor_from_wire(base).frames[0].bits)
+    cent = np.asarray(descriptor_from_wire(base).frames[0].centroids).copy()
+    cent[0, 1] = np.nextafter(1.0, up)
+    far = t0.copy()
+    far[0, 3] = np.nextafter(FRAME_ORIGIN_MAX / scale, up) * 1.5
+    m = list(base["moments"])
+    return [
+        ("as_generated", edit(), None),
+        ("volume_at_max", edit(volume=VOLUME_RANGE[1]), None),
+        ("volume_at_min", edit(volume=VOLUME_RANGE[0]), None),
+        ("volume_above_max", edit(volume=float(np.nextafter(VOLUME_RANGE[1], up))), "volume"),
+        ("volume_below_min", edit(volume=float(np.nextafter(VOLUME_RANGE[0], down))), "volume"),
+        ("volume_nan", edit(volume=float("nan")), "volume"),
+        ("volume_bool", edit(volume=True), "volume"),
+        ("volume_string", edit(volume="1.0"), "volume"),
+        ("scale_zero", edit(scale=0.0), "scale"),
+        ("scale_above_max", edit(scale=float(np.nextafter(SCALE_RANGE[1], up))), "scale"),
+        ("center_at_coord_max", edit(center=[CENTER_RANGE[1], 0.0, CENTER_RANGE[0]]), None),
+        ("center_beyond_coord_max", edit(center=[0.0, float(np.nextafter(CENTER_RANGE[1], up)), 0.0]), "center"),
+        ("center_two_numbers", edit(center=[0.0, 0.0]), "center"),
+        ("moment_negative", edit(moments=[-1e-300, m[1], m[2]]), "moments"),
+        ("moment_at_max", edit(moments=[m[0], m[1], MOMENT_RANGE[1]]), None),
+        ("moment_above_max", edit(moments=[m[0], m[1], float(np.nextafter(MOMENT_RANGE[1], up))]), "moments"),
+        ("moments_unsorted", edit(moments=[m[2] + 1.0, m[1], m[0]]), "moments"),
+        ("protocol_2", edit(protocol=2), "protocol"),
+        ("grid_3", edit(grid=3), "grid"),
+        ("frames_empty", edit(frames=[]), "frames"),
+        ("frame_T_scaled_twice", frame0(T=encode_array(t0 * np.array([[2.0], [2.0], [2.0], [1.0]]))),
+         "frames[0].T"),
+        ("frame_T_not_similarity", frame0(T=encode_array(t0 * np.array([[1.0], [1.01], [1.0], [1.0]]))),
+         "frames[0].T"),
+        ("frame_T_origin_far", frame0(T=encode_array(far)), "frames[0].T"),
+        ("frame_bits_empty", frame0(bits=encode_array(np.zeros(nbits, dtype=np.uint8))), "frames[0].bits"),
+        ("frame_bits_short", frame0(bits=encode_array(np.ones(nbits - 1, dtype=np.uint8))), "frames[0].bits"),
+        ("frame_centroid_above_1", frame0(centroids=encode_array(cent)), "frames[0].centroids"),
+    ]
+
+
+def write_wire_errors(base):
+    """errors/descriptors.msgpack: descriptors around each range of the wire form, each either
+    accepted by the SDK or refused with its error code and a message that begins with the field's
+    name and then a space or a colon."""
+    cases = []
+    for name, wire, field in _wire_cases(base):
+        try:
+            descriptor_from_wire(wire)
+        except (DescriptorError, WireError) as exc:
+            if field is None or str(exc)[:len(field) + 1] not in (field + " ", field + ":"):
+                raise SystemExit(f"wire vector {name} is refused by the SDK: {exc}") from None
+            cases.append({"name": name, "descriptor": msgpack.packb(wire, use_bin_type=True), "code": exc.code,
+                          "field": field})
+        else:
+            if field is not None:
+                raise SystemExit(f"wire vector {name} is accepted by the SDK")
+            cases.append({"name": name, "descriptor": msgpack.packb(wire, use_bin_type=True), "code": "ok",
+                          "field": ""})
+    with open(os.path.join(HERE, "errors", "descriptors.msgpack"), "wb") as fh:
+        fh.write(msgpack.packb({"cases": cases}, use_bin_type=True))
+    return len(cases)
+
+
 def _signature(desc):
     return (desc.flags["degenerate"], len(desc.frames),
             [None if f.bits is None else f.bits.tobytes() for f in desc.frames])
@@ -224,7 +312,9 @@ def main():
     with open(os.path.join(HERE, "pairs.msgpack"), "wb") as fh:
         fh.write(msgpack.packb({"names": names, "grid": GRID, "pairs": pairs}, use_bin_type=True))
     n_errors = write_errors()
-    print(f"wrote {len(names)} vectors, pairs.msgpack and {n_errors} rejections (errors/) to {HERE}", file=sys.stderr)
+    n_wire = write_wire_errors(vectors[names.index("cube")]["descriptors"]["improved_voxel/surface"])
+    print(f"wrote {len(names)} vectors, pairs.msgpack, {n_errors} rejected meshes and {n_wire} wire cases "
+          f"(errors/) to {HERE}", file=sys.stderr)
 
 
 if __name__ == "__main__":

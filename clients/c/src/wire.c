@@ -144,21 +144,63 @@ static const msgpack_object *field(shapedb_ctx *ctx, const msgpack_object *map, 
     return o;
 }
 
-static int number(shapedb_ctx *ctx, const msgpack_object *o, const char *key, int positive, double *out)
+/* The admissible closed range of each number of a descriptor (docs/descriptors.md,
+ * section 5; shapedb/wire.py VOLUME_RANGE, SCALE_RANGE, CENTER_RANGE, MOMENT_RANGE,
+ * FRAME_ORIGIN_MAX), computed with the same IEEE operations as the SDK. */
+typedef struct {
+    double volume[2], scale[2], center[2], moment[2], frame_origin_max;
+} wire_ranges;
+
+static void ranges_of(wire_ranges *r)
 {
-    if (!o || sdb_as_double(o, out) != 0 || !isfinite(*out) || (positive && !(*out > 0)))
-        return DERR("%s must be a finite%s number", key, positive ? " positive" : "");
+    int i;
+    r->volume[0] = VOLUME_MIN_REL * pow(EXTENT_MIN, 3.0);
+    r->volume[1] = pow(2.0 * COORD_MAX, 3.0);
+    for (i = 0; i < 2; i++)
+        r->scale[i] = 1.0 / pow(r->volume[i], -1.0 / 3.0);
+    r->center[0] = -COORD_MAX;
+    r->center[1] = COORD_MAX;
+    r->moment[0] = 0.0;
+    r->moment[1] = pow(VOLUME_MIN_REL, -2.0 / 3.0);
+    r->frame_origin_max = pow(3.0, 0.5) * COORD_MAX * (1.0 + SIMILARITY_TOL);
+}
+
+/* A number (integer or float) within the closed range [lo, hi]; NaN fails. */
+static int number(shapedb_ctx *ctx, const msgpack_object *o, const char *key, const double range[2], double *out)
+{
+    if (!o || sdb_as_double(o, out) != 0 || !(range[0] <= *out && *out <= range[1]))
+        return DERR("%s must be a number in [%.17g, %.17g]", key, range[0], range[1]);
     return SHAPEDB_OK;
 }
 
-static int vector3(shapedb_ctx *ctx, const msgpack_object *o, const char *key, double out[3])
+static int vector3(shapedb_ctx *ctx, const msgpack_object *o, const char *key, const double range[2], double out[3])
 {
     uint32_t i;
     if (!o || o->type != MSGPACK_OBJECT_ARRAY || o->via.array.size != 3)
         return DERR("%s must be a list of 3 numbers", key);
     for (i = 0; i < 3; i++)
-        if (number(ctx, &o->via.array.ptr[i], key, 0, &out[i]) != SHAPEDB_OK)
+        if (number(ctx, &o->via.array.ptr[i], key, range, &out[i]) != SHAPEDB_OK)
             return SHAPEDB_ERR_DESCRIPTOR;
+    return SHAPEDB_OK;
+}
+
+/* A frame's T scales by 1 / scale (its rows' squared norm s2 times scale^2 within
+ * SIMILARITY_TOL of 1) and moves the origin within frame_origin_max / scale
+ * (shapedb/wire.py _frame_in_range: the same operations). */
+static int frame_in_range(shapedb_ctx *ctx, const double T[16], double scale, double origin_max, const char *name)
+{
+    const double s2 = (T[0] * T[0] + T[1] * T[1]) + T[2] * T[2];
+    const double e = s2 * (scale * scale);
+    double b = fabs(T[3]);
+    if (fabs(T[7]) > b)
+        b = fabs(T[7]);
+    if (fabs(T[11]) > b)
+        b = fabs(T[11]);
+    if (!(fabs(e - 1.0) <= SIMILARITY_TOL))
+        return DERR("%s must scale by 1 / scale: the squared norm of its rows times scale^2 is %.17g, "
+                    "not 1 within SIMILARITY_TOL", name, e);
+    if (!(b * scale <= origin_max))
+        return DERR("%s moves the origin beyond sqrt(3) COORD_MAX / scale", name);
     return SHAPEDB_OK;
 }
 
@@ -177,7 +219,8 @@ static const char *const KINDS[] = {"moment", "voxel", "improved_voxel"};
 static const char *const OCCS[] = {"surface", "nodes"};
 static const char *const DEGENS[] = {"none", "xy", "yz", "xyz"};
 
-static int decode_frame(shapedb_ctx *ctx, const msgpack_object *fo, size_t i, shapedb_descriptor *d)
+static int decode_frame(shapedb_ctx *ctx, const msgpack_object *fo, size_t i, shapedb_descriptor *d,
+                        const wire_ranges *r)
 {
     static const int64_t T_SHAPE[2] = {4, 4};
     shapedb_frame *fr = &d->frames[i];
@@ -201,6 +244,8 @@ static int decode_frame(shapedb_ctx *ctx, const msgpack_object *fo, size_t i, sh
     if (!sdb_is_similarity(fr->T))
         return DERR("%s is not a similarity: the rows of its 3x3 block must be orthogonal and of equal nonzero "
                     "norm, its last row 0 0 0 1", name);
+    if ((rc = frame_in_range(ctx, fr->T, d->scale, r->frame_origin_max, name)) != SHAPEDB_OK)
+        return rc;
     if (d->kind == SHAPEDB_MOMENT)
         return SHAPEDB_OK;
     snprintf(name, sizeof name, "frames[%zu].bits", i);
@@ -257,8 +302,10 @@ int sdb_descriptor_from_object(shapedb_ctx *ctx, const msgpack_object *o, shaped
     int64_t iv;
     int rc = SHAPEDB_OK, k;
     uint32_t i;
+    wire_ranges r;
 
     *out = NULL;
+    ranges_of(&r);
     if (o->type != MSGPACK_OBJECT_MAP)
         return DERR("a descriptor must be an object");
     if (!(d = calloc(1, sizeof *d)))
@@ -291,15 +338,15 @@ int sdb_descriptor_from_object(shapedb_ctx *ctx, const msgpack_object *o, shaped
     }
     d->grid = (int)iv;
     x = field(ctx, o, "volume", &rc);
-    if (rc || (rc = number(ctx, x, "volume", 1, &d->volume))) goto fail;
+    if (rc || (rc = number(ctx, x, "volume", r.volume, &d->volume))) goto fail;
     x = field(ctx, o, "scale", &rc);
-    if (rc || (rc = number(ctx, x, "scale", 1, &d->scale))) goto fail;
+    if (rc || (rc = number(ctx, x, "scale", r.scale, &d->scale))) goto fail;
     x = field(ctx, o, "center", &rc);
-    if (rc || (rc = vector3(ctx, x, "center", d->center))) goto fail;
+    if (rc || (rc = vector3(ctx, x, "center", r.center, d->center))) goto fail;
     x = field(ctx, o, "moments", &rc);
-    if (rc || (rc = vector3(ctx, x, "moments", d->moments))) goto fail;
-    if (d->moments[0] < 0 || d->moments[1] < d->moments[0] || d->moments[2] < d->moments[1]) {
-        rc = DERR("moments must be non-negative and sorted ascending");
+    if (rc || (rc = vector3(ctx, x, "moments", r.moment, d->moments))) goto fail;
+    if (d->moments[1] < d->moments[0] || d->moments[2] < d->moments[1]) {
+        rc = DERR("moments must be sorted ascending");
         goto fail;
     }
     x = field(ctx, o, "inertia", &rc);
@@ -345,7 +392,7 @@ int sdb_descriptor_from_object(shapedb_ctx *ctx, const msgpack_object *o, shaped
     }
     d->n_frames = frames->via.array.size;
     for (i = 0; i < frames->via.array.size; i++)
-        if ((rc = decode_frame(ctx, &frames->via.array.ptr[i], i, d)) != SHAPEDB_OK)
+        if ((rc = decode_frame(ctx, &frames->via.array.ptr[i], i, d, &r)) != SHAPEDB_OK)
             goto fail;
     x = field(ctx, o, "flags", &rc);
     if (rc) goto fail;

@@ -265,30 +265,50 @@ static int str_is(const msgpack_object *o, const char *s)
            && memcmp(o->via.str.ptr, s, o->via.str.size) == 0;
 }
 
+/* The "cases" array of <dir>/errors/<file>, at least min_cases long, or NULL (a
+ * check failed). On success *buf and *u hold it: free them with free and
+ * msgpack_unpacked_destroy. */
+static const msgpack_object *load_cases(shapedb_ctx *ctx, const char *dir, const char *file, size_t min_cases,
+                                        uint8_t **buf, msgpack_unpacked *u)
+{
+    char path[4096];
+    size_t len;
+    const msgpack_object *cases;
+
+    snprintf(path, sizeof path, "%s/errors/%s", dir, file);
+    *buf = tu_read_file(path, &len);
+    CHECK(*buf != NULL, "cannot read %s", path);
+    if (!*buf || sdb_unpack(ctx, *buf, len, u) != SHAPEDB_OK) {
+        CHECK(0, "%s: %s", path, shapedb_errstr(ctx));
+        free(*buf);
+        return NULL;
+    }
+    cases = sdb_map_get(&u->data, "cases", NULL);
+    if (!(cases && cases->type == MSGPACK_OBJECT_ARRAY && cases->via.array.size >= min_cases)) {
+        CHECK(0, "%s layout", path);
+        msgpack_unpacked_destroy(u);
+        free(*buf);
+        return NULL;
+    }
+    return cases;
+}
+
 /* errors/errors.msgpack: meshes the SDK refuses, with its error code and
  * message; describe and mass_properties refuse each with the same status
  * name and the same message. */
 static void rejections(const char *dir)
 {
-    char path[4096];
-    size_t len, i, n = 0;
+    size_t i, n = 0;
     uint8_t *buf;
     msgpack_unpacked u;
-    const msgpack_object *cases;
     shapedb_ctx *ctx = shapedb_ctx_new(NULL);
+    const msgpack_object *cases = load_cases(ctx, dir, "errors.msgpack", 5, &buf, &u);
 
-    snprintf(path, sizeof path, "%s/errors/errors.msgpack", dir);
-    buf = tu_read_file(path, &len);
-    CHECK(buf != NULL, "cannot read %s", path);
-    if (!buf || sdb_unpack(ctx, buf, len, &u) != SHAPEDB_OK) {
-        CHECK(0, "%s: %s", path, shapedb_errstr(ctx));
-        free(buf);
+    if (!cases) {
         shapedb_ctx_free(ctx);
         return;
     }
-    cases = sdb_map_get(&u.data, "cases", NULL);
-    CHECK(cases && cases->type == MSGPACK_OBJECT_ARRAY && cases->via.array.size >= 5, "%s layout", path);
-    for (i = 0; cases && cases->type == MSGPACK_OBJECT_ARRAY && i < cases->via.array.size; i++) {
+    for (i = 0; i < cases->via.array.size; i++) {
         const msgpack_object *c = &cases->via.array.ptr[i], *nm = sdb_map_get(c, "name", NULL);
         const msgpack_object *code = sdb_map_get(c, "code", NULL), *msg = sdb_map_get(c, "message", NULL);
         const int nlen = nm && nm->type == MSGPACK_OBJECT_STR ? (int)nm->via.str.size : 1;
@@ -322,6 +342,55 @@ static void rejections(const char *dir)
     shapedb_ctx_free(ctx);
 }
 
+/* errors/descriptors.msgpack: descriptors around each range of the wire form;
+ * shapedb_descriptor_decode accepts those the SDK accepts and refuses the others
+ * with the SDK's status name and a message that begins with the same field. */
+static void wire_ranges(const char *dir)
+{
+    size_t i, n_ok = 0, n_refused = 0;
+    uint8_t *buf;
+    msgpack_unpacked u;
+    shapedb_ctx *ctx = shapedb_ctx_new(NULL);
+    const msgpack_object *cases = load_cases(ctx, dir, "descriptors.msgpack", 18, &buf, &u);
+
+    if (!cases) {
+        shapedb_ctx_free(ctx);
+        return;
+    }
+    for (i = 0; i < cases->via.array.size; i++) {
+        const msgpack_object *c = &cases->via.array.ptr[i], *nm = sdb_map_get(c, "name", NULL);
+        const msgpack_object *code = sdb_map_get(c, "code", NULL), *field = sdb_map_get(c, "field", NULL);
+        const msgpack_object *wire = sdb_map_get(c, "descriptor", NULL);
+        const int nlen = nm && nm->type == MSGPACK_OBJECT_STR ? (int)nm->via.str.size : 1;
+        const char *name = nm && nm->type == MSGPACK_OBJECT_STR ? nm->via.str.ptr : "?";
+        shapedb_descriptor *d = NULL;
+        int rc;
+        if (!(code && code->type == MSGPACK_OBJECT_STR && field && field->type == MSGPACK_OBJECT_STR && wire
+              && wire->type == MSGPACK_OBJECT_BIN)) {
+            CHECK(0, "%.*s: missing fields", nlen, name);
+            continue;
+        }
+        rc = shapedb_descriptor_decode(ctx, (const uint8_t *)wire->via.bin.ptr, wire->via.bin.size, &d);
+        CHECK(str_is(code, shapedb_status_name(rc)), "%.*s: %s '%s', the SDK's %.*s", nlen, name,
+              shapedb_status_name(rc), rc ? shapedb_errstr(ctx) : "", (int)code->via.str.size, code->via.str.ptr);
+        if (rc == SHAPEDB_OK) {
+            n_ok++;
+        } else {
+            const char *msg = shapedb_errstr(ctx);
+            const size_t fl = field->via.str.size;
+            CHECK(d == NULL, "%.*s: a descriptor for a refused wire form", nlen, name);
+            CHECK(strlen(msg) > fl && memcmp(msg, field->via.str.ptr, fl) == 0 && (msg[fl] == ' ' || msg[fl] == ':'),
+                  "%.*s: '%s' does not begin with %.*s", nlen, name, msg, (int)fl, field->via.str.ptr);
+            n_refused++;
+        }
+        shapedb_descriptor_free(d);
+    }
+    fprintf(stderr, "wire ranges: %zu accepted, %zu refused as the SDK does\n", n_ok, n_refused);
+    msgpack_unpacked_destroy(&u);
+    free(buf);
+    shapedb_ctx_free(ctx);
+}
+
 int main(int argc, char **argv)
 {
     const char *dir = argc > 1 ? argv[1] : "../../tests/vectors";
@@ -335,6 +404,7 @@ int main(int argc, char **argv)
     fprintf(stderr, "vectors: %zu files, worst |dT| %.3g, worst |dcentroid| %.3g\n", n, worst[0], worst[1]);
     pairs(dir, vs, n < MAXV ? n : MAXV);
     rejections(dir);
+    wire_ranges(dir);
     for (i = 0; i < n; i++)
         for (k = 0; k < 5; k++)
             shapedb_descriptor_free(vs[i].mine[k]);
