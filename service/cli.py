@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 
 def _starter_database(args) -> str | None:
@@ -98,31 +99,208 @@ def _serve_until_stopped(args) -> int:
     return 0
 
 
-def _load(args) -> int:
-    import httpx
+class RollStopped(Exception):
+    """Why a rolling load (``shapedb load DIR --url A --url B ...``) stopped.
 
-    token = args.token or os.environ.get("SHAPEDB_ADMIN_TOKEN")
-    if not token:
-        print("shapedb load: give --token or set SHAPEDB_ADMIN_TOKEN", file=sys.stderr)
-        return 2
-    url = args.url.rstrip("/") + "/v1/admin/databases/load"
-    try:
-        resp = httpx.post(url, json={"path": args.dir, "wait": True}, timeout=args.timeout,
-                          headers={"Authorization": f"Bearer {token}", "Accept": "application/json"})
-    except httpx.HTTPError as exc:
-        print(f"shapedb load: {url}: {exc}", file=sys.stderr)
-        return 2
+    ``code``: ``unreachable`` (no answer), ``not_ready`` (``/readyz`` is not 200 before the
+    roll), ``refused`` (the replica answered 4xx; ``status`` and the replica's own error
+    code ``reason``), ``not_confirmed`` (the replica did not report the new database within
+    the settle timeout), ``version_mismatch`` (the replica loaded another version of DIR
+    than the replicas before it). ``refused`` and ``version_mismatch`` exit 1, the others 2.
+    """
+
+    EXIT = {"refused": 1, "version_mismatch": 1}
+
+    def __init__(self, code: str, url: str, message: str, status: int | None = None, reason: str | None = None):
+        super().__init__(message)
+        self.code, self.url, self.status, self.reason = code, url, status, reason
+
+    @property
+    def exit_status(self) -> int:
+        return self.EXIT.get(self.code, 2)
+
+    def as_dict(self) -> dict:
+        return {"code": self.code, "url": self.url, "status": self.status, "reason": self.reason,
+                "message": str(self)}
+
+
+def _say(msg: str) -> None:
+    print(f"shapedb load: {msg}", file=sys.stderr, flush=True)
+
+
+def _db_label(ref: dict | None) -> str:
+    """``name (version)`` of a ``{"name", "version"}`` mapping."""
+    return "none" if not ref else f"{ref.get('name')} ({ref.get('version')})"
+
+
+def _answer(resp) -> tuple[int, dict]:
+    """(status, JSON body) of an httpx response; a body that is not JSON becomes an ``http_error``."""
     try:
         body = resp.json()
     except ValueError:
         body = {"error": {"code": "http_error", "message": resp.text[:300]}}
-    if resp.status_code >= 400:
-        err = body.get("error", {}) if isinstance(body, dict) else {}
-        print(f"shapedb load: refused ({resp.status_code} {err.get('code')}): {err.get('message')}", file=sys.stderr)
-        return 1
-    json.dump(body, sys.stdout, indent=1)
+    return resp.status_code, body if isinstance(body, dict) else {}
+
+
+def _refused(url: str, status: int, body: dict, what: str) -> RollStopped:
+    err = body.get("error") if isinstance(body.get("error"), dict) else {}
+    return RollStopped("refused", url, f"{what}: {status} {err.get('code')}: {err.get('message')}",
+                       status=status, reason=err.get("code"))
+
+
+def _request(client, method: str, url: str, path: str, **kw) -> tuple[int, dict]:
+    import httpx
+
+    try:
+        return _answer(client.request(method, url + path, **kw))
+    except httpx.HTTPError as exc:
+        raise RollStopped("unreachable", url, f"{method} {path}: {type(exc).__name__}: {exc}") from None
+
+
+def _preflight(client, urls: list[str], headers: dict) -> dict[str, dict]:
+    """``{url: /readyz body}`` of every replica, before anything is loaded: each must answer
+    ``/readyz`` 200 and accept the token on ``GET /v1/admin/databases/status`` with no load running."""
+    before = {}
+    for url in urls:
+        status, ready = _request(client, "GET", url, "/readyz")
+        if status != 200:
+            raise RollStopped("not_ready", url, f"/readyz answers {status}: {ready.get('error')}", status=status)
+        status, st = _request(client, "GET", url, "/v1/admin/databases/status", headers=headers)
+        if status != 200:
+            raise _refused(url, status, st, "GET /v1/admin/databases/status")
+        if (st.get("load") or {}).get("state") == "loading":
+            raise RollStopped("refused", url, "a database load is already running there", status=409,
+                              reason="load_in_progress")
+        before[url] = ready
+    return before
+
+
+def _load_one(client, url: str, path: str, headers: dict, conflict_wait: float) -> dict:
+    """POST the admin load (``wait=true``) to one replica; the ``current`` database it answers.
+    409 (a load runs there, or the old environment of ``path`` still drains) is retried for
+    ``conflict_wait`` seconds."""
+    deadline = time.monotonic() + conflict_wait
+    while True:
+        status, body = _request(client, "POST", url, "/v1/admin/databases/load",
+                                json={"path": path, "wait": True}, headers=headers)
+        if status == 409 and time.monotonic() < deadline:
+            time.sleep(0.2)
+            continue
+        if status != 200:
+            raise _refused(url, status, body, "POST /v1/admin/databases/load")
+        current = body.get("current")
+        if not isinstance(current, dict) or not current.get("version"):
+            raise RollStopped("refused", url, f"the load answered 200 without a current database: {body}",
+                              status=status, reason="malformed_answer")
+        return current
+
+
+def _confirm(url: str, current: dict, headers: dict, confirmations: int, settle: float) -> float:
+    """Seconds until ``confirmations`` polls in a row, each on a new connection (so that the
+    kernel spreads them over the replica's workers), report ``current`` (path and version) in
+    ``GET /v1/admin/databases/status`` and its version in ``GET /readyz`` (200)."""
+    import httpx
+
+    t0 = time.monotonic()
+    ok = 0
+    last = "no answer"
+    while True:
+        try:
+            st = _answer(httpx.get(url + "/v1/admin/databases/status", headers=headers, timeout=10.0))
+            rd = _answer(httpx.get(url + "/readyz", timeout=10.0))
+            cur = st[1].get("current") or {}
+            seen = (rd[1].get("database") or {}).get("version")
+            good = (st[0] == 200 and rd[0] == 200 and cur.get("path") == current["path"]
+                    and cur.get("version") == current["version"] and seen == current["version"])
+            last = f"status {st[0]} {_db_label(cur)} at {cur.get('path')}, /readyz {rd[0]} version {seen}"
+        except httpx.HTTPError as exc:
+            good, last = False, f"{type(exc).__name__}: {exc}"
+        ok = ok + 1 if good else 0
+        if ok >= confirmations:
+            return time.monotonic() - t0
+        if time.monotonic() - t0 > settle:
+            raise RollStopped("not_confirmed", url, f"not serving {_db_label(current)} after {settle:g} s "
+                              f"(last answer: {last})")
+        time.sleep(0.05)
+
+
+def _roll_summary(path: str, urls: list[str], before: dict, done: list[dict], error: RollStopped | None) -> dict:
+    loaded = {r["url"] for r in done}
+    rest = [{"url": u, "state": "old", "database": (before.get(u) or {}).get("database"),
+             "path": (before.get(u) or {}).get("path")} for u in urls if u not in loaded]
+    return {"path": path, "state": "stopped" if error else "done",
+            "database": done[0]["after"] if done else None, "replicas": done + rest,
+            "error": error.as_dict() if error else None}
+
+
+def _load(args) -> int:
+    """``shapedb load DIR --url A [--url B ...]``: a rolling load, one replica at a time.
+
+    Every replica must be ready and accept the token first (nothing is loaded otherwise).
+    Then each in turn gets the admin load of DIR (``wait=true``: verified, indexed, swapped)
+    and the roll waits until it reports the new database; the first refusal, an unreachable
+    replica, an unconfirmed switch or another version of DIR than the first replica loaded
+    stops the roll: the replicas after it keep their old database. Prints the progress on
+    stderr and a JSON summary on stdout; exits 0 when every replica serves DIR, 1 when one
+    refused (:class:`RollStopped`), 2 when one could not be reached or did not confirm.
+    """
+    import httpx
+
+    token = args.token or os.environ.get("SHAPEDB_ADMIN_TOKEN")
+    if not token:
+        _say("give --token or set SHAPEDB_ADMIN_TOKEN")
+        return 2
+    urls = [u.rstrip("/") for u in args.url]
+    if len(set(urls)) != len(urls):
+        _say(f"a replica is named twice in --url: {urls}")
+        return 2
+    headers = {"Authorization": f"Bearer {token}", "Accept": "application/json"}
+    before: dict[str, dict] = {}
+    done: list[dict] = []
+    error = None
+    with httpx.Client(timeout=args.timeout) as client:
+        try:
+            before = _preflight(client, urls, headers)
+            for k, url in enumerate(urls, 1):
+                old = before[url].get("database")
+                _say(f"[{k}/{len(urls)}] {url}: loading {args.dir} (serving {_db_label(old)})")
+                t0 = time.monotonic()
+                current = _load_one(client, url, args.dir, headers, args.conflict_wait)
+                load_s = time.monotonic() - t0
+                ref = {"name": current.get("name"), "version": current["version"]}
+                if done and ref["version"] != done[0]["after"]["version"]:
+                    done.append({"url": url, "state": "other", "before": old, "after": ref,
+                                 "path": current.get("path"), "load_seconds": load_s})
+                    raise RollStopped("version_mismatch", url, f"{args.dir} there is {_db_label(ref)}, not "
+                                      f"{_db_label(done[0]['after'])} as on {done[0]['url']}")
+                confirm_s = _confirm(url, current, headers, args.confirmations, args.settle_timeout)
+                same = " (the same version as before)" if old and old.get("version") == ref["version"] else ""
+                _say(f"[{k}/{len(urls)}] {url}: serving {_db_label(ref)}{same}; load {load_s:.2f} s, "
+                     f"confirmed in {confirm_s:.2f} s")
+                done.append({"url": url, "state": "new", "before": old, "after": ref, "path": current.get("path"),
+                             "load_seconds": load_s, "confirm_seconds": confirm_s})
+        except RollStopped as exc:
+            error = exc
+    summary = _roll_summary(args.dir, urls, before, done, error)
+    json.dump(summary, sys.stdout, indent=1)
     sys.stdout.write("\n")
-    return 0
+    if error is None:
+        _say(f"every replica ({len(urls)}) serves {_db_label(summary['database'])}")
+        return 0
+    status = f"{error.status} {error.reason}: " if error.code == "refused" else ""
+    _say(f"stopped at {error.url}: {error.code} ({status}{error})")
+    if not before:
+        _say("nothing was loaded (the check before the roll failed)")
+    new = [r["url"] for r in done if r["state"] == "new"]
+    other = [r["url"] for r in done if r["state"] == "other"]
+    old = [f"{r['url']} ({_db_label(r['database'])})" for r in summary["replicas"] if r["state"] == "old"]
+    if new:
+        _say(f"on the new database {_db_label(done[0]['after'])}: {', '.join(new)}")
+    if other:
+        _say(f"on another version of {args.dir}: {', '.join(other)}")
+    if before and old:
+        _say(f"still on their old database: {', '.join(old)}")
+    return error.exit_status
 
 
 def register(sub) -> None:
@@ -150,9 +328,18 @@ def register(sub) -> None:
                    help="with --build: only the first N shapes of PRESET (tests)")
     p.set_defaults(func=_serve)
 
-    p = sub.add_parser("load", help="make a running service switch to another database (admin route)")
-    p.add_argument("dir", help="database directory, under the service's db_root (absolute or relative to it)")
-    p.add_argument("--url", required=True, help="service URL, e.g. http://127.0.0.1:8000")
+    p = sub.add_parser("load", help="make running services switch to another database, one replica at a time "
+                                     "(admin route)")
+    p.add_argument("dir", help="database directory, under each service's db_root (absolute or relative to it)")
+    p.add_argument("--url", required=True, action="append",
+                   help="service URL, e.g. http://127.0.0.1:8000; repeat it for a rolling load over replicas, "
+                        "in this order (each replica's own address, not a proxy's)")
     p.add_argument("--token", help="admin token (default: $SHAPEDB_ADMIN_TOKEN)")
-    p.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for verify + index")
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds a replica gets to verify + index")
+    p.add_argument("--settle-timeout", type=float, default=60.0,
+                   help="seconds a replica gets, after its load, to report the new database on every poll")
+    p.add_argument("--confirmations", type=int, default=3,
+                   help="polls in a row, each on a new connection, that must report the new database")
+    p.add_argument("--conflict-wait", type=float, default=10.0,
+                   help="seconds a 409 (a load running on that replica) is retried before it stops the roll")
     p.set_defaults(func=_load)
