@@ -83,14 +83,14 @@ static void VoxelScan_dealloc(VoxelScan *self)
 static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
 {
     static char *kwlist[] = {"grid", "words", "counts", "ids", "bucket_counts", "bucket_starts",
-                             "cells", "cents", "row_off", "sqrt3", "slack", "genus", NULL};
+                             "cents", "row_off", "sqrt3", "slack", "genus", NULL};
     int grid;
     PyObject *o[N_BUFS];
     double sqrt3, slack;
     o[B_GENUS] = Py_None;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOOOOOOdd|O", kwlist, &grid, &o[B_WORDS], &o[B_COUNTS],
-                                     &o[B_IDS], &o[B_BCOUNTS], &o[B_BSTARTS], &o[B_CELLS], &o[B_CENTS],
-                                     &o[B_ROWOFF], &sqrt3, &slack, &o[B_GENUS]))
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "iOOOOOOOdd|O", kwlist, &grid, &o[B_WORDS], &o[B_COUNTS],
+                                     &o[B_IDS], &o[B_BCOUNTS], &o[B_BSTARTS], &o[B_CENTS], &o[B_ROWOFF], &sqrt3,
+                                     &slack, &o[B_GENUS]))
         return NULL;
     if (grid < 4 || grid > 32) {
         PyErr_Format(PyExc_ValueError, "grid must be in 4..32, got %d", grid);
@@ -105,7 +105,7 @@ static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
     self->n_words = (self->n_bytes + 7) / 8;
     self->sqrt3 = sqrt3;
     self->slack = slack;
-    self->improved = o[B_CELLS] != Py_None;
+    self->improved = o[B_CENTS] != Py_None;
     if (get_view(self, B_COUNTS, o[B_COUNTS], 8, -1, "counts") < 0)
         goto fail;
     self->n = self->view[B_COUNTS].len / 8;
@@ -151,21 +151,29 @@ static PyObject *VoxelScan_new(PyTypeObject *type, PyObject *args, PyObject *kw)
             goto fail;
         self->row_off = self->view[B_ROWOFF].buf;
         int64_t total = self->row_off[self->n];
-        if (get_view(self, B_CELLS, o[B_CELLS], 2, total, "cells") < 0
-            || get_view(self, B_CENTS, o[B_CENTS], 4, 3 * total, "cents") < 0)
+        if (get_view(self, B_CENTS, o[B_CENTS], 4, 3 * total, "cents") < 0)
             goto fail;
-        self->cells = self->view[B_CELLS].buf;
         self->cents = self->view[B_CENTS].buf;
+        if (self->row_off[0] != 0) {
+            PyErr_SetString(PyExc_ValueError, "row_off must start at 0");
+            goto fail;
+        }
         for (Py_ssize_t e = 0; e < self->n; e++)
             if (self->row_off[e + 1] - self->row_off[e] != self->counts[e]) {
                 PyErr_SetString(PyExc_ValueError, "row_off disagrees with the counts");
                 goto fail;
             }
-        for (int64_t r = 0; r < total; r++)
-            if (self->cells[r] >= self->n_cells) {
-                PyErr_SetString(PyExc_ValueError, "a cell index is outside the grid");
-                goto fail;
-            }
+    }
+    /* An entry's centroid rows are found by the rank of a cell among its set bits: the
+     * counts must be the popcounts of the words (then every row read is one of its own). */
+    for (Py_ssize_t e = 0; e < self->n; e++) {
+        int64_t c = 0;
+        for (int i = 0; i < self->n_words; i++)
+            c += __builtin_popcountll(self->words[(size_t)e * self->n_words + i]);
+        if (c != self->counts[e]) {
+            PyErr_SetString(PyExc_ValueError, "counts disagree with the popcounts of the words");
+            goto fail;
+        }
     }
     return (PyObject *)self;
 fail:
@@ -251,20 +259,26 @@ static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
     return c;
 }
 
-/* Rows of a pair's centroid sum between two early-abandon tests. */
+/* Common cells of a pair's centroid sum between two early-abandon tests. */
 #define CHUNK 16
 
 /* Most entries evaluated per round (the scratch arrays are ROUND x frames). */
 #define ROUND 256
 
 /* Eq. 6 for the pairs of entry p not ruled out; offers the entry's best frame.
- * low[f], com[f]: the occupancy bound and |A and Q_f| of each frame. */
+ * low[f], com[f]: the occupancy bound and |A and Q_f| of each frame.
+ * The centroid sum runs over the common cells (the set bits of A and Q_f, increasing):
+ * a cell the query lacks adds +0.0 to a sum >= +0.0, which leaves its bits as they are,
+ * so skipping those cells gives the sum of every row in increasing cell order. The
+ * entry's row of a cell is its rank among the entry's set bits (no cell array is held). */
 static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t p, const double *low,
                                  const int64_t *com, TopK *top, Stats *st)
 {
-    const int nf = q->n_frames, nc = x->n_cells;
+    const int nf = q->n_frames, nc = x->n_cells, w = x->n_words;
     const double thr = topk_threshold(top) + x->slack, sqrt3 = x->sqrt3;
-    const int64_t b = x->counts[p], r0 = x->row_off[p], r1 = x->row_off[p + 1];
+    const int64_t b = x->counts[p];
+    const uint64_t *ew = x->words + (size_t)p * w;
+    const float *ec0 = x->cents + 3 * (size_t)x->row_off[p];
     double best = INFINITY;
     int best_f = -1;
     for (int f = 0; f < nf; f++) {
@@ -274,32 +288,36 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
             continue;
         const int64_t ab = q->qa[f] + b;
         const double xr = (double)(ab - 2 * com[f]), den = (double)(ab > 1 ? ab : 1);
+        const int32_t *row = q->row + (size_t)f * nc;
+        const uint64_t *qw = q->words + (size_t)f * w;
         double sum = 0.0;
-        int abandoned = 0;
-        if (com[f] > 0) {
-            const int32_t *row = q->row + (size_t)f * nc;
-            for (int64_t r = r0; r < r1 && !abandoned; r += CHUNK) {
-                const int m = r1 - r < CHUNK ? (int)(r1 - r) : CHUNK;
-                /* Branch-free: a cell the query lacks reads the query's row 0 (there is
-                 * one: com[f] > 0) and adds +0.0, which leaves the sum's bits as they are.
-                 * One pass, no scratch arrays: the square roots of successive rows are
-                 * independent and overlap in the pipeline; only the sum is sequential. */
-                for (int i = 0; i < m; i++) {
-                    const int32_t qr = row[x->cells[r + i]];
-                    const double *qc = q->coords + 3 * (size_t)(qr & ~(qr >> 31));
-                    const float *ec = x->cents + 3 * (size_t)(r + i);
-                    const double dx = qc[0] - (double)ec[0];
-                    const double dy = qc[1] - (double)ec[1];
-                    const double dz = qc[2] - (double)ec[2];
-                    sum += sqrt(dx * dx + dy * dy + dz * dz) * (double)(qr >= 0);
+        int abandoned = 0, since = 0;
+        int64_t base = 0; /* the entry's set bits in the words before word i */
+        for (int i = 0; i < w && !abandoned; i++) {
+            const uint64_t e = ew[i];
+            for (uint64_t c = e & qw[i]; c; c &= c - 1) {
+                const int bit = __builtin_ctzll(c);
+                const int64_t er = base + __builtin_popcountll(e & ((UINT64_C(1) << bit) - 1));
+                const double *qc = q->coords + 3 * (size_t)row[64 * i + bit];
+                const float *ec = ec0 + 3 * (size_t)er;
+                const double dx = qc[0] - (double)ec[0];
+                const double dy = qc[1] - (double)ec[1];
+                const double dz = qc[2] - (double)ec[2];
+                sum += sqrt(dx * dx + dy * dy + dz * dz);
+                if (++since == CHUNK) {
+                    /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
+                     * terms never decreases, nor does d as a function of it (every step is
+                     * a correctly rounded, monotone operation): once d of the partial sum
+                     * rules the pair out, so does the full d. */
+                    since = 0;
+                    const double partial = (xr + sum / sqrt3) / den;
+                    if (partial > thr || partial >= best) {
+                        abandoned = 1;
+                        break;
+                    }
                 }
-                /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
-                 * terms never decreases, nor does d as a function of it (every step is
-                 * a correctly rounded, monotone operation): once d of the partial sum
-                 * rules the pair out, so does the full d. */
-                const double partial = (xr + sum / sqrt3) / den;
-                abandoned = partial > thr || partial >= best;
             }
+            base += __builtin_popcountll(e);
         }
         st->terms++;
         if (abandoned)

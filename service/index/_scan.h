@@ -29,7 +29,7 @@
 #define MAX_FRAMES 16
 #define MAX_K 100000
 
-enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CELLS, B_CENTS, B_ROWOFF, B_GENUS, N_BUFS };
+enum { B_WORDS, B_COUNTS, B_IDS, B_BCOUNTS, B_BSTARTS, B_CENTS, B_ROWOFF, B_GENUS, N_BUFS };
 
 typedef struct {
     PyObject_HEAD
@@ -43,8 +43,8 @@ typedef struct {
     const int64_t *ids;         /* (n,) entry id of each position */
     const int64_t *bcounts;     /* (K,) occupied-cell count of each bucket, increasing */
     const int64_t *bstarts;     /* (K + 1,) first position of each bucket */
-    const uint16_t *cells;      /* (T,) improved: cell of each centroid row, increasing per entry */
-    const float *cents;         /* (T, 3) improved: cell-local centroids */
+    const float *cents;         /* (T, 3) improved: cell-local centroids, each entry's rows in increasing
+                                 * cell order: row r0 + i of an entry is its i-th set bit (no cell array) */
     const int64_t *row_off;     /* (n + 1,) improved: rows of position j */
     const int32_t *genus;       /* (n,) genus of each position, -1 unknown; or NULL (all unknown) */
 } VoxelScan;

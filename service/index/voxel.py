@@ -52,8 +52,8 @@ from .validate import (
 
 #: The paper's empty-cell radius (``r = 6`` "led to get always the best entry").
 PAPER_RADIUS = 6
-#: Dtype of stored cell indices (``n^3 - 1 <= 32767``).
-_CELL_DTYPE = np.dtype(np.uint16)
+#: Entries per block when the centroid rows are re-laid in bucket order (bounds the temporaries).
+_RELAYOUT_BLOCK = 1 << 16
 
 KIND_VOXEL = "voxel"
 KIND_IMPROVED = "improved_voxel"
@@ -90,9 +90,11 @@ class VoxelIndex:
     -----
     Storage, in bucket order (entries sorted stably by count, so by id within
     a bucket): packed words word-major ``(W, N) uint64``; for the improved kind
-    the CSR rows re-laid in that order, entry-major: ``(T,) uint16`` cell
-    indices and ``(T, 3) float32`` centroids, each entry's rows contiguous and
-    in increasing cell order, with ``(N + 1,) int64`` row offsets.
+    the CSR rows re-laid in that order, entry-major: ``(T, 3) float32``
+    centroids, each entry's rows contiguous and in increasing cell order, with
+    ``(N + 1,) int64`` row offsets. No cell index is stored: the ``i``-th row
+    of an entry is the centroid of its ``i``-th occupied cell, which the scan
+    reads off the entry's words (12 bytes per occupied cell, not 14).
     """
 
     def __init__(self, bits: np.ndarray, grid: int = 10, centroids: np.ndarray | None = None,
@@ -104,7 +106,6 @@ class VoxelIndex:
         genus = check_db_genus(genus, bits.shape[0])
         self.improved = centroids is not None
         self.kind = KIND_IMPROVED if self.improved else KIND_VOXEL
-        self._cells_total = bitops.n_cells(self.grid)
 
         words = bitops.pack_words(bits)
         counts = bitops.popcount(words)
@@ -122,19 +123,13 @@ class VoxelIndex:
         self._words = np.ascontiguousarray(words[order], dtype=np.uint64)
         self._row_off = np.zeros(counts.size + 1, dtype=np.int64)
         np.cumsum(self._entry_counts, out=self._row_off[1:])
-        self._cells = np.zeros(0, dtype=_CELL_DTYPE)
         self._cents = np.zeros((0, 3), dtype=np.float32)
         if self.improved:
-            total = int(self._row_off[-1])
-            shift = offsets[order] - self._row_off[:-1]
-            rows = np.arange(total, dtype=np.int64) + np.repeat(shift, self._entry_counts)
-            self._cents = np.ascontiguousarray(centroids[rows])
-            _, idx = bitops.unpack_cells_rows(bits[order], self._cells_total)
-            self._cells = idx.astype(_CELL_DTYPE)
+            self._cents = _relaid_rows(centroids, offsets, order, self._row_off)
         self._genus = None if genus is None else np.ascontiguousarray(genus[order])
         self._scan = VoxelScan(self.grid, self._words, self._entry_counts, self._ids, self._bucket_counts,
-                               self._bucket_starts, self._cells if self.improved else None, self._cents,
-                               self._row_off, SQRT3, BOUND_SLACK, self._genus)
+                               self._bucket_starts, self._cents if self.improved else None, self._row_off, SQRT3,
+                               BOUND_SLACK, self._genus)
 
     # ------------------------------------------------------------------ info
 
@@ -167,7 +162,7 @@ class VoxelIndex:
         held = [self._words, self._ids, self._entry_counts, self._bucket_counts, self._bucket_starts,
                 self._bucket_sizes]
         if self.improved:
-            held += [self._row_off, self._cells, self._cents]
+            held += [self._row_off, self._cents]
         if self._genus is not None:
             held.append(self._genus)
         return int(sum(x.nbytes for x in held))
@@ -229,3 +224,21 @@ class VoxelIndex:
         except ValueError as exc:  # the compiled scan's checks (sizes, padding bits, row counts)
             raise IndexQueryError(str(exc)) from None
         return SearchResult(tuple(Hit(*h) for h in hits), SearchStats(visited, self.n_buckets, scanned, terms))
+
+
+def _relaid_rows(values: np.ndarray, offsets: np.ndarray, order: np.ndarray, new_off: np.ndarray) -> np.ndarray:
+    """CSR rows in a new entry order: ``(T, 3)``, entry ``order[p]``'s rows at ``new_off[p]:new_off[p + 1]``.
+
+    ``values (T, 3)`` with ``offsets (N + 1,) int64`` (entry ``j`` owns rows
+    ``offsets[j]:offsets[j + 1]``); done in blocks of entries so that the row
+    index temporaries stay small at millions of entries.
+    """
+    out = np.empty_like(values)
+    for s in range(0, order.size, _RELAYOUT_BLOCK):
+        sel = order[s:s + _RELAYOUT_BLOCK]
+        starts = offsets[sel]
+        lens = offsets[sel + 1] - starts
+        o0, o1 = int(new_off[s]), int(new_off[s + sel.size])
+        rows = np.arange(o0, o1, dtype=np.int64) + np.repeat(starts - new_off[s:s + sel.size], lens)
+        out[o0:o1] = values[rows]
+    return out
