@@ -5,6 +5,14 @@
 variant of the manifest (``kind/occupancy``). Index rows are ``0..N-1`` in id
 order; ``row_ids`` maps them back to the database's entry ids, which may have
 gaps (failed shapes).
+
+The read is one pass in blocks of :data:`BLOCK` records: each record's arrays
+are checked where they are (dtype, shape, byte length; a record that is not
+of the common well-formed form goes through :func:`shapedb.wire.decode_array`,
+which accepts it or names its fault) and their raw bytes kept; each block's
+bytes are then joined and converted by one numpy call per array kind, so no
+per-record array is made and the bytes held at once stay within a block (at a
+million entries the float64 centroids of the records are several GB).
 """
 
 from __future__ import annotations
@@ -13,10 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.index import MomentIndex, VoxelIndex, record_genus
+from service.index import MomentIndex, VoxelIndex
+from service.index.validate import GENUS_UNKNOWN, GRID_MAX, GRID_MIN, genus_array
 from shapedb.wire import decode_array
 from store import DatabaseReader
 from store.errors import CorruptDatabaseError
+
+#: Descriptor records per block of the read (their raw bytes are joined and converted per block).
+BLOCK = 8192
 
 
 @dataclass
@@ -34,50 +46,213 @@ class VariantIndex:
         return int(self.index.nbytes + self.row_ids.nbytes)
 
 
-def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
-    """Read every descriptor record once and build one index per variant."""
+def _common_form(objs: list, dtype: str, length: int | None) -> list[bytes] | None:
+    """The data bytes of typed-array maps all in the common form, or None if one is not.
+
+    Common form: a dict of exactly dtype, shape and data, of ``dtype``, shape
+    ``[length]`` (``length`` given) or ``[a, 3]`` (``length`` None) and data
+    ``bytes`` of that size. One pass per test over the block, no call per map.
+    """
+    item = np.dtype(dtype).itemsize
+    if not all(type(o) is dict and len(o) == 3 and o.get("dtype") == dtype for o in objs):
+        return None
+    shapes = [o.get("shape") for o in objs]
+    datas = [o.get("data") for o in objs]
+    if not all(type(d) is bytes for d in datas):
+        return None
+    if length is not None:
+        want = [length]
+        ok = all(sh == want for sh in shapes) and all(len(d) == length * item for d in datas)
+    else:
+        ok = (all(type(sh) is list and len(sh) == 2 and type(sh[0]) is int and type(sh[1]) is int and sh[1] == 3
+                  for sh in shapes)
+              and all(len(d) == 3 * item * sh[0] for d, sh in zip(datas, shapes)))
+    return datas if ok else None
+
+
+class _Column:
+    """The arrays of one variant, gathered block by block from the records.
+
+    ``recs`` holds the variant's part of each record of the current block;
+    ``flush`` converts the block: moments ``(n, 3) float64``; bits ``(n, B)
+    uint8``; centroids ``(rows, 3) float32`` with the row count of each entry.
+    """
+
+    def __init__(self, variant: str, grid: int) -> None:
+        self.variant = variant
+        self.kind, _, self.occupancy = variant.partition("/")
+        if self.kind not in ("moment", "voxel", "improved_voxel"):
+            raise CorruptDatabaseError(f"unknown descriptor variant {variant!r}")
+        self.grid = grid
+        self.n_bytes = (grid ** 3 + 7) // 8
+        self.recs: list = []
+        self._genus: list = []
+        self._blocks: list[np.ndarray] = []
+        self._cent_blocks: list[np.ndarray] = []
+        self._row_counts: list[int] = []
+
+    def _field(self, ids: list[int], name: str) -> list:
+        """Field ``name`` of every record of the block (a record lacking it is named)."""
+        try:
+            return [r[name] for r in self.recs]
+        except (KeyError, TypeError):
+            for entry_id, r in zip(ids, self.recs):
+                if not isinstance(r, dict) or name not in r:
+                    raise CorruptDatabaseError(f"descriptors {entry_id}: variant {self.variant}: no {name}") from None
+            raise
+
+    def _data(self, ids: list[int], name: str, dtype: str, length: int | None) -> tuple[bytes, list[int] | None]:
+        """The joined data bytes of field ``name`` over the block (and, for ``(a, 3)`` arrays, each ``a``)."""
+        objs = self._field(ids, name)
+        datas = _common_form(objs, dtype, length)
+        if datas is not None:
+            return b"".join(datas), None if length is not None else [o["shape"][0] for o in objs]
+        what = f"{self.variant}.{name}"
+        out, rows = [], []
+        for entry_id, o in zip(ids, objs):  # the uncommon forms, one by one: decode_array's checks
+            try:
+                if length is not None:
+                    out.append(decode_array(o, what, dtype, (length,)).tobytes())
+                else:
+                    arr = decode_array(o, what, dtype, (None, 3))
+                    out.append(arr.tobytes())
+                    rows.append(int(arr.shape[0]))
+            except ValueError as exc:
+                raise CorruptDatabaseError(f"descriptors {entry_id}: {exc}") from None
+        return b"".join(out), None if length is not None else rows
+
+    def flush(self, ids: list[int]) -> None:
+        """Convert the block of records ``recs`` (of the entries ``ids``) and start a new one."""
+        if not self.recs:
+            return
+        try:
+            self._genus.extend([r.get("genus", GENUS_UNKNOWN) for r in self.recs])
+        except AttributeError:
+            bad = next(i for i, r in zip(ids, self.recs) if not isinstance(r, dict))
+            raise CorruptDatabaseError(f"descriptors {bad}: variant {self.variant} is not a map") from None
+        if self.kind == "moment":
+            raw, _ = self._data(ids, "moments", "<f8", 3)
+            self._blocks.append(np.frombuffer(raw, dtype="<f8").astype(np.float64).reshape(-1, 3))
+        else:
+            raw, _ = self._data(ids, "bits", "|u1", self.n_bytes)
+            self._blocks.append(np.frombuffer(raw, dtype=np.uint8).reshape(-1, self.n_bytes))
+        if self.kind == "improved_voxel":
+            raw, rows = self._data(ids, "centroids", "<f8", None)
+            occupied = np.bitwise_count(self._blocks[-1]).sum(axis=1, dtype=np.int64)
+            bad = np.flatnonzero(occupied != np.asarray(rows, dtype=np.int64))
+            if bad.size:
+                j = int(bad[0])
+                raise CorruptDatabaseError(f"descriptors {ids[j]}: {self.variant}.centroids: {rows[j]} rows for "
+                                           f"{int(occupied[j])} occupied cells")
+            self._cent_blocks.append(np.frombuffer(raw, dtype="<f8").astype(np.float32).reshape(-1, 3))
+            self._row_counts.extend(rows)
+        self.recs = []
+
+    def arrays(self) -> VariantArrays:
+        """The variant's arrays, once every block is flushed (the blocks are released)."""
+        genus = genus_array(self._genus, self.variant)
+        if self.kind == "moment":
+            moments = np.concatenate(self._blocks) if self._blocks else np.zeros((0, 3))
+            self._blocks = []
+            return VariantArrays(self.variant, self.grid, moments=moments, genus=genus)
+        bits = np.concatenate(self._blocks) if self._blocks else np.zeros((0, self.n_bytes), dtype=np.uint8)
+        self._blocks = []
+        if self.kind == "voxel":
+            return VariantArrays(self.variant, self.grid, bits=bits, genus=genus)
+        cents = np.concatenate(self._cent_blocks) if self._cent_blocks else np.zeros((0, 3), dtype=np.float32)
+        self._cent_blocks = []
+        offsets = np.zeros(len(self._row_counts) + 1, dtype=np.int64)
+        np.cumsum(np.asarray(self._row_counts, dtype=np.int64), out=offsets[1:])
+        return VariantArrays(self.variant, self.grid, bits=bits, centroids=cents, offsets=offsets, genus=genus)
+
+
+@dataclass
+class VariantArrays:
+    """The descriptors of one variant as arrays, rows in id order (what its index is built from).
+
+    moments : (N, 3) float64 (moment kind); bits : (N, B) uint8 (voxel kinds);
+    centroids : (T, 3) float32 and offsets : (N + 1,) int64 (improved kind: CSR
+    rows of each entry, increasing cell order); genus : (N,) int64 or None.
+    """
+
+    variant: str
+    grid: int
+    moments: np.ndarray | None = None
+    bits: np.ndarray | None = None
+    centroids: np.ndarray | None = None
+    offsets: np.ndarray | None = None
+    genus: np.ndarray | None = None
+
+    def build(self) -> MomentIndex | VoxelIndex:
+        """The variant's index."""
+        if self.moments is not None:
+            return MomentIndex(self.moments, self.genus)
+        return VoxelIndex(self.bits, self.grid, self.centroids, self.offsets, self.genus)
+
+
+def read_arrays(reader: DatabaseReader) -> tuple[np.ndarray, dict[str, VariantArrays]]:
+    """Read every descriptor record once: the entry ids ``(N,) int64`` and each variant's arrays.
+
+    Raises
+    ------
+    CorruptDatabaseError
+        When the manifest lists no variant or an unknown one, or its grid is not
+        one, a record lacks a variant, or a variant's arrays are malformed
+        (naming the entry or the variant).
+    """
     m = reader.manifest
     grid = m.get("grid")
     variants = list(m.get("variants") or [])
     if not variants:
         raise CorruptDatabaseError(f"{reader.path}: the manifest lists no descriptor variant")
+    if type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX:
+        raise CorruptDatabaseError(f"{reader.path}: the manifest's grid must be an integer in {GRID_MIN}..{GRID_MAX}, "
+                                   f"got {grid!r}")
+    cols = [_Column(v, grid) for v in variants]
     ids: list[int] = []
-    cols: dict[str, list] = {v: [] for v in variants}
+    block: list[int] = []
     for entry_id, rec in reader.iter_descriptors():
-        ids.append(entry_id)
-        for v in variants:
+        block.append(entry_id)
+        for col in cols:
             try:
-                cols[v].append(rec[v])
+                col.recs.append(rec[col.variant])
             except (KeyError, TypeError):
-                raise CorruptDatabaseError(f"descriptors {entry_id}: no variant {v}") from None
-    row_ids = np.asarray(ids, dtype=np.int64)
+                raise CorruptDatabaseError(f"descriptors {entry_id}: no variant {col.variant}") from None
+        if len(block) == BLOCK:
+            for col in cols:
+                col.flush(block)
+            ids.extend(block)
+            block = []
+    for col in cols:
+        col.flush(block)
+    ids.extend(block)
     out = {}
-    for v in variants:
-        kind, _, occ = v.partition("/")
-        recs = cols[v]
+    for col in cols:
         try:
-            genus = record_genus(recs, v)
-            if kind == "moment":
-                arr = np.array([decode_array(r["moments"], f"{v}.moments", "<f8", (3,)) for r in recs],
-                               dtype=np.float64).reshape(-1, 3)
-                index = MomentIndex(arr, genus)
-            elif kind in ("voxel", "improved_voxel"):
-                bits = [decode_array(r["bits"], f"{v}.bits", "|u1", (None,)) for r in recs]
-                nb = (grid ** 3 + 7) // 8
-                bits_arr = np.array(bits, dtype=np.uint8).reshape(-1, nb)
-                if kind == "voxel":
-                    index = VoxelIndex(bits_arr, grid, genus=genus)
-                else:
-                    cents = [decode_array(r["centroids"], f"{v}.centroids", "<f8", (None, 3)) for r in recs]
-                    offsets = np.zeros(len(cents) + 1, dtype=np.int64)
-                    offsets[1:] = np.cumsum([len(c) for c in cents])
-                    allc = (np.concatenate(cents) if cents else np.zeros((0, 3))).astype(np.float32)
-                    index = VoxelIndex(bits_arr, grid, allc, offsets, genus)
-            else:
-                raise CorruptDatabaseError(f"unknown descriptor variant {v!r}")
-        except (KeyError, TypeError, ValueError) as exc:
-            if isinstance(exc, CorruptDatabaseError):
-                raise
+            out[col.variant] = col.arrays()
+        except ValueError as exc:
+            raise CorruptDatabaseError(f"{reader.path}: variant {col.variant}: {exc}") from None
+    return np.asarray(ids, dtype=np.int64), out
+
+
+def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
+    """Read every descriptor record once (:func:`read_arrays`) and build one index per variant.
+
+    Each variant's arrays are released once its index is built.
+
+    Raises
+    ------
+    CorruptDatabaseError
+        As :func:`read_arrays`, and when a variant's arrays do not make an
+        index (e.g. a centroid count that is not the popcount of its bits).
+    """
+    row_ids, arrays = read_arrays(reader)
+    out = {}
+    for v in list(arrays):
+        kind, _, occ = v.partition("/")
+        try:
+            index = arrays.pop(v).build()
+        except ValueError as exc:
             raise CorruptDatabaseError(f"{reader.path}: variant {v}: {exc}") from None
         out[v] = VariantIndex(v, kind, occ, index, row_ids)
     return out

@@ -404,7 +404,20 @@ def record_genus(recs: list, variant: str) -> np.ndarray | None:
     -1 where a record has none (a database built before records carried the
     genus: no filtering for those entries); None when no record has one.
     """
-    values = [r.get("genus", GENUS_UNKNOWN) if isinstance(r, dict) else GENUS_UNKNOWN for r in recs]
+    return genus_array([r.get("genus", GENUS_UNKNOWN) if isinstance(r, dict) else GENUS_UNKNOWN for r in recs],
+                       variant)
+
+
+def genus_array(values: list, variant: str) -> np.ndarray | None:
+    """The entries' genus ``(N,) int64`` from the ``genus`` values of their records of one variant
+    (-1 where a record has none), checked; None when every one is unknown (see :func:`record_genus`)."""
+    if all(type(g) is int for g in values):  # the common case: one vectorized range check
+        try:
+            arr = np.asarray(values, dtype=np.int64)
+        except OverflowError:  # beyond int64: the loop below names it
+            arr = None
+        if arr is not None and (not arr.size or (arr.min() >= GENUS_UNKNOWN and arr.max() <= GENUS_MAX)):
+            return None if np.all(arr == GENUS_UNKNOWN) else arr
     for g in values:
         if type(g) is not int or not GENUS_UNKNOWN <= g <= GENUS_MAX:
             raise IndexBuildError(f"{variant}.genus must be an integer in [0, {GENUS_MAX}], got {g!r}")
