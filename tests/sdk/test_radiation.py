@@ -5,20 +5,27 @@ pulsating with normal velocity U, W = 2 pi a^2 rho0 c U^2 (ka)^2 / (1 + (ka)^2);
 with velocity U, W = (2 pi / 3) rho0 c U^2 / (k^2 |h_1'(ka)|^2), -> (pi / 6) rho0 c k^4 a^6 U^2.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
 
 from shapedb.errors import ShapedbError
+from shapedb.payload import decode_physics
 from shapedb.radiation import (
     C_AIR,
     DIPOLE_FACTOR,
     RHO_AIR,
     SoundInputError,
+    physics_moments,
     radiation,
+    radiation_moments,
     surface_mode_shapes,
     triangle_geometry,
 )
+from store.reader import DatabaseReader
+from tests.tinydb import tiny_db_path
 
 A = 0.7  # sphere radius, m
 
@@ -54,7 +61,7 @@ def modes_of(v):
 def relative_errors(subdivisions, ka, dipole_factor=DIPOLE_FACTOR):
     v, f = sphere(subdivisions)
     w = ka / A * C_AIR
-    rad = radiation(v, f, modes_of(v), np.array([w, w]), np.zeros(3), dipole_factor=dipole_factor)
+    rad = radiation(radiation_moments(v, f, modes_of(v), np.zeros(3)), np.array([w, w]), dipole_factor=dipole_factor)
     return (rad.power_multipole[0] / pulsating_power(ka, w) - 1,
             rad.power_multipole[1] / oscillating_power(ka, w) - 1, rad)
 
@@ -88,7 +95,7 @@ def test_small_ka_limit(ka):
 def test_moments_of_symmetric_modes():
     v, f = sphere(3)
     w = 100.0
-    rad = radiation(v, f, modes_of(v), np.array([w, w]), np.zeros(3))
+    rad = radiation(radiation_moments(v, f, modes_of(v), np.zeros(3)), np.array([w, w]))
     area = triangle_geometry(v, f)[0].sum()
     # rigid translation: no volume velocity; pulsation: no dipole (about the centre)
     assert abs(rad.monopole[1]) < 1e-12 * w * area
@@ -104,7 +111,7 @@ def test_pressure_integrates_to_the_power():
     rng = np.random.default_rng(3)
     disp = rng.normal(size=(3, len(v), 3))
     w = np.array([20.0, 60.0, 150.0])  # ka = 0.04 .. 0.31: compact
-    rad = radiation(v, f, disp, w, np.zeros(3))
+    rad = radiation(radiation_moments(v, f, disp, np.zeros(3)), w)
     assert rad.compact.all()
     n = 4000  # Fibonacci sphere of listeners at r = 50 m
     i = np.arange(n) + 0.5
@@ -121,7 +128,7 @@ def test_beyond_ka_max_is_flagged_and_capped():
     v, f = sphere(3)
     ka = np.array([0.5, 5.0])
     w = ka / A * C_AIR
-    rad = radiation(v, f, np.stack([modes_of(v)[0]] * 2), w, np.zeros(3))
+    rad = radiation(radiation_moments(v, f, np.stack([modes_of(v)[0]] * 2), np.zeros(3)), w)
     assert rad.compact.tolist() == [True, False]
     assert rad.power[1] == rad.power_cap[1]
     # the cap is the pulsating sphere's large-ka limit: exact power is 25/26 of it at ka = 5
@@ -137,8 +144,8 @@ def test_beyond_ka_max_is_flagged_and_capped():
 def test_inward_winding_gives_the_same_result():
     v, f = sphere(2)
     w = np.array([50.0, 50.0])
-    a = radiation(v, f, modes_of(v), w, np.zeros(3))
-    b = radiation(v, f[:, ::-1], modes_of(v), w, np.zeros(3))
+    a = radiation(radiation_moments(v, f, modes_of(v), np.zeros(3)), w)
+    b = radiation(radiation_moments(v, f[:, ::-1], modes_of(v), np.zeros(3)), w)
     np.testing.assert_allclose(a.monopole, b.monopole, rtol=1e-12, atol=1e-12 * abs(a.monopole[0]))
     np.testing.assert_allclose(a.power, b.power, rtol=1e-12)
 
@@ -158,26 +165,55 @@ def test_surface_mode_shapes_reproduce_linear_fields():
 
 @pytest.mark.parametrize("change", [
     {"displacement": np.zeros((2, 5, 3))},
-    {"omega": np.array([1.0, -1.0])},
-    {"omega": np.array([1.0, np.nan])},
     {"center": np.zeros(2)},
-    {"rho0": 0.0},
-    {"c": np.inf},
     {"faces": np.array([[0, 1, 99999]])},
+    {"faces": np.array([[0, 0, 1]])},
+    {"vertices": np.full((162, 3), np.nan)},
     {"displacement": np.ones((2, 162, 3), dtype=complex)},
 ])
-def test_bad_input_is_typed(change):
+def test_bad_geometry_is_typed(change):
     v, f = sphere(2)
-    args = {"vertices": v, "faces": f, "displacement": modes_of(v), "omega": np.array([1.0, 2.0]),
-            "center": np.zeros(3)} | change
+    args = {"vertices": v, "faces": f, "displacement": modes_of(v), "center": np.zeros(3)} | change
     with pytest.raises(SoundInputError) as exc:
-        radiation(**args)
+        radiation_moments(**args)
     assert isinstance(exc.value, ShapedbError) and isinstance(exc.value, ValueError)
     assert exc.value.code == "invalid_sound_input"
 
 
+@pytest.mark.parametrize("change", [
+    {"omega": np.array([1.0, -1.0])},
+    {"omega": np.array([1.0, np.nan])},
+    {"omega": np.array([1.0])},
+    {"rho0": 0.0},
+    {"c": np.inf},
+    {"dipole_factor": -1.0},
+])
+def test_bad_radiation_input_is_typed(change):
+    v, f = sphere(1)
+    args = {"moments": radiation_moments(v, f, modes_of(v), np.zeros(3)), "omega": np.array([1.0, 2.0])} | change
+    with pytest.raises(SoundInputError):
+        radiation(**args)
+
+
+def test_moments_of_a_physics_scale_with_the_amplitude():
+    reader = DatabaseReader(tiny_db_path())
+    try:
+        entry_id = next(reader.iter_descriptors())[0]
+        ph = decode_physics(reader.payload_bytes(entry_id))
+    finally:
+        reader.close()
+    m = physics_moments(ph, 4)
+    assert m.flux.shape == (4,) and m.first.shape == (4, 3) and np.all(m.square >= 0)
+    twice = physics_moments(replace(ph, mode_shapes=2 * ph.mode_shapes), 4)
+    np.testing.assert_allclose(twice.flux, m.scaled(2).flux, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(twice.square, m.scaled(2).square, rtol=1e-12)
+    # Cauchy-Schwarz: |flux|^2 <= area * square
+    area = triangle_geometry(ph.surface_vertices, ph.surface_faces)[0].sum()
+    assert np.all(m.flux**2 <= area * m.square * (1 + 1e-12))
+
+
 def test_listener_inside_the_body_is_refused():
     v, f = sphere(1)
-    rad = radiation(v, f, modes_of(v), np.array([1.0, 1.0]), np.zeros(3))
+    rad = radiation(radiation_moments(v, f, modes_of(v), np.zeros(3)), np.array([1.0, 1.0]))
     with pytest.raises(SoundInputError):
         rad.pressure([0.1, 0.0, 0.0])

@@ -12,6 +12,11 @@ mean of its three corners' ``phi`` dotted with ``n_t``. Then
 * time-averaged radiated power of that field (``|p|^2 / (2 rho0 c)`` over a sphere; the
   cross term integrates to zero): ``W = rho0 c k^2 / (8 pi) (|Q|^2 + k^2 |D|^2 / 3)`` [W].
 
+The frequency-independent parts, ``sum A (phi . n)``, ``sum A y (phi . n)`` and
+``sum A (phi . n)^2`` (:class:`RadiationMoments`), are computed once per body
+(:func:`radiation_moments`); :func:`radiation` turns them into the above at any
+frequencies.
+
 This is the expansion of the single-layer (volume-velocity) integral
 ``i w rho0 / (4 pi) int v_n e^{-ik|x-y|} / |x-y| dS`` to first order in ``k y``.
 It leaves out the surface-pressure (double-layer) term, which adds to the dipole:
@@ -45,6 +50,7 @@ from numpy.typing import ArrayLike
 
 from shapedb.errors import ShapedbError
 from shapedb.link import link_points
+from shapedb.payload import Physics
 
 RHO_AIR = 1.204
 """Density of air at 20 degC, 1 atm, in kg/m^3."""
@@ -154,6 +160,70 @@ def surface_mode_shapes(surface_vertices: ArrayLike, tet_vertices: ArrayLike, te
 
 
 @dataclass(frozen=True)
+class RadiationMoments:
+    """The frequency-independent surface integrals of k modes (unit modal amplitude).
+
+    flux (k,) float64, ``sum_t A_t (phi . n)_t`` in m^3 (the volume change: Q = i w flux)
+    first (k, 3) float64, ``sum_t A_t (y_t - c) (phi . n)_t`` in m^4 (D = gamma i w first)
+    square (k,) float64, ``sum_t A_t (phi . n)_t^2`` in m^4 (W_cap = rho0 c w^2 square / 2)
+    center (3,) float64, c; radius float, a = max |vertex - c| in m
+
+    Mass-normalized shapes scale as ``rho^-1/2`` with the density, so a change of material scales
+    ``flux`` and ``first`` by ``sqrt(rho / rho')`` and ``square`` by ``rho / rho'`` (:meth:`scaled`).
+    """
+
+    flux: np.ndarray
+    first: np.ndarray
+    square: np.ndarray
+    center: np.ndarray
+    radius: float
+
+    def scaled(self, amplitude: float) -> RadiationMoments:
+        """The moments of the modes multiplied by ``amplitude`` (float)."""
+        a = float(amplitude)
+        return RadiationMoments(self.flux * a, self.first * a, self.square * a * a, self.center, self.radius)
+
+    def subset(self, n_modes: int) -> RadiationMoments:
+        """The moments of the first ``n_modes`` modes."""
+        return RadiationMoments(self.flux[:n_modes], self.first[:n_modes], self.square[:n_modes],
+                                self.center, self.radius)
+
+
+def radiation_moments(vertices: ArrayLike, faces: ArrayLike, displacement: ArrayLike,
+                      center: ArrayLike) -> RadiationMoments:
+    """The surface integrals of every mode (vectorized over modes).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, faces : (m, 3) int; a closed, consistently oriented surface
+    displacement : (k, n, 3) float64, each mode's shape at the vertices (unit modal amplitude)
+    center : (3,) float64, the origin of the dipole moments (the body's centre of mass)
+
+    Returns
+    -------
+    RadiationMoments
+    """
+    areas, normals, centroids = triangle_geometry(vertices, faces)
+    f = np.asarray(faces, dtype=np.int64)
+    v = np.asarray(vertices, dtype=np.float64)
+    disp = check_array(displacement, "displacement", (None, len(v), 3))
+    ctr = check_array(center, "center", (3,))
+    phin = np.einsum("kma,ma->km", disp[:, f].mean(axis=2), normals)  # (k, m): (phi . n)_t
+    flux = phin * areas
+    return RadiationMoments(flux=flux.sum(axis=1), first=flux @ (centroids - ctr), square=phin**2 @ areas,
+                            center=ctr, radius=float(np.max(np.linalg.norm(v - ctr, axis=1))))
+
+
+def physics_moments(physics: Physics, n_modes: int | None = None) -> RadiationMoments:
+    """:func:`radiation_moments` of a Physics' modes (the first ``n_modes``, default all) on its surface,
+    about its centre: the mode shapes are carried to the surface vertices by :func:`surface_mode_shapes`
+    (the link is the costly part: surface vertices x tets)."""
+    shapes = np.asarray(physics.mode_shapes[:n_modes], dtype=np.float64)
+    surface = surface_mode_shapes(physics.surface_vertices, physics.tet_vertices, physics.tets, shapes)
+    return radiation_moments(physics.surface_vertices, physics.surface_faces, surface, physics.center)
+
+
+@dataclass(frozen=True)
 class ModalRadiation:
     """The radiation of k modes, for unit modal amplitude.
 
@@ -209,17 +279,14 @@ class ModalRadiation:
         return np.where(self.compact, p * scale, omni)
 
 
-def radiation(vertices: ArrayLike, faces: ArrayLike, displacement: ArrayLike, omega: ArrayLike,
-              center: ArrayLike, rho0: float = RHO_AIR, c: float = C_AIR, dipole_factor: float = DIPOLE_FACTOR,
-              ka_max: float = KA_MAX) -> ModalRadiation:
-    """Monopole, dipole and radiated power of every mode (vectorized over modes).
+def radiation(moments: RadiationMoments, omega: ArrayLike, rho0: float = RHO_AIR, c: float = C_AIR,
+              dipole_factor: float = DIPOLE_FACTOR, ka_max: float = KA_MAX) -> ModalRadiation:
+    """Monopole, dipole and radiated power of every mode at its angular frequency (vectorized).
 
     Parameters
     ----------
-    vertices : (n, 3) float64, faces : (m, 3) int; a closed, consistently oriented surface
-    displacement : (k, n, 3) float64, each mode's shape at the vertices (unit modal amplitude)
+    moments : RadiationMoments of k modes (:func:`radiation_moments`)
     omega : (k,) float64, angular frequencies in rad/s, > 0
-    center : (3,) float64, the origin of the dipole moments (the body's centre of mass)
     rho0, c : air density (kg/m^3) and speed of sound (m/s)
     dipole_factor : gamma >= 0 (:data:`DIPOLE_FACTOR`)
     ka_max : the compactness limit (:data:`KA_MAX`)
@@ -228,28 +295,20 @@ def radiation(vertices: ArrayLike, faces: ArrayLike, displacement: ArrayLike, om
     -------
     ModalRadiation
     """
-    areas, normals, centroids = triangle_geometry(vertices, faces)
-    f = np.asarray(faces, dtype=np.int64)
-    v = np.asarray(vertices, dtype=np.float64)
-    disp = check_array(displacement, "displacement", (None, len(v), 3))
-    w = check_array(omega, "omega", (disp.shape[0],))
+    w = check_array(omega, "omega", (len(moments.flux),))
     if np.any(w <= 0):
         raise SoundInputError("omega must be > 0")
-    ctr = check_array(center, "center", (3,))
     rho0, c = check_positive(rho0, "rho0"), check_positive(c, "c")
     gamma = check_positive(dipole_factor, "dipole_factor", allow_zero=True)
     ka_max = check_positive(ka_max, "ka_max")
-    phin = np.einsum("kma,ma->km", disp[:, f].mean(axis=2), normals)  # (k, m): (phi . n)_t
-    flux = phin * areas  # A_t (phi . n)_t
-    q = 1j * w * flux.sum(axis=1)
-    d = gamma * 1j * w[:, None] * (flux @ (centroids - ctr))
+    q = 1j * w * moments.flux
+    d = gamma * 1j * w[:, None] * moments.first
     k = w / c
-    radius = float(np.max(np.linalg.norm(v - ctr, axis=1)))
-    ka = k * radius
+    ka = k * moments.radius
     p_mp = rho0 * c * k**2 / (8 * np.pi) * (np.abs(q) ** 2 + k**2 * np.sum(np.abs(d) ** 2, axis=1) / 3.0)
-    p_cap = 0.5 * rho0 * c * w**2 * (phin**2 @ areas)
+    p_cap = 0.5 * rho0 * c * w**2 * moments.square
     compact = ka <= ka_max
     power = np.where(compact, np.minimum(p_mp, p_cap), p_cap)
     return ModalRadiation(omega=w, wavenumber=k, ka=ka, monopole=q, dipole=d, power=power,
-                          power_multipole=p_mp, power_cap=p_cap, compact=compact, center=ctr,
-                          radius=radius, rho0=rho0, c=c)
+                          power_multipole=p_mp, power_cap=p_cap, compact=compact, center=moments.center,
+                          radius=moments.radius, rho0=rho0, c=c)

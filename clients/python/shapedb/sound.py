@@ -43,11 +43,12 @@ from shapedb.radiation import (
     DIPOLE_FACTOR,
     RHO_AIR,
     ModalRadiation,
+    RadiationMoments,
     SoundInputError,
     check_array,
     check_positive,
+    physics_moments,
     radiation,
-    surface_mode_shapes,
 )
 
 DEFAULT_SAMPLE_RATE = 44100
@@ -105,8 +106,8 @@ def physics_material(physics: Physics) -> Material:
 
 
 def sound_model(physics: Physics, listener: ArrayLike, material: DampedMaterial | str = "steel",
-                n_modes: int | None = None, rho0: float = RHO_AIR, c: float = C_AIR,
-                dipole_factor: float = DIPOLE_FACTOR) -> ModalSoundModel:
+                n_modes: int | None = None, moments: RadiationMoments | None = None, rho0: float = RHO_AIR,
+                c: float = C_AIR, dipole_factor: float = DIPOLE_FACTOR) -> ModalSoundModel:
     """Per-mode damping, frequencies and listener transfer of a body made of ``material``.
 
     Parameters
@@ -117,6 +118,9 @@ def sound_model(physics: Physics, listener: ArrayLike, material: DampedMaterial 
     listener : (3,) float64, in the physics' frame, outside the body's bounding sphere
     material : DampedMaterial or a name of :data:`shapedb.materials.MATERIALS`
     n_modes : the first ``n_modes`` modes (default all), >= 1
+    moments : RadiationMoments of the physics' modes (for its material and frame, at least
+        ``n_modes`` of them); default: computed by :func:`shapedb.radiation.physics_moments`
+        (a link of every surface vertex to the tets: the costly part of this function)
     rho0, c, dipole_factor : see :func:`shapedb.radiation.radiation`
 
     Returns
@@ -143,9 +147,12 @@ def sound_model(physics: Physics, listener: ArrayLike, material: DampedMaterial 
     xi = mat.damping_ratio(omega)
     rings = xi < 1.0
     omega_d = np.where(rings, omega * np.sqrt(np.clip(1.0 - xi * xi, 0.0, None)), 0.0)
-    surface = surface_mode_shapes(physics.surface_vertices, physics.tet_vertices, physics.tets, shapes)
-    rad = radiation(physics.surface_vertices, physics.surface_faces, surface, omega, physics.center,
-                    rho0=rho0, c=c, dipole_factor=dipole_factor)
+    if moments is None:
+        moments = physics_moments(physics, n_modes)
+    elif not isinstance(moments, RadiationMoments) or len(moments.flux) < n_modes:
+        raise SoundInputError(f"moments must be RadiationMoments of at least {n_modes} modes")
+    moments = moments.subset(n_modes).scaled(math.sqrt(built.density / mat.density))
+    rad = radiation(moments, omega, rho0=rho0, c=c, dipole_factor=dipole_factor)
     return ModalSoundModel(
         tet_vertices=np.asarray(physics.tet_vertices, dtype=np.float64),
         tets=np.asarray(physics.tets, dtype=np.int64), mode_shapes=shapes, frequencies_hz=freq,
