@@ -135,7 +135,7 @@ def triangle_geometry(vertices: ArrayLike, faces: ArrayLike) -> tuple[np.ndarray
 
 
 def surface_mode_shapes(surface_vertices: ArrayLike, tet_vertices: ArrayLike, tets: ArrayLike,
-                        mode_shapes: ArrayLike) -> np.ndarray:
+                        mode_shapes: ArrayLike, link: tuple[ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Mode shapes at the surface vertices through the barycentric link (:func:`shapedb.link.link_points`).
 
     Parameters
@@ -143,6 +143,9 @@ def surface_mode_shapes(surface_vertices: ArrayLike, tet_vertices: ArrayLike, te
     surface_vertices : (n, 3) float64, in the tet mesh's frame
     tet_vertices : (p, 3) float64; tets : (q, 4) int
     mode_shapes : (k, p, 3) float, at the tet vertices
+    link : optional precomputed link of the surface vertices, (tet index (n,) int, weights (n, 4)
+        float), as :func:`shapedb.link.link_points` returns it; barycentric weights do not change
+        under affine maps, so a link computed once in any frame holds in every other
 
     Returns
     -------
@@ -154,7 +157,13 @@ def surface_mode_shapes(surface_vertices: ArrayLike, tet_vertices: ArrayLike, te
     sv = check_array(surface_vertices, "surface_vertices", (None, 3))
     if len(tt) == 0 or tt.min() < 0 or tt.max() >= len(tv):
         raise SoundInputError(f"tets must index the {len(tv)} tet vertices (and be non-empty)")
-    index, weights, _ = link_points(sv, tv, tt)
+    if link is None:
+        index, weights, _ = link_points(sv, tv, tt)
+    else:
+        index = check_array(link[0], "link index", (len(sv),), np.int64)
+        weights = check_array(link[1], "link weights", (len(sv), 4))
+        if len(index) and (index.min() < 0 or index.max() >= len(tt)):
+            raise SoundInputError(f"link index must index the {len(tt)} tets")
     corners = tt[index]  # (n, 4)
     return np.einsum("knca,nc->kna", shapes[:, corners], weights)
 
@@ -214,12 +223,13 @@ def radiation_moments(vertices: ArrayLike, faces: ArrayLike, displacement: Array
                             center=ctr, radius=float(np.max(np.linalg.norm(v - ctr, axis=1))))
 
 
-def physics_moments(physics: Physics, n_modes: int | None = None) -> RadiationMoments:
+def physics_moments(physics: Physics, n_modes: int | None = None,
+                    link: tuple[ArrayLike, ArrayLike] | None = None) -> RadiationMoments:
     """:func:`radiation_moments` of a Physics' modes (the first ``n_modes``, default all) on its surface,
     about its centre: the mode shapes are carried to the surface vertices by :func:`surface_mode_shapes`
-    (the link is the costly part: surface vertices x tets)."""
+    (without a precomputed ``link`` the link is the costly part: surface vertices x tets)."""
     shapes = np.asarray(physics.mode_shapes[:n_modes], dtype=np.float64)
-    surface = surface_mode_shapes(physics.surface_vertices, physics.tet_vertices, physics.tets, shapes)
+    surface = surface_mode_shapes(physics.surface_vertices, physics.tet_vertices, physics.tets, shapes, link)
     return radiation_moments(physics.surface_vertices, physics.surface_faces, surface, physics.center)
 
 
