@@ -121,10 +121,11 @@ class VoxelIndex:
         self._ids = order
         self._entry_counts = sorted_counts.astype(np.int64)
         self._words = np.ascontiguousarray(words[order], dtype=np.uint64)
-        self._row_off = np.zeros(counts.size + 1, dtype=np.int64)
-        np.cumsum(self._entry_counts, out=self._row_off[1:])
+        self._row_off = np.zeros(1, dtype=np.int64)  # the voxel kind holds no rows
         self._cents = np.zeros((0, 3), dtype=np.float32)
         if self.improved:
+            self._row_off = np.zeros(counts.size + 1, dtype=np.int64)
+            np.cumsum(self._entry_counts, out=self._row_off[1:])
             self._cents = _relaid_rows(centroids, offsets, order, self._row_off)
         self._genus = None if genus is None else np.ascontiguousarray(genus[order])
         self._scan = VoxelScan(self.grid, self._words, self._entry_counts, self._ids, self._bucket_counts,
