@@ -12,7 +12,7 @@ from builder.shapes import FAMILIES, family_specs, user_mesh_files
 from shapedb.wire import PROTOCOL
 from store import layout
 
-BUILDER_VERSION = "0.1.0"
+BUILDER_VERSION = "0.2.0"
 """Bump when the pipeline's output changes: a database of another version is rebuilt, not resumed."""
 
 

@@ -16,6 +16,7 @@ Stages (names used in timings and failure records)::
     describe      the five descriptor variants of the normalized surface, canonical frame
     modal         free-free modal analysis (builder.modal)
     collision     convex pieces + primitives (sectors for ring families, else hull/CoACD)
+    sound         the surface vertices' barycentric link to the tets and the modes' radiation moments
     encode        msgpack records (payload_record, meta_record; packed by store.layout.pack)
 """
 
@@ -43,12 +44,15 @@ from shapedb.geometry import (
     prepare_solid,
     tet_mass_properties,
 )
-from shapedb.payload import PAYLOAD_FORMAT
+from shapedb.link import SurfaceLink, link_points
+from shapedb.payload import PAYLOAD_FORMAT, sound_dict
+from shapedb.radiation import RadiationMoments, radiation_moments, surface_mode_shapes
 from shapedb.wire import encode_array
 from store.layout import pack, payload_checksums
 
 VARIANTS = ("moment/surface", "voxel/surface", "improved_voxel/surface", "voxel/nodes", "improved_voxel/nodes")
-STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "encode")
+STAGES = ("load", "prepare", "normalize", "tetrahedralize", "mass_check", "describe", "modal", "collision", "sound",
+          "encode")
 
 #: Families whose collision shape comes from angular sectors: family -> name of the y-scale parameter.
 SECTOR_FAMILIES = {"torus": "b", "tube": None}
@@ -209,6 +213,7 @@ class EntryParts:
     descriptors : :func:`descriptor_record` of ``normalized``
     modes : the modal analysis, with sensitivities
     collision : the collision shape
+    sound : (SurfaceLink, RadiationMoments) of :func:`sound_parts`, or None (computed when encoding)
     """
 
     solid: Solid
@@ -220,6 +225,29 @@ class EntryParts:
     descriptors: dict
     modes: ModalResult
     collision: CollisionShape
+    sound: tuple[SurfaceLink, RadiationMoments] | None = None
+
+
+def sound_parts(parts):
+    """The payload's radiation data: the surface link and the modes' radiation moments.
+
+    The link of every normalized surface vertex to the tets (:func:`shapedb.link.link_points`) is
+    rounded to the payload's dtypes (weights float32), and the moments
+    (:func:`shapedb.radiation.radiation_moments`, about the tets' centre of mass) are computed from
+    that rounded link and the float32 mode shapes as stored, so a reader recomputing them from the
+    payload gets the stored values.
+
+    Returns
+    -------
+    (SurfaceLink with tets (n,) int64 and weights (n, 4) float64, RadiationMoments of the k modes)
+    """
+    surface = parts.normalized.vertices.astype(np.float64)
+    index, weights, _ = link_points(surface, parts.tet_vertices, parts.tets)
+    link = SurfaceLink(index.astype(np.int64), weights.astype(np.float32).astype(np.float64))
+    shapes = parts.modes.modes.astype(np.float32).astype(np.float64)
+    at_surface = surface_mode_shapes(surface, parts.tet_vertices, parts.tets, shapes, link)
+    center = np.asarray(parts.tet_mass.center, dtype=np.float64)
+    return link, radiation_moments(surface, parts.normalized.faces, at_surface, center)
 
 
 def payload_record(entry_id, parts, material):
@@ -232,6 +260,7 @@ def payload_record(entry_id, parts, material):
     material : Material of the modal analysis
     """
     normalized, modes = parts.normalized, parts.modes
+    link, moments = parts.sound if parts.sound is not None else sound_parts(parts)
     return {
         "format": PAYLOAD_FORMAT, "id": entry_id,
         "surface": {"vertices": encode_array(normalized.vertices.astype(np.float64)),
@@ -245,7 +274,8 @@ def payload_record(entry_id, parts, material):
                   "shapes": encode_array(modes.modes.astype(np.float32)),
                   "rigid_removed": int(modes.n_rigid_removed),
                   "element_order": int(modes.order),
-                  "sensitivities": encode_array(modes.sensitivities.astype(np.float64))},
+                  "sensitivities": encode_array(modes.sensitivities.astype(np.float64)),
+                  "sound": sound_dict(link, moments)},
         "collision": collision_dict(parts.collision),
     }
 
@@ -314,7 +344,10 @@ def _run_stages(task, options, timer):
                                stretch=True)
     with timer.timed("collision"):
         shape = _collision(task, normalized, source_T, options)
-    return EntryParts(solid, source_T, normalized, tet_v, tets, tet_mass, descriptors, modes, shape)
+    parts = EntryParts(solid, source_T, normalized, tet_v, tets, tet_mass, descriptors, modes, shape)
+    with timer.timed("sound"):
+        parts.sound = sound_parts(parts)
+    return parts
 
 
 def run_task(task, options=BuildOptions(), clock=None):

@@ -1,12 +1,17 @@
 """Physics adapted to the query frame agrees with physics computed on the query itself."""
 
+from dataclasses import replace
+
+import msgpack
 import numpy as np
 import pytest
 import trimesh
 
+from shapedb.errors import WireError
 from shapedb.geometry import describe, prepare_solid
-from shapedb.link import link_points
-from shapedb.payload import Physics, decode_physics, encode_physics
+from shapedb.link import SurfaceLink, link_points
+from shapedb.payload import PAYLOAD_FORMAT, Physics, decode_physics, encode_physics
+from shapedb.radiation import physics_moments
 from tests.conftest import rotation_from_quaternion
 
 
@@ -21,7 +26,7 @@ def _normalized_box_physics():
     tets = np.c_[np.full(len(solid.faces), len(solid.vertices)), solid.faces].astype(np.int32)
     shapes = np.zeros((1, len(tv), 3), dtype=np.float32)
     shapes[0, :, 0] = 1.0 / np.sqrt(7850.0)  # a unit-mass-normalized x translation of a 1 m^3 steel body
-    return Physics(entry_id=1, surface_vertices=solid.vertices, surface_faces=solid.faces.astype(np.int32),
+    ph = Physics(entry_id=1, surface_vertices=solid.vertices, surface_faces=solid.faces.astype(np.int32),
                    tet_vertices=tv, tets=tets, volume=1.0, center=np.zeros(3), inertia=solid.mass.inertia,
                    frequencies_hz=np.array([100.0]), eigenvalues=np.array([(2 * np.pi * 100.0) ** 2]),
                    mode_shapes=shapes, material={"name": "steel", "young": 2e11, "poisson": 0.3, "density": 7850.0},
@@ -29,6 +34,9 @@ def _normalized_box_physics():
                    primitives=[{"type": "box", "center": np.zeros(3), "rotation": np.eye(3),
                                 "half_extents": np.array([1.0, 0.5, 0.25]) / 1.0}],
                    collision_method="hull", surface_inertia=solid.mass.inertia)
+    index, weights, _ = link_points(ph.surface_vertices, ph.tet_vertices, ph.tets)
+    link = SurfaceLink(index, weights.astype(np.float32).astype(np.float64))
+    return replace(ph, surface_link=link, radiation_moments=physics_moments(ph, link=link))
 
 
 @pytest.mark.parametrize("scale", [0.1, 1.0, 7.5])
@@ -58,11 +66,43 @@ def test_query_frame_matches_direct_computation(scale):
 
 def test_encode_decode_round_trip():
     ph = _normalized_box_physics()
-    import msgpack
-
     back = decode_physics(msgpack.packb(encode_physics(ph), use_bin_type=True))
     assert np.array_equal(back.tets, ph.tets) and np.array_equal(back.inertia, ph.inertia)
     assert back.primitives[0]["type"] == "box"
+    assert np.array_equal(back.surface_link.tets, ph.surface_link.tets)
+    assert np.array_equal(back.surface_link.weights, ph.surface_link.weights)  # float32-exact
+    for field in ("flux", "first", "square", "center", "radius"):
+        assert np.array_equal(getattr(back.radiation_moments, field), getattr(ph.radiation_moments, field))
+
+
+@pytest.mark.parametrize("version,lacks", [(1, "linear tetrahedra"), (2, "no radiation data"), (99, "unknown"),
+                                           (None, "no format")])
+def test_an_other_payload_format_is_refused_by_name(version, lacks):
+    tree = msgpack.unpackb(msgpack.packb(encode_physics(_normalized_box_physics())))
+    if version is None:
+        del tree["format"]
+    else:
+        tree["format"] = version
+    with pytest.raises(WireError, match=f"payload format {version!r} \\(.*{lacks}.*format {PAYLOAD_FORMAT}.*rebuild"):
+        decode_physics(msgpack.packb(tree))
+
+
+@pytest.mark.parametrize("field,value", [
+    ("tets", {"dtype": "<i4", "shape": [1], "data": bytes(4)}),           # not one per surface vertex
+    ("weights", {"dtype": "<f8", "shape": [1, 4], "data": bytes(32)}),   # wrong dtype
+    ("range", None),                                                       # a tet index out of range
+])
+def test_a_malformed_surface_link_is_a_wire_error(field, value):
+    tree = msgpack.unpackb(msgpack.packb(encode_physics(_normalized_box_physics())))
+    link = tree["modes"]["sound"]["link"]
+    if field == "range":
+        tets = np.frombuffer(link["tets"]["data"], "<i4").copy()
+        tets[0] = 10**6
+        link["tets"]["data"] = tets.tobytes()
+    else:
+        link[field] = value
+    with pytest.raises(WireError, match="modes.sound.link"):
+        decode_physics(tree)
 
 
 def test_link_reproduces_points_inside():

@@ -8,6 +8,8 @@ are non-negative and sum to 1).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -15,6 +17,21 @@ from numpy.typing import ArrayLike
 INSIDE_TOL = 1e-9
 #: Points processed per block (bounds memory to block x tets).
 BLOCK = 256
+
+
+class SurfaceLink(NamedTuple):
+    """The barycentric link of n points (a surface's vertices) to a tet mesh.
+
+    tets : (n,) int64, the tetrahedron of each point
+    weights : (n, 4) float64, its barycentric weights (non-negative, rows sum to 1)
+
+    Barycentric weights do not change under affine maps, so a link computed in one frame holds in
+    every frame the tet mesh and the points are mapped to together (similarity, axis stretch).
+    It unpacks as the pair ``(tets, weights)``.
+    """
+
+    tets: np.ndarray
+    weights: np.ndarray
 
 
 def link_points(points: ArrayLike, tet_vertices: ArrayLike,

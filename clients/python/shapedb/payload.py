@@ -3,7 +3,9 @@
 Decoding turns the msgpack blob into numpy arrays; :meth:`Physics.in_query_frame`
 maps the entry onto the query: the residual axis stretch (:mod:`shapedb.adapt`),
 then the paper's section 5: positions by T^-1, mass and inertia for a
-density, frequencies by 1/L, mode shapes rotated and rescaled.
+density, frequencies by 1/L, mode shapes rotated and rescaled, the radiation
+moments of the sound (:class:`shapedb.radiation.RadiationMoments`) scaled or,
+after a stretch, recomputed through the stored surface link.
 """
 
 from __future__ import annotations
@@ -17,10 +19,18 @@ from numpy.typing import ArrayLike
 
 from shapedb.adapt import Adaptation, adapt_normalized
 from shapedb.errors import WireError
+from shapedb.link import SurfaceLink
+from shapedb.radiation import RadiationMoments, physics_moments
 from shapedb.wire import decode_array, encode_array
 
-PAYLOAD_FORMAT = 2
+PAYLOAD_FORMAT = 3
 """The payload format this SDK decodes (docs/database.md)."""
+
+PAYLOAD_HISTORY = {
+    1: "modes of linear tetrahedra, tens of percent too stiff, no stretch sensitivities",
+    2: "no radiation data for the sound (modes.sound)",
+}
+"""What each older payload format lacked, for the refusal message."""
 
 SHAPES_DTYPE = {"normalized": np.float32, "query": np.float64}
 """Wire dtype of the mode shapes per frame (:func:`encode_physics`)."""
@@ -47,6 +57,10 @@ class Physics:
     frame str, "normalized" or "query"
     density float, the density mass and inertia are given for (1.0 = unit density)
     adaptation Adaptation or None, how the entry was mapped onto the query (query frame)
+    surface_link SurfaceLink or None, the surface vertices' tets (n,) int64 and barycentric weights
+        (n, 4) float64 (valid in every frame: barycentric weights are affine-invariant)
+    radiation_moments RadiationMoments or None, the modes' radiation moments in this physics' frame
+        and density (:func:`shapedb.radiation.physics_moments`)
     """
 
     entry_id: int
@@ -70,6 +84,8 @@ class Physics:
     frame: str = "normalized"
     density: float = 1.0
     adaptation: Adaptation | None = None
+    surface_link: SurfaceLink | None = None
+    radiation_moments: RadiationMoments | None = None
 
     @property
     def mass(self) -> float:
@@ -98,11 +114,18 @@ class Physics:
         Physics with frame "query" and its ``adaptation``. Its volume is the
         query's own, ``L^3`` (the normalized solid has volume 1 by definition);
         the inertia is the (stretched) entry's, rescaled to that volume, so mass
-        and inertia are consistent.
+        and inertia are consistent. Its radiation moments are the stored ones
+        scaled (:meth:`shapedb.radiation.RadiationMoments.similarity`), or, when a
+        stretch was applied, recomputed on the stretched surface through the stored
+        surface link (the link holds after the stretch; the moments do not).
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
-        return adapt_normalized(self, moments, adapt, kind, distance)._similarity(T, density)
+        adapted = adapt_normalized(self, moments, adapt, kind, distance)
+        if adapted.adaptation is not None and adapted.adaptation.applied and self.radiation_moments is not None:
+            fresh = None if self.surface_link is None else physics_moments(adapted, link=self.surface_link)
+            adapted = replace(adapted, radiation_moments=fresh)
+        return adapted._similarity(T, density)
 
     def _similarity(self, T: ArrayLike, density: float | None) -> Physics:
         """Section 5 of the paper: normalized frame -> query frame by ``T^-1``."""
@@ -125,6 +148,8 @@ class Physics:
             return p @ Tinv[:3, :3].T + Tinv[:3, 3]
 
         ratio = rho / rho_db
+        rad = (None if self.radiation_moments is None else
+               self.radiation_moments.similarity(R, L, ratio, pos(self.radiation_moments.center)))
         freq = self.frequencies_hz / L / np.sqrt(ratio)
         # Mass-normalized shapes: phi^T M phi = 1 with M scaling as rho L^3.
         shapes = (self.mode_shapes.astype(np.float64) @ R) / np.sqrt(ratio * L**3)
@@ -156,6 +181,7 @@ class Physics:
             sensitivities=None,  # they describe the entry along its normalized axes
             frame="query",
             density=rho,
+            radiation_moments=rad,
         )
 
 
@@ -163,12 +189,30 @@ def _arr(obj: Any, name: str, dtype: str | None = None, shape: tuple | None = No
     return decode_array(obj, name, dtype, shape)
 
 
+def _sound(sound: dict[str, Any], k: int, n: int, q: int,
+           center: np.ndarray) -> tuple[SurfaceLink, RadiationMoments]:
+    """The surface link and radiation moments of a payload's ``modes.sound`` map."""
+    link = SurfaceLink(_arr(sound["link"]["tets"], "modes.sound.link.tets", "<i4", (n,)).astype(np.int64),
+                       _arr(sound["link"]["weights"], "modes.sound.link.weights", "<f4", (n, 4)).astype(np.float64))
+    if n and (link.tets.min() < 0 or link.tets.max() >= q):
+        raise WireError(f"modes.sound.link.tets must index the {q} tets")
+    radius = float(sound["radius"])
+    moments = RadiationMoments(flux=_arr(sound["flux"], "modes.sound.flux", "<f8", (k,)),
+                               first=_arr(sound["first"], "modes.sound.first", "<f8", (k, 3)),
+                               square=_arr(sound["square"], "modes.sound.square", "<f8", (k,)),
+                               center=center, radius=radius)
+    if not np.isfinite(radius) or radius <= 0:
+        raise WireError(f"modes.sound.radius must be finite and > 0, got {radius!r}")
+    return link, moments
+
+
 def decode_physics(blob: bytes | bytearray | memoryview | dict[str, Any]) -> Physics:
     """Physics from a payload blob (bytes) or an already unpacked dict.
 
     Raises
     ------
-    WireError if the blob is not a payload of format 2 (:data:`PAYLOAD_FORMAT`).
+    WireError if the blob is not a payload of format 3 (:data:`PAYLOAD_FORMAT`); an older
+    format is named with what it lacks (:data:`PAYLOAD_HISTORY`).
     """
     if isinstance(blob, (bytes, bytearray, memoryview)):
         try:
@@ -178,20 +222,27 @@ def decode_physics(blob: bytes | bytearray | memoryview | dict[str, Any]) -> Phy
     else:
         p = blob
     try:
-        if p.get("format") != PAYLOAD_FORMAT:
-            raise WireError(f"payload format {p.get('format')!r}: this SDK reads format {PAYLOAD_FORMAT} "
-                            "(quadratic-element modes); rebuild the database with `shapedb build`")
+        version = p.get("format")
+        if version != PAYLOAD_FORMAT:
+            hint = PAYLOAD_HISTORY.get(version, "an unknown format") if isinstance(version, int) else "no format"
+            raise WireError(f"payload format {version!r} ({hint}): this SDK reads format {PAYLOAD_FORMAT} "
+                            "(quadratic-element modes, stretch sensitivities, radiation data); "
+                            "rebuild the database with `shapedb build`")
         mass, modes, coll = p["mass"], p["modes"], p["collision"]
         eigenvalues = _arr(modes["eigenvalues"], "modes.eigenvalues", "<f8", (None,))
         k = eigenvalues.shape[0]
+        center = _arr(mass["center"], "mass.center", "<f8", (3,))
+        surface_vertices = _arr(p["surface"]["vertices"], "surface.vertices", "<f8", (None, 3))
+        tets = _arr(p["tets"]["tets"], "tets.tets", "<i4", (None, 4))
+        link, rad = _sound(modes["sound"], k, len(surface_vertices), len(tets), center)
         return Physics(
             entry_id=int(p["id"]),
-            surface_vertices=_arr(p["surface"]["vertices"], "surface.vertices", "<f8", (None, 3)),
+            surface_vertices=surface_vertices,
             surface_faces=_arr(p["surface"]["faces"], "surface.faces", "<i4", (None, 3)),
             tet_vertices=_arr(p["tets"]["vertices"], "tets.vertices", "<f8", (None, 3)),
-            tets=_arr(p["tets"]["tets"], "tets.tets", "<i4", (None, 4)),
+            tets=tets,
             volume=float(mass["volume"]),
-            center=_arr(mass["center"], "mass.center", "<f8", (3,)),
+            center=center,
             inertia=_arr(mass["inertia"], "mass.inertia", "<f8", (3, 3)),
             frequencies_hz=_arr(modes["frequencies_hz"], "modes.frequencies_hz", "<f8", (None,)),
             eigenvalues=eigenvalues,
@@ -206,16 +257,30 @@ def decode_physics(blob: bytes | bytearray | memoryview | dict[str, Any]) -> Phy
             element_order=int(modes["element_order"]),
             sensitivities=(None if modes.get("sensitivities") is None else
                            _arr(modes["sensitivities"], "modes.sensitivities", "<f8", (3, k, k))),
+            surface_link=link,
+            radiation_moments=rad,
         )
     except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise WireError(f"the physics blob lacks a field or has a wrong type: {exc!r}") from None
+
+
+def sound_dict(link: SurfaceLink, moments: RadiationMoments, binary: bool = True) -> dict[str, Any]:
+    """The payload's ``modes.sound`` map (docs/database.md): the link's tets ``<i4 (n,)>`` and weights
+    ``<f4 (n, 4)>``, the moments ``flux <f8 (k,)>``, ``first <f8 (k, 3)>``, ``square <f8 (k,)>``, ``radius``."""
+    return {"link": {"tets": encode_array(np.asarray(link.tets, dtype=np.int32), binary),
+                     "weights": encode_array(np.asarray(link.weights, dtype=np.float32), binary)},
+            "flux": encode_array(np.asarray(moments.flux, dtype=np.float64), binary),
+            "first": encode_array(np.asarray(moments.first, dtype=np.float64), binary),
+            "square": encode_array(np.asarray(moments.square, dtype=np.float64), binary),
+            "radius": float(moments.radius)}
 
 
 def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
     """Wire dict of a Physics (normalized or query frame), same layout as the payload.
 
     Mode shapes are ``<f4`` in the normalized frame (the payload's format) and ``<f8`` in the
-    query frame, where their scale ``(rho L^3)^-1/2`` can leave float32's range.
+    query frame, where their scale ``(rho L^3)^-1/2`` can leave float32's range. ``modes.sound``
+    is written when the physics has both its surface link and its radiation moments.
     """
     def a(x: Any, dt: Any = None) -> Any:
         return encode_array(np.asarray(x, dtype=dt) if dt else np.asarray(x), binary)
@@ -233,7 +298,9 @@ def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
                   "frequencies_hz": a(ph.frequencies_hz, np.float64),
                   "shapes": a(ph.mode_shapes, SHAPES_DTYPE[ph.frame]),
                   "element_order": ph.element_order,
-                  **({} if ph.sensitivities is None else {"sensitivities": a(ph.sensitivities, np.float64)})},
+                  **({} if ph.sensitivities is None else {"sensitivities": a(ph.sensitivities, np.float64)}),
+                  **({} if ph.surface_link is None or ph.radiation_moments is None else
+                     {"sound": sound_dict(ph.surface_link, ph.radiation_moments, binary)})},
         "collision": {"method": ph.collision_method,
                       "pieces": [{"vertices": a(v, np.float64), "faces": a(f, np.int32)} for v, f in ph.pieces],
                       "primitives": [prim(p) for p in ph.primitives]},

@@ -44,13 +44,16 @@ Pressures are given in retarded time (the common delay ``r / c`` is left out).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from shapedb.errors import ShapedbError
 from shapedb.link import link_points
-from shapedb.payload import Physics
+
+if TYPE_CHECKING:
+    from shapedb.payload import Physics
 
 RHO_AIR = 1.204
 """Density of air at 20 degC, 1 atm, in kg/m^3."""
@@ -197,6 +200,32 @@ class RadiationMoments:
         return RadiationMoments(self.flux[:n_modes], self.first[:n_modes], self.square[:n_modes],
                                 self.center, self.radius)
 
+    def similarity(self, rotation: ArrayLike, length: float, density_ratio: float,
+                   center: ArrayLike) -> RadiationMoments:
+        """The moments of the same modes after the map ``x' = L x R + t`` (row vectors) of
+        :meth:`shapedb.payload.Physics.in_query_frame`, at ``density_ratio`` = rho' / rho.
+
+        Areas scale as ``L^2``, normals and offsets turn with ``R`` (offsets also scale by ``L``),
+        and the mass-normalized shapes become ``(phi R) / sqrt(ratio L^3)``, so
+        ``(phi . n)' = (phi . n) / sqrt(ratio L^3)`` and
+
+        * ``flux' = flux sqrt(L / ratio)``,
+        * ``first' = (first R) L^(3/2) / sqrt(ratio)``,
+        * ``square' = square / (ratio L)``,
+        * ``radius' = radius L``, ``center'`` = the mapped centre.
+
+        Parameters
+        ----------
+        rotation : (3, 3) float64, R (proper rotation; rows map as ``x @ R``)
+        length : float > 0, L; density_ratio : float > 0
+        center : (3,) float64, the mapped centre
+        """
+        R = np.asarray(rotation, dtype=np.float64)
+        L, ratio = float(length), float(density_ratio)
+        return RadiationMoments(flux=self.flux * np.sqrt(L / ratio), first=(self.first @ R) * L**1.5 / np.sqrt(ratio),
+                                square=self.square / (ratio * L), center=np.asarray(center, dtype=np.float64),
+                                radius=self.radius * L)
+
 
 def radiation_moments(vertices: ArrayLike, faces: ArrayLike, displacement: ArrayLike,
                       center: ArrayLike) -> RadiationMoments:
@@ -227,7 +256,10 @@ def physics_moments(physics: Physics, n_modes: int | None = None,
                     link: tuple[ArrayLike, ArrayLike] | None = None) -> RadiationMoments:
     """:func:`radiation_moments` of a Physics' modes (the first ``n_modes``, default all) on its surface,
     about its centre: the mode shapes are carried to the surface vertices by :func:`surface_mode_shapes`
-    (without a precomputed ``link`` the link is the costly part: surface vertices x tets)."""
+    through ``link``, by default the physics' stored ``surface_link`` (payload format 3), else a link
+    computed here (surface vertices against the tets: the costly part)."""
+    if link is None:
+        link = physics.surface_link
     shapes = np.asarray(physics.mode_shapes[:n_modes], dtype=np.float64)
     surface = surface_mode_shapes(physics.surface_vertices, physics.tet_vertices, physics.tets, shapes, link)
     return radiation_moments(physics.surface_vertices, physics.surface_faces, surface, physics.center)

@@ -119,8 +119,10 @@ def sound_model(physics: Physics, listener: ArrayLike, material: DampedMaterial 
     material : DampedMaterial or a name of :data:`shapedb.materials.MATERIALS`
     n_modes : the first ``n_modes`` modes (default all), >= 1
     moments : RadiationMoments of the physics' modes (for its material and frame, at least
-        ``n_modes`` of them); default: computed by :func:`shapedb.radiation.physics_moments`
-        (a link of every surface vertex to the tets: the costly part of this function)
+        ``n_modes`` of them); default: the physics' own ``radiation_moments`` (a payload of format
+        3 stores them, :meth:`Physics.in_query_frame` maps them), else computed by
+        :func:`shapedb.radiation.physics_moments` (through the physics' ``surface_link`` when it has
+        one, else a link of every surface vertex to the tets: the costly part of this function)
     rho0, c, dipole_factor : see :func:`shapedb.radiation.radiation`
 
     Returns
@@ -147,6 +149,8 @@ def sound_model(physics: Physics, listener: ArrayLike, material: DampedMaterial 
     xi = mat.damping_ratio(omega)
     rings = xi < 1.0
     omega_d = np.where(rings, omega * np.sqrt(np.clip(1.0 - xi * xi, 0.0, None)), 0.0)
+    if moments is None:
+        moments = physics.radiation_moments
     if moments is None:
         moments = physics_moments(physics, n_modes)
     elif not isinstance(moments, RadiationMoments) or len(moments.flux) < n_modes:
