@@ -4,10 +4,24 @@ One ``DatabaseReader`` per process and database: LMDB environments must not
 be opened twice in a process nor used across ``fork``. Read transactions are
 short (one record); the service closes a reader only after its last request
 has finished (the service's ``LoadedDatabase``).
+
+The reader also watches the file it maps (docs/api.md, "The files under a
+running server"). LMDB maps data.mdb: a file deleted or renamed away stays
+mapped and intact, but one truncated in place makes a read past its new end
+raise SIGBUS, and one rewritten in place changes the pages under the map.
+So the reader keeps its own descriptor of data.mdb, refuses at open a file
+shorter than the pages its meta page names, and checks that file with one
+``fstat`` (size and mtime unchanged since the open) before every read
+transaction; :meth:`DatabaseReader.check_files` also compares the path with
+the mapped file.
 """
+
+from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Callable
+from typing import NamedTuple
 
 import lmdb
 import msgpack
@@ -33,6 +47,35 @@ def _unpack(raw, what):
         raise CorruptDatabaseError(f"{what} does not decode: {exc}") from None
 
 
+UNSOUND = ("truncated", "modified")
+""":class:`FileCheck` states in which the map itself is unsafe to read (its reads are refused)."""
+
+
+class FileCheck(NamedTuple):
+    """The state of a reader's files (:meth:`DatabaseReader.check_files`).
+
+    ``state`` is ``"ok"``; ``"deleted"``, ``"moved"``, ``"replaced"`` or
+    ``"inaccessible"`` when the path no longer names the mapped data.mdb (the
+    mapped file itself is intact: its reads stay sound); ``"truncated"`` or
+    ``"modified"`` (:data:`UNSOUND`) when data.mdb changed in place (size or
+    mtime): the map is unsafe and every read is refused. ``message`` says
+    what was found (None when ``ok``).
+    """
+
+    state: str
+    message: str | None = None
+
+    @property
+    def sound(self) -> bool:
+        """Whether the mapped file is still the one opened (its reads are safe)."""
+        return self.state not in UNSOUND
+
+
+FILES_OK = FileCheck("ok")
+
+_READERS_FULL = "LMDB's reader table is full, every slot held by a live process"
+
+
 def _payload_problems(entry_id, meta, blob):
     """``shapedb verify``'s problems with one payload: its sha256 (always checked) and its CRC32
     (when the meta record has one). List of str."""
@@ -50,34 +93,81 @@ class DatabaseReader:
     Parameters
     ----------
     path : str, the database directory
-    max_readers : int, concurrent read transactions (threads) allowed
+    max_readers : int, concurrent read transactions (threads) allowed; the
+        reader table's size is set by the first process that opens the
+        database (LMDB), the others share it
     require_complete : bool, refuse a database whose manifest is not complete
+
+    Attributes
+    ----------
+    unsafe_error : ``FileCheck -> Exception``, the error raised for a read of
+        a map found unsafe (default: CorruptDatabaseError); the service sets
+        its own (503 ``database_unavailable``)
+    stale_readers_cleared : int, reader-table slots of dead processes this
+        reader has cleared (``env.reader_check``)
+    reader_slots : int, the size of the reader table (read at open)
+    mapped_bytes : int, the bytes of data.mdb its pages occupy (read at open)
+    lock_id : (st_dev, st_ino) of the lock.mdb this reader holds
     """
 
     def __init__(self, path, max_readers=126, require_complete=True):
         self.path = os.path.abspath(path)
-        if not os.path.isfile(os.path.join(self.path, "data.mdb")):
+        self.data_path = os.path.join(self.path, "data.mdb")
+        if not os.path.isfile(self.data_path):
             raise DatabaseError(f"{self.path} is not a shapedb database (no data.mdb)")
+        self.unsafe_error: Callable[[FileCheck], Exception] = lambda check: CorruptDatabaseError(check.message)
+        self.stale_readers_cleared = 0
+        self._lost: FileCheck | None = None
+        try:
+            # Opened before LMDB opens it: the same file, unless it changed in between (checked below).
+            self._fd = os.open(self.data_path, os.O_RDONLY | os.O_CLOEXEC)
+        except OSError as exc:
+            raise DatabaseError(f"cannot open {self.data_path}: {exc.strerror}") from None
         try:
             self.env = lmdb.open(self.path, readonly=True, lock=True, max_dbs=layout.MAX_DBS,
                                  max_readers=max_readers, readahead=False, subdir=True, create=False)
+        except lmdb.ReadersFullError as exc:  # py-lmdb's open runs a read transaction
+            os.close(self._fd)
+            raise DatabaseError(f"cannot open {self.path}: {_READERS_FULL}: {exc}") from None
         except lmdb.Error as exc:
+            os.close(self._fd)
             raise DatabaseError(f"cannot open {self.path}: {exc}") from None
         try:
+            self._opened = self._check_opened()
+            self.lock_id = _file_id(os.path.join(self.path, "lock.mdb"))
+            self.clear_stale_readers()
             self._dbs = {name: self.env.open_db(name, create=False) for name in layout.ALL_DBS}
             self._manifest = self._read_manifest()
+        except lmdb.ReadersFullError as exc:
+            self.close()
+            raise DatabaseError(f"{self.path}: {_READERS_FULL}: {exc}") from None
         except lmdb.Error as exc:
-            self.env.close()
+            self.close()
             raise CorruptDatabaseError(f"{self.path}: missing sub-database: {exc}") from None
-        except DatabaseError:
-            self.env.close()
+        except (DatabaseError, OSError):
+            self.close()
             raise
         if require_complete and not self._manifest.get("complete"):
-            self.env.close()
+            self.close()
             raise IncompleteDatabaseError(f"{self.path}: the build has not finished (manifest not complete)")
 
+    def _check_opened(self) -> os.stat_result:
+        """The fstat of data.mdb as LMDB opened it, after checking that it holds every page its
+        meta page names and that the path still names it. Reads nothing but the meta pages
+        (which LMDB's open read already: the file holds them)."""
+        st = os.fstat(self._fd)
+        if _file_id(self.data_path) != (st.st_dev, st.st_ino):
+            raise DatabaseError(f"{self.data_path} was replaced while it was being opened")
+        info = self.env.info()
+        self.mapped_bytes = (info["last_pgno"] + 1) * self.env.stat()["psize"]
+        self.reader_slots = int(info["max_readers"])
+        if st.st_size < self.mapped_bytes:
+            raise CorruptDatabaseError(f"{self.data_path} holds {st.st_size} bytes but its pages need "
+                                       f"{self.mapped_bytes}: the file is truncated")
+        return st
+
     def _read_manifest(self):
-        with self.env.begin(db=self._dbs[layout.DB_MANIFEST]) as txn:
+        with self._begin(db=self._dbs[layout.DB_MANIFEST]) as txn:
             raw = txn.get(layout.MANIFEST_KEY)
         if raw is None:
             raise CorruptDatabaseError(f"{self.path}: no manifest")
@@ -99,9 +189,81 @@ class DatabaseReader:
 
     def close(self):
         self.env.close()
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    # ------------------------------------------------------------ the files
+
+    @property
+    def lost(self) -> FileCheck | None:
+        """The unsound :class:`FileCheck` that made this reader refuse its reads, or None."""
+        return self._lost
+
+    def _mapped_check(self) -> FileCheck | None:
+        """The cheap check of every read: one fstat of the mapped data.mdb, its size and mtime
+        against the open's. None when unchanged; else the unsound FileCheck, kept for good."""
+        if self._lost is not None:
+            return self._lost
+        st = os.fstat(self._fd)
+        opened = self._opened
+        if st.st_size == opened.st_size and st.st_mtime_ns == opened.st_mtime_ns:
+            return None
+        if st.st_size < self.mapped_bytes:
+            check = FileCheck("truncated", f"{self.data_path} was truncated to {st.st_size} bytes while served "
+                                           f"(its pages need {self.mapped_bytes})")
+        else:
+            check = FileCheck("modified", f"{self.data_path} was written while served ({opened.st_size} -> "
+                                          f"{st.st_size} bytes, mtime changed): its pages can no longer be trusted")
+        self._lost = check
+        return check
+
+    def check_files(self) -> FileCheck:
+        """The state of the files (:class:`FileCheck`): the mapped file's own check, then whether
+        the path still names it. A few system calls; reads nothing of the map."""
+        bad = self._mapped_check()
+        if bad is not None:
+            return bad
+        st = os.fstat(self._fd)
+        try:
+            now = _file_id(self.data_path)
+        except FileNotFoundError:
+            if st.st_nlink == 0:
+                return FileCheck("deleted", f"{self.data_path} was deleted; the open file is intact and still served")
+            return FileCheck("moved", f"{self.data_path} no longer exists (the directory was moved or renamed); "
+                                      "the open file is intact and still served")
+        except OSError as exc:
+            return FileCheck("inaccessible", f"cannot stat {self.data_path}: {exc.strerror}; the open file is "
+                                             "intact and still served")
+        if now != (st.st_dev, st.st_ino):
+            return FileCheck("replaced", f"{self.data_path} is now another file; the open (former) file is "
+                                         "intact and still served")
+        return FILES_OK
+
+    def clear_stale_readers(self) -> int:
+        """Clear the reader-table slots of dead processes (``env.reader_check``, e.g. a worker
+        killed with SIGKILL); how many (int)."""
+        n = self.env.reader_check()
+        self.stale_readers_cleared += n
+        return n
+
+    def _begin(self, **kw):
+        """A read transaction (``env.begin(**kw)``) after the file check of :meth:`_mapped_check`
+        (raises ``unsafe_error``); a full reader table is cleared of dead processes' slots
+        and tried once more (then lmdb.ReadersFullError)."""
+        bad = self._mapped_check()
+        if bad is not None:
+            raise self.unsafe_error(bad)
+        try:
+            return self.env.begin(**kw)
+        except lmdb.ReadersFullError:
+            self.clear_stale_readers()
+            return self.env.begin(**kw)
+
+    # ------------------------------------------------------------- records
 
     def _get(self, db, entry_id):
-        with self.env.begin(db=self._dbs[db], buffers=False) as txn:
+        with self._begin(db=self._dbs[db], buffers=False) as txn:
             raw = txn.get(layout.encode_id(entry_id))
         if raw is None:
             raise EntryNotFoundError(f"no entry {entry_id} in {self._manifest.get('name')}")
@@ -138,7 +300,7 @@ class DatabaseReader:
         of the map first. ``verify``: ``use`` sees only a blob that matches its
         meta record's checksum; else PayloadCorruptError.
         """
-        with self.env.begin(buffers=True) as txn:
+        with self._begin(buffers=True) as txn:
             view = txn.get(layout.encode_id(entry_id), db=self._dbs[layout.DB_PAYLOADS])
             if view is None:
                 raise EntryNotFoundError(f"no entry {entry_id} in {self._manifest.get('name')}")
@@ -156,35 +318,35 @@ class DatabaseReader:
 
     def iter_descriptors(self):
         """Yield (entry_id, descriptor record dict) in id order, reading no payload."""
-        with self.env.begin(db=self._dbs[layout.DB_DESCRIPTORS], buffers=True) as txn:
+        with self._begin(db=self._dbs[layout.DB_DESCRIPTORS], buffers=True) as txn:
             for key, value in txn.cursor():
                 yield layout.decode_id(key), _unpack(value, f"descriptors {layout.decode_id(key)}")
 
     def iter_failures(self):
-        with self.env.begin(db=self._dbs[layout.DB_FAILURES]) as txn:
+        with self._begin(db=self._dbs[layout.DB_FAILURES]) as txn:
             for key, value in txn.cursor():
                 yield layout.decode_id(key), _unpack(value, "a failure record")
 
     def db_bytes(self, name):
         """Bytes of pages held by one sub-database (on disk)."""
-        with self.env.begin() as txn:
+        with self._begin() as txn:
             st = txn.stat(self._dbs[name])
         return st["psize"] * (st["branch_pages"] + st["leaf_pages"] + st["overflow_pages"])
 
     def count(self, name):
-        with self.env.begin() as txn:
+        with self._begin() as txn:
             return txn.stat(self._dbs[name])["entries"]
 
     def checksum(self):
         """Recompute the content checksum (docs/database.md)."""
-        with self.env.begin(buffers=True) as txn:
+        with self._begin(buffers=True) as txn:
             return layout.content_checksum(txn, self._dbs)
 
     def verify(self):
         """Check checksum and structure; returns a list of problems (empty when sound)."""
         problems = []
         m = self._manifest
-        with self.env.begin(buffers=True) as txn:
+        with self._begin(buffers=True) as txn:
             keys = {}
             for name in layout.CHECKSUMMED:
                 keys[name] = set()
@@ -211,3 +373,9 @@ class DatabaseReader:
         else:
             problems.append("the manifest is not complete: the build has not finished")
         return problems
+
+
+def _file_id(path) -> tuple[int, int]:
+    """``(st_dev, st_ino)`` of ``path`` (raises OSError)."""
+    st = os.stat(path)
+    return st.st_dev, st.st_ino
