@@ -4,6 +4,25 @@ Each point is expressed as a weighted sum of the four vertices of the
 tetrahedron that contains it, or, when no tetrahedron contains it, of the
 nearest one (weights clamped to the tetrahedron and renormalized, so they
 are non-negative and sum to 1).
+
+The search (:func:`link_points`) answers what testing every point against every
+tet answers (:func:`link_points_exhaustive`), from fewer pairs:
+
+* inside: a point is tested against the tets whose bounding box, widened by
+  :data:`BOX_MARGIN` of its extent, holds it. A tet whose weights are all >=
+  ``-INSIDE_TOL`` lies in that box: with weights ``l_i >= -tol`` summing to 1,
+  ``p_x - max_i x_i = sum_i l_i (x_i - max x) <= 3 tol (max x - min x)`` (at most
+  three weights are negative), and likewise below. So the tet of largest smallest
+  weight among them is the exhaustive search's, the lowest index on a tie in both.
+* outside every tet: the exhaustive search takes the tet whose clamped,
+  renormalized weights give the point nearest to the query. That point lies in
+  the tet, so its distance is at least the distance ``b_t`` to the tet's widened
+  box. The tets of the smallest ``b_t`` give an upper bound ``d`` of the answer's
+  distance; only the tets with ``b_t <= d`` (relative slack 1e-9) are evaluated:
+  every other one is strictly farther, so it can neither win nor tie.
+
+Each (point, tet) pair is evaluated with the exhaustive search's arithmetic, so the
+answers are the same, indices included.
 """
 
 from __future__ import annotations
@@ -34,31 +53,35 @@ class SurfaceLink(NamedTuple):
     weights: np.ndarray
 
 
-def link_points(points: ArrayLike, tet_vertices: ArrayLike,
-                tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Tetrahedron index and barycentric weights of every point.
+#: Widening of each tet's bounding box, relative to its extent per axis: above the 3 INSIDE_TOL a
+#: containing tet can lie outside its box by (module docstring), with room for the rounding of the
+#: barycentric weights of slivers (a tet farther out than this has a weight below about -BOX_MARGIN / 3).
+BOX_MARGIN = 1e-4
 
-    Parameters
-    ----------
-    points : (s, 3) float64, in the tet mesh's frame
-    tet_vertices : (p, 3) float64
-    tets : (q, 4) int
 
-    Returns
-    -------
-    tet_index : (s,) int64
-    weights : (s, 4) float64, non-negative, rows sum to 1
-    inside : (s,) bool, whether the point lies in its tetrahedron
-    """
+def _points_and_corners(points: ArrayLike, tet_vertices: ArrayLike,
+                        tets: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(points (s, 3) float64, corners (q, 4, 3) float64); ValueError for points of another shape."""
     pts = np.asarray(points, dtype=np.float64)
     tv = np.asarray(tet_vertices, dtype=np.float64)
     tt = np.asarray(tets, dtype=np.int64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must be (s, 3), got {pts.shape}")
-    corners = tv[tt]  # (q, 4, 3)
+    return pts, tv[tt]
+
+
+def _prepare(points: ArrayLike, tet_vertices: ArrayLike,
+             tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(points (s, 3) float64, corners (q, 4, 3) float64, p0 (q, 3) float64, inverse edge matrices (q, 3, 3))."""
+    pts, corners = _points_and_corners(points, tet_vertices, tets)
     p0 = corners[:, 0]
     m = np.stack([corners[:, 1] - p0, corners[:, 2] - p0, corners[:, 3] - p0], axis=2)
-    minv = np.linalg.inv(m)  # (q, 3, 3)
+    return pts, corners, p0, np.linalg.inv(m)
+
+
+def _exhaustive(pts: np.ndarray, corners: np.ndarray, p0: np.ndarray,
+                minv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every point against every tet, :data:`BLOCK` points at a time (see :func:`link_points`)."""
     index = np.empty(len(pts), dtype=np.int64)
     weights = np.empty((len(pts), 4))
     inside = np.empty(len(pts), dtype=bool)
@@ -82,4 +105,146 @@ def link_points(points: ArrayLike, tet_vertices: ArrayLike,
         index[start:start + BLOCK] = best
         weights[start:start + BLOCK] = w
         inside[start:start + BLOCK] = ok
+    return index, weights, inside
+
+
+def link_points_exhaustive(points: ArrayLike, tet_vertices: ArrayLike,
+                           tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`link_points` by testing every point against every tet (memory BLOCK x q x 4 floats).
+
+    The reference of the tests and the baseline of ``bench/bench_link.py``; :func:`link_points`
+    answers the same. Same parameters and results.
+    """
+    return _exhaustive(*_prepare(points, tet_vertices, tets))
+
+
+def _boxes(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each tet's bounding box widened by :data:`BOX_MARGIN` of its extent: (lo (q, 3), hi (q, 3)) float64."""
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    pad = BOX_MARGIN * (hi - lo)
+    return lo - pad, hi + pad
+
+
+class _Tets:
+    """A tet mesh's corners, edge matrices and, computed only for the tets asked about, their inverses."""
+
+    def __init__(self, corners: np.ndarray) -> None:
+        self.corners = corners  # (q, 4, 3)
+        self.p0 = corners[:, 0]
+        self.edges = np.stack([corners[:, 1] - self.p0, corners[:, 2] - self.p0, corners[:, 3] - self.p0], axis=2)
+        self.minv = np.empty_like(self.edges)
+        self.known = np.zeros(len(corners), dtype=bool)
+        self.lo, self.hi = _boxes(corners)
+
+    def bary(self, p: np.ndarray, si: np.ndarray, qi: np.ndarray) -> np.ndarray:
+        """Barycentric weights (e, 4) float64 of the pairs (point si, tet qi), as :func:`_exhaustive`
+        computes them (the inverse of one matrix does not depend on the others in its batch)."""
+        new = np.unique(qi[~self.known[qi]])
+        if len(new):
+            self.minv[new] = np.linalg.inv(self.edges[new])
+            self.known[new] = True
+        lam = np.einsum("nij,nj->ni", self.minv[qi], p[si] - self.p0[qi])
+        return np.concatenate([1.0 - lam.sum(axis=1, keepdims=True), lam], axis=1)
+
+    def clamped_distance(self, p: np.ndarray, si: np.ndarray, qi: np.ndarray) -> np.ndarray:
+        """(e,) float64: distance from point si to the clamped, renormalized barycentric point of tet qi."""
+        wc = np.clip(self.bary(p, si, qi), 0.0, None)
+        wc /= wc.sum(axis=1, keepdims=True)
+        proj = np.einsum("nk,nkd->nd", wc, self.corners[qi])
+        return np.linalg.norm(proj - p[si], axis=1)
+
+    def box_distance2(self, p: np.ndarray) -> np.ndarray:
+        """(s, q) float64: squared distance of each point to each widened box (0 inside)."""
+        acc = np.zeros((len(p), len(self.lo)))
+        for axis in range(3):
+            x = p[:, axis:axis + 1]
+            gap = np.maximum(self.lo[None, :, axis] - x, x - self.hi[None, :, axis])
+            np.maximum(gap, 0.0, out=gap)
+            acc += gap * gap
+        return acc
+
+    def holding(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(point, tet) pairs whose widened box holds the point, by point then tet: two (e,) int64."""
+        held = np.ones((len(p), len(self.lo)), dtype=bool)
+        for axis in range(3):
+            x = p[:, axis:axis + 1]
+            held &= (x >= self.lo[None, :, axis]) & (x <= self.hi[None, :, axis])
+        return np.nonzero(held)
+
+
+def _first_best(si: np.ndarray, score: np.ndarray, n: int,
+                keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Per point of ``si`` (sorted by point, then tet), the first pair of the largest ``score``.
+
+    Returns (points (h,) int64, pair index (h,) int64); a point whose best pair fails ``keep`` is left out.
+    """
+    best = np.full(n, -np.inf)
+    np.maximum.at(best, si, score)
+    top = score == best[si]
+    if keep is not None:
+        top &= keep
+    top = np.flatnonzero(top)
+    points, first = np.unique(si[top], return_index=True)
+    return points, top[first]
+
+
+def _weights(bary: np.ndarray) -> np.ndarray:
+    w = np.clip(bary, 0.0, None)
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def _nearest(p: np.ndarray, mesh: _Tets, seeds: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Tet index (s,) int64 and weights (s, 4) of points outside every tet (module docstring, "outside")."""
+    bound2 = mesh.box_distance2(p)  # (s, q)
+    k = min(seeds, bound2.shape[1])
+    near = np.argpartition(bound2, k - 1, axis=1)[:, :k]
+    upper = mesh.clamped_distance(p, np.repeat(np.arange(len(p)), k), near.ravel()).reshape(len(p), k).min(axis=1)
+    mask = bound2 <= ((upper * (1.0 + 1e-9)) ** 2)[:, None]
+    mask[np.arange(len(p))[:, None], near] = True
+    si, qi = np.nonzero(mask)
+    points, pick = _first_best(si, -mesh.clamped_distance(p, si, qi), len(p))
+    index = np.empty(len(p), dtype=np.int64)
+    index[points] = qi[pick]
+    return index, _weights(mesh.bary(p, points, index[points]))
+
+
+def link_points(points: ArrayLike, tet_vertices: ArrayLike,
+                tets: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tetrahedron index and barycentric weights of every point.
+
+    Among the tets that contain a point (smallest weight >= -INSIDE_TOL) the one with the
+    largest smallest weight, the lowest index on a tie; for a point no tet contains, the tet
+    whose clamped, renormalized weights give the nearest point (the lowest index on a tie).
+    Equal to :func:`link_points_exhaustive`, from the pairs of the module docstring (memory
+    BLOCK x q floats per block).
+
+    Parameters
+    ----------
+    points : (s, 3) float64, in the tet mesh's frame
+    tet_vertices : (p, 3) float64
+    tets : (q, 4) int
+
+    Returns
+    -------
+    tet_index : (s,) int64
+    weights : (s, 4) float64, non-negative, rows sum to 1
+    inside : (s,) bool, whether the point lies in its tetrahedron
+    """
+    pts, corners = _points_and_corners(points, tet_vertices, tets)
+    mesh = _Tets(corners)
+    index = np.empty(len(pts), dtype=np.int64)
+    weights = np.empty((len(pts), 4))
+    inside = np.zeros(len(pts), dtype=bool)
+    for start in range(0, len(pts), BLOCK):
+        p = pts[start:start + BLOCK]
+        si, qi = mesh.holding(p)
+        bary = mesh.bary(p, si, qi)
+        worst = bary.min(axis=1)
+        hit, pick = _first_best(si, worst, len(p), keep=worst >= -INSIDE_TOL)
+        index[start + hit] = qi[pick]
+        weights[start + hit] = _weights(bary[pick])
+        inside[start + hit] = True
+        out = np.flatnonzero(~inside[start:start + len(p)])
+        if len(out):
+            index[start + out], weights[start + out] = _nearest(p[out], mesh)
     return index, weights, inside
