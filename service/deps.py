@@ -14,10 +14,10 @@ from typing import Annotated
 from fastapi import Depends, Path, Request
 from pydantic import BeforeValidator
 
-from service.errors import AdminDisabled, Forbidden, NotReady, Unauthorized
+from service.errors import AdminDisabled, DatabaseUnavailable, Forbidden, NotReady, Unauthorized
 from service.metrics import Metrics
 from service.settings import Settings
-from service.state import DatabaseState, LoadedDatabase
+from service.state import DatabaseState, LoadedDatabase, LoadStatus
 
 
 async def get_settings(request: Request) -> Settings:
@@ -32,12 +32,19 @@ async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
-def require_loaded(db: LoadedDatabase | None) -> LoadedDatabase:
-    """``db``, the current database (of a lease or of ``DatabaseState.current``), or
-    :class:`NotReady` (503) when none is loaded: what every route that reads the
-    database answers before a database is loaded."""
+def require_loaded(db: LoadedDatabase | None, status: LoadStatus | None = None) -> LoadedDatabase:
+    """``db``, the current database (of a lease or of ``DatabaseState.current``), or the 503
+    that every route reading the database answers without one: :class:`NotReady` before a
+    database is loaded; :class:`DatabaseUnavailable` when ``db`` is lost (its data.mdb changed
+    in place) or when the last load (``status``, the state's) was refused, with the reason."""
     if db is None:
+        if status is not None and status.state == "failed" and status.error is not None:
+            raise DatabaseUnavailable(f"no database is loaded: {status.path} was refused "
+                                      f"({status.error.get('code')}: {status.error.get('message')}); "
+                                      "load a sound database (POST /v1/admin/databases/load)")
         raise NotReady("no database is loaded yet")
+    if db.lost is not None:
+        raise db.unavailable_error()
     return db
 
 
@@ -48,8 +55,9 @@ async def lease_db(request: Request) -> AsyncIterator[LoadedDatabase]:
     (no threadpool hop); the reference count keeps the LMDB environment open
     until the handler has finished, even if a swap happens meanwhile.
     """
-    with request.app.state.db.lease() as db:
-        yield require_loaded(db)
+    state = request.app.state.db
+    with state.lease() as db:
+        yield require_loaded(db, state.status)
 
 
 @dataclass(frozen=True)
@@ -65,7 +73,7 @@ class Ctx:
 async def lease_ctx(request: Request) -> AsyncIterator[Ctx]:
     state = request.app.state
     with state.db.lease() as db:
-        yield Ctx(require_loaded(db), state.settings, state.metrics)
+        yield Ctx(require_loaded(db, state.db.status), state.settings, state.metrics)
 
 
 async def require_admin(request: Request) -> None:

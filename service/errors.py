@@ -6,11 +6,12 @@ Every error response has the body ``{"error": {"code": str, "message": str}}``
 status code; the exception handlers and the last-resort middleware
 (:mod:`service.handlers`) and the batch route's per-query errors all go
 through it. It imports error types only (the SDK's, the index's, the
-store's), so that any module can import it without a cycle.
+store's, LMDB's), so that any module can import it without a cycle.
 """
 
 from __future__ import annotations
 
+import lmdb
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -62,6 +63,21 @@ class NotReady(ServiceError):
     code = "not_ready"
 
 
+class DatabaseUnavailable(ServiceError):
+    """The database cannot be read: its data.mdb changed in place under the server (truncated
+    or rewritten), or no database could be loaded (the refusal says why). Until an admin load
+    of a sound database (docs/api.md, "The files under a running server")."""
+
+    code = "database_unavailable"
+
+
+class ReadersFull(ServiceError):
+    """LMDB's reader table is full with every slot held by a live process (the slots of dead
+    ones were cleared first): retry; more slots need more ``SHAPEDB_THREADS`` or workers."""
+
+    code = "readers_full"
+
+
 class AdminDisabled(ServiceError):
     code = "not_found"
 
@@ -101,8 +117,11 @@ class NoMatch(NotFound):
 def error_status(exc: BaseException) -> tuple[int, str, str]:
     """``(status, code, message)`` of any exception: the one error -> HTTP mapping.
 
-    Order matters: subclasses before their bases.
+    Order matters: subclasses before their bases. LMDB's own errors (a read the store does not
+    translate) are first turned into ours (:func:`_from_lmdb`).
     """
+    if isinstance(exc, lmdb.Error):
+        exc = _from_lmdb(exc)
     msg = str(exc) or type(exc).__name__
     table: tuple[tuple[type[BaseException] | tuple, int], ...] = (
         (MalformedBody, 400),
@@ -114,7 +133,7 @@ def error_status(exc: BaseException) -> tuple[int, str, str]:
         (UnsupportedMediaType, 415),
         ((InvalidRequest, DatabaseRefused), 422),
         ((MeshError, DescriptorError, WireError, IndexQueryError), 422),
-        (NotReady, 503),
+        ((NotReady, DatabaseUnavailable, ReadersFull), 503),
         (PayloadCorruptError, 500),
         ((CorruptDatabaseError, IndexBuildError, DatabaseError), 500),
     )
@@ -127,6 +146,14 @@ def error_status(exc: BaseException) -> tuple[int, str, str]:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
         return exc.status_code, code, str(exc.detail)
     return 500, "internal_error", "internal error (logged)"
+
+
+def _from_lmdb(exc: lmdb.Error) -> ServiceError | DatabaseError:
+    """A full reader table: ReadersFull (503); any other LMDB error at read (a page the map does
+    not hold, a corrupt page): DatabaseError (500 ``database_error``)."""
+    if isinstance(exc, lmdb.ReadersFullError):
+        return ReadersFull(f"LMDB's reader table is full (its slots are held by live processes): {exc}; retry")
+    return DatabaseError(f"LMDB: {exc}")
 
 
 def _validation_message(exc) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 
+import lmdb
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
@@ -34,7 +35,10 @@ def error_headers(exc: BaseException, status: int) -> dict | None:
 async def handle(request: Request, exc: Exception):
     """The response of any exception raised while handling ``request``."""
     status, body = error_body(exc)
-    if status >= 500 and not isinstance(exc, PayloadCorruptError):  # that one is logged once per entry
+    if status == 503:  # no database, or a lost one (logged once where found), or a full reader table
+        if body["error"]["code"] == "readers_full":
+            log.warning("request %s %s: %s", request.method, request.url.path, body["error"]["message"])
+    elif status >= 500 and not isinstance(exc, PayloadCorruptError):  # that one is logged once per entry
         log.error("request %s %s failed", request.method, request.url.path, exc_info=exc)
     return encode_response(request, body, status=status, headers=error_headers(exc, status))
 
@@ -45,6 +49,7 @@ def install_handlers(app: FastAPI) -> None:
     app.add_exception_handler(RequestValidationError, handle)
     app.add_exception_handler(ValidationError, handle)
     app.add_exception_handler(ShapedbError, handle)
+    app.add_exception_handler(lmdb.Error, handle)  # a full reader table (503), a read LMDB refuses (500)
     # Last resort: the process never crashes and the body keeps its shape.
     # (Starlette re-raises what reaches this handler, and uvicorn then closes
     # the connection; LastResortMiddleware answers first, so it does not.)

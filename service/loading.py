@@ -4,7 +4,10 @@ following the pointer file that an admin load writes for the other workers.
 Every load goes through :func:`load` (:func:`service.state.load_database` and the
 metrics); an admin load also publishes the new database in the pointer file
 ``db_root/.shapedb-current`` (:func:`admin_load`), which every worker's
-:func:`poll_pointer` follows (docs/api.md, "Admin: hot swap").
+:func:`poll_pointer` follows (docs/api.md, "Admin: hot swap"). The same loop
+watches the served database's files and clears the reader-table slots of dead
+processes (:func:`watch_files`; docs/api.md, "The files under a running
+server").
 """
 
 from __future__ import annotations
@@ -107,18 +110,48 @@ def admin_load(state: DatabaseState, settings: Settings, metrics: Metrics, path,
 
 
 async def load_async(state: DatabaseState, settings: Settings, metrics: Metrics, path: str,
-                     version: str | None, source: str) -> LoadedDatabase:
+                     version: str | None, source: str) -> LoadedDatabase | None:
     """:func:`load` of a start-up or pointer target (not verified again: the admin worker
-    did; its manifest checksum must be ``version``), in a worker thread."""
-    return await anyio.to_thread.run_sync(
-        lambda: load(state, settings, metrics, path, source=source, verify=False, expect_version=version))
+    did; its manifest checksum must be ``version``), in a worker thread.
+
+    A refused database gives None: the worker keeps what it served, or, at start-up (a worker
+    that uvicorn restarted after a fault included), comes up without a database and answers
+    503 ``database_unavailable`` with the refusal until a load succeeds (``state.status``
+    holds it). Raises LoadConflict (another load runs, or the old environment drains).
+    """
+    try:
+        return await anyio.to_thread.run_sync(
+            lambda: load(state, settings, metrics, path, source=source, verify=False, expect_version=version))
+    except DatabaseRefused as exc:
+        log.error("worker %d: %s load refused: %s", os.getpid(), source, exc)
+        return None
+
+
+def watch_files(state: DatabaseState) -> None:
+    """One look at the served database: its files (:meth:`LoadedDatabase.watch`) and the
+    reader table (slots of dead processes cleared, :meth:`DatabaseReader.clear_stale_readers`)."""
+    with state.lease() as db:
+        if db is None:
+            return
+        db.watch()
+        cleared = db.reader.clear_stale_readers()
+        if cleared:
+            log.warning("worker %d: cleared %d reader-table slots of dead processes in %s", os.getpid(), cleared,
+                        db.path)
 
 
 async def poll_pointer(state: DatabaseState, settings: Settings, metrics: Metrics) -> None:
-    """Follow the pointer file: stat it every ``poll_interval`` s, load and swap when it changes."""
-    seen = pointer_signature(settings.pointer_path)
+    """Every ``poll_interval`` s: :func:`watch_files`, then follow the pointer file (stat it;
+    load and swap when it changes)."""
+    seen = pointer_signature(settings.pointer_path) if settings.pointer_path is not None else None
     while True:
         await asyncio.sleep(settings.poll_interval)
+        try:
+            watch_files(state)
+        except Exception:  # noqa: BLE001 - the poller must survive anything
+            log.exception("worker %d: the watch of the database files failed", os.getpid())
+        if settings.pointer_path is None:
+            continue
         sig = pointer_signature(settings.pointer_path)
         if sig is None or sig == seen:
             continue
@@ -128,7 +161,8 @@ async def poll_pointer(state: DatabaseState, settings: Settings, metrics: Metric
             continue
         path, version = target
         cur = state.current
-        if cur is not None and cur.path == path and (version is None or version == cur.version):
+        if (cur is not None and cur.path == path and (version is None or version == cur.version)
+                and cur.files.state == "ok"):
             seen = sig
             continue
         try:
@@ -136,9 +170,6 @@ async def poll_pointer(state: DatabaseState, settings: Settings, metrics: Metric
             seen = sig
         except LoadConflict:
             pass  # another load runs, or the old env is still draining: retry next tick
-        except DatabaseRefused as exc:
-            seen = sig
-            log.error("worker %d: pointer target refused: %s", os.getpid(), exc)
         except Exception:  # noqa: BLE001 - the poller must survive anything
             seen = sig
             log.exception("worker %d: pointer load failed", os.getpid())

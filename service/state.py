@@ -8,6 +8,12 @@ replaces the current database atomically under a lock; the old one is
 *retired* and its LMDB environment is closed when its last lease is released,
 so requests in flight finish on the old database and new ones see the new.
 
+A database also watches its files (:meth:`LoadedDatabase.watch`, the store's
+:class:`store.reader.FileCheck`): once its data.mdb changed in place it is
+*lost* and every read of it answers 503 ``database_unavailable``; a file only
+deleted, moved or replaced keeps being served, reported as degraded
+(docs/api.md, "The files under a running server").
+
 The indexes themselves are built by :func:`service.indexes.build_indexes`.
 """
 
@@ -21,10 +27,15 @@ import time
 from dataclasses import dataclass, field
 
 from service import fastpath
-from service.errors import DatabaseRefused, LoadConflict
+from service.errors import DatabaseRefused, DatabaseUnavailable, LoadConflict
 from service.indexes import VariantIndex, build_indexes
 from store import DatabaseReader, layout
 from store.errors import CorruptDatabaseError, DatabaseError, PayloadCorruptError
+from store.reader import FILES_OK, FileCheck
+
+DRAIN_SECONDS = 10.0
+"""Longest wait for the requests in flight on a database whose lock file a reload of the same
+directory shares (LMDB: one environment per file and process) before the load gives up (409)."""
 
 log = logging.getLogger("shapedb.service")
 
@@ -69,6 +80,50 @@ class LoadedDatabase:
         self.corrupt_entries: set[int] = set()
         #: Called with each corrupt read (the metrics' counter; set by service.loading).
         self.on_corrupt = None
+        #: The last :meth:`watch` of the files (a FileCheck).
+        self.files: FileCheck = FILES_OK
+        self._lost_logged = False
+        # From now on a read of a map found unsafe answers 503 (during the load: the refusal).
+        self.reader.unsafe_error = self._unavailable
+
+    # ------------------------------------------------------------ the files
+
+    @property
+    def lost(self) -> FileCheck | None:
+        """The unsound FileCheck that made this database refuse its reads, or None."""
+        return self.reader.lost
+
+    def watch(self) -> FileCheck:
+        """Check the files now (:meth:`store.DatabaseReader.check_files`: a few stat calls),
+        keep the result in :attr:`files`, log a change once; the result."""
+        check = self.reader.check_files()
+        if check != self.files:
+            self.files = check
+            if not check.sound:
+                self._log_lost(check)
+            elif check.state != "ok":
+                log.warning("database %s (%s): %s; load a database to replace it", self.path, self.version,
+                            check.message)
+        return check
+
+    def _log_lost(self, check: FileCheck) -> None:
+        with self._lock:
+            first, self._lost_logged = not self._lost_logged, True
+        if first:
+            log.error("database %s (%s): %s; its reads answer 503 database_unavailable until a database is "
+                      "loaded", self.path, self.version, check.message)
+
+    def _unavailable(self, check: FileCheck) -> DatabaseUnavailable:
+        """The error of a read refused by the reader's file check (logged once)."""
+        self.files = check
+        self._log_lost(check)
+        return self.unavailable_error()
+
+    def unavailable_error(self) -> DatabaseUnavailable:
+        """The 503 of every request to this database once it is lost."""
+        lost = self.lost
+        return DatabaseUnavailable(f"database {self.name} is unavailable: {lost.message if lost else 'lost'}; "
+                                   "load a sound database (POST /v1/admin/databases/load)")
 
     def with_payload(self, entry_id: int, use):
         """:meth:`store.DatabaseReader.with_payload`, checked: a payload that fails its checksum
@@ -196,7 +251,7 @@ class DatabaseState:
     swaps: int = 0
     status: LoadStatus = field(default_factory=LoadStatus)
     _lock: threading.Lock = field(default_factory=threading.Lock)
-    _open: dict = field(default_factory=dict)  # realpath -> LoadedDatabase not yet closed
+    _open: list = field(default_factory=list)  # the LoadedDatabases not yet closed
     load_lock: threading.Lock = field(default_factory=threading.Lock)
 
     def _get(self) -> LoadedDatabase | None:
@@ -217,7 +272,8 @@ class DatabaseState:
         """Make ``new`` current; the old one closes after its last lease."""
         with self._lock:
             old, self.current = self.current, new
-            self._open[new.path] = new
+            if new not in self._open:
+                self._open.append(new)
             self.swaps += 1
         if old is not None and old is not new:
             old.retire()
@@ -225,15 +281,37 @@ class DatabaseState:
         return old
 
     def is_open(self, path: str) -> bool:
-        """Whether this process still has an environment open on ``path``."""
+        """Whether this process still has an environment open on the lock file of ``path``
+        (its ``lock.mdb``: LMDB's locks are per process and file, so two environments on one
+        lock file must not coexist; a directory replaced by another has another lock file)."""
+        return self.open_on(path) is not None
+
+    def open_on(self, path: str) -> LoadedDatabase | None:
+        """The database still open here on the lock file of ``path``, or None."""
         self._forget_closed()
+        try:
+            st = os.stat(os.path.join(path, "lock.mdb"))
+        except OSError:
+            return None
         with self._lock:
-            return path in self._open
+            return next((db for db in self._open if db.reader.lock_id == (st.st_dev, st.st_ino)), None)
 
     def _forget_closed(self) -> None:
         with self._lock:
-            for p in [p for p, db in self._open.items() if db.closed]:
-                del self._open[p]
+            self._open[:] = [db for db in self._open if not db.closed]
+
+    def drain(self, db: LoadedDatabase, seconds: float = DRAIN_SECONDS) -> bool:
+        """Stop serving ``db`` (the current database, or a retired one) and wait up to
+        ``seconds`` for its last lease; whether it closed."""
+        with self._lock:
+            if self.current is db:
+                self.current = None
+        db.retire()
+        deadline = time.monotonic() + seconds
+        while not db.closed and time.monotonic() < deadline:
+            time.sleep(0.01)
+        self._forget_closed()
+        return db.closed
 
     def close(self) -> None:
         with self._lock:
@@ -258,11 +336,11 @@ def load_database(state: DatabaseState, path, max_readers: int, *, source: str, 
     try:
         path = os.path.realpath(path)
         cur = state.current
-        if cur is not None and cur.path == path and (expect_version is None or cur.version == expect_version):
+        if (cur is not None and cur.path == path and (expect_version is None or cur.version == expect_version)
+                and cur.watch().state == "ok"):
             state.status = LoadStatus("done", path, cur.version, time.time(), time.time(), None, source)
             return cur
-        if state.is_open(path):
-            raise LoadConflict(f"{path} is still open for requests in flight; retry shortly")
+        _make_room(state, path)
         state.status = LoadStatus("loading", path, None, time.time(), None, None, source)
         try:
             db = LoadedDatabase(path, max_readers, verify=verify, expect_version=expect_version)
@@ -278,6 +356,25 @@ def load_database(state: DatabaseState, path, max_readers: int, *, source: str, 
         return db
     finally:
         state.load_lock.release()
+
+
+def _make_room(state: DatabaseState, path: str) -> None:
+    """Close the database open here on the lock file of ``path`` when it is the current one and
+    its files changed (the directory is being reloaded after a fault): its requests in flight
+    finish first (:meth:`DatabaseState.drain`), and meanwhile requests answer 503.
+
+    Raises
+    ------
+    LoadConflict when another database holds that lock file, or the drain times out.
+    """
+    held = state.open_on(path)
+    if held is None:
+        return
+    if held is not state.current or held.watch().state == "ok":
+        raise LoadConflict(f"{path} is still open for requests in flight; retry shortly")
+    log.warning("database %s (%s): closing it to reload %s (%s)", held.path, held.version, path, held.files.state)
+    if not state.drain(held):
+        raise LoadConflict(f"{path}: requests in flight still hold the database it replaces; retry shortly")
 
 
 def pointer_signature(pointer) -> tuple | None:

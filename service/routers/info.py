@@ -1,5 +1,5 @@
-"""GET /v1/info: the database served, RAM held by descriptors, payload bytes on disk, manifest,
-the background build."""
+"""GET /v1/info: the database served, its files, RAM held by descriptors, payload bytes on disk,
+manifest, the background build."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ router = APIRouter(prefix="/v1", tags=["info"])
 
 @router.get("/info", response_model=InfoResponse, responses={**msgpack_too(InfoResponse), **errors(503)})
 async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateDep):
+    files = db.watch()
+    if not files.sound:
+        raise db.unavailable_error()
     out = InfoResponse(
         database=DatabaseRef(name=db.name, version=db.version), path=settings.display_path(db.path),
         entries=db.entries, grid=db.grid,
@@ -31,4 +34,7 @@ async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateD
                 "default_occupancy": settings.default_occupancy},
         build=build_progress(settings),
     )
-    return encode_response(request, out.model_dump())
+    tree = out.model_dump()
+    tree["files"] = files._asdict()
+    tree["readers"] = {"slots": db.reader.reader_slots, "stale_cleared": db.reader.stale_readers_cleared}
+    return encode_response(request, tree)
