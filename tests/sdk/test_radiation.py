@@ -208,17 +208,19 @@ def test_moments_of_a_physics_scale_with_the_amplitude():
     twice = physics_moments(replace(ph, mode_shapes=2 * ph.mode_shapes), 4)
     np.testing.assert_allclose(twice.flux, m.scaled(2).flux, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(twice.square, m.scaled(2).square, rtol=1e-12)
-    # a link computed once (here in the frame of the entry) gives the same moments
-    from_link = physics_moments(ph, 4, link_points(ph.surface_vertices, ph.tet_vertices, ph.tets)[:2])
-    np.testing.assert_allclose(from_link.first, m.first, rtol=1e-12, atol=1e-15)
-    # ... and in the query frame (barycentric weights are affine-invariant)
+    # the payload's stored link (float32 weights) gives the moments of a fresh float64 link
+    link = link_points(ph.surface_vertices, ph.tet_vertices, ph.tets)[:2]
+    from_link = physics_moments(ph, 4, link)
+    np.testing.assert_allclose(from_link.first, m.first, rtol=0, atol=1e-6 * np.abs(m.first).max())
+    # a link computed once (here in the frame of the entry) holds in the query frame
+    # (barycentric weights are affine-invariant)
     c, s_ = np.cos(0.7), np.sin(0.7)
     T = np.eye(4)
     T[:3, :3] = 0.5 * np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
     T[:3, 3] = [0.3, -0.2, 1.0]
     q = ph.in_query_frame(T, density=2500.0, adapt="similarity")
-    stored = physics_moments(q, 4, link_points(ph.surface_vertices, ph.tet_vertices, ph.tets)[:2])
-    fresh = physics_moments(q, 4)
+    stored = physics_moments(q, 4, link)
+    fresh = physics_moments(q, 4, link_points(q.surface_vertices, q.tet_vertices, q.tets)[:2])
     np.testing.assert_allclose(stored.flux, fresh.flux, rtol=1e-9, atol=1e-12 * np.abs(fresh.flux).max())
     np.testing.assert_allclose(stored.square, fresh.square, rtol=1e-9)
     # Cauchy-Schwarz: |flux|^2 <= area * square

@@ -6,6 +6,14 @@ C client's describe compiled into the SDK when the install built it:
 ``shapedb.describe_backend`` is ``"c"`` or ``"numpy"``, and
 ``shapedb.set_describe_backend`` (or ``SHAPEDB_DESCRIBE=c|numpy``) forces one
 (``shapedb.geometry.native``).
+
+The sound of impacts (docs/physics.md, "Sound"): materials with damping
+(``Material``, ``DampedMaterial``, ``MATERIALS``, ``material_by_name``,
+``rescale_frequencies``), the modes' radiation (``RadiationMoments``,
+``radiation_moments``, ``physics_moments``; the per-frequency function is
+``shapedb.radiation.radiation``, the module's own name) and the synthesis
+(``ModalSoundModel``, ``sound_model``, ``modal_impulses``, ``render``,
+``synthesize``, ``write_wav``), imported on first use.
 """
 
 from shapedb.errors import ShapedbError
@@ -13,11 +21,16 @@ from shapedb.errors import ShapedbError
 __version__ = "0.1.0"
 PROTOCOL_VERSION = 1
 
-__all__ = ["ShapedbError", "PROTOCOL_VERSION", "__version__", "Client", "AsyncClient", "MatchResult", "Physics",
-           "describe_backend", "set_describe_backend"]
+_SOUND = {
+    "shapedb.materials": ("Material", "DampedMaterial", "MATERIALS", "material_by_name", "rescale_frequencies"),
+    "shapedb.radiation": ("RadiationMoments", "radiation_moments", "physics_moments"),
+    "shapedb.sound": ("ModalSoundModel", "sound_model", "modal_impulses", "render", "synthesize", "write_wav"),
+}
 
 _LAZY = {"Client": "shapedb.client", "AsyncClient": "shapedb.client", "MatchResult": "shapedb.results",
-         "Physics": "shapedb.payload"}
+         "Physics": "shapedb.payload", **{name: module for module, names in _SOUND.items() for name in names}}
+
+__all__ = ["ShapedbError", "PROTOCOL_VERSION", "__version__", "describe_backend", "set_describe_backend", *_LAZY]
 
 
 def set_describe_backend(name: str | None) -> str | None:

@@ -88,3 +88,23 @@ class TransportError(ShapedbError):
     """The service could not be reached (after retries)."""
 
     code = "transport_error"
+
+
+class InvalidMaterialError(ShapedbError, ValueError):
+    """A material parameter is out of range (not finite, E or rho <= 0, nu outside (-1, 0.5),
+    negative damping) (:mod:`shapedb.materials`)."""
+
+    code = "invalid_material"
+
+
+class UnknownMaterialError(ShapedbError, ValueError):
+    """No material of that name in :data:`shapedb.materials.MATERIALS`; the message lists the known names."""
+
+    code = "unknown_material"
+
+
+class SoundInputError(ShapedbError, ValueError):
+    """An input of the radiation or synthesis functions (:mod:`shapedb.radiation`, :mod:`shapedb.sound`)
+    has a wrong shape, dtype or value."""
+
+    code = "invalid_sound_input"

@@ -23,20 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shapedb.errors import ShapedbError
-
-
-class InvalidMaterialError(ShapedbError, ValueError):
-    """A material parameter is out of range (not finite, E or rho <= 0, nu outside (-1, 0.5),
-    negative damping)."""
-
-    code = "invalid_material"
-
-
-class UnknownMaterialError(ShapedbError, ValueError):
-    """No material of that name in :data:`MATERIALS`; the message lists the known names."""
-
-    code = "unknown_material"
+from shapedb.errors import InvalidMaterialError, UnknownMaterialError
 
 
 def _real(owner: str, field: str, value: object) -> float:

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from shapedb.errors import ShapedbError
+from shapedb.errors import SoundInputError
 from shapedb.link import link_points
 
 if TYPE_CHECKING:
@@ -66,12 +66,6 @@ KA_MAX = 1.0
 
 DIPOLE_FACTOR = 1.5
 """gamma = 1 + C_a, the rigid sphere's added-mass factor multiplying the volume-velocity dipole."""
-
-
-class SoundInputError(ShapedbError, ValueError):
-    """An input of the radiation or synthesis functions has a wrong shape, dtype or value."""
-
-    code = "invalid_sound_input"
 
 
 def check_array(value: ArrayLike, name: str, shape: tuple, dtype: type = np.float64) -> np.ndarray:

@@ -35,6 +35,7 @@ from os import PathLike
 import numpy as np
 from numpy.typing import ArrayLike
 
+from shapedb.errors import SoundInputError
 from shapedb.link import link_points
 from shapedb.materials import DampedMaterial, Material, material_by_name, material_of
 from shapedb.payload import Physics
@@ -44,7 +45,6 @@ from shapedb.radiation import (
     RHO_AIR,
     ModalRadiation,
     RadiationMoments,
-    SoundInputError,
     check_array,
     check_positive,
     physics_moments,
