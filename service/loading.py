@@ -74,6 +74,7 @@ def _load_and_publish(state: DatabaseState, settings: Settings, metrics: Metrics
     if settings.pointer_path is not None:
         try:
             write_pointer(settings.pointer_path, db.path, db.version)
+            state.pointer_seen = pointer_signature(settings.pointer_path)
         except OSError as exc:
             log.error("cannot write the pointer file %s: %s", settings.pointer_path, exc)
             state.status.error = {"code": "pointer_write_failed", "message": str(exc)}
@@ -142,8 +143,11 @@ def watch_files(state: DatabaseState) -> None:
 
 async def poll_pointer(state: DatabaseState, settings: Settings, metrics: Metrics) -> None:
     """Every ``poll_interval`` s: :func:`watch_files`, then follow the pointer file (stat it;
-    load and swap when it changes)."""
-    seen = pointer_signature(settings.pointer_path) if settings.pointer_path is not None else None
+    load and swap when it changes from ``state.pointer_seen``). A pointer naming the served path
+    and version is loaded again when the served database's files changed (``files.state`` not
+    ``ok``): so every worker follows an admin load of a directory restored after a fault."""
+    if settings.pointer_path is not None:
+        state.pointer_seen = pointer_signature(settings.pointer_path)
     while True:
         await asyncio.sleep(settings.poll_interval)
         try:
@@ -153,23 +157,23 @@ async def poll_pointer(state: DatabaseState, settings: Settings, metrics: Metric
         if settings.pointer_path is None:
             continue
         sig = pointer_signature(settings.pointer_path)
-        if sig is None or sig == seen:
+        if sig is None or sig == state.pointer_seen:
             continue
         target = pointer_target(settings)
         if target is None:
-            seen = sig
+            state.pointer_seen = sig
             continue
         path, version = target
         cur = state.current
         if (cur is not None and cur.path == path and (version is None or version == cur.version)
                 and cur.files.state == "ok"):
-            seen = sig
+            state.pointer_seen = sig
             continue
         try:
             await load_async(state, settings, metrics, path, version, "pointer")
-            seen = sig
+            state.pointer_seen = sig
         except LoadConflict:
             pass  # another load runs, or the old env is still draining: retry next tick
         except Exception:  # noqa: BLE001 - the poller must survive anything
-            seen = sig
+            state.pointer_seen = sig
             log.exception("worker %d: pointer load failed", os.getpid())

@@ -253,6 +253,9 @@ class DatabaseState:
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _open: list = field(default_factory=list)  # the LoadedDatabases not yet closed
     load_lock: threading.Lock = field(default_factory=threading.Lock)
+    #: The pointer file's signature (:func:`pointer_signature`) this worker has acted on: set by its
+    #: poller and by its own admin loads, so that a worker does not act again on its own write.
+    pointer_seen: tuple | None = None
 
     def _get(self) -> LoadedDatabase | None:
         while True:
