@@ -1,4 +1,5 @@
-"""``shapedb query MESH_FILE --url URL [--json]``: match a mesh file against a running service."""
+"""``shapedb query MESH_FILE`` (match a mesh file against a running service) and ``shapedb sound
+MESH_FILE --out hit.wav`` (the sound of one hit on it, from the matched entry's modes)."""
 
 from __future__ import annotations
 
@@ -44,7 +45,81 @@ def _query(args: argparse.Namespace) -> int:
     return 0
 
 
+DEFAULT_IMPULSE = 0.01
+"""N s of the default hit (the WAV is normalized; the printed peak pressure scales with it)."""
+
+
+def _sound(args: argparse.Namespace) -> int:
+    from shapedb.client import Client
+    from shapedb.materials import material_by_name
+    from shapedb.meshfile import load_mesh_file
+    from shapedb.sound import default_impact, default_listener, sound_model, synthesize, write_wav
+
+    material = material_by_name(args.material)
+    vertices, faces = load_mesh_file(args.mesh)
+    with Client(args.url, timeout=args.timeout) as client:
+        res = client.match(vertices, faces, include_physics=True)
+    ph = res.physics_in_query_frame(material.density)
+    moments = ph.radiation_moments
+    if moments is None:
+        raise ValueError("the matched entry's physics carries no radiation moments")
+    if args.point is None:
+        point, inward = default_impact(vertices, faces, ph.center)
+    else:
+        point, inward = np.asarray(args.point, dtype=np.float64), None
+    if args.impulse is not None:
+        impulse = np.asarray(args.impulse, dtype=np.float64)
+    elif inward is not None:
+        impulse = DEFAULT_IMPULSE * inward
+    else:
+        impulse = DEFAULT_IMPULSE * (ph.center - point) / max(float(np.linalg.norm(ph.center - point)), 1e-300)
+    listener = default_listener(moments) if args.listener is None else np.asarray(args.listener, dtype=np.float64)
+    model = sound_model(ph, listener, material, n_modes=args.modes)
+    samples = synthesize(model, point[None], impulse[None], [0.0], args.duration, args.rate)
+    write_wav(args.out, samples, args.rate)
+    ringing = model.frequencies_hz[model.rings & (model.omega_d < np.pi * args.rate)]
+    out = {"entry_id": res.entry_id, "distance": res.distance, "material": material.name,
+           "frequencies_hz": ringing.tolist(), "point": point.tolist(), "impulse": impulse.tolist(),
+           "listener": listener.tolist(), "peak_pa": float(np.max(np.abs(samples))), "out": str(args.out),
+           "duration": args.duration, "rate": args.rate, "samples": int(len(samples))}
+    if args.json:
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(f"entry {res.entry_id}  distance {res.distance:.4f}  {material.name}: {len(ringing)} modes "
+              f"from {ringing[0]:.1f} Hz" if len(ringing) else f"entry {res.entry_id}: no mode rings")
+        print(f"hit at {np.round(point, 4).tolist()} with {np.round(impulse, 5).tolist()} N s; listener "
+              f"{np.round(listener, 3).tolist()}; peak {out['peak_pa']:.3g} Pa")
+        print(f"wrote {args.out} ({len(samples)} samples, {args.duration:g} s at {args.rate} Hz)")
+    return 0
+
+
+def _register_sound(sub: argparse._SubParsersAction) -> None:
+    from shapedb.materials import MATERIALS
+    from shapedb.sound import DEFAULT_SAMPLE_RATE
+
+    p = sub.add_parser("sound", help="the sound of one hit on a mesh, from the matched entry's modes (WAV)")
+    p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, OFF, GLB)")
+    p.add_argument("--out", required=True, help="WAV file to write (mono, 16-bit)")
+    p.add_argument("--material", default="steel", help=f"one of {', '.join(sorted(MATERIALS))} (default steel)")
+    p.add_argument("--url", default="http://127.0.0.1:8000")
+    p.add_argument("--point", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="impact point in the mesh's frame (default: the vertex farthest along a fixed direction)")
+    p.add_argument("--impulse", type=float, nargs=3, metavar=("JX", "JY", "JZ"),
+                   help=f"impulse in N s (default {DEFAULT_IMPULSE} N s along the inward normal, or toward the "
+                        "centre for a given --point)")
+    p.add_argument("--listener", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="listener position in the mesh's frame (default: 5 bounding radii from the centre)")
+    p.add_argument("--duration", type=float, default=2.0, help="seconds (default 2)")
+    p.add_argument("--rate", type=int, default=DEFAULT_SAMPLE_RATE, help="samples per second")
+    p.add_argument("--modes", type=int, default=None, help="the first N modes only (default all)")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    p.add_argument("--timeout", type=float, default=10.0)
+    p.set_defaults(func=_sound)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
+    _register_sound(sub)
     p = sub.add_parser("query", help="match a mesh file against a running service")
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, OFF, GLB)")
     p.add_argument("--url", default="http://127.0.0.1:8000")

@@ -31,6 +31,7 @@ import math
 import wave
 from dataclasses import dataclass
 from os import PathLike
+from typing import BinaryIO
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -62,6 +63,12 @@ MAX_SAMPLE_RATE = 768000
 
 DEFAULT_PEAK_DBFS = -1.0
 """The peak level :func:`write_wav` normalizes to, in dB relative to full scale."""
+
+DEFAULT_DIRECTION = np.array([0.36, 0.48, 0.8])
+"""The unit direction :func:`default_impact` strikes from (a fixed, generic direction)."""
+
+LISTENER_RADII = 5.0
+""":func:`default_listener` places the listener this many bounding radii from the centre."""
 
 
 @dataclass(frozen=True)
@@ -187,6 +194,61 @@ def modal_impulses(model: ModalSoundModel, points: ArrayLike, impulses: ArrayLik
     return np.einsum("ksa,sa->sk", at, j)
 
 
+def vertex_normals(vertices: ArrayLike, faces: ArrayLike) -> np.ndarray:
+    """Outward unit normals (n, 3) float64 at the vertices of a closed triangle mesh.
+
+    Each is the area-weighted sum of its faces' normals, turned outward when the enclosed signed
+    volume is negative; a vertex of no face (or whose faces cancel) gets a zero vector.
+    """
+    v = check_array(vertices, "vertices", (None, 3))
+    f = check_array(faces, "faces", (None, 3), np.int64)
+    if len(f) == 0 or f.min() < 0 or f.max() >= len(v):
+        raise SoundInputError(f"faces must index the {len(v)} vertices (and be non-empty)")
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    cross = np.cross(b - a, c - a)  # twice the area times the normal
+    if np.einsum("ij,ij->", a, cross) < 0.0:
+        cross = -cross
+    acc = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(acc, f[:, k], cross)
+    norm = np.linalg.norm(acc, axis=1)
+    return np.divide(acc, norm[:, None], out=np.zeros_like(acc), where=norm[:, None] > 0)
+
+
+def default_impact(vertices: ArrayLike, faces: ArrayLike, center: ArrayLike,
+                   direction: ArrayLike = DEFAULT_DIRECTION) -> tuple[np.ndarray, np.ndarray]:
+    """A reproducible hit: the surface vertex farthest from ``center`` along ``direction``, struck
+    along its inward normal.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, faces : (m, 3) int, a closed surface (the query's mesh)
+    center : (3,) float64, the body's centre
+    direction : (3,) float64, non-zero (default :data:`DEFAULT_DIRECTION`)
+
+    Returns
+    -------
+    point (3,) float64, inward unit normal (3,) float64 (``-direction`` normalized where the
+    vertex normal is zero)
+    """
+    v = check_array(vertices, "vertices", (None, 3))
+    d = check_array(direction, "direction", (3,))
+    if not np.linalg.norm(d) > 0:
+        raise SoundInputError("direction must be non-zero")
+    d = d / np.linalg.norm(d)
+    i = int(np.argmax((v - check_array(center, "center", (3,))) @ d))
+    n = vertex_normals(v, faces)[i]
+    return v[i].copy(), (-n if np.any(n) else -d)
+
+
+def default_listener(moments: RadiationMoments, direction: ArrayLike = DEFAULT_DIRECTION) -> np.ndarray:
+    """A listener (3,) float64 :data:`LISTENER_RADII` bounding radii from the centre along ``direction``."""
+    d = check_array(direction, "direction", (3,))
+    if not np.linalg.norm(d) > 0:
+        raise SoundInputError("direction must be non-zero")
+    return moments.center + LISTENER_RADII * moments.radius * d / np.linalg.norm(d)
+
+
 def _check_rate(sample_rate: object) -> int:
     if (isinstance(sample_rate, bool) or not isinstance(sample_rate, (int, np.integer))
             or not 1 <= sample_rate <= MAX_SAMPLE_RATE):
@@ -297,13 +359,13 @@ def synthesize(model: ModalSoundModel, points: ArrayLike, impulses: ArrayLike, t
     return render(model, t, modal_impulses(model, points, impulses), duration, sample_rate)
 
 
-def write_wav(path: str | PathLike, samples: ArrayLike, sample_rate: int = DEFAULT_SAMPLE_RATE,
+def write_wav(path: str | PathLike | BinaryIO, samples: ArrayLike, sample_rate: int = DEFAULT_SAMPLE_RATE,
               peak_dbfs: float = DEFAULT_PEAK_DBFS) -> float:
     """Write mono 16-bit PCM, normalized so that the largest ``|sample|`` is at ``peak_dbfs``.
 
     Parameters
     ----------
-    path : file to write
+    path : file to write, or a binary file object open for writing (e.g. ``io.BytesIO``)
     samples : (n,) float, any unit (n >= 1)
     sample_rate : int, 1..MAX_SAMPLE_RATE
     peak_dbfs : float <= 0; the peak maps to ``32767 * 10^(peak_dbfs / 20)`` (default -1 dBFS);
@@ -322,7 +384,7 @@ def write_wav(path: str | PathLike, samples: ArrayLike, sample_rate: int = DEFAU
     peak = float(np.max(np.abs(x)))
     scale = 32767.0 * 10.0 ** (peak_dbfs / 20.0) / peak if peak > 0 else 0.0
     pcm = np.clip(np.rint(x * scale), -32768, 32767).astype("<i2")
-    with wave.open(str(path), "wb") as wav:
+    with wave.open(path if hasattr(path, "write") else str(path), "wb") as wav:
         wav.setnchannels(1)
         wav.setsampwidth(2)
         wav.setframerate(int(sample_rate))
