@@ -20,27 +20,34 @@ HTTP/1.1 client, each sending one request, reading the answer and repeating:
 a precomputed msgpack descriptor query without physics (half of the
 requests), the same with the physics inline (a quarter) and
 ``GET /v1/entries/{id}/physics`` of an entry both databases hold (a
-quarter), msgpack answers. Three phases of ``--seconds`` each, after a
-one-second warm-up:
+quarter), msgpack answers. ``--rounds`` rounds, after a one-second warm-up,
+each running three phases of ``--seconds`` back to back (a slow spell of
+this shared machine then weighs on all three; each ratio is taken within a
+round, its median over rounds reported with its range):
 
 - ``direct``: straight to replica 1, no proxy (the baseline of the proxy's
   cost);
 - ``proxy``: through the proxy, nothing else happening (the baseline of the
   rolls);
 - ``rolls``: through the proxy while ``shapedb load X --url R1 --url R2 ...``
-  (the real command, a subprocess) runs ``--rolls`` times, B, A, B, ...,
-  evenly spaced in the phase.
+  (the real command, a subprocess) runs ``--rolls`` times, evenly spaced in
+  the phase, to B, A, B, ... over the whole run.
 
-Prints per phase the requests, requests/s, p50 and p99 latency, the failures
+Then one more phase (``--no-kill``: not): ``kill``, through the proxy, the
+last replica killed (SIGKILL) a third into it; it is then started again on its
+port and root (docker/replica-start.sh: it serves the database it was rolled
+to).
+
+Prints per phase (over every round) the requests, requests/s, p50 and p99 latency, the failures
 by type (a status other than 200 with its error code, a connection error, a
 timeout), the database versions the match answers named; the time of each
 rolling load (the command's wall time, and per replica its load and
 confirmation); the ratios proxy/direct and rolls/proxy; the load average at
 the start and the end. Bounded: ``--seconds`` and ``--max-requests`` per
-phase; every process it starts is stopped at the end. Not a test
+phase and round; every process it starts is stopped at the end. Not a test
 (tests/service/test_replicas.py runs a short version with checks).
 
-    .venv/bin/python bench/bench_replicas.py [--replicas 2] [--proxy nginx] [--seconds 10] [--rolls 3]
+    .venv/bin/python bench/bench_replicas.py [--replicas 2] [--proxy nginx|haproxy] [--rounds 3] [--seconds 6]
 """
 
 from __future__ import annotations
@@ -113,27 +120,33 @@ def stage(src: Path, dst: Path) -> None:
 class Replica:
     """One ``shapedb serve`` (docker/replica-start.sh) on 127.0.0.1, its own root ``root``.
 
-    ``databases``: ``{name: source directory}`` staged into the root; the first is served."""
+    ``databases``: ``{name: source directory}`` staged into the root; the first is served
+    at the first start (a restart serves what the root's pointer file names)."""
 
     def __init__(self, root: Path, databases: dict[str, Path], log: Path, workers: int = 1):
         root.mkdir(parents=True, exist_ok=True)
-        (first, first_src), *rest = databases.items()
+        (self.first, self.first_src), *rest = databases.items()
         for name, src in rest:
             stage(src, root / name)
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        self.root = root
-        env = dict(os.environ, SHAPEDB_DB_ROOT=str(root), SHAPEDB_ADMIN_TOKEN=TOKEN, SHAPEDB_LOG_LEVEL="WARNING",
+        self.root, self.log, self.workers = root, log, workers
+        self.proc: subprocess.Popen | None = None
+        self.start()
+
+    def start(self) -> None:
+        """Start (or start again, on the same port) and wait until ``/readyz`` answers 200."""
+        env = dict(os.environ, SHAPEDB_DB_ROOT=str(self.root), SHAPEDB_ADMIN_TOKEN=TOKEN,
+                   SHAPEDB_LOG_LEVEL="WARNING",
                    PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]),
                    PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
-        self.log = log
-        with open(log, "wb") as out:
+        with open(self.log, "ab") as out:
             self.proc = subprocess.Popen(
-                ["sh", str(DOCKER / "replica-start.sh"), str(first_src), first, "--host", "127.0.0.1",
-                 "--port", str(self.port), "--workers", str(workers), "--log-level", "warning"],
+                ["sh", str(DOCKER / "replica-start.sh"), str(self.first_src), self.first, "--host", "127.0.0.1",
+                 "--port", str(self.port), "--workers", str(self.workers), "--log-level", "warning"],
                 env=env, cwd=str(REPO), stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
         try:
-            wait_http(self.url + "/readyz", self.proc, f"replica on port {self.port} (log {log})")
+            wait_http(self.url + "/readyz", self.proc, f"replica on port {self.port} (log {self.log})")
         except BaseException:
             self.stop()
             raise
@@ -141,8 +154,13 @@ class Replica:
     def readyz(self) -> dict:
         return httpx.get(self.url + "/readyz", timeout=10.0).json()
 
+    def kill(self) -> None:
+        """SIGKILL the replica's process group (a crash: no graceful shutdown)."""
+        stop_process(self.proc, signal.SIGKILL)
+
     def stop(self) -> None:
-        stop_process(self.proc)
+        if self.proc is not None:
+            stop_process(self.proc)
 
 
 def proxy_binary(kind: str) -> str | None:
@@ -303,18 +321,31 @@ def failure_kind(status: int, body: bytes) -> str:
 
 @dataclass
 class LoadResult:
-    """What a closed-loop load saw: latencies (s) per request kind, failures by type, the
-    database versions named by the match answers, and reconnections the server asked for."""
+    """What a closed-loop load saw: latencies (s) per request kind, failures by type
+    (``"kind: why"``), the database versions named by the match answers, reconnections the
+    server asked for (``Connection: close``) and requests replayed (sent again, once, on a new
+    connection after a reused one closed before any byte of an answer)."""
 
     seconds: float = 0.0
     latencies: dict = field(default_factory=dict)
     failures: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
     reconnects: int = 0
+    replayed: int = 0
 
     @property
     def requests(self) -> int:
         return sum(len(v) for v in self.latencies.values()) + sum(self.failures.values())
+
+    def add(self, other: LoadResult) -> None:
+        """Add ``other``'s requests, failures, versions and time to this one."""
+        self.seconds += other.seconds
+        self.reconnects += other.reconnects
+        self.replayed += other.replayed
+        for name in ("latencies", "failures", "versions"):
+            mine = getattr(self, name)
+            for k, v in getattr(other, name).items():
+                mine[k] = mine.get(k, 0 if isinstance(v, int) else []) + v
 
     @property
     def rps(self) -> float:
@@ -335,18 +366,24 @@ async def closed_loop(port: int, requests: list[tuple[str, bytes]], seconds: flo
     ``requests`` (each connection starts at another offset), waiting for its answer, repeating,
     for ``seconds`` or ``max_requests`` in all. A failure (a status other than 200, a
     connection error, no answer within REQUEST_TIMEOUT) is counted by type and the connection
-    opened again; a ``Connection: close`` answer reopens it too (not a failure)."""
+    opened again; a ``Connection: close`` answer reopens it too (not a failure). A reused
+    connection closed before any byte of the answer is what HTTP/1.1 allows a client to
+    replay (the request was not processed; the SDK's clients do): the request is sent once
+    more on a new connection and counted in ``replayed``, a failure only if that fails too."""
     stop_at = time.perf_counter() + seconds
 
-    def fail(kind: str) -> None:
-        result.failures[kind] = result.failures.get(kind, 0) + 1
+    def fail(what: str, why: str) -> None:
+        key = f"{what}: {why}"
+        result.failures[key] = result.failures.get(key, 0) + 1
 
     async def conn(offset: int) -> None:
         reader = writer = None
         i = offset
+        replay = False
         while time.perf_counter() < stop_at and result.requests < max_requests:
             kind, raw = requests[i % len(requests)]
             i += 1
+            reused = writer is not None
             try:
                 if writer is None:
                     reader, writer = await asyncio.open_connection("127.0.0.1", port)
@@ -355,18 +392,29 @@ async def closed_loop(port: int, requests: list[tuple[str, bytes]], seconds: flo
                 status, headers, body = await asyncio.wait_for(read_answer(reader), REQUEST_TIMEOUT)
                 dt = time.perf_counter() - t0
             except asyncio.TimeoutError:
-                fail("timeout")
+                fail(kind, "timeout")
                 status = None
-            except (OSError, asyncio.IncompleteReadError, ValueError) as exc:
-                fail(f"connection {type(exc).__name__}")
+            except asyncio.IncompleteReadError as exc:
+                if reused and not exc.partial and not replay:
+                    # Closed before the first byte of an answer on a reused connection: the
+                    # request was not processed; HTTP clients send it again on a new one.
+                    result.replayed += 1
+                    replay = True
+                    i -= 1
+                else:
+                    fail(kind, "connection closed" + (" (reused)" if reused else ""))
+                status = None
+            except (OSError, ValueError) as exc:
+                fail(kind, f"connection {type(exc).__name__}")
                 status = None
             if status is None:
                 if writer is not None:
                     writer.close()
                 reader = writer = None
                 continue
+            replay = False
             if status != 200:
-                fail(failure_kind(status, body))
+                fail(kind, failure_kind(status, body))
             else:
                 result.latencies.setdefault(kind, []).append(dt)
                 if kind.startswith("match"):
@@ -430,6 +478,20 @@ async def load_with_rolls(port: int, requests: list[tuple[str, bytes]], seconds:
     return result, rolls
 
 
+async def load_with_kill(port: int, requests: list[tuple[str, bytes]], seconds: float, concurrency: int,
+                         max_requests: int, victim: Replica, at: float) -> LoadResult:
+    """The closed loop through ``port`` for ``seconds``, ``victim`` killed (SIGKILL) after ``at``
+    seconds: what the proxy's health checks and retries make of a replica that dies mid-load."""
+    result = LoadResult()
+
+    async def killer() -> None:
+        await asyncio.sleep(at)
+        await asyncio.get_running_loop().run_in_executor(None, victim.kill)
+
+    await asyncio.gather(closed_loop(port, requests, seconds, concurrency, max_requests, result), killer())
+    return result
+
+
 def common_entry_ids(paths: list[Path], limit: int = 8) -> list[int]:
     """Up to ``limit`` entry ids that every database of ``paths`` holds."""
     from store import DatabaseReader
@@ -459,7 +521,8 @@ def describe_phase(name: str, r: LoadResult) -> str:
     failures = ", ".join(f"{k}: {v}" for k, v in sorted(r.failures.items())) or "none"
     versions = ", ".join(f"{k[:28]}…: {v}" for k, v in sorted(r.versions.items()))
     return (f"{name:>7}: {r.requests:7d} requests  {r.rps:7.0f} req/s  p50 {r.percentile(50):6.2f} ms  "
-            f"p99 {r.percentile(99):6.2f} ms  failed {r.failed} ({failures}); answers named {versions}")
+            f"p99 {r.percentile(99):6.2f} ms  failed {r.failed} ({failures}), replayed {r.replayed}; "
+            f"answers named {versions}")
 
 
 def describe_roll(k: int, r: dict) -> str:
@@ -488,16 +551,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--replicas", type=int, default=2)
     ap.add_argument("--proxy", choices=["nginx", "haproxy"], default="nginx")
-    ap.add_argument("--seconds", type=float, default=10.0, help="per phase")
-    ap.add_argument("--rolls", type=int, default=3, help="rolling loads during the last phase")
+    ap.add_argument("--seconds", type=float, default=6.0, help="per phase and round")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rolls", type=int, default=1, help="rolling loads in each round's last phase")
     ap.add_argument("--concurrency", type=int, default=16)
     ap.add_argument("--max-requests", type=int, default=300_000, help="per phase")
     ap.add_argument("--second", type=Path, default=None, help="database B (default: a tiny --limit build)")
     ap.add_argument("--second-limit", type=int, default=6, help="shapes of the default database B")
+    ap.add_argument("--no-kill", dest="kill", action="store_false",
+                    help="leave out the last phase (the last replica killed under load, then restarted)")
     ap.add_argument("--keep", action="store_true", help="keep the temporary directory (logs, configurations)")
     args = ap.parse_args(argv)
-    if args.replicas < 1 or args.rolls < 0:
-        ap.error("--replicas >= 1 and --rolls >= 0")
+    if args.replicas < 1 or args.rolls < 0 or args.rounds < 1:
+        ap.error("--replicas >= 1, --rounds >= 1 and --rolls >= 0")
     sys.path.insert(0, str(REPO))
     from tests.tinydb import tiny_db_path
 
@@ -515,34 +581,58 @@ def main(argv=None) -> int:
             grid = httpx.get(fleet.urls[0] + "/v1/info", timeout=10).json()["grid"]
             requests = workload(grid, ids)
             print(f"{args.replicas} replicas (shapedb serve --workers 1 each) behind {proxy_version(args.proxy)}; "
-                  f"concurrency {args.concurrency}, {args.seconds:.0f} s per phase; cpus {os.cpu_count()}; "
+                  f"concurrency {args.concurrency}, {args.rounds} rounds of {args.seconds:g} s per phase; "
+                  f"cpus {os.cpu_count()}; "
                   f"A = {ma['name']} ({ma['entries']} entries, {ma['checksum'][:20]}…), "
                   f"B = {mb['name']} ({mb['entries']} entries, {mb['checksum'][:20]}…); physics of entries {ids}")
             asyncio.run(closed_loop(fleet.replicas[0].port, requests, 1.0, args.concurrency, args.max_requests,
                                     LoadResult()))
             asyncio.run(closed_loop(fleet.proxy.port, requests, 1.0, args.concurrency, args.max_requests,
                                     LoadResult()))
-            direct, steady = LoadResult(), LoadResult()
-            asyncio.run(closed_loop(fleet.replicas[0].port, requests, args.seconds, args.concurrency,
-                                    args.max_requests, direct))
-            asyncio.run(closed_loop(fleet.proxy.port, requests, args.seconds, args.concurrency,
-                                    args.max_requests, steady))
-            targets = ["second" if k % 2 == 0 else "tiny" for k in range(args.rolls)]
-            rolling, rolls = asyncio.run(load_with_rolls(fleet.proxy.port, requests, args.seconds, args.concurrency,
-                                                         args.max_requests, targets, fleet.urls))
+            phases = {"direct": [], "proxy": [], "rolls": []}
+            rolls: list[dict] = []
+            for _ in range(args.rounds):
+                for name, port in (("direct", fleet.replicas[0].port), ("proxy", fleet.proxy.port)):
+                    r = LoadResult()
+                    asyncio.run(closed_loop(port, requests, args.seconds, args.concurrency, args.max_requests, r))
+                    phases[name].append(r)
+                targets = ["second" if (len(rolls) + k) % 2 == 0 else "tiny" for k in range(args.rolls)]
+                r, done = asyncio.run(load_with_rolls(fleet.proxy.port, requests, args.seconds, args.concurrency,
+                                                      args.max_requests, targets, fleet.urls))
+                phases["rolls"].append(r)
+                rolls += done
             final = [r.readyz()["database"]["name"] for r in fleet.replicas]
+            killed = None
+            if args.kill and args.replicas > 1:
+                victim = fleet.replicas[-1]
+                killed = asyncio.run(load_with_kill(fleet.proxy.port, requests, args.seconds, args.concurrency,
+                                                    args.max_requests, victim, args.seconds / 3))
+                t0 = time.perf_counter()
+                victim.start()
+                restart = (time.perf_counter() - t0, victim.readyz()["database"]["name"])
         load1 = os.getloadavg()
-        print(describe_phase("direct", direct))
-        print(describe_phase("proxy", steady))
-        print(describe_phase("rolls", rolling))
+        totals = {}
+        for name, rs in phases.items():
+            totals[name] = LoadResult()
+            for r in rs:
+                totals[name].add(r)
+            print(describe_phase(name, totals[name]))
         for k, r in enumerate(rolls, 1):
             print(describe_roll(k, r))
-        for label, x, y in (("proxy/direct", steady, direct), ("rolls/proxy", rolling, steady)):
-            print(f" ratio {label}: throughput {x.rps / y.rps:.2f}, p50 {x.percentile(50) / y.percentile(50):.2f}, "
-                  f"p99 {x.percentile(99) / y.percentile(99):.2f}")
+        if killed is not None:
+            print(describe_phase("kill", killed) + f" (replica {args.replicas} killed with SIGKILL after "
+                  f"{args.seconds / 3:.1f} s; restarted in {restart[0]:.1f} s, serving {restart[1]})")
+        for label, num, den in (("proxy/direct", "proxy", "direct"), ("rolls/proxy", "rolls", "proxy")):
+            parts = []
+            for what, f in (("throughput", lambda r: r.rps), ("p50", lambda r: r.percentile(50)),
+                            ("p99", lambda r: r.percentile(99))):
+                per_round = [f(x) / f(y) for x, y in zip(phases[num], phases[den])]
+                parts.append(f"{what} {float(np.median(per_round)):.2f} ({min(per_round):.2f}..{max(per_round):.2f})")
+            print(f" ratio {label}, median over rounds (range): {', '.join(parts)}")
         print(f" replicas serve {final} at the end; load average {load0[0]:.2f} at the start, "
               f"{load1[0]:.2f} at the end")
-        bad = rolling.failed + steady.failed + sum(r["exit"] != 0 for r in rolls)
+        bad = (totals["rolls"].failed + totals["proxy"].failed + sum(r["exit"] != 0 for r in rolls)
+               + (killed.failed if killed is not None else 0))
         return 1 if bad else 0
     finally:
         if args.keep:

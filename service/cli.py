@@ -144,7 +144,7 @@ def _answer(resp) -> tuple[int, dict]:
 
 def _refused(url: str, status: int, body: dict, what: str) -> RollStopped:
     err = body.get("error") if isinstance(body.get("error"), dict) else {}
-    return RollStopped("refused", url, f"{what}: {status} {err.get('code')}: {err.get('message')}",
+    return RollStopped("refused", url, f"{what} answered {status} {err.get('code')}: {err.get('message')}",
                        status=status, reason=err.get("code"))
 
 
@@ -287,8 +287,7 @@ def _load(args) -> int:
     if error is None:
         _say(f"every replica ({len(urls)}) serves {_db_label(summary['database'])}")
         return 0
-    status = f"{error.status} {error.reason}: " if error.code == "refused" else ""
-    _say(f"stopped at {error.url}: {error.code} ({status}{error})")
+    _say(f"stopped at {error.url}: {error.code}: {error}")
     if not before:
         _say("nothing was loaded (the check before the roll failed)")
     new = [r["url"] for r in done if r["state"] == "new"]

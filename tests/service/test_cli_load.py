@@ -132,7 +132,7 @@ def test_a_refusal_stops_the_roll_and_leaves_the_rest_on_the_old_database(server
     assert summary["error"]["status"] == 422 and summary["error"]["reason"] == "database_refused"
     assert "database_corrupt" in summary["error"]["message"]
     assert [r["state"] for r in summary["replicas"]] == ["new", "old", "old"]
-    assert f"stopped at {servers[1].url}: refused (422 database_refused" in err
+    assert f"stopped at {servers[1].url}: refused: POST /v1/admin/databases/load answered 422 database_refused" in err
     assert f"on the new database second ({dbs['second_version']}): {servers[0].url}" in err
     assert (f"still on their old database: {servers[1].url} (tiny ({dbs['tiny_version']})), "
             f"{servers[2].url} (tiny ({dbs['tiny_version']}))") in err

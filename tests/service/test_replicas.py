@@ -30,9 +30,11 @@ from support import copy_db, corrupt_db, derive_db, tiny_db
 
 from bench.bench_replicas import (
     DOCKER,
+    TOKEN,
     Fleet,
     Replica,
     common_entry_ids,
+    load_with_kill,
     load_with_rolls,
     manifest_of,
     proxy_binary,
@@ -169,8 +171,6 @@ def test_stage_db(tmp_path, dbs):
 
 def test_replica_restart_keeps_the_rolled_out_database(tmp_path, dbs):
     """docker/replica-start.sh serves what the pointer file names after a restart, else NAME."""
-    from bench.bench_replicas import TOKEN
-
     root = tmp_path / "root"
     names = {"tiny": dbs["tiny"], "second": dbs["second"]}
     r = Replica(root, names, tmp_path / "r.log")
@@ -210,12 +210,39 @@ def test_rolling_load_through_the_proxy_fails_no_request(kind, scratch, dbs):
         admin = httpx.post(fleet.proxy.url + "/v1/admin/databases/load", json={"path": "tiny"}, timeout=30)
     assert len(rolls) == 1 and rolls[0]["exit"] == 0, rolls[0]["stderr"]
     assert [r["state"] for r in rolls[0]["summary"]["replicas"]] == ["new", "new"]
-    assert result.failures == {}, result.failures
+    assert result.failures == {} and result.replayed == 0, (result.failures, result.replayed)
     assert result.requests > 0 and result.latencies.get("physics")
     names_seen = {v.split()[0] for v in result.versions}
     assert names_seen == {"tiny", "second"}, result.versions  # answers before and after the roll
     assert [r["database"]["version"] for r in ready] == [dbs["second_version"]] * 2
     assert admin.status_code == 404 and admin.json()["error"]["code"] == "not_found"  # not through the proxy
+
+
+def test_a_replica_killed_under_load_fails_no_request_through_nginx(scratch, dbs):
+    """SIGKILL of one replica mid-load: nginx retries the requests the dead replica held, and
+    the ones sent to it before it is left out, on the other (lookups and GETs are
+    retry-safe: ``non_idempotent`` on the two lookup locations), so no request fails and none
+    has to be replayed by the client; restarted, the replica serves the database it was
+    rolled to (docker/replica-start.sh).
+
+    HAProxy 2.6 is not held to this: it does not retry a POST whose server connection died
+    with the request in flight (docs/deployment.md, "Figures": a 502, or the client's
+    keep-alive connection closed for the client to replay)."""
+    kind = "nginx"
+    need(kind)
+    with Fleet(scratch, {"tiny": dbs["tiny"], "second": dbs["second"]}, replicas=2, proxy=kind) as fleet:
+        victim = fleet.replicas[1]
+        resp = httpx.post(victim.url + "/v1/admin/databases/load", json={"path": "second", "wait": True},
+                          headers={"Authorization": f"Bearer {TOKEN}"}, timeout=120)
+        assert resp.status_code == 200, resp.text
+        grid = httpx.get(fleet.proxy.url + "/v1/info", timeout=30).json()["grid"]
+        requests = workload(grid, common_entry_ids([dbs["tiny"], dbs["second"]], limit=4))
+        result = asyncio.run(load_with_kill(fleet.proxy.port, requests, 6.0, CONCURRENCY, 1_000_000, victim, 2.0))
+        assert victim.proc.poll() is not None  # it was killed
+        victim.start()
+        assert victim.readyz()["database"]["version"] == dbs["second_version"]
+    assert result.failures == {} and result.replayed == 0, (result.failures, result.replayed)
+    assert result.requests > 0 and {v.split()[0] for v in result.versions} == {"tiny", "second"}
 
 
 def test_a_refused_roll_through_the_proxy_leaves_the_second_replica_on_the_old_database(scratch, dbs, tmp_path):
