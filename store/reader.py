@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -113,7 +114,13 @@ class DatabaseReader:
     def __init__(self, path, max_readers=126, require_complete=True):
         self.path = os.path.abspath(path)
         self.data_path = os.path.join(self.path, "data.mdb")
-        if not os.path.isfile(self.data_path):
+        try:
+            regular = stat.S_ISREG(os.stat(self.data_path).st_mode)
+        except FileNotFoundError:
+            regular = False
+        except OSError as exc:  # e.g. a directory its user may not search
+            raise DatabaseError(f"cannot open {self.data_path}: {exc.strerror}") from None
+        if not regular:
             raise DatabaseError(f"{self.path} is not a shapedb database (no data.mdb)")
         self.unsafe_error: Callable[[FileCheck], Exception] = lambda check: CorruptDatabaseError(check.message)
         self.stale_readers_cleared = 0
