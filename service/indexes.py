@@ -22,13 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.index import MomentIndex, VoxelIndex
-from service.index.validate import GENUS_UNKNOWN, GRID_MAX, GRID_MIN, genus_array
+from service.index.validate import GENUS_UNKNOWN, GRID_MAX, GRID_MIN, genus_values
 from shapedb.wire import decode_array
-from store import DatabaseReader
+from store import DatabaseReader, layout
 from store.errors import CorruptDatabaseError
 
-#: Descriptor records per block of the read (their raw bytes are joined and converted per block).
-BLOCK = 8192
+#: Descriptor records per block of the read (their raw bytes are joined and converted per block; blocks of
+#: a few hundred records keep the block's objects in the CPU caches: 1.3 to 1.7 times less CPU than 8192).
+BLOCK = 256
 
 
 @dataclass
@@ -70,26 +71,59 @@ def _common_form(objs: list, dtype: str, length: int | None) -> list[bytes] | No
     return datas if ok else None
 
 
+class _Rows:
+    """An array filled block by block: preallocated, grown by doubling and trimmed at the end with
+    ``ndarray.resize`` (a reallocation of its pages, not a list of block arrays to concatenate: the
+    blocks of a million entries would be heap allocations that the process keeps after their release).
+
+    ``capacity``: rows to start with; ``row``: the shape of one row; ``dtype``.
+    """
+
+    def __init__(self, capacity: int, row: tuple, dtype) -> None:
+        self._buf = np.empty((max(int(capacity), 1), *row), dtype=dtype)
+        self.size = 0
+
+    def put(self, block: np.ndarray) -> None:
+        """Append the rows of ``block`` (converted to the dtype)."""
+        n = block.shape[0]
+        if self.size + n > self._buf.shape[0]:
+            self._buf.resize((max(2 * self._buf.shape[0], self.size + n), *self._buf.shape[1:]), refcheck=False)
+        self._buf[self.size:self.size + n] = block
+        self.size += n
+
+    def result(self) -> np.ndarray:
+        """The rows put, ``(size, *row)``; the object is spent."""
+        buf, self._buf = self._buf, None
+        buf.resize((self.size, *buf.shape[1:]), refcheck=False)
+        return buf
+
+
 class _Column:
     """The arrays of one variant, gathered block by block from the records.
 
     ``recs`` holds the variant's part of each record of the current block;
-    ``flush`` converts the block: moments ``(n, 3) float64``; bits ``(n, B)
-    uint8``; centroids ``(rows, 3) float32`` with the row count of each entry.
+    ``flush`` converts the block into the variant's arrays: moments ``(n, 3)
+    float64``; bits ``(n, B) uint8``; centroids ``(rows, 3) float32`` with
+    the row count of each entry; genus ``(n,) int64``. ``n``: the entries
+    expected (the arrays grow past it if there are more).
     """
 
-    def __init__(self, variant: str, grid: int) -> None:
+    def __init__(self, variant: str, grid: int, n: int) -> None:
         self.variant = variant
         self.kind, _, self.occupancy = variant.partition("/")
         if self.kind not in ("moment", "voxel", "improved_voxel"):
             raise CorruptDatabaseError(f"unknown descriptor variant {variant!r}")
         self.grid = grid
+        self.n = n
         self.n_bytes = (grid ** 3 + 7) // 8
         self.recs: list = []
-        self._genus: list = []
-        self._blocks: list[np.ndarray] = []
-        self._cent_blocks: list[np.ndarray] = []
-        self._row_counts: list[int] = []
+        self._genus = _Rows(n, (), np.int64)
+        if self.kind == "moment":
+            self._main = _Rows(n, (3,), np.float64)
+        else:
+            self._main = _Rows(n, (self.n_bytes,), np.uint8)
+        self._cents: _Rows | None = None
+        self._row_counts = _Rows(n, (), np.int64) if self.kind == "improved_voxel" else None
 
     def _field(self, ids: list[int], name: str) -> list:
         """Field ``name`` of every record of the block (a record lacking it is named)."""
@@ -126,43 +160,50 @@ class _Column:
         if not self.recs:
             return
         try:
-            self._genus.extend([r.get("genus", GENUS_UNKNOWN) for r in self.recs])
+            genus = [r.get("genus", GENUS_UNKNOWN) for r in self.recs]
         except AttributeError:
             bad = next(i for i, r in zip(ids, self.recs) if not isinstance(r, dict))
             raise CorruptDatabaseError(f"descriptors {bad}: variant {self.variant} is not a map") from None
+        try:
+            self._genus.put(genus_values(genus, self.variant))
+        except ValueError as exc:
+            raise CorruptDatabaseError(f"{exc}") from None
         if self.kind == "moment":
             raw, _ = self._data(ids, "moments", "<f8", 3)
-            self._blocks.append(np.frombuffer(raw, dtype="<f8").astype(np.float64).reshape(-1, 3))
-        else:
-            raw, _ = self._data(ids, "bits", "|u1", self.n_bytes)
-            self._blocks.append(np.frombuffer(raw, dtype=np.uint8).reshape(-1, self.n_bytes))
+            self._main.put(np.frombuffer(raw, dtype="<f8").reshape(-1, 3))
+            self.recs = []
+            return
+        raw, _ = self._data(ids, "bits", "|u1", self.n_bytes)
+        bits = np.frombuffer(raw, dtype=np.uint8).reshape(-1, self.n_bytes)
+        self._main.put(bits)
         if self.kind == "improved_voxel":
             raw, rows = self._data(ids, "centroids", "<f8", None)
-            occupied = np.bitwise_count(self._blocks[-1]).sum(axis=1, dtype=np.int64)
-            bad = np.flatnonzero(occupied != np.asarray(rows, dtype=np.int64))
+            occupied = np.bitwise_count(bits).sum(axis=1, dtype=np.int64)
+            counts = np.asarray(rows, dtype=np.int64)
+            bad = np.flatnonzero(occupied != counts)
             if bad.size:
                 j = int(bad[0])
                 raise CorruptDatabaseError(f"descriptors {ids[j]}: {self.variant}.centroids: {rows[j]} rows for "
                                            f"{int(occupied[j])} occupied cells")
-            self._cent_blocks.append(np.frombuffer(raw, dtype="<f8").astype(np.float32).reshape(-1, 3))
-            self._row_counts.extend(rows)
+            if self._cents is None:  # room for the first block's rows per entry, and 10 % more
+                self._cents = _Rows(int(1.1 * counts.sum() * self.n / len(rows)) + 1, (3,), np.float32)
+            self._cents.put(np.frombuffer(raw, dtype="<f8").reshape(-1, 3))
+            self._row_counts.put(counts)
         self.recs = []
 
     def arrays(self) -> VariantArrays:
-        """The variant's arrays, once every block is flushed (the blocks are released)."""
-        genus = genus_array(self._genus, self.variant)
+        """The variant's arrays, once every block is flushed; the column is spent."""
+        g = self._genus.result()
+        genus = None if np.all(g == GENUS_UNKNOWN) else g
         if self.kind == "moment":
-            moments = np.concatenate(self._blocks) if self._blocks else np.zeros((0, 3))
-            self._blocks = []
-            return VariantArrays(self.variant, self.grid, moments=moments, genus=genus)
-        bits = np.concatenate(self._blocks) if self._blocks else np.zeros((0, self.n_bytes), dtype=np.uint8)
-        self._blocks = []
+            return VariantArrays(self.variant, self.grid, moments=self._main.result(), genus=genus)
+        bits = self._main.result()
         if self.kind == "voxel":
             return VariantArrays(self.variant, self.grid, bits=bits, genus=genus)
-        cents = np.concatenate(self._cent_blocks) if self._cent_blocks else np.zeros((0, 3), dtype=np.float32)
-        self._cent_blocks = []
-        offsets = np.zeros(len(self._row_counts) + 1, dtype=np.int64)
-        np.cumsum(np.asarray(self._row_counts, dtype=np.int64), out=offsets[1:])
+        cents = self._cents.result() if self._cents is not None else np.zeros((0, 3), dtype=np.float32)
+        counts = self._row_counts.result()
+        offsets = np.zeros(counts.size + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
         return VariantArrays(self.variant, self.grid, bits=bits, centroids=cents, offsets=offsets, genus=genus)
 
 
@@ -208,8 +249,9 @@ def read_arrays(reader: DatabaseReader) -> tuple[np.ndarray, dict[str, VariantAr
     if type(grid) is not int or not GRID_MIN <= grid <= GRID_MAX:
         raise CorruptDatabaseError(f"{reader.path}: the manifest's grid must be an integer in {GRID_MIN}..{GRID_MAX}, "
                                    f"got {grid!r}")
-    cols = [_Column(v, grid) for v in variants]
-    ids: list[int] = []
+    n = reader.count(layout.DB_DESCRIPTORS)
+    cols = [_Column(v, grid, n) for v in variants]
+    ids = _Rows(n, (), np.int64)
     block: list[int] = []
     for entry_id, rec in reader.iter_descriptors():
         block.append(entry_id)
@@ -221,18 +263,18 @@ def read_arrays(reader: DatabaseReader) -> tuple[np.ndarray, dict[str, VariantAr
         if len(block) == BLOCK:
             for col in cols:
                 col.flush(block)
-            ids.extend(block)
+            ids.put(np.asarray(block, dtype=np.int64))
             block = []
     for col in cols:
         col.flush(block)
-    ids.extend(block)
+    ids.put(np.asarray(block, dtype=np.int64))
     out = {}
     for col in cols:
         try:
             out[col.variant] = col.arrays()
         except ValueError as exc:
             raise CorruptDatabaseError(f"{reader.path}: variant {col.variant}: {exc}") from None
-    return np.asarray(ids, dtype=np.int64), out
+    return ids.result(), out
 
 
 def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:

@@ -409,18 +409,27 @@ def record_genus(recs: list, variant: str) -> np.ndarray | None:
 
 
 def genus_array(values: list, variant: str) -> np.ndarray | None:
-    """The entries' genus ``(N,) int64`` from the ``genus`` values of their records of one variant
-    (-1 where a record has none), checked; None when every one is unknown (see :func:`record_genus`)."""
+    """:func:`genus_values`, or None when every one is unknown (see :func:`record_genus`)."""
+    arr = genus_values(values, variant)
+    return None if np.all(arr == GENUS_UNKNOWN) else arr
+
+
+def genus_values(values: list, variant: str) -> np.ndarray:
+    """The ``genus`` values of records of one variant (-1 where a record has none), checked: ``(N,) int64``.
+
+    Raises
+    ------
+    IndexBuildError
+        On a value that is not an integer in ``[-1, GENUS_MAX]``, naming it.
+    """
     if all(type(g) is int for g in values):  # the common case: one vectorized range check
         try:
-            arr = np.asarray(values, dtype=np.int64)
+            arr = np.asarray(values, dtype=np.int64).reshape(-1)
         except OverflowError:  # beyond int64: the loop below names it
             arr = None
         if arr is not None and (not arr.size or (arr.min() >= GENUS_UNKNOWN and arr.max() <= GENUS_MAX)):
-            return None if np.all(arr == GENUS_UNKNOWN) else arr
+            return arr
     for g in values:
         if type(g) is not int or not GENUS_UNKNOWN <= g <= GENUS_MAX:
             raise IndexBuildError(f"{variant}.genus must be an integer in [0, {GENUS_MAX}], got {g!r}")
-    if all(g == GENUS_UNKNOWN for g in values):
-        return None
-    return np.asarray(values, dtype=np.int64)
+    return np.asarray(values, dtype=np.int64).reshape(-1)
