@@ -20,7 +20,7 @@ Figures, each with a baseline measured in the same run:
   for the voxel kinds) over all queries, against the numpy brute force
   (``service.index.BruteForceVoxel`` / ``BruteForceMoment`` over the same
   arrays, read by ``service.indexes.read_arrays``) on the first
-  ``--brute`` queries, whose hits must equal the index's (k = 5);
+  ``--brute`` queries, whose hits must equal the index's (k = 1, the match route's default);
 - hot swap, in process: ``DatabaseState.swap`` of the loaded database over a
   loaded ``tiny`` (the load itself is the figure above); through a live
   ``shapedb serve`` (unless ``--no-http``): ``POST /v1/admin/databases/load``
@@ -64,6 +64,8 @@ from shapedb.wire import decode_array, descriptor_to_wire  # noqa: E402
 from store import DatabaseReader, layout  # noqa: E402
 
 TOKEN = "bench-million-admin-token-0123456789"
+#: Neighbours per search: the match route's default.
+K = 1
 #: Arrays an index holds, by attribute (service/index/voxel.py, moment.py), for the per-array breakdown.
 ARRAYS = ("_words", "_cents", "_row_off", "_ids", "_entry_counts", "_genus", "_m", "_x", "_bucket_counts",
           "_bucket_starts", "_bucket_sizes")
@@ -116,6 +118,16 @@ def percentiles(times: list[float]) -> tuple[float, float]:
     return float(np.percentile(times, 50)), float(np.percentile(times, 99))
 
 
+def drop_cache(path: str) -> None:
+    """Drop the pages of the database's data.mdb from the page cache (``POSIX_FADV_DONTNEED``; that file only)."""
+    fd = os.open(os.path.join(path, "data.mdb"), os.O_RDONLY)
+    try:
+        os.fsync(fd)
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
+
+
 def search_figures(db: LoadedDatabase, queries: dict, args) -> dict:
     """p50 / p99 per variant (exact, and paper for the voxel kinds) over all queries."""
     out = {}
@@ -123,31 +135,38 @@ def search_figures(db: LoadedDatabase, queries: dict, args) -> dict:
         descs = queries[v]
         modes = ["exact"] if vi.kind == "moment" else ["exact", "paper"]
         for mode in modes:
-            times, hits = [], []
+            times, hits, stats = [], [], []
             for rep in range(2):  # the first pass warms the caches; the second is timed
                 for d in descs:
                     t0 = time.perf_counter()
                     if vi.kind == "moment":
-                        res = vi.index.search(np.asarray(d.moments)[None, :], k=5, genus=d.genus)
+                        res = vi.index.search(np.asarray(d.moments)[None, :], k=K, genus=d.genus)
                     else:
                         imp = vi.kind == "improved_voxel"
-                        res = vi.index.search([(f.bits, f.centroids if imp else None) for f in d.frames], k=5,
+                        res = vi.index.search([(f.bits, f.centroids if imp else None) for f in d.frames], k=K,
                                               mode=mode, genus=d.genus)
                     dt = time.perf_counter() - t0
                     if rep:
                         times.append(dt)
                         hits.append(list(res))
-            out[(v, mode)] = (times, hits)
+                        stats.append((res.stats.entries_scanned, res.stats.centroid_terms))
+            out[(v, mode)] = (times, hits, stats)
     return out
 
 
 def brute_figures(reader: DatabaseReader, queries: dict, searched: dict, n_brute: int) -> dict:
     """Per variant: brute-force seconds per query on the first ``n_brute`` queries, and whether its
     hits (entry rows mapped to ids) equal the exact index's."""
+    t0, c0 = time.perf_counter(), time.process_time()
     row_ids, arrays = read_arrays(reader)
+    print(f"  of the load: read_arrays {time.perf_counter() - t0:.1f} s (CPU {time.process_time() - c0:.1f} s)")
     out = {}
     for v in list(arrays):
         a = arrays.pop(v)
+        t0 = time.perf_counter()
+        a.build()
+        print(f"  of the load: the {v} index from its arrays {time.perf_counter() - t0:.2f} s")
+        gc.collect()
         if a.moments is not None:
             brute = BruteForceMoment(a.moments, a.genus)
         else:
@@ -158,9 +177,9 @@ def brute_figures(reader: DatabaseReader, queries: dict, searched: dict, n_brute
         for i, d in enumerate(queries[v][:n_brute]):
             t0 = time.perf_counter()
             if v.startswith("moment"):
-                res = brute.search(np.asarray(d.moments)[None, :], k=5, genus=d.genus)
+                res = brute.search(np.asarray(d.moments)[None, :], k=K, genus=d.genus)
             else:
-                res = brute.search([(f.bits, f.centroids if imp else None) for f in d.frames], k=5, genus=d.genus)
+                res = brute.search([(f.bits, f.centroids if imp else None) for f in d.frames], k=K, genus=d.genus)
             times.append(time.perf_counter() - t0)
             got = [(int(row_ids[h.entry_id]), h.distance, h.frame_index) for h in res]
             idx_hits = searched[(v, "exact")][1][i]
@@ -236,6 +255,7 @@ def main(argv=None) -> int:
     ap.add_argument("--brute", type=int, default=6, help="queries answered by the brute force too")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-http", action="store_true")
+    ap.add_argument("--cold", action="store_true", help="drop data.mdb from the page cache before the first pass")
     ap.add_argument("--swap-timeout", type=float, default=1800.0)
     args = ap.parse_args(argv)
     path = os.path.join(args.root, args.db)
@@ -246,20 +266,27 @@ def main(argv=None) -> int:
     reader = DatabaseReader(path)
     n_entries = reader.manifest["entries"]
     desc_disk = reader.db_bytes(layout.DB_DESCRIPTORS)
-    t0 = time.perf_counter()
-    n = sum(1 for _ in reader.iter_descriptors())
-    t_iter = time.perf_counter() - t0
+    if args.cold:
+        drop_cache(path)
+    passes = []
+    for _ in range(2):  # the first pass reads the pages (cold with --cold), the second finds them cached
+        t0, c0 = time.perf_counter(), time.process_time()
+        n = sum(1 for _ in reader.iter_descriptors())
+        passes.append((time.perf_counter() - t0, time.process_time() - c0))
     reader.close()
     print(f"{n} entries ({n_entries} in the manifest); descriptor records {desc_disk / n:.0f} bytes per entry on disk")
-    print(f"baseline: one iter_descriptors pass {t_iter:.2f} s")
+    print(f"baseline: iter_descriptors pass {'(page cache dropped) ' if args.cold else ''}{passes[0][0]:.1f} s "
+          f"(CPU {passes[0][1]:.1f} s), again {passes[1][0]:.1f} s (CPU {passes[1][1]:.1f} s)")
+    t_iter = passes[1][0]
     gc.collect()
     rss0 = proc_status()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     db = LoadedDatabase(path, max_readers=16)
-    t_load = time.perf_counter() - t0
+    t_load, c_load = time.perf_counter() - t0, time.process_time() - c0
     gc.collect()
     rss1 = proc_status()
-    print(f"load (LoadedDatabase): {t_load:.2f} s = {t_load / t_iter:.2f} x the decode pass; load {loadavg()}")
+    print(f"load (LoadedDatabase): {t_load:.1f} s (CPU {c_load:.1f} s) = {t_load / t_iter:.2f} x the second decode "
+          f"pass; load {loadavg()}")
 
     # ------------------------------------------------------------- RAM
     total = db.descriptor_ram_bytes
@@ -287,15 +314,20 @@ def main(argv=None) -> int:
           f"{np.median(frames):.0f}, max {max(frames)}")
     searched = search_figures(db, queries, args)
     brute = brute_figures(db.reader, queries, searched, args.brute)
-    print(f"search, k = 5 (p50 / p99 over {args.queries} queries; brute force: median over {args.brute}); "
+    print(f"search, k = {K} (p50 / p99 over {args.queries} queries; brute force: median over {args.brute}); "
           f"load {loadavg()}")
-    for (v, mode), (times, _) in searched.items():
+    for (v, mode), (times, _, stats) in searched.items():
         p50, p99 = percentiles(times)
         line = f"  {v:24s} {mode:5s} p50 {ms(p50)}  p99 {ms(p99)}"
         if mode == "exact":
             bt, same = brute[v]
             bm = float(np.median(bt))
             line += f"  brute {ms(bm)}: {bm / p50:.0f} x the index's p50; equal hits {same}/{len(bt)}"
+        st = np.asarray(stats)
+        line += (f"\n    {'':24s} entries scanned median {np.median(st[:, 0]):.0f} "
+                 f"(p99 {np.percentile(st[:, 0], 99):.0f})"
+                 + (f", centroid terms median {np.median(st[:, 1]):.0f} (p99 {np.percentile(st[:, 1], 99):.0f})"
+                    if v.startswith("improved") else ""))
         print(line)
 
     # -------------------------------------------------------- hot swap
