@@ -221,9 +221,11 @@ def test_rolling_load_through_the_proxy_fails_no_request(kind, scratch, dbs):
 def test_a_replica_killed_under_load_fails_no_request_through_nginx(scratch, dbs):
     """SIGKILL of one replica mid-load: nginx retries the requests the dead replica held, and
     the ones sent to it before it is left out, on the other (lookups and GETs are
-    retry-safe: ``non_idempotent`` on the two lookup locations), so no request fails and none
-    has to be replayed by the client; restarted, the replica serves the database it was
-    rolled to (docker/replica-start.sh).
+    retry-safe: ``non_idempotent`` on the two lookup locations; without it, the lookups in
+    flight answer 502), so no request fails; restarted, the replica serves the database it
+    was rolled to (docker/replica-start.sh). A request replayed by the client (a reused
+    connection closed before any byte of an answer, which HTTP/1.1 clients replay) is
+    allowed: bench/bench_replicas.py saw one in one of its runs.
 
     HAProxy 2.6 is not held to this: it does not retry a POST whose server connection died
     with the request in flight (docs/deployment.md, "Figures": a 502, or the client's
@@ -241,7 +243,7 @@ def test_a_replica_killed_under_load_fails_no_request_through_nginx(scratch, dbs
         assert victim.proc.poll() is not None  # it was killed
         victim.start()
         assert victim.readyz()["database"]["version"] == dbs["second_version"]
-    assert result.failures == {} and result.replayed == 0, (result.failures, result.replayed)
+    assert result.failures == {}, (result.failures, result.replayed)
     assert result.requests > 0 and {v.split()[0] for v in result.versions} == {"tiny", "second"}
 
 
