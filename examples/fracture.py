@@ -21,9 +21,19 @@ onto each other in PyBullet (DIRECT, headless). Frames are rendered with
 TinyRenderer into PNGs and a GIF, next to a picture of the fragments beside
 their physical shapes (figure 8: the adapted entries' surfaces).
 
+With ``--sound out.wav`` the scene is also heard, at the camera's position:
+each fragment rings with its matched entry's modes (``shapedb.sound``, glass).
+The blow that breaks the plate strikes every fragment at t = 0 at its point
+nearest the impact, with its burst momentum; after each step PyBullet's contact
+points give the landings and collisions (``examples.sounds.ContactImpacts``:
+new contacts, and impulses that rise within a contact). The WAV (mono, 16-bit,
+normalized) lasts the simulation plus :data:`SOUND_TAIL`; a spectrogram PNG is
+written next to it.
+
 Usage::
 
     python examples/fracture.py --url http://127.0.0.1:8000 --out out/fracture [--fragments 16] [--steps 720] [--seed 0]
+        [--sound out/fracture/fracture.wav]
 """
 
 from __future__ import annotations
@@ -45,9 +55,10 @@ if __package__ in (None, ""):
 from builder.collision import convex_hull  # noqa: E402
 from builder.fracture import solid_halfspaces, voronoi_fracture  # noqa: E402
 from examples import bullet_bodies as bb  # noqa: E402
-from examples import render  # noqa: E402
+from examples import render, sounds  # noqa: E402
 from shapedb.client import Client  # noqa: E402
 from shapedb.geometry import describe, prepare_solid  # noqa: E402
+from shapedb.sound import DEFAULT_SAMPLE_RATE, default_listener, sound_model, write_wav  # noqa: E402
 
 DENSITY = 2400.0
 """kg/m^3, concrete (glass: 2500)."""
@@ -71,6 +82,12 @@ ROLLING_FRICTION = 2e-3
 """PyBullet rolling/spinning friction [m]: collision pieces of a matched entry can be rounder
 than the fragment they stand for (an ellipsoid for a slab) and would otherwise rock on the
 ground for seconds."""
+SOUND_MATERIAL = "glass"
+"""What the fragments sound like (shapedb.materials.MATERIALS)."""
+SOUND_TAIL = 0.5
+"""Seconds of sound after the last simulated step (the last impacts ring out)."""
+EYE = (1.1, -1.5, 1.05)
+"""The camera, and the listener of ``--sound`` [m]."""
 REST_SPEED = 0.05
 """A fragment is at rest below this linear speed [m/s] ..."""
 REST_SPIN = 0.5
@@ -120,6 +137,12 @@ class FractureReport:
     frames: list = field(default_factory=list)
     gif: str = ""
     figure8: str = ""
+    sound: str = ""                  # the WAV ("" without --sound)
+    sound_spectrogram: str = ""
+    sound_impacts: list = field(default_factory=list)  # (time s, fragment index, |impulse| N s) of each impact
+    sound_seconds: float = 0.0
+    sound_rate: int = 0
+    sound_frequencies: list = field(default_factory=list)  # per fragment, its ringing modes' damped frequencies [Hz]
 
 
 def plate_mesh():
@@ -243,8 +266,36 @@ def _figure8(fragments, physics, out_path, size=(420, 320)):
     render.save_png(render.side_by_side(*imgs), out_path)
 
 
-def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360), quiet=False):
-    """Run the scenario; write frames, a GIF and the figure-8 image into ``out``.
+def _break_impacts(tracker, bodies, fragments, offsets, props, client_id):
+    """The blow at t = 0: each fragment struck at its vertex nearest the impact with its burst momentum."""
+    impact = np.asarray(IMPACT) + [0.0, 0.0, PLATE_HEIGHT]
+    for b, (v, _), (_, lin, _), p in zip(bodies, fragments, offsets, props):
+        world = bb.to_world(v, b, client_id)
+        point = world[int(np.argmin(np.linalg.norm(world - impact, axis=1)))]
+        tracker.add(0.0, b, point, p.mass * np.asarray(lin, dtype=np.float64))
+
+
+def _write_sound(rep, path, tracker, bodies, physics, steps):
+    """Render the impacts with each fragment's modes into ``path`` (WAV) and a spectrogram beside it."""
+    models = {b: sound_model(ph, default_listener(ph.radiation_moments), SOUND_MATERIAL)
+              for b, ph in zip(bodies, physics)}
+    rep.sound_seconds = steps * DT + SOUND_TAIL
+    rep.sound_rate = DEFAULT_SAMPLE_RATE
+    samples = sounds.bodies_sound(tracker.impacts, models, rep.sound_seconds, rep.sound_rate)
+    write_wav(path, samples, rep.sound_rate)
+    index = {b: i for i, b in enumerate(bodies)}
+    rep.sound_frequencies = [sounds.ringing_frequencies(models[b], rep.sound_rate).tolist() for b in bodies]
+    rep.sound = str(path)
+    rep.sound_impacts = [(float(m.time), index[m.body], float(np.linalg.norm(m.impulse))) for m in tracker.impacts]
+    rep.sound_spectrogram = str(Path(path).with_suffix(".png"))
+    sounds.spectrogram_png([(f"{len(bodies)} {SOUND_MATERIAL} fragments: the break at t = 0, then landings",
+                             samples)], rep.sound_rate, rep.sound_spectrogram,
+                           f"fracture: {len(tracker.impacts)} impacts heard at the camera")
+
+
+def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360), quiet=False, sound=None):
+    """Run the scenario; write frames, a GIF and the figure-8 image into ``out``, and with ``sound`` (a path)
+    the WAV of the scene and its spectrogram.
 
     Returns
     -------
@@ -320,13 +371,19 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
         for b, (_, lin, ang) in zip(bodies, offsets):
             pb.resetBaseVelocity(b, list(lin), list(ang), physicsClientId=client_id)
 
+        tracker = None
+        if sound:
+            tracker = sounds.ContactImpacts(bodies, {b: p.mass for b, p in zip(bodies, props)}, np.asarray(EYE),
+                                            client_id, DT)
+            _break_impacts(tracker, bodies, fragments, offsets, props, client_id)
+
         _figure8(fragments, physics, os.path.join(out, "fracture_fragments_vs_physical.png"))
         rep.figure8 = os.path.join(out, "fracture_fragments_vs_physical.png")
 
         with render.Renderer(*size) as r:
             r.add_ground()
             handles = [r.add_mesh(v, f, render.color(i)) for i, (v, f) in enumerate(fragments)]
-            r.look_at(eye=(1.1, -1.5, 1.05), target=(0.05, 0.0, 0.12), fov=45)
+            r.look_at(eye=EYE, target=(0.05, 0.0, 0.12), fov=45)
             images = []
             every = max(1, steps // max(1, frames))
             t_sim = 0.0
@@ -343,6 +400,8 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
                     t = time.perf_counter()
                     pb.stepSimulation(physicsClientId=client_id)
                     t_sim += time.perf_counter() - t
+                    if tracker is not None:
+                        tracker.step((s + 1) * DT)
             rep.sim_s = t_sim
             rep.gif = os.path.join(out, "fracture.gif")
             render.save_gif(images, rep.gif, fps=16)
@@ -351,6 +410,8 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
             fr.min_z_collision = float(min(bb.to_world(pv, b, client_id)[:, 2].min() for pv, _ in p.pieces))
             fr.min_z_mesh = float(bb.to_world(v, b, client_id)[:, 2].min())
             fr.speed, fr.spin = bb.speeds(b, client_id)
+        if tracker is not None:
+            _write_sound(rep, sound, tracker, bodies, physics, steps)
     finally:
         pb.disconnect(client_id)
 
@@ -366,6 +427,9 @@ def run(url, out, n_fragments=16, steps=720, seed=0, frames=48, size=(480, 360),
         f"max speed {max(fr.speed for fr in rep.fragments):.4f} m/s, "
         f"max spin {max(fr.spin for fr in rep.fragments):.4f} rad/s; simulation {rep.sim_s:.2f} s")
     say(f"wrote {len(rep.frames)} frames, {rep.gif}, {rep.figure8}")
+    if rep.sound:
+        say(f"wrote {rep.sound} ({rep.sound_seconds:.2f} s, {len(rep.sound_impacts)} impacts, "
+            f"{sum(1 for t, _, _ in rep.sound_impacts if t > 0)} after the break) and {rep.sound_spectrogram}")
     with open(os.path.join(out, "fracture_report.json"), "w") as fh:
         json.dump(asdict(rep), fh, indent=1)
     return rep
@@ -379,8 +443,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=720, help=f"rigid steps of {DT:.5f} s")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--frames", type=int, default=48, help="frames to render")
+    ap.add_argument("--sound", default=None, help="also write the scene's sound to this WAV (and a spectrogram PNG)")
     args = ap.parse_args(argv)
-    run(args.url, args.out, args.fragments, args.steps, args.seed, args.frames)
+    run(args.url, args.out, args.fragments, args.steps, args.seed, args.frames, sound=args.sound)
     return 0
 
 
