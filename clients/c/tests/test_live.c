@@ -1,8 +1,9 @@
 /* (4) Against a running service: skipped (exit 77) unless SHAPEDB_TEST_URL is
  * set. For every vector mesh it matches the local descriptor and the raw mesh,
- * fetches the physics blob, checks the answer's consistency, and prints one
- * JSON line per query (stdout) for the project's runner to compare with the
- * Python client. */
+ * fetches the physics blob, checks the answer's consistency and the payload's
+ * radiation data (modes.sound, read through the generic blob views), and
+ * prints one JSON line per query (stdout) for the project's runner to compare
+ * with the Python client. */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -39,6 +40,72 @@ static void check_result(const char *name, const shapedb_result *r)
      * client's, bit for bit: the same operations in the same order. */
     shapedb_invert_transform(r->T, prod);
     CHECK(memcmp(prod, r->T_inv, sizeof prod) == 0, "%s: the server's T_inv differs from shapedb_invert_transform", name);
+}
+
+/* The payload's radiation data (docs/database.md, payload format 3): the link of
+ * every surface vertex (a tet index in range, four non-negative weights summing
+ * to 1) and the moments of every mode (flux (k,), first (k, 3), square (k,) >= 0,
+ * radius > 0), read by dotted path. */
+static void check_sound(shapedb_ctx *ctx, const char *name, const shapedb_blob *b)
+{
+    shapedb_array_view freq, flux, first, square, tets, weights, verts, tet_conn;
+    double format = 0, radius = 0, *w = NULL, *sq = NULL;
+    int64_t *ti = NULL;
+    size_t k, n, q, i;
+    CHECK(shapedb_blob_number(ctx, b->data, b->len, "format", &format) == SHAPEDB_OK && format == 3,
+          "%s: payload format %g, expected 3", name, format);
+    if (shapedb_blob_array(ctx, b->data, b->len, "modes.frequencies_hz", &freq) != SHAPEDB_OK
+        || shapedb_blob_array(ctx, b->data, b->len, "surface.vertices", &verts) != SHAPEDB_OK
+        || shapedb_blob_array(ctx, b->data, b->len, "tets.tets", &tet_conn) != SHAPEDB_OK) {
+        CHECK(0, "%s: payload without frequencies, surface or tets: %s", name, shapedb_errstr(ctx));
+        return;
+    }
+    k = freq.count;
+    n = verts.shape[0];
+    q = tet_conn.shape[0];
+    CHECK(shapedb_blob_array(ctx, b->data, b->len, "modes.sound.flux", &flux) == SHAPEDB_OK
+              && flux.dtype == SHAPEDB_F8 && flux.ndim == 1 && flux.shape[0] == k,
+          "%s: modes.sound.flux is not <f8 (%zu,)", name, k);
+    CHECK(shapedb_blob_array(ctx, b->data, b->len, "modes.sound.first", &first) == SHAPEDB_OK
+              && first.dtype == SHAPEDB_F8 && first.ndim == 2 && first.shape[0] == k && first.shape[1] == 3,
+          "%s: modes.sound.first is not <f8 (%zu, 3)", name, k);
+    CHECK(shapedb_blob_array(ctx, b->data, b->len, "modes.sound.square", &square) == SHAPEDB_OK
+              && square.dtype == SHAPEDB_F8 && square.ndim == 1 && square.shape[0] == k,
+          "%s: modes.sound.square is not <f8 (%zu,)", name, k);
+    CHECK(shapedb_blob_number(ctx, b->data, b->len, "modes.sound.radius", &radius) == SHAPEDB_OK && radius > 0
+              && isfinite(radius),
+          "%s: modes.sound.radius %g", name, radius);
+    CHECK(shapedb_blob_array(ctx, b->data, b->len, "modes.sound.link.tets", &tets) == SHAPEDB_OK
+              && tets.dtype == SHAPEDB_I4 && tets.ndim == 1 && tets.shape[0] == n,
+          "%s: modes.sound.link.tets is not <i4 (%zu,)", name, n);
+    CHECK(shapedb_blob_array(ctx, b->data, b->len, "modes.sound.link.weights", &weights) == SHAPEDB_OK
+              && weights.dtype == SHAPEDB_F4 && weights.ndim == 2 && weights.shape[0] == n && weights.shape[1] == 4,
+          "%s: modes.sound.link.weights is not <f4 (%zu, 4)", name, n);
+    if (square.count == k && tets.count == n && weights.count == 4 * n) {
+        sq = malloc(k * sizeof *sq);
+        ti = malloc(n * sizeof *ti);
+        w = malloc(4 * n * sizeof *w);
+        if (!sq || !ti || !w) {
+            CHECK(0, "%s: out of memory", name);
+        } else {
+            CHECK(shapedb_array_to_f64(&square, sq, k) == SHAPEDB_OK, "%s: square", name);
+            for (i = 0; i < k; i++)
+                CHECK(sq[i] >= 0 && isfinite(sq[i]), "%s: square[%zu] = %g", name, i, sq[i]);
+            CHECK(shapedb_array_to_i64(&tets, ti, n) == SHAPEDB_OK, "%s: link tets", name);
+            CHECK(shapedb_array_to_f64(&weights, w, 4 * n) == SHAPEDB_OK, "%s: link weights", name);
+            for (i = 0; i < n; i++) {
+                double sum = w[4 * i] + w[4 * i + 1] + w[4 * i + 2] + w[4 * i + 3];
+                CHECK(ti[i] >= 0 && (size_t)ti[i] < q, "%s: vertex %zu links tet %lld of %zu", name, i,
+                      (long long)ti[i], q);
+                CHECK(w[4 * i] >= 0 && w[4 * i + 1] >= 0 && w[4 * i + 2] >= 0 && w[4 * i + 3] >= 0
+                          && fabs(sum - 1.0) <= 1e-6,
+                      "%s: vertex %zu's weights sum to %.9g", name, i, sum);
+            }
+        }
+        free(sq);
+        free(ti);
+        free(w);
+    }
 }
 
 int main(int argc, char **argv)
@@ -94,6 +161,8 @@ int main(int argc, char **argv)
                 if (blob && r1->physics)
                     CHECK(blob->len == r1->physics_len && memcmp(blob->data, r1->physics, blob->len) == 0,
                           "%s: the physics blobs of match and GET differ", name);
+                if (blob)
+                    check_sound(ctx, name, blob);
             }
         }
         rc = shapedb_match_mesh(ctx, v, nv / 3, f, nf / 3, NULL, &r2);
