@@ -4,8 +4,9 @@ Each server has its own root (the pointer file is per root) with copies of the t
 database (served at start), ``second`` (tiny without one entry: another version),
 ``partly`` (a copy of ``second`` on the first and third server, a corrupt copy of tiny on
 the second: the second server refuses it) and ``mixed`` (``second`` on the first server,
-tiny elsewhere: sound, but another version than the first server loaded). Every test
-starts from tiny on every server.
+tiny elsewhere: sound, but another version than the first server loaded) and ``copy``
+(a copy of tiny: the same manifest checksum in another directory). Every test starts from
+tiny on every server.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def servers(tmp_path_factory, dbs):
             copy_db(dbs["second"], root / "second")
             copy_db(dbs["corrupt"] if k == 1 else dbs["second"], root / "partly")
             copy_db(dbs["second"] if k == 0 else dbs["tiny"], root / "mixed")
+            copy_db(dbs["tiny"], root / "copy")
             started.append(Server(root / "tiny", root))
         yield started
     finally:
@@ -121,6 +123,14 @@ def test_single_url_is_a_roll_of_one(servers, dbs):
     assert [r["state"] for r in summary["replicas"]] == ["new"]
     assert serving(servers[0])["database"]["version"] == dbs["second_version"]
     assert serving(servers[1])["database"]["version"] == dbs["tiny_version"]
+
+
+def test_a_copy_of_the_served_database_is_loaded_and_said_to_be_the_same_version(servers, dbs):
+    code, summary, err = shapedb_load("copy", *urls(servers[:2]))
+    assert code == 0, err
+    assert err.count("(the same version as before)") == 2
+    assert [(i["path"], i["database"]["version"]) for i in map(serving, servers[:2])] == \
+        [("copy", dbs["tiny_version"])] * 2
 
 
 def test_a_refusal_stops_the_roll_and_leaves_the_rest_on_the_old_database(servers, dbs):
