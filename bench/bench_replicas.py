@@ -223,6 +223,9 @@ class Fleet:
     """N replicas (own roots under ``base``, the same ``databases`` staged in each) and a proxy."""
 
     def __init__(self, base: Path, databases: dict[str, Path], replicas: int = 2, proxy: str = "nginx"):
+        # nginx's workers (user nobody when it starts as root) spool large answers into the
+        # prefix's temporary directories: they must be able to enter ``base``.
+        base.chmod(0o755)
         self.replicas: list[Replica] = []
         self.proxy: Proxy | None = None
         try:
