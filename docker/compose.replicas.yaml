@@ -9,6 +9,9 @@
 #     docker compose -f docker/compose.replicas.yaml exec $r sh /opt/replica/stage-db.sh /builds/demo-2 /data/demo-2
 #   done
 #   shapedb load demo-2 --url http://127.0.0.1:8001 --url http://127.0.0.1:8002
+# (or, without shapedb on the host, from inside a replica's container:
+#   docker compose -f docker/compose.replicas.yaml exec replica-1 \
+#       shapedb load demo-2 --url http://replica-1:8000 --url http://replica-2:8000)
 #
 # Layout: the builder writes complete databases on `builds`; each replica has
 # its own volume for its database root (/data: its pointer file and its copies
