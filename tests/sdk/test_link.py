@@ -3,12 +3,23 @@
 import numpy as np
 import pytest
 
+import shapedb.link
 from shapedb.link import BLOCK, link_points, link_points_exhaustive
 from shapedb.payload import decode_physics
 from store.reader import DatabaseReader
 from tests.tinydb import tiny_db_path
 
 KUHN = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+
+
+@pytest.fixture(autouse=True, params=["grid", "all boxes", "grid refused"])
+def search(request, monkeypatch):
+    """Every test runs with the cell grid of the tets' boxes, with every box tested, and with a grid
+    that refuses its registrations (the fallback to every box)."""
+    monkeypatch.setattr(shapedb.link, "GRID_MIN_PAIRS", 10**18 if request.param == "all boxes" else 0)
+    if request.param == "grid refused":
+        monkeypatch.setattr(shapedb.link, "GRID_MAX_REGISTRATIONS", 0)
+    return request.param
 
 
 def kuhn_grid(n: int, jitter: float = 0.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

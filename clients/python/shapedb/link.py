@@ -23,6 +23,13 @@ tet answers (:func:`link_points_exhaustive`), from fewer pairs:
 
 Each (point, tet) pair is evaluated with the exhaustive search's arithmetic, so the
 answers are the same, indices included.
+
+Which boxes are looked at: with many (point, tet) pairs (:data:`GRID_MIN_PAIRS`), a
+uniform grid of cells about the size of a tet's box lists the tets whose widened box
+overlaps each cell (:class:`_Grid`); a point looks at the tets of its cell (inside), or
+of the cells of the cube ``p +- d`` (outside, ``d`` the bound from its cell's tets).
+Otherwise, or when the cell is empty or the cube spans more than three cells per axis,
+every box is tested.
 """
 
 from __future__ import annotations
@@ -125,16 +132,77 @@ def _boxes(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo - pad, hi + pad
 
 
+#: Cells per median tet box edge of the tet grid, and the most cells along an axis.
+GRID_FILL = 1.0
+GRID_MAX = 96
+#: A grid whose tets register in more than this many cells each on average is not used.
+GRID_MAX_REGISTRATIONS = 40
+#: Below this many (point, tet) pairs every tet's box is tested (cheaper than building the grid).
+GRID_MIN_PAIRS = 100_000
+
+
+class _Grid:
+    """A uniform grid of cells, each listing the tets whose widened box overlaps it (ascending).
+
+    A box holding a point overlaps the point's cell, and a box within distance d of a point
+    overlaps a cell of the cube [p - d, p + d]: cell indices are ``floor((x - origin) / h)``,
+    monotone in x, so the rounding of either side cannot separate them.
+    """
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, build: bool = True) -> None:
+        self.usable = False
+        if not build or len(lo) == 0:
+            return
+        self.origin = lo.min(axis=0)
+        extent = np.maximum(hi.max(axis=0) - self.origin, 1e-300)
+        # cells about the size of a tet's box: each tet overlaps a few of them
+        h = max(float(np.median(np.max(hi - lo, axis=1))) / GRID_FILL, float(extent.max()) / GRID_MAX, 1e-300)
+        self.h = h
+        self.n = np.clip(np.ceil(extent / h).astype(np.int64), 1, GRID_MAX)
+        i0, i1 = self.cell_index(lo), self.cell_index(hi)
+        dims = i1 - i0 + 1
+        count = np.prod(dims, axis=1)
+        total = int(count.sum())
+        self.usable = total <= GRID_MAX_REGISTRATIONS * max(len(lo), 1)
+        if not self.usable:
+            return
+        tet = np.repeat(np.arange(len(lo)), count)
+        local = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
+        dy, dz = dims[tet, 1], dims[tet, 2]
+        ix = i0[tet, 0] + local // (dy * dz)
+        iy = i0[tet, 1] + (local // dz) % dy
+        iz = i0[tet, 2] + local % dz
+        cell = self.flat(np.stack([ix, iy, iz], axis=1))
+        order = np.argsort(cell, kind="stable")  # tets stay ascending within a cell
+        self.tets = tet[order]
+        self.start = np.searchsorted(cell[order], np.arange(int(np.prod(self.n)) + 1))
+
+    def cell_index(self, x: np.ndarray) -> np.ndarray:
+        """(s, 3) int64 cell indices of points (s, 3), clipped to the grid."""
+        return np.clip(np.floor((x - self.origin) / self.h).astype(np.int64), 0, self.n - 1)
+
+    def flat(self, ijk: np.ndarray) -> np.ndarray:
+        return (ijk[:, 0] * self.n[1] + ijk[:, 1]) * self.n[2] + ijk[:, 2]
+
+    def pairs(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(row, tet) pairs of the tets listed in ``cells`` (r,) int64 (row r for cells[r]), by row then tet."""
+        first, count = self.start[cells], self.start[cells + 1] - self.start[cells]
+        row = np.repeat(np.arange(len(cells)), count)
+        local = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+        return row, self.tets[first[row] + local]
+
+
 class _Tets:
     """A tet mesh's corners, edge matrices and, computed only for the tets asked about, their inverses."""
 
-    def __init__(self, corners: np.ndarray) -> None:
+    def __init__(self, corners: np.ndarray, grid: bool = True) -> None:
         self.corners = corners  # (q, 4, 3)
         self.p0 = corners[:, 0]
         self.edges = np.stack([corners[:, 1] - self.p0, corners[:, 2] - self.p0, corners[:, 3] - self.p0], axis=2)
         self.minv = np.empty_like(self.edges)
         self.known = np.zeros(len(corners), dtype=bool)
         self.lo, self.hi = _boxes(corners)
+        self.grid = _Grid(self.lo, self.hi, build=grid)
 
     def bary(self, p: np.ndarray, si: np.ndarray, qi: np.ndarray) -> np.ndarray:
         """Barycentric weights (e, 4) float64 of the pairs (point si, tet qi), as :func:`_exhaustive`
@@ -165,11 +233,26 @@ class _Tets:
 
     def holding(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(point, tet) pairs whose widened box holds the point, by point then tet: two (e,) int64."""
-        held = np.ones((len(p), len(self.lo)), dtype=bool)
+        if not self.grid.usable:
+            held = np.ones((len(p), len(self.lo)), dtype=bool)
+            for axis in range(3):
+                x = p[:, axis:axis + 1]
+                held &= (x >= self.lo[None, :, axis]) & (x <= self.hi[None, :, axis])
+            return np.nonzero(held)
+        si, qi = self.grid.pairs(self.grid.flat(self.grid.cell_index(p)))
+        x = p[si]
+        keep = np.all((x >= self.lo[qi]) & (x <= self.hi[qi]), axis=1)
+        return si[keep], qi[keep]
+
+    def pair_box_distance2(self, p: np.ndarray, si: np.ndarray, qi: np.ndarray) -> np.ndarray:
+        """(e,) float64: squared distance of point si to the widened box of tet qi, as :meth:`box_distance2`."""
+        acc = np.zeros(len(si))
         for axis in range(3):
-            x = p[:, axis:axis + 1]
-            held &= (x >= self.lo[None, :, axis]) & (x <= self.hi[None, :, axis])
-        return np.nonzero(held)
+            x = p[si, axis]
+            gap = np.maximum(self.lo[qi, axis] - x, x - self.hi[qi, axis])
+            np.maximum(gap, 0.0, out=gap)
+            acc += gap * gap
+        return acc
 
 
 def _first_best(si: np.ndarray, score: np.ndarray, n: int,
@@ -193,8 +276,52 @@ def _weights(bary: np.ndarray) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
-def _nearest(p: np.ndarray, mesh: _Tets, seeds: int = 4) -> tuple[np.ndarray, np.ndarray]:
-    """Tet index (s,) int64 and weights (s, 4) of points outside every tet (module docstring, "outside")."""
+def _nearest(p: np.ndarray, mesh: _Tets) -> tuple[np.ndarray, np.ndarray]:
+    """Tet index (s,) int64 and weights (s, 4) of points outside every tet (module docstring, "outside").
+
+    With the grid: the tets of the point's cell bound the answer's distance by d; the tets listed in the
+    cells of the cube [p - d', p + d'] (d' a little above d) hold every tet whose box is within d of the
+    point. Points whose cell is empty or whose cube spans more than three cells per axis are searched
+    over every tet (:func:`_nearest_all`). Both give the nearest tet of the exhaustive search: each
+    evaluates every tet whose box distance is at most its upper bound, and the bound is an attained
+    distance, so the nearest tets (ties included) are among them.
+    """
+    index = np.empty(len(p), dtype=np.int64)
+    weights = np.empty((len(p), 4))
+    rest = np.ones(len(p), dtype=bool)
+    g = mesh.grid
+    if g.usable:
+        si, qi = g.pairs(g.flat(g.cell_index(p)))
+        seeded = np.zeros(len(p), dtype=bool)
+        seeded[si] = True
+        upper = np.full(len(p), np.inf)
+        np.minimum.at(upper, si, mesh.clamped_distance(p, si, qi))
+        reach = np.where(seeded, upper * (1.0 + 1e-6) + 1e-12 * g.h, 0.0)  # unseeded points: searched below
+        lo_c, hi_c = g.cell_index(p - reach[:, None]), g.cell_index(p + reach[:, None])
+        small = seeded & np.all(hi_c - lo_c <= 2, axis=1)
+        rows = np.flatnonzero(small)
+        if len(rows):
+            offsets = np.array([[a, b, c] for a in range(3) for b in range(3) for c in range(3)])
+            cells = lo_c[rows][:, None, :] + offsets[None]  # (r, 27, 3), clipped to each cube below
+            inside = np.all(cells <= hi_c[rows][:, None, :], axis=2)
+            owner = np.repeat(np.arange(len(rows)), 27)[inside.ravel()]
+            crow, tet = g.pairs(g.flat(cells.reshape(-1, 3)[inside.ravel()]))
+            pair = np.unique(rows[owner[crow]] * len(mesh.lo) + tet)  # sorted by point, then tet
+            psi, pqi = pair // len(mesh.lo), pair % len(mesh.lo)
+            near = mesh.pair_box_distance2(p, psi, pqi) <= ((upper[psi] * (1.0 + 1e-9)) ** 2)
+            psi, pqi = psi[near], pqi[near]
+            points, pick = _first_best(psi, -mesh.clamped_distance(p, psi, pqi), len(p))
+            index[points] = pqi[pick]
+            weights[points] = _weights(mesh.bary(p, points, index[points]))
+            rest[points] = False
+    out = np.flatnonzero(rest)
+    if len(out):
+        index[out], weights[out] = _nearest_all(p[out], mesh)
+    return index, weights
+
+
+def _nearest_all(p: np.ndarray, mesh: _Tets, seeds: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_nearest` against the boxes of every tet (memory s x q floats)."""
     bound2 = mesh.box_distance2(p)  # (s, q)
     k = min(seeds, bound2.shape[1])
     near = np.argpartition(bound2, k - 1, axis=1)[:, :k]
@@ -231,7 +358,7 @@ def link_points(points: ArrayLike, tet_vertices: ArrayLike,
     inside : (s,) bool, whether the point lies in its tetrahedron
     """
     pts, corners = _points_and_corners(points, tet_vertices, tets)
-    mesh = _Tets(corners)
+    mesh = _Tets(corners, grid=len(pts) * len(corners) >= GRID_MIN_PAIRS)
     index = np.empty(len(pts), dtype=np.int64)
     weights = np.empty((len(pts), 4))
     inside = np.zeros(len(pts), dtype=bool)
