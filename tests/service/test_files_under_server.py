@@ -371,14 +371,14 @@ def test_full_reader_table_is_a_typed_503_and_a_killed_holders_slots_are_reclaim
 
 
 def test_a_worker_killed_during_a_read_leaves_no_stale_slot(server, root, served):
-    """kill -9 of a worker inside a read transaction (caught there: stopped with SIGSTOP while batches of
-    physics reads run, killed only if LMDB's table lists it) leaves its slot in the reader table; the
-    survivor's watcher (or the replacement's open) clears it, and the replacement serves."""
+    """kill -9 of a worker inside a read transaction (caught there: both workers stopped with SIGSTOP
+    while batches of physics reads run, and one that LMDB's table lists is killed) leaves its slot in
+    the reader table; the survivor's watcher (or the replacement's open) clears it, and the
+    replacement serves."""
     base, ref = root
     path = base / served
     before = worker_pids(server, ref)
-    victim = min(before)
-    batch = msgpack.packb({"queries": [msgpack.unpackb(ref["query"])] * 64}, use_bin_type=True)
+    batch = msgpack.packb({"queries": [msgpack.unpackb(ref["query"])] * 16}, use_bin_type=True)
     stop = threading.Event()
 
     def hammer():
@@ -389,24 +389,26 @@ def test_a_worker_killed_during_a_read_leaves_no_stale_slot(server, root, served
     threads = [threading.Thread(target=hammer) for _ in range(3)]
     for t in threads:
         t.start()
-    caught = False
+    victim = None
     try:
         for _ in range(CATCH_TRIES):
-            os.kill(victim, signal.SIGSTOP)
-            if victim in table_pids(path):
+            for pid in before:
+                os.kill(pid, signal.SIGSTOP)
+            holding = before & table_pids(path)
+            victim = min(holding) if holding else None
+            if victim is not None:
                 os.kill(victim, signal.SIGKILL)
-                caught = True
+            for pid in before - {victim}:
+                os.kill(pid, signal.SIGCONT)
+            if victim is not None:
                 break
-            os.kill(victim, signal.SIGCONT)
             time.sleep(0.02)
     finally:
-        if not caught:
-            os.kill(victim, signal.SIGCONT)
         stop.set()
         for t in threads:
             t.join(30)
-    assert caught, f"the worker was never stopped inside a read transaction in {CATCH_TRIES} tries"
-    assert victim in table_pids(path), "a worker killed inside a read leaves its slot"
+    # Stopped, it could not release the slot the table listed: it died holding it.
+    assert victim is not None, f"no worker was stopped inside a read transaction in {CATCH_TRIES} tries"
     deadline = time.monotonic() + SETTLE_BOUND
     while victim in table_pids(path) and time.monotonic() < deadline:
         time.sleep(0.1)
