@@ -14,8 +14,8 @@ check its answer, and repeat, for ``--seconds`` (default 600) or until
 ``--max-requests`` answers, at most ``--rate`` requests/s in all:
 
 - ``mesh_file``: a fixture mesh file as the body (OBJ, STL), ``include_physics=false``;
-- ``mesh_link``: a small fixture mesh file with ``include_physics=true&frame=query``: the
-  adapted physics and the barycentric link of every vertex (hundreds of milliseconds);
+- ``mesh_link``: the same files with ``include_physics=true&frame=query``: the adapted
+  physics and the barycentric link of every vertex (35-250 ms at rest, 135-450 kB answers);
 - ``descriptor_msgpack``: a precomputed descriptor, msgpack, physics inline (the compiled path);
 - ``descriptor_json``: the same in JSON (typed arrays or ``arrays=lists``; the Python path);
 - ``batch``: 16 descriptors in one ``POST /v1/match/batch`` (msgpack);
@@ -86,15 +86,9 @@ MESH_FILES = {"bunny.obj": "model/obj", "kuka_finger_base.stl": "model/stl", "ws
               "xarm6_link6.stl": "model/stl"}
 """Fixture mesh file -> the Content-Type it is sent with."""
 
-LINK_FILES = ("bunny.obj", "kuka_finger_base.stl")
-"""The mesh files sent with ``frame=query`` (the link of every vertex: 0.2-0.4 s each at rest;
-the xarm6 meshes take 1.7-2.8 s and answer 430 kB)."""
-
-WEIGHTS = {"mesh_file": 8, "mesh_link": 0, "descriptor_msgpack": 25, "descriptor_json": 10, "batch": 6,
+WEIGHTS = {"mesh_file": 6, "mesh_link": 2, "descriptor_msgpack": 25, "descriptor_json": 10, "batch": 6,
            "physics_etag": 25, "frame_query": 8, "bad": 12}
-"""Kind -> its weight in the mix. ``mesh_link`` is off by default: each one allocates 100-400 MB
-for a moment (the link's blocks of 256 points x every tetrahedron), so a worker's RSS swings by
-hundreds of MB and says nothing about a leak; ``--weight mesh_link=1`` adds it."""
+"""Kind -> its weight in the mix (``--weight KIND=W`` changes one)."""
 
 REQUEST_TIMEOUT = 60.0
 """Seconds a request may take before it counts as a connection error (``timeout``)."""
@@ -253,7 +247,7 @@ class Mix:
         self.mesh_file = [request_bytes("POST", "/v1/match?include_physics=false", (MESHES / name).read_bytes(),
                                         ctype) for name, ctype in MESH_FILES.items()]
         self.mesh_link = [request_bytes("POST", "/v1/match?include_physics=true&frame=query",
-                                        (MESHES / name).read_bytes(), MESH_FILES[name]) for name in LINK_FILES]
+                                        (MESHES / name).read_bytes(), ctype) for name, ctype in MESH_FILES.items()]
         self.bad = bad_catalogue(grid)
         self.batch_size = batch
 
@@ -806,6 +800,12 @@ def format_report(rep: Report) -> str:
                    f"{m.rss_max_kb:>7} {m.slope_kb_min:>8.1f} {m.growth_kb:>7} {m.anon_slope_kb_min:>11.1f} "
                    f"{m.anon_growth_kb:>11} {req:>8} {f'{m.fds_first}/{m.fds_max}/{m.fds_last}':>18} "
                    f"{f'{m.mdb_maps_max}/{m.mdb_maps_last}':>22}")
+    step = 60.0 if rep.wall >= 240 else 10.0
+    out += ["", f"worker RSS / anonymous RSS (MB) every {step:g} s:"]
+    for pid in sorted(rep.workers | rep.workers_at_end):
+        ss = [x for x in rep.samples if x.pid == pid]
+        marks = [min(ss, key=lambda x, t=t: abs(x.t - t)) for t in np.arange(0.0, rep.wall + 1e-9, step)] if ss else []
+        out.append(f"  {pid}: " + " ".join(f"{x.t:.0f}s {x.rss_kb / 1024:.0f}/{x.anon_kb / 1024:.0f}" for x in marks))
     out += ["", f"server log: {rep.server_log.count('Traceback')} tracebacks, {rep.server_log.count('ERROR')} "
                 f"ERROR lines"]
     return "\n".join(out)
