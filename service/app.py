@@ -3,7 +3,9 @@
 ``create_app(settings)`` returns a FastAPI app whose lifespan, run in each
 worker process after fork/spawn, opens the database (one read-only LMDB
 environment per process), loads every descriptor into the in-RAM indexes and
-starts the pointer-file poller that makes every worker follow admin loads.
+starts the poll loop: the watch of the database files and LMDB's reader table
+(always), and the pointer file that makes every worker follow admin loads
+(with a ``db_root``).
 ``uvicorn --factory service.app:app_from_env`` (what ``shapedb serve`` runs)
 builds the settings from ``SHAPEDB_*`` variables in each worker.
 """
@@ -53,15 +55,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await load_async(state, settings, metrics, target[0], target[1], "startup")
         else:
             log.warning("no database configured: not ready until an admin load")
-        poller = (asyncio.create_task(poll_pointer(state, settings, metrics))
-                  if settings.pointer_path is not None else None)
+        poller = asyncio.create_task(poll_pointer(state, settings, metrics))
         try:
             yield
         finally:
-            if poller is not None:
-                poller.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await poller
+            poller.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await poller
             app.state.db.close()
 
     app = FastAPI(title="shapedb", version="0.1.0", lifespan=lifespan,

@@ -207,6 +207,18 @@ class BuildProgress(BaseModel):
     pid: int | None
 
 
+class FilesState(BaseModel):
+    """The served database's files (store.reader.FileCheck; docs/api.md, "The files under a running server")."""
+    state: Literal["ok", "deleted", "moved", "replaced", "inaccessible", "truncated", "modified"]
+    message: str | None = None
+
+
+class ReadersInfo(BaseModel):
+    """LMDB's reader table of the served database: its size and the dead processes' slots cleared."""
+    slots: int
+    stale_cleared: int
+
+
 class InfoResponse(BaseModel):
     database: DatabaseRef
     path: str
@@ -221,4 +233,6 @@ class InfoResponse(BaseModel):
     pid: int
     manifest: dict
     limits: dict
+    files: FilesState
+    readers: ReadersInfo
     build: BuildProgress | None = None

@@ -11,7 +11,7 @@ from service.autobuild import build_progress
 from service.codecs import encode_response
 from service.deps import DbDep, SettingsDep, StateDep
 from service.openapi import errors, msgpack_too
-from service.schemas import DatabaseRef, InfoResponse, VariantInfo
+from service.schemas import DatabaseRef, FilesState, InfoResponse, ReadersInfo, VariantInfo
 
 router = APIRouter(prefix="/v1", tags=["info"])
 
@@ -32,9 +32,8 @@ async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateD
                 "max_faces": settings.max_faces, "max_batch": settings.max_batch, "max_k": settings.max_k,
                 "search_radius": settings.search_radius, "default_kind": settings.default_kind,
                 "default_occupancy": settings.default_occupancy},
+        files=FilesState(**files._asdict()),
+        readers=ReadersInfo(slots=db.reader.reader_slots, stale_cleared=db.reader.stale_readers_cleared),
         build=build_progress(settings),
     )
-    tree = out.model_dump()
-    tree["files"] = files._asdict()
-    tree["readers"] = {"slots": db.reader.reader_slots, "stale_cleared": db.reader.stale_readers_cleared}
-    return encode_response(request, tree)
+    return encode_response(request, out.model_dump())

@@ -50,7 +50,7 @@ async def match(request: Request):
     # (an async-generator dependency costs tens of microseconds per request).
     state = request.app.state
     with state.db.lease() as db:
-        require_loaded(db)
+        require_loaded(db, state.db.status)
         settings = state.settings
         head = request_head(request.scope)
         raw = await receive_body(request.receive, settings.max_body_bytes, head.content_length)
@@ -123,7 +123,8 @@ def _batch_item(db, item, settings, metrics, binary: bool = True) -> dict:
                                binary)
     except Exception as exc:  # noqa: BLE001 - each slot reports its own error, typed
         status, body = error_body(exc)
-        if status >= 500 and not isinstance(exc, PayloadCorruptError):  # logged once per entry
+        # a 503 is the database's state (logged where it is found); a corrupt payload is logged once per entry
+        if status >= 500 and status != 503 and not isinstance(exc, PayloadCorruptError):
             log.error("batch item failed", exc_info=exc)
         body["status"] = status
         return body
