@@ -26,7 +26,7 @@ The error of a mode is ``1200 log2(f_heard / f_gt)``; the measurement's own erro
 the same against the lookup model's damped frequencies (``--self-check`` column).
 Only converged ground truths count.
 
-    .venv/bin/python bench/eval_sound.py --db data/tiny [--queries 8] [--sets in_family fragment ...]
+    .venv/bin/python bench/eval_sound.py --db data/tiny [--queries 8] [--sets in_family fragment ...] [--on-grid 4]
         [--material steel] [--gt-cache DIR] [--gt-workers 2] [--json out.json]
 
 Prints per set: queries, modes heard / compared, median and p90 of |cents| over the
@@ -176,6 +176,8 @@ def main(argv=None):
     ap.add_argument("--db", required=True)
     ap.add_argument("--queries", type=int, default=8, help="queries per set")
     ap.add_argument("--sets", nargs="*", default=list(SETS), choices=list(SETS))
+    ap.add_argument("--on-grid", type=int, default=0,
+                    help="also this many queries of the diagnostic on_grid set (shapes at the database's grid points)")
     ap.add_argument("--material", default="steel")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--gt-cache", default=default_cache_dir())
@@ -187,8 +189,9 @@ def main(argv=None):
     reader = DatabaseReader(args.db)
     manifest = reader.manifest
     families, k = db_families(manifest)
-    sets = query_sets(families, k, {s: (args.queries if s in args.sets else 0) for s in SETS}, args.seed)
-    queries = [q for s in args.sets for q in sets[s]]
+    sets = query_sets(families, k, {s: (args.queries if s in args.sets else 0) for s in SETS}, args.seed,
+                      diagnostic=args.on_grid)
+    queries = [q for s in (*args.sets, *(("on_grid",) if args.on_grid else ())) for q in sets[s]]
     options = build_options(manifest)
     settings = gt_settings(options)
     print(f"{len(queries)} queries ({', '.join(args.sets)}) on {args.db} ({manifest.get('entries')} entries); "
