@@ -234,12 +234,15 @@ def _relaid_rows(values: np.ndarray, offsets: np.ndarray, order: np.ndarray, new
     ``offsets[j]:offsets[j + 1]``); done in blocks of entries so that the row
     index temporaries stay small at millions of entries.
     """
+    values = np.ascontiguousarray(values)
     out = np.empty_like(values)
+    row = np.dtype((np.void, values.itemsize * int(np.prod(values.shape[1:]))))  # one row as one item
+    src, dst = values.view(row).reshape(-1), out.view(row).reshape(-1)
     for s in range(0, order.size, _RELAYOUT_BLOCK):
         sel = order[s:s + _RELAYOUT_BLOCK]
         starts = offsets[sel]
         lens = offsets[sel + 1] - starts
         o0, o1 = int(new_off[s]), int(new_off[s + sel.size])
         rows = np.arange(o0, o1, dtype=np.int64) + np.repeat(starts - new_off[s:s + sel.size], lens)
-        out[o0:o1] = values[rows]
+        np.take(src, rows, out=dst[o0:o1])
     return out
