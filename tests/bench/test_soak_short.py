@@ -16,8 +16,8 @@ workers, no worker restarted, one ``data.mdb`` mapped per worker at the end (eve
 environment closed), no growth of open file descriptors, and in ``steady`` each worker's
 anonymous RSS, fitted against time after a 3 s warm-up, growing by less than 1.5 MB plus
 0.25 MB per 1000 requests that worker answered: a leak of 1 MB per 1000 requests exceeds it
-once a worker answers 2,000 requests in the window (here about 3,000 to 4,000 each; measured
-growth -0.7 to +0.1 MB at 5,400 requests).
+once a worker answers 2,000 requests in the window (here 3,000 to 5,500 each; measured growth
+-0.7 to +0.9 MB over three runs).
 The bounds are limits of the code's behaviour, not timings.
 """
 
