@@ -337,6 +337,10 @@ def print_table(results: dict, batch: int) -> None:
               f"{sum(r.errors for r in runs):>6}{extra}")
 
 
+def _exit_on_sigterm(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--db", default=None, help="database directory (default: the tests' tiny database)")
@@ -362,6 +366,7 @@ def main(argv=None) -> int:
         from tests.tinydb import tiny_db_path
 
         args.db = tiny_db_path()
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)  # a killed run still stops its servers
     start_load = os.getloadavg()
     versions = ", ".join(f"{p} {importlib.metadata.version(p)}"
                          for p in ("uvicorn", "uvloop", "httptools", "starlette", "fastapi"))

@@ -56,6 +56,7 @@ import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -811,6 +812,10 @@ def format_report(rep: Report) -> str:
     return "\n".join(out)
 
 
+def _exit_on_sigterm(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     d, dp = Config(), Config().phases[0]
@@ -838,6 +843,7 @@ def main(argv=None) -> int:
     phase = Phase("mixed", args.seconds, weights, args.rate, args.max_requests, args.warmup)
     cfg = Config((phase,), args.connections, d.reconnect_every, args.swap_every, args.sample_every, args.limit,
                  args.second, args.seed, {"MALLOC_ARENA_MAX": str(args.arena_max)} if args.arena_max else {})
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)  # a killed run still stops its servers
     with tempfile.TemporaryDirectory(prefix="shapedb-soak-") as tmp:
         rep = run_soak(cfg, Path(tmp))
     print(format_report(rep))
