@@ -17,7 +17,15 @@ from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.index.errors import IndexBuildError, IndexQueryError
-from shapedb.errors import DescriptorError, MeshError, ShapedbError, WireError
+from shapedb.errors import (
+    DescriptorError,
+    InvalidMaterialError,
+    MeshError,
+    ShapedbError,
+    SoundInputError,
+    UnknownMaterialError,
+    WireError,
+)
 from store.errors import CorruptDatabaseError, DatabaseError, EntryNotFoundError, PayloadCorruptError
 
 
@@ -133,6 +141,7 @@ def error_status(exc: BaseException) -> tuple[int, str, str]:
         (UnsupportedMediaType, 415),
         ((InvalidRequest, DatabaseRefused), 422),
         ((MeshError, DescriptorError, WireError, IndexQueryError), 422),
+        ((InvalidMaterialError, UnknownMaterialError, SoundInputError), 422),
         ((NotReady, DatabaseUnavailable, ReadersFull), 503),
         (PayloadCorruptError, 500),
         ((CorruptDatabaseError, IndexBuildError, DatabaseError), 500),

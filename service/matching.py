@@ -28,6 +28,7 @@ from shapedb.geometry import describe, invert_transform, query_mass
 from shapedb.link import link_points
 from shapedb.payload import decode_physics, encode_physics
 from shapedb.wire import decode_array, descriptor_from_wire, encode_array
+from store.errors import PayloadCorruptError
 
 VERTEX_DTYPES = ("<f8", "<f4")
 FACE_DTYPES = ("<i4", "<i8", "<u4")
@@ -190,8 +191,12 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
         if o.frame == "normalized":
             physics = blob if o.include_physics else None
         else:
-            ph = decode_physics(blob).in_query_frame(T, density=o.density, moments=d.moments, adapt=o.adapt,
-                                                     kind=vi.kind, distance=best["distance"])
+            try:
+                stored = decode_physics(blob)
+            except WireError as exc:  # the checksum held: the service cannot read its own database
+                raise PayloadCorruptError(entry_id, f"payload {entry_id} cannot be decoded: {exc}") from None
+            ph = stored.in_query_frame(T, density=o.density, moments=d.moments, adapt=o.adapt, kind=vi.kind,
+                                       distance=best["distance"])
             if o.include_physics:
                 physics = encode_physics(ph, binary=True)
             if want_link:

@@ -7,12 +7,13 @@ import zlib
 
 import msgpack
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """The on-disk format this code writes and reads (docs/database.md)."""
 
 FORMAT_HISTORY = {
     1: "format 1: modes of linear tetrahedra, tens of percent too stiff; no stretch sensitivities",
-    2: "format 2: modes of quadratic tetrahedra with stretch sensitivities",
+    2: "format 2: modes of quadratic tetrahedra with stretch sensitivities; no radiation data for the sound",
+    3: "format 3: payload format 3: the surface link and the modes' radiation moments (modes.sound)",
 }
 """What each format version held, for the refusal message of an older database."""
 MANIFEST_KEY = b"manifest"

@@ -17,6 +17,8 @@ import msgpack
 import pytest
 from support import Server, _open_rw, _rewrite_manifest, copy_db, make_root, post_json, post_msgpack, tiny_db
 
+from service import matching
+from service.errors import error_body
 from service.settings import Settings
 from service.state import LoadedDatabase
 from shapedb.geometry import describe
@@ -199,3 +201,23 @@ def test_payload_mismatch_prefers_crc32_and_falls_back_to_sha256():
     assert layout.payload_mismatch({**both, "payload_sha256": "0" * 64}, blob) is None
     assert layout.payload_mismatch({}, blob) == "has no checksum in its meta record"
     assert layout.payload_mismatch([1], blob) == "its meta record is not a map"
+
+
+def test_a_payload_the_service_cannot_decode_is_its_own_fault(monkeypatch):
+    # A blob that passes its checksum but is no payload this SDK reads (an older format) is
+    # the database's fault: 500 data_corrupt naming the entry, not a client's 422.
+    desc = query_descriptor(grid_of(tiny_db()))
+    db = LoadedDatabase(tiny_db(), max_readers=4)
+    try:
+        s = Settings()
+        monkeypatch.setattr(db, "payload_bytes", lambda entry_id: msgpack.packb({"format": 2, "id": entry_id}))
+        q = matching.parse_request({"descriptor": desc, "frame": "query", "include_physics": True}, db, s)
+        with pytest.raises(PayloadCorruptError) as exc:
+            matching.answer(db, q, s, lambda *args: None, True)
+        status, body = error_body(exc.value)
+        assert status == 500 and body["error"]["code"] == "data_corrupt"
+        assert "payload format 2" in body["error"]["message"]
+        normalized = matching.parse_request({"descriptor": desc, "include_physics": True}, db, s)
+        assert matching.answer(db, normalized, s, lambda *args: None, True)["physics"] is not None
+    finally:
+        db.retire()
