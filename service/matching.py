@@ -26,7 +26,7 @@ from service.state import LoadedDatabase
 from shapedb.errors import MeshShapeError, WireError
 from shapedb.geometry import describe, invert_transform, query_mass
 from shapedb.link import link_points
-from shapedb.payload import decode_physics, encode_physics
+from shapedb.payload import Physics, decode_physics, encode_physics
 from shapedb.wire import decode_array, descriptor_from_wire, encode_array
 from store.errors import PayloadCorruptError
 
@@ -84,6 +84,19 @@ def mesh_query(vertices, faces, options: MatchOptions, db: LoadedDatabase, setti
     occ = options.occupancy or settings.default_occupancy
     desc = describe(vertices, faces, kind=kind, grid=db.grid, occupancy=occ, open_mesh=options.open_mesh)
     return Query(options, desc, np.asarray(vertices, dtype=np.float64))
+
+
+def stored_physics(blob: bytes, entry_id: int) -> Physics:
+    """The decoded payload ``blob`` of ``entry_id`` (checked against its checksum by the read).
+
+    Raises
+    ------
+    PayloadCorruptError (500 ``data_corrupt``) when it does not decode: the service's own data.
+    """
+    try:
+        return decode_physics(blob)
+    except WireError as exc:
+        raise PayloadCorruptError(entry_id, f"payload {entry_id} cannot be decoded: {exc}") from None
 
 
 def parse_request(obj, db: LoadedDatabase, settings: Settings) -> Query:
@@ -191,12 +204,9 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
         if o.frame == "normalized":
             physics = blob if o.include_physics else None
         else:
-            try:
-                stored = decode_physics(blob)
-            except WireError as exc:  # the checksum held: the service cannot read its own database
-                raise PayloadCorruptError(entry_id, f"payload {entry_id} cannot be decoded: {exc}") from None
-            ph = stored.in_query_frame(T, density=o.density, moments=d.moments, adapt=o.adapt, kind=vi.kind,
-                                       distance=best["distance"])
+            ph = stored_physics(blob, entry_id).in_query_frame(T, density=o.density, moments=d.moments,
+                                                               adapt=o.adapt, kind=vi.kind,
+                                                               distance=best["distance"])
             if o.include_physics:
                 physics = encode_physics(ph, binary=True)
             if want_link:

@@ -35,6 +35,7 @@ class Settings(BaseSettings):
     max_vertices, max_faces : largest query mesh (413).
     max_batch : most queries in one ``/v1/match/batch`` (413).
     max_k : largest ``k`` (422 above).
+    max_sound_samples : most samples (duration x rate) of one ``GET /v1/entries/{id}/sound`` (422 above).
     default_kind, default_occupancy, search_radius : match defaults.
     workers, threads : worker processes and threadpool size per worker; they
         size LMDB's reader table (``max_readers``), shared by all processes.
@@ -55,6 +56,7 @@ class Settings(BaseSettings):
     max_faces: int = Field(400_000, ge=4, le=20_000_000)
     max_batch: int = Field(64, ge=1, le=10_000)
     max_k: int = Field(100, ge=1, le=10_000)
+    max_sound_samples: int = Field(480_000, ge=1_000, le=10_000_000)
     default_kind: Literal["moment", "voxel", "improved_voxel"] = "improved_voxel"
     default_occupancy: Literal["surface", "nodes"] = "surface"
     search_radius: int = Field(6, ge=0, le=32768)

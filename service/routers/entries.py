@@ -1,16 +1,19 @@
-"""GET /v1/entries/{id} (metadata) and GET /v1/entries/{id}/physics (raw payload, ETag)."""
+"""GET /v1/entries/{id} (metadata), GET /v1/entries/{id}/physics (raw payload, ETag) and
+GET /v1/entries/{id}/sound (one hit, audio/wav)."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
 from service.codecs import MSGPACK, arrays_as_lists, encode_response, wants_msgpack
-from service.deps import DbDep, EntryId
+from service.deps import DbDep, EntryId, SettingsDep
 from service.openapi import errors, msgpack_too
 from service.schemas import ENTRY_LIST_ARRAYS, physics_ref
+from service.sound import entry_sound
+from shapedb.sound import DEFAULT_SAMPLE_RATE
 
 router = APIRouter(prefix="/v1/entries", tags=["entries"])
 
@@ -53,3 +56,16 @@ def physics(entry_id: EntryId, db: DbDep, request: Request):
     if _etag_matches(request.headers.get("if-none-match"), etag):
         return Response(status_code=304, headers=headers)
     return Response(db.payload_bytes(entry_id), media_type=MSGPACK, headers=headers)
+
+
+@router.get("/{entry_id}/sound", response_class=Response,
+            responses={200: {"content": {"audio/wav": {}}}, **errors(404, 422, 500, 503)})
+def sound(entry_id: EntryId, db: DbDep, settings: SettingsDep,
+          material: Annotated[str, Query(max_length=64, description="a material of shapedb.materials")] = "steel",
+          size: Annotated[float, Query(ge=1e-4, le=1e3, description="cube root of the volume, m")] = 0.1,
+          duration: Annotated[float, Query(gt=0.0, le=60.0, description="seconds")] = 1.0,
+          rate: Annotated[int, Query(ge=8000, le=192_000, description="samples per second")] = DEFAULT_SAMPLE_RATE,
+          modes: Annotated[int | None, Query(ge=1, le=10_000, description="the first N modes only")] = None):
+    """One hit on the entry scaled to ``size``, in ``material``: mono 16-bit WAV (docs/api.md, "Sound")."""
+    return Response(entry_sound(db, entry_id, settings, material, size, duration, rate, modes),
+                    media_type="audio/wav")

@@ -45,39 +45,22 @@ def _query(args: argparse.Namespace) -> int:
     return 0
 
 
-DEFAULT_IMPULSE = 0.01
-"""N s of the default hit (the WAV is normalized; the printed peak pressure scales with it)."""
-
-
 def _sound(args: argparse.Namespace) -> int:
     from shapedb.client import Client
     from shapedb.materials import material_by_name
     from shapedb.meshfile import load_mesh_file
-    from shapedb.sound import default_impact, default_listener, sound_model, synthesize, write_wav
+    from shapedb.sound import one_hit, write_wav
 
     material = material_by_name(args.material)
     vertices, faces = load_mesh_file(args.mesh)
     with Client(args.url, timeout=args.timeout) as client:
         res = client.match(vertices, faces, include_physics=True)
     ph = res.physics_in_query_frame(material.density)
-    moments = ph.radiation_moments
-    if moments is None:
-        raise ValueError("the matched entry's physics carries no radiation moments")
-    if args.point is None:
-        point, inward = default_impact(vertices, faces, ph.center)
-    else:
-        point, inward = np.asarray(args.point, dtype=np.float64), None
-    if args.impulse is not None:
-        impulse = np.asarray(args.impulse, dtype=np.float64)
-    elif inward is not None:
-        impulse = DEFAULT_IMPULSE * inward
-    else:
-        impulse = DEFAULT_IMPULSE * (ph.center - point) / max(float(np.linalg.norm(ph.center - point)), 1e-300)
-    listener = default_listener(moments) if args.listener is None else np.asarray(args.listener, dtype=np.float64)
-    model = sound_model(ph, listener, material, n_modes=args.modes)
-    samples = synthesize(model, point[None], impulse[None], [0.0], args.duration, args.rate)
+    hit = one_hit(ph, material, args.duration, args.rate, surface=(vertices, faces), point=args.point,
+                  impulse=args.impulse, listener=args.listener, n_modes=args.modes)
+    samples, point, impulse, listener = hit.samples, hit.point, hit.impulse, hit.listener
     write_wav(args.out, samples, args.rate)
-    ringing = model.frequencies_hz[model.rings & (model.omega_d < np.pi * args.rate)]
+    ringing = hit.ringing_hz
     out = {"entry_id": res.entry_id, "distance": res.distance, "material": material.name,
            "frequencies_hz": ringing.tolist(), "point": point.tolist(), "impulse": impulse.tolist(),
            "listener": listener.tolist(), "peak_pa": float(np.max(np.abs(samples))), "out": str(args.out),
@@ -96,7 +79,7 @@ def _sound(args: argparse.Namespace) -> int:
 
 def _register_sound(sub: argparse._SubParsersAction) -> None:
     from shapedb.materials import MATERIALS
-    from shapedb.sound import DEFAULT_SAMPLE_RATE
+    from shapedb.sound import DEFAULT_IMPULSE, DEFAULT_SAMPLE_RATE
 
     p = sub.add_parser("sound", help="the sound of one hit on a mesh, from the matched entry's modes (WAV)")
     p.add_argument("mesh", help="mesh file (OBJ, STL, PLY, OFF, GLB)")

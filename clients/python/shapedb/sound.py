@@ -249,6 +249,69 @@ def default_listener(moments: RadiationMoments, direction: ArrayLike = DEFAULT_D
     return moments.center + LISTENER_RADII * moments.radius * d / np.linalg.norm(d)
 
 
+#: Default impulse of :func:`one_hit`, in N s (a light tap).
+DEFAULT_IMPULSE = 0.01
+
+
+@dataclass(frozen=True)
+class Hit:
+    """One synthesized hit (:func:`one_hit`): the pressure at the listener and what made it.
+
+    samples (n,) float64 Pa; model the :class:`ModalSoundModel`; point (3,), impulse (3,) N s and
+    listener (3,) float64, in the physics' frame; sample_rate int.
+    """
+
+    samples: np.ndarray
+    model: ModalSoundModel
+    point: np.ndarray
+    impulse: np.ndarray
+    listener: np.ndarray
+    sample_rate: int
+
+    @property
+    def ringing_hz(self) -> np.ndarray:
+        """Frequencies (k,) float64 of the modes heard: ringing and below the Nyquist frequency."""
+        m = self.model
+        return m.frequencies_hz[m.rings & (m.omega_d < np.pi * self.sample_rate)]
+
+
+def one_hit(physics: Physics, material: DampedMaterial | str = "steel", duration: float = 2.0,
+            sample_rate: int = DEFAULT_SAMPLE_RATE, surface: tuple[ArrayLike, ArrayLike] | None = None,
+            point: ArrayLike | None = None, impulse: ArrayLike | None = None, listener: ArrayLike | None = None,
+            n_modes: int | None = None) -> Hit:
+    """The sound of one hit at time 0 on ``physics`` (its frame; the query frame for real sizes).
+
+    Defaults: the point of :func:`default_impact` on ``surface`` ((vertices (n, 3), faces (m, 3)),
+    the query's mesh; the entry's surface when None), struck with :data:`DEFAULT_IMPULSE` along its
+    inward normal (toward the centre when ``point`` is given without ``impulse``); the listener
+    of :func:`default_listener`. ``physics`` must carry its radiation moments (payload format 3).
+    """
+    moments = physics.radiation_moments
+    if moments is None:
+        raise SoundInputError("the physics carries no radiation moments (payload format 3)")
+    verts, faces = surface if surface is not None else (physics.surface_vertices, physics.surface_faces)
+    inward = None
+    if point is None:
+        p, inward = default_impact(verts, faces, physics.center)
+    else:
+        p = check_array(point, "point", (3,))
+    if impulse is not None:
+        j = check_array(impulse, "impulse", (3,))
+    else:
+        if inward is None:
+            toward = np.asarray(physics.center, dtype=np.float64) - p
+            norm = float(np.linalg.norm(toward))
+            if not norm > 0:
+                raise SoundInputError("the point is the centre: give an impulse")
+            inward = toward / norm
+        j = DEFAULT_IMPULSE * inward
+    lis = default_listener(moments) if listener is None else check_array(listener, "listener", (3,))
+    sample_rate = _check_rate(sample_rate)
+    model = sound_model(physics, lis, material, n_modes=n_modes)
+    samples = synthesize(model, p[None], j[None], [0.0], duration, sample_rate)
+    return Hit(samples, model, p, j, lis, sample_rate)
+
+
 def _check_rate(sample_rate: object) -> int:
     if (isinstance(sample_rate, bool) or not isinstance(sample_rate, (int, np.integer))
             or not 1 <= sample_rate <= MAX_SAMPLE_RATE):
