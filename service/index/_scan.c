@@ -259,7 +259,7 @@ static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
     return c;
 }
 
-/* Common cells of a pair's centroid sum between two early-abandon tests. */
+/* Rows of a pair's centroid sum between two early-abandon tests. */
 #define CHUNK 16
 
 /* Most entries evaluated per round (the scratch arrays are ROUND x frames). */
@@ -267,10 +267,8 @@ static inline int64_t and_count(const uint64_t *a, const uint64_t *b, int w)
 
 /* Eq. 6 for the pairs of entry p not ruled out; offers the entry's best frame.
  * low[f], com[f]: the occupancy bound and |A and Q_f| of each frame.
- * The centroid sum runs over the common cells (the set bits of A and Q_f, increasing):
- * a cell the query lacks adds +0.0 to a sum >= +0.0, which leaves its bits as they are,
- * so skipping those cells gives the sum of every row in increasing cell order. The
- * entry's row of a cell is its rank among the entry's set bits (no cell array is held). */
+ * The centroid sum runs over the entry's rows in increasing cell order; the cell of
+ * row r is the r-th set bit of the entry's words (no cell array is held). */
 static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t p, const double *low,
                                  const int64_t *com, TopK *top, Stats *st)
 {
@@ -289,35 +287,35 @@ static inline void eval_improved(const VoxelScan *x, const Query *q, Py_ssize_t 
         const int64_t ab = q->qa[f] + b;
         const double xr = (double)(ab - 2 * com[f]), den = (double)(ab > 1 ? ab : 1);
         const int32_t *row = q->row + (size_t)f * nc;
-        const uint64_t *qw = q->words + (size_t)f * w;
         double sum = 0.0;
         int abandoned = 0, since = 0;
-        int64_t base = 0; /* the entry's set bits in the words before word i */
-        for (int i = 0; i < w && !abandoned; i++) {
-            const uint64_t e = ew[i];
-            for (uint64_t c = e & qw[i]; c; c &= c - 1) {
-                const int bit = __builtin_ctzll(c);
-                const int64_t er = base + __builtin_popcountll(e & ((UINT64_C(1) << bit) - 1));
-                const double *qc = q->coords + 3 * (size_t)row[64 * i + bit];
-                const float *ec = ec0 + 3 * (size_t)er;
-                const double dx = qc[0] - (double)ec[0];
-                const double dy = qc[1] - (double)ec[1];
-                const double dz = qc[2] - (double)ec[2];
-                sum += sqrt(dx * dx + dy * dy + dz * dz);
-                if (++since == CHUNK) {
-                    /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
-                     * terms never decreases, nor does d as a function of it (every step is
-                     * a correctly rounded, monotone operation): once d of the partial sum
-                     * rules the pair out, so does the full d. */
-                    since = 0;
-                    const double partial = (xr + sum / sqrt3) / den;
-                    if (partial > thr || partial >= best) {
-                        abandoned = 1;
-                        break;
+        if (com[f] > 0) {
+            int64_t r = 0; /* the entry's row: the rank of its cell among the entry's set bits */
+            for (int i = 0; i < w && !abandoned; i++) {
+                for (uint64_t e = ew[i]; e; e &= e - 1, r++) {
+                    /* Branch-free: a cell the query lacks reads the query's row 0 (there is one:
+                     * com[f] > 0) and adds +0.0, which leaves the sum's bits as they are. */
+                    const int32_t qr = row[64 * i + __builtin_ctzll(e)];
+                    const double *qc = q->coords + 3 * (size_t)(qr & ~(qr >> 31));
+                    const float *ec = ec0 + 3 * (size_t)r;
+                    const double dx = qc[0] - (double)ec[0];
+                    const double dy = qc[1] - (double)ec[1];
+                    const double dz = qc[2] - (double)ec[2];
+                    sum += sqrt(dx * dx + dy * dy + dz * dz) * (double)(qr >= 0);
+                    if (++since == CHUNK) {
+                        /* Early abandon: the terms are >= 0, and a rounded sum of non-negative
+                         * terms never decreases, nor does d as a function of it (every step is
+                         * a correctly rounded, monotone operation): once d of the partial sum
+                         * rules the pair out, so does the full d. */
+                        since = 0;
+                        const double partial = (xr + sum / sqrt3) / den;
+                        if (partial > thr || partial >= best) {
+                            abandoned = 1;
+                            break;
+                        }
                     }
                 }
             }
-            base += __builtin_popcountll(e);
         }
         st->terms++;
         if (abandoned)
