@@ -177,9 +177,11 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
 
     Returns
     -------
-    Physics, still in the normalized frame, without sensitivities (they
-    describe the unstretched entry); its mode shapes are the mixing's
-    float64 (not rounded back to the payload's float32).
+    Physics, still in the normalized frame, without sensitivities and
+    radiation moments (they describe the unstretched entry; the surface link
+    stays valid, so :func:`shapedb.radiation.physics_moments` recomputes the
+    moments); its mode shapes are the mixing's float64 (not rounded back to
+    the payload's float32).
     """
     if ph.frame != "normalized":
         raise ValueError("stretch_physics applies to normalized physics")
@@ -203,6 +205,7 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
         pieces=[(v * s, f) for v, f in ph.pieces],
         primitives=[stretch_primitive(p, s) for p in ph.primitives],
         sensitivities=None,
+        radiation_moments=None,
     )
 
 
