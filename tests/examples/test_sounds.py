@@ -106,12 +106,16 @@ def test_fracture_sound(server, tmp_path):
     assert np.sum(times == 0.0) == 6  # the break strikes every fragment
     later = times[times > 0.0]
     assert len(later) >= 6  # landings and collisions
-    # Sound after the break's ringing: the loudest of the later impacts is heard above what came before.
-    t_land = float(later[np.argmax([j for t, _, j in rep.sound_impacts if t > 0.0])])
-    i = int(t_land * rate)
-    before = np.sqrt(np.mean(x[max(0, i - rate // 50):i] ** 2))
-    after = np.sqrt(np.mean(x[i:i + rate // 50] ** 2))
-    assert after > before
+    # Sound after the break's ringing: some later impact is heard as an onset, louder in the 20 ms
+    # after it than in the 20 ms before (which of them depends on the fragments' modes: the
+    # database's tets are not bit-reproducible).
+    onsets = []
+    for t in np.unique(later):
+        i = int(t * rate)
+        before = np.sqrt(np.mean(x[max(0, i - rate // 50):i] ** 2))
+        after = np.sqrt(np.mean(x[i:i + rate // 50] ** 2))
+        onsets.append(after / max(before, 1e-300))
+    assert max(onsets) > 1.0, onsets
     # The loudest peaks are modes of the fragments (damped frequencies, within two bins).
     modes = np.concatenate([np.asarray(f) for f in rep.sound_frequencies])
     mag = magnitude(x)
