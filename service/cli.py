@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import signal
@@ -51,6 +52,26 @@ def _serve(args) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
+#: glibc malloc arenas of a server process (``MALLOC_ARENA_MAX``) unless the environment sets
+#: it: glibc's default (8 per core) lets the threadpool's arenas grow a worker's RSS by
+#: megabytes a minute under mixed load with no leak behind it (docs/performance.md, "Soak").
+MALLOC_ARENAS = 2
+#: mallopt's parameter number of the arena limit (glibc's malloc.h).
+M_ARENA_MAX = -8
+
+
+def _limit_malloc_arenas() -> None:
+    """Cap glibc's malloc arenas at :data:`MALLOC_ARENAS` for the workers (their environment)
+    and for this process (``mallopt``; a single-worker server runs in it). Only where glibc
+    provides ``mallopt``; an explicit ``MALLOC_ARENA_MAX`` wins."""
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return
+    os.environ["MALLOC_ARENA_MAX"] = str(MALLOC_ARENAS)
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)  # absent outside glibc
+    if mallopt is not None:
+        mallopt(M_ARENA_MAX, MALLOC_ARENAS)
+
+
 def _serve_until_stopped(args) -> int:
     import uvicorn
 
@@ -71,6 +92,7 @@ def _serve_until_stopped(args) -> int:
     if db_root:
         env["SHAPEDB_DB_ROOT"] = db_root
     os.environ.update(env)
+    _limit_malloc_arenas()
     settings = Settings()  # fails here, with the setting named, before any worker starts
     if settings.pointer_path is not None:
         # A fresh `serve` starts from --db: point the workers at it (a respawned
