@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shapedb.materials import material_by_name
 from tests.liveserver import REPO, Server
 from tests.tinydb import tiny_db_path
 
@@ -62,8 +63,11 @@ def test_one_hit_is_a_wav_ringing_at_the_modes(server, tmp_path, material):
     freqs = np.asarray(info["frequencies_hz"])
     assert len(freqs) >= 1 and info["peak_pa"] > 0
     bin_hz = rate / len(x)
-    for peak in spectral_peaks(x, rate, 3):  # the strongest peaks are modes (damped: within a bin or two)
-        assert np.min(np.abs(freqs - peak)) <= 2 * bin_hz, (peak, freqs[:8])
+    # The strongest peaks are modes. A damped mode's line has a half-power half-width of zeta f, and its
+    # neighbours' tails can move the maximum anywhere inside it (wood near 1.5 kHz: about 20 Hz).
+    half_width = material_by_name(material).damping_ratio(2 * np.pi * freqs) * freqs
+    for peak in spectral_peaks(x, rate, 3):
+        assert np.any(np.abs(freqs - peak) <= half_width + 2 * bin_hz), (peak, freqs[:8], half_width[:8])
     if shutil.which("sox") is None:
         if os.environ.get("CI") == "true":
             pytest.fail("sox is not installed")
