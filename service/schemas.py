@@ -115,6 +115,8 @@ MATCH_LIST_ARRAYS = (("T",), ("T_inv",), ("query_mass", "center"), ("query_mass"
                      ("physics", "mass", "surface_inertia"), ("physics", "modes", "frequencies_hz"),
                      ("physics", "modes", "eigenvalues"))
 ENTRY_LIST_ARRAYS = (("meta", "source", "T"), ("meta", "frequencies_hz"))
+#: ... and in each summary of ``GET /v1/entries``.
+SUMMARY_LIST_ARRAYS = (("frequencies_hz",),)
 
 
 class DatabaseRef(BaseModel):
@@ -236,3 +238,24 @@ class InfoResponse(BaseModel):
     files: FilesState
     readers: ReadersInfo
     build: BuildProgress | None = None
+
+
+class EntrySummary(BaseModel):
+    """One entry of ``GET /v1/entries``: fields of its meta record (docs/database.md, "Meta record")."""
+    entry_id: int
+    name: str | None
+    family: str | None
+    params: dict[str, Any]
+    counts: dict[str, int]
+    frequencies_hz: Vector | None
+
+
+class EntryListResponse(BaseModel):
+    """``GET /v1/entries``: a page of the entries (id order), of one family or of all; ``total``
+    counts the entries of the filter."""
+    database: DatabaseRef
+    family: str | None
+    total: int
+    offset: int
+    limit: int
+    entries: list[EntrySummary]

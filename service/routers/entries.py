@@ -1,5 +1,5 @@
-"""GET /v1/entries/{id} (metadata), GET /v1/entries/{id}/physics (raw payload, ETag) and
-GET /v1/entries/{id}/sound (one hit, audio/wav)."""
+"""GET /v1/entries (a page of the entries, filtered by family), GET /v1/entries/{id} (metadata),
+GET /v1/entries/{id}/physics (raw payload, ETag) and GET /v1/entries/{id}/sound (one hit, audio/wav)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from fastapi.responses import Response
 
 from service.codecs import MSGPACK, arrays_as_lists, encode_response, wants_msgpack
 from service.deps import DbDep, EntryId, SettingsDep
+from service.entry_list import DEFAULT_LIMIT, MAX_LIMIT, list_entries
 from service.openapi import errors, msgpack_too
-from service.schemas import ENTRY_LIST_ARRAYS, physics_ref
+from service.schemas import ENTRY_LIST_ARRAYS, SUMMARY_LIST_ARRAYS, EntryListResponse, physics_ref
 from service.sound import entry_sound
 from shapedb.sound import DEFAULT_SAMPLE_RATE
 
@@ -30,6 +31,21 @@ def _etag_matches(header: str | None, etag: str) -> bool:
 
 # Sync handlers: FastAPI runs them in the threadpool, so LMDB page faults do
 # not stall the event loop.
+@router.get("", response_model=EntryListResponse,
+            responses={**msgpack_too(EntryListResponse), **errors(422, 503)})
+def entries(db: DbDep, request: Request,
+            family: Annotated[str | None, Query(min_length=1, max_length=128,
+                                                description="a family of the manifest")] = None,
+            limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="entries per page")] = DEFAULT_LIMIT,
+            offset: Annotated[int, Query(ge=0, le=2**63 - 1, description="entries skipped")] = 0,
+            arrays: Literal["typed", "lists"] = "typed"):
+    """A page of the entries in id order, of one family or of all (docs/api.md, "GET /v1/entries")."""
+    tree = list_entries(db, family, limit, offset)
+    if arrays == "lists" and not wants_msgpack(request):
+        tree["entries"] = [arrays_as_lists(e, SUMMARY_LIST_ARRAYS) for e in tree["entries"]]
+    return encode_response(request, tree)
+
+
 @router.get("/{entry_id}", responses={**msgpack_too(), **errors(404, 422, 503)})
 def entry(entry_id: EntryId, db: DbDep, request: Request, arrays: Literal["typed", "lists"] = "typed"):
     """An entry's metadata; ``arrays=lists``: its small arrays as nested lists in JSON (docs/api.md, "Arrays")."""

@@ -1,0 +1,116 @@
+"""GET /v1/entries on a real uvicorn server (the tiny database): the pages walk every entry in id
+order, once; a family filter keeps exactly that family's entries; each summary is the entry's
+meta record as the store reads it; bad parameters and an unknown family are typed 422s.
+
+The reference is the database read with the store's own reader (ids and meta records), not the
+route's code.
+"""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+from support import Server, make_root
+
+from shapedb.wire import decode_array
+from store import DatabaseReader
+
+MSGPACK = "application/msgpack"
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """(server, {entry id: meta record}, manifest) of a copy of the tiny database."""
+    root, db = make_root(tmp_path_factory.mktemp("entries_list"))
+    r = DatabaseReader(str(db))
+    metas = {i: r.meta(i) for i, _ in r.iter_descriptors()}
+    manifest = r.manifest
+    r.close()
+    with Server(db, root) as s:
+        yield s, metas, manifest
+
+
+@pytest.fixture(scope="module")
+def http(served):
+    with served[0].client() as c:
+        yield c
+
+
+def walk(http, limit, **params):
+    """Every page of GET /v1/entries at ``limit`` per page: (the summaries, the totals seen)."""
+    out, totals, offset = [], set(), 0
+    while True:
+        r = http.get("/v1/entries", params={"limit": limit, "offset": offset, "arrays": "lists", **params})
+        assert r.status_code == 200, r.text
+        page = r.json()
+        assert (page["offset"], page["limit"]) == (offset, limit)
+        totals.add(page["total"])
+        out += page["entries"]
+        if not page["entries"]:
+            return out, totals
+        offset += limit
+
+
+def test_pages_walk_every_entry_in_id_order_once(served, http):
+    _, metas, manifest = served
+    got, totals = walk(http, 7)
+    assert [e["entry_id"] for e in got] == sorted(metas)
+    assert totals == {len(metas)} == {http.get("/v1/info").json()["entries"]}
+    first = http.get("/v1/entries").json()
+    assert first["database"]["version"] == manifest["checksum"]
+    assert len(first["entries"]) == min(50, len(metas)) and first["family"] is None
+
+
+def test_summary_is_the_meta_record(served, http):
+    _, metas, _ = served
+    got, _ = walk(http, 1000)
+    for e in got:
+        m = metas[e["entry_id"]]
+        assert (e["name"], e["family"], e["params"], e["counts"]) == (m["name"], m["family"], m["params"], m["counts"])
+        assert e["frequencies_hz"] == decode_array(m["frequencies_hz"]).tolist()
+
+
+def test_typed_and_msgpack_forms_carry_the_same_frequencies(served, http):
+    _, metas, _ = served
+    typed = http.get("/v1/entries", params={"limit": 5}).json()["entries"]
+    packed = msgpack.unpackb(http.get("/v1/entries", params={"limit": 5, "arrays": "lists"},
+                                      headers={"Accept": MSGPACK}).content)["entries"]
+    for t, p in zip(typed, packed):
+        want = decode_array(metas[t["entry_id"]]["frequencies_hz"])
+        np.testing.assert_array_equal(decode_array(t["frequencies_hz"]), want)  # base64 in JSON
+        np.testing.assert_array_equal(decode_array(p["frequencies_hz"]), want)  # bin in msgpack
+
+
+def test_family_filter_keeps_exactly_that_family(served, http):
+    _, metas, manifest = served
+    assert manifest["families"]
+    for family in manifest["families"]:
+        got, totals = walk(http, 4, family=family)
+        want = sorted(i for i, m in metas.items() if m["family"] == family)
+        assert [e["entry_id"] for e in got] == want
+        assert totals == {len(want)}
+        assert {e["family"] for e in got} <= {family}
+
+
+def test_offset_past_the_end_is_an_empty_page(served, http):
+    _, metas, _ = served
+    page = http.get("/v1/entries", params={"offset": len(metas) + 10}).json()
+    assert page["entries"] == [] and page["total"] == len(metas)
+
+
+@pytest.mark.parametrize("params", [{"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"},
+                                    {"family": ""}, {"arrays": "csv"}])
+def test_bad_parameters_are_invalid_request(http, params):
+    r = http.get("/v1/entries", params=params)
+    assert r.status_code == 422
+    assert r.json()["error"]["code"] == "invalid_request"
+
+
+def test_unknown_family_is_invalid_request_naming_the_families(served, http):
+    _, _, manifest = served
+    r = http.get("/v1/entries", params={"family": "no-such-family"})
+    assert r.status_code == 422
+    err = r.json()["error"]
+    assert err["code"] == "invalid_request" and "no-such-family" in err["message"]
+    assert all(f in err["message"] for f in manifest["families"])
