@@ -127,7 +127,8 @@ def summarize(physics_n, T, query_volume, adapt="similarity", moments=None, matc
     query_volume : float, the query's exact volume
     adapt : one of :func:`adapt_modes`
     moments : (3,) float64, the query's normalized principal moments (what the affine adaptation needs)
-    match : (kind, distance) of the match, or None: the adaptation's distance guard (as the service applies it)
+    match : (kind, distance) or (kind, distance, genus) of the match, or None: the adaptation's distance
+        and topology guards (as the service applies them; genus is the query's)
     """
     T = np.asarray(T, dtype=np.float64)
     if adapt not in adapt_modes():
@@ -137,8 +138,8 @@ def summarize(physics_n, T, query_volume, adapt="similarity", moments=None, matc
     elif adapt == "similarity":
         ph = physics_n.in_query_frame(T, adapt="similarity")
     else:
-        kind, distance = match if match is not None else (None, None)
-        ph = physics_n.in_query_frame(T, moments=moments, adapt=adapt, kind=kind, distance=distance)
+        kind, distance, genus = (tuple(match) + (None,))[:3] if match is not None else (None, None, None)
+        ph = physics_n.in_query_frame(T, moments=moments, adapt=adapt, kind=kind, distance=distance, genus=genus)
     inertia = np.asarray(ph.inertia, dtype=np.float64)  # at the material density, about the centre
     info = getattr(ph, "adaptation", None)
     return PhysicsSummary(np.linalg.eigvalsh((inertia + inertia.T) / 2), inertia,

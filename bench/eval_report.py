@@ -122,12 +122,13 @@ def _physics_tables(results):
          "centre of mass, in the query's frame) and max relative error of the principal moments; frequency: "
          "mean over the first 6 modes of |f - f_gt| / f_gt, and of |1200 log2(f / f_gt)| in cents; IoU: the "
          "entry's surface adapted into the query's frame against the query.\n",
-         "*Stretch applied / too large / too far*: queries where the affine adaptation applied its residual "
-         "stretch, where it declined one beyond its limit, and where it declined because the match's "
-         "descriptor distance exceeded its limit (`shapedb.adapt`; the oracle has no distance).\n",
+         "*Stretch applied / too large / too far / genus*: queries where the affine adaptation applied its "
+         "residual stretch, where it declined one beyond its limit, where it declined because the match's "
+         "descriptor distance exceeded its limit, and where it declined because the entry's genus differs from "
+         "the query's (`shapedb.adapt`; the oracle has no distance and is not checked for its genus).\n",
          "| set | answer | adaptation | n (GT converged) | inertia tensor med / p90 | principal med / p90 | "
          "freq med / p90 | cents med / p90 | adapted IoU med / p10 | answer's own inertia med | "
-         "stretch applied / too large / too far |",
+         "stretch applied / too large / too far / genus |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in sets_present(results):
         for who in ("default", "oracle"):
@@ -142,7 +143,8 @@ def _physics_tables(results):
                          f"{_f(st['freq_median'], True)} / {_f(st['freq_p90'], True)} | "
                          f"{_f(st['cents_median'])} / {_f(st['cents_p90'])} | "
                          f"{_f(st['iou_median'])} / {_f(st['iou_p10'])} | {_f(st['own_inertia_median'], True)} | "
-                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} / {st['stretch_too_far']} |"
+                         + (f"{st['stretch_applied']} / {st['stretch_too_large']} / {st['stretch_too_far']} / "
+                            f"{st.get('stretch_topology', 0)} |"
                             if adapt == "affine" else "- |"))
     L.append("")
     return L

@@ -71,7 +71,8 @@ def lookup_physics(q, index, row_ids, reader, grid, density):
     entry = int(row_ids[hit.entry_id])
     T = desc.frames[hit.frame_index].T
     ph = decode_physics(reader.payload_bytes(entry)).in_query_frame(
-        T, density=density, moments=desc.moments, kind="improved_voxel", distance=float(hit.distance))
+        T, density=density, moments=desc.moments, kind="improved_voxel", distance=float(hit.distance),
+        genus=desc.genus)
     return entry, float(hit.distance), ph
 
 

@@ -101,6 +101,7 @@ def answer_stats(results, set_name, adapt, who="default"):
     out["stretch_applied"] = sum(bool(x.get("applied")) for x in stretched)
     out["stretch_too_large"] = sum(bool(x.get("too_large")) for x in stretched)
     out["stretch_too_far"] = sum(bool(x.get("too_far")) for x in stretched)
+    out["stretch_topology"] = sum(bool(x.get("topology_mismatch")) for x in stretched)
     return out
 
 

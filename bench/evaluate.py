@@ -127,8 +127,8 @@ def physics_of(blob, T, moments, q, gt, iou_n, match=None):
     """Errors, adapted IoU and stretch of one entry's payload per adaptation: dict adapt -> dict.
 
     moments : (3,) float64, the query's normalized principal moments (for the affine adaptation)
-    match : (kind, distance) of the answer, for the adaptation's distance guard; None for the oracle
-        (an entry no search returned has no distance)
+    match : (kind, distance, query genus) of the answer, for the adaptation's distance and topology
+        guards; None for the oracle (an entry no search returned has no distance)
     """
     out = {}
     for adapt in adapt_modes():
@@ -188,7 +188,7 @@ def evaluate_query(q, gt, entries, table, variants, indexes, reader, iou_n, coar
                "entry_genus": entries.topology(row)["genus"]}
         blob = reader.payload_bytes(int(entries.ids[row]))
         if var.label == default:
-            rec["physics"] = physics_of(blob, Ts[fr], moments, q, gt, iou_n, match=(var.kind, dist))
+            rec["physics"] = physics_of(blob, Ts[fr], moments, q, gt, iou_n, match=(var.kind, dist, q_genus))
             rec["errors"] = rec["physics"]["similarity"]["errors"]
         else:
             rec["errors"] = errors(lookup_summary(blob, Ts[fr], gt.mass["volume"]), gt)

@@ -206,7 +206,7 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
         else:
             ph = stored_physics(blob, entry_id).in_query_frame(T, density=o.density, moments=d.moments,
                                                                adapt=o.adapt, kind=vi.kind,
-                                                               distance=best["distance"])
+                                                               distance=best["distance"], genus=d.genus)
             if o.include_physics:
                 physics = encode_physics(ph, binary=True)
             if want_link:

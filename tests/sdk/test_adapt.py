@@ -7,13 +7,14 @@ direct quadratic-element solve on the query's own tetrahedra.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from builder.pipeline import run_task
 from builder.shapes import Task, make_shape
-from shapedb.adapt import MAX_LOG_STRETCH, stretch_physics, stretch_primitive
+from shapedb.adapt import MAX_LOG_STRETCH, entry_genus, stretch_physics, stretch_primitive
 from shapedb.geometry import describe, prepare_solid
 from shapedb.payload import decode_physics
 from tests.conftest import rotation_from_quaternion
@@ -213,6 +214,34 @@ def test_a_far_match_is_not_stretched(case):
     assert far.adaptation.too_far and not far.adaptation.applied
     assert moment.adaptation.applied
     assert np.array_equal(far.frequencies_hz, ph.in_query_frame(T, adapt="similarity").frequencies_hz)
+
+
+def test_an_entry_of_another_genus_is_not_stretched(case):
+    """A stretch keeps the topology: with the query's genus known and different from the entry's
+    (the genus of its stored surface), the similarity answers and the adaptation says why; the same
+    genus, or an unknown one, is stretched as before."""
+    ph, _, _, desc = case
+    T = desc.frames[0].T
+    assert desc.genus == 0 and entry_genus(ph) == 0
+    kw = dict(moments=desc.moments, kind="improved_voxel", distance=0.05)
+    same = ph.in_query_frame(T, genus=desc.genus, **kw)
+    unknown = ph.in_query_frame(T, **kw)
+    other = ph.in_query_frame(T, genus=1, **kw)
+    assert same.adaptation.applied and not same.adaptation.topology_mismatch
+    assert np.array_equal(same.frequencies_hz, unknown.frequencies_hz)
+    assert other.adaptation.topology_mismatch and not other.adaptation.applied
+    assert other.adaptation.as_dict()["topology_mismatch"] is True
+    assert np.array_equal(other.frequencies_hz, ph.in_query_frame(T, adapt="similarity").frequencies_hz)
+
+
+def test_entry_genus_counts_the_holes_of_the_stored_surface():
+    """entry_genus against the surface's own Euler characteristic: a torus entry has genus 1."""
+    res = run_task(_task("torus", {"r": 0.5, "b": 1.0}))
+    assert res.ok, res.reason
+    torus = decode_physics(res.records[2])
+    assert entry_genus(torus) == 1
+    broken = replace(torus, surface_faces=torus.surface_faces[1:])  # no longer closed
+    assert entry_genus(broken) is None
 
 
 def test_moments_no_solid_has_are_not_stretched(case):

@@ -30,8 +30,14 @@ stretched, and stretching it moves its frequencies about as often away from
 the query's as toward them (measured in docs/evaluation/report.md: with
 improved-voxel distances above 0.2, fragments and solids of no family, the
 stretch made the first-6 frequency error worse in about half of the
-queries; below it, better in all but one). The answer is then the
-similarity's, and :class:`Adaptation` says why. The identity stretch is not
+queries; below it, better in all but one). Nor is it applied when the
+query's genus is known and differs from the entry's (the genus of the
+entry's stored surface, ``shapedb.geometry.surface_topology``): a stretch
+keeps the topology, so an entry with another number of holes is not the
+query stretched, and its stretched spectrum is not the query's (a holed
+CAD part answered by a solid entry, docs/evaluation/report.md, was the
+real set's worst stretched answer). The answer is then the similarity's,
+and :class:`Adaptation` says why. The identity stretch is not
 applied at all, so the answer is bit for bit the similarity's.
 """
 
@@ -44,6 +50,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from shapedb.geometry.topology import surface_topology
 from shapedb.stretch import (
     check_stretch,
     second_moment_tensor,
@@ -78,6 +85,7 @@ class Adaptation:
     applied : bool, whether the stretch was applied
     too_large : bool, the residual stretch exceeded ``MAX_LOG_STRETCH`` (so it was not applied)
     too_far : bool, the match's distance exceeded ``MAX_DISTANCE`` (so it was not applied)
+    topology_mismatch : bool, the query's genus differs from the entry's (so it was not applied)
     """
 
     mode: str = "similarity"
@@ -86,12 +94,14 @@ class Adaptation:
     applied: bool = False
     too_large: bool = False
     too_far: bool = False
+    topology_mismatch: bool = False
 
     def as_dict(self) -> dict:
         """Plain values (lists of floats) for the wire."""
         return {"mode": self.mode, "residual_stretch": [float(x) for x in self.residual_stretch],
                 "stretch": [float(x) for x in self.stretch], "applied": bool(self.applied),
-                "too_large": bool(self.too_large), "too_far": bool(self.too_far)}
+                "too_large": bool(self.too_large), "too_far": bool(self.too_far),
+                "topology_mismatch": bool(self.topology_mismatch)}
 
 
 def check_moments(moments: ArrayLike) -> np.ndarray:
@@ -209,8 +219,16 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
     )
 
 
+def entry_genus(ph: Physics) -> int | None:
+    """Genus of the entry's stored surface (int), or None if it is not a closed orientable one."""
+    try:
+        return int(surface_topology(ph.surface_faces, len(ph.surface_vertices))[1])
+    except ValueError:
+        return None
+
+
 def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str = "affine", kind: str | None = None,
-                     distance: float | None = None) -> Physics:
+                     distance: float | None = None, genus: int | None = None) -> Physics:
     """The entry mapped onto the query's shape in the normalized frame (before the similarity).
 
     Parameters
@@ -221,6 +239,7 @@ def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str =
         similarity is possible.
     adapt : str, ``affine`` or ``similarity``
     kind, distance : the match's descriptor kind and distance, optional (the distance guard)
+    genus : int, optional, the query's genus (its descriptor's); None: unknown, no topology guard
 
     Returns
     -------
@@ -235,8 +254,12 @@ def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str =
         return replace(ph, adaptation=Adaptation(mode=adapt))
     too_large = stretch_magnitude(a) > MAX_LOG_STRETCH
     too_far = distance is not None and kind in MAX_DISTANCE and float(distance) > MAX_DISTANCE[kind]
-    if too_large or too_far or np.all(a == 1.0):
+    mismatch = False
+    if not (too_large or too_far) and genus is not None:
+        own = entry_genus(ph)
+        mismatch = own is not None and own != int(genus)
+    if too_large or too_far or mismatch or np.all(a == 1.0):
         return replace(ph, adaptation=Adaptation(mode=adapt, residual_stretch=a, too_large=too_large,
-                                                 too_far=too_far))
+                                                 too_far=too_far, topology_mismatch=mismatch))
     out = stretch_physics(ph, a)
     return replace(out, adaptation=Adaptation(mode=adapt, residual_stretch=a, stretch=a, applied=True))

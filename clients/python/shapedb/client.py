@@ -65,30 +65,32 @@ class _Common:
 
     def _match_body(self, vertices: ArrayLike | None, faces: ArrayLike | None, descriptor: Descriptor | None,
                     local: bool, kind: str, occupancy: str, mode: str, include_physics: bool,
-                    extra: dict[str, Any]) -> dict[str, Any]:
+                    extra: dict[str, Any]) -> tuple[dict[str, Any], int | None]:
+        """(request body, the query's genus when this client knows it: from the descriptor sent)."""
         opts = dict(kind=kind if descriptor is None else descriptor.kind,
                     occupancy=occupancy if descriptor is None else descriptor.occupancy,
                     mode=mode, include_physics=include_physics, **extra)
         if descriptor is None and local and vertices is not None and faces is not None:
             descriptor = messages.local_descriptor(vertices, faces, opts["kind"], opts["occupancy"], self.grid)
         if descriptor is not None:
-            return messages.descriptor_query(descriptor, self._binary, **opts)
+            return messages.descriptor_query(descriptor, self._binary, **opts), descriptor.genus
         if vertices is None or faces is None:
             raise MeshShapeError("a match needs vertices (n, 3) and faces (m, 3), or a descriptor")
-        return messages.mesh_query(vertices, faces, self._binary, **opts)
+        return messages.mesh_query(vertices, faces, self._binary, **opts), None
 
     def _batch_body(self, meshes: Sequence[tuple[ArrayLike, ArrayLike]] | None,
                     descriptors: Sequence[Descriptor] | None, local: bool, kind: str, occupancy: str, mode: str,
-                    include_physics: bool, extra: dict[str, Any]) -> dict[str, Any]:
+                    include_physics: bool, extra: dict[str, Any]) -> tuple[dict[str, Any], list[int | None]]:
+        """(request body, each query's genus as :meth:`_match_body` knows it)."""
         if descriptors is not None:
-            queries = [self._match_body(None, None, d, local, kind, occupancy, mode, include_physics, extra)
-                       for d in descriptors]
+            parts = [self._match_body(None, None, d, local, kind, occupancy, mode, include_physics, extra)
+                     for d in descriptors]
         elif meshes is not None:
-            queries = [self._match_body(v, f, None, local, kind, occupancy, mode, include_physics, extra)
-                       for v, f in meshes]
+            parts = [self._match_body(v, f, None, local, kind, occupancy, mode, include_physics, extra)
+                     for v, f in meshes]
         else:
             raise TypeError("match_batch needs meshes or descriptors")
-        return {"queries": queries}
+        return {"queries": [body for body, _ in parts]}, [genus for _, genus in parts]
 
     def _physics_request(self, entry_id: int) -> tuple[str, dict[str, str], tuple[str, bytes] | None]:
         """(path, headers, cached) of a conditional physics fetch."""
@@ -192,8 +194,9 @@ class Client(_Common):
         -------
         MatchResult
         """
-        body = self._match_body(vertices, faces, descriptor, local, kind, occupancy, mode, include_physics, extra)
-        return messages.parse_match(self._post("/v1/match", body))
+        body, genus = self._match_body(vertices, faces, descriptor, local, kind, occupancy, mode, include_physics,
+                                       extra)
+        return messages.parse_match(self._post("/v1/match", body), genus)
 
     def match_batch(self, meshes: Sequence[tuple[ArrayLike, ArrayLike]] | None = None, *,
                     descriptors: Sequence[Descriptor] | None = None, local: bool = True,
@@ -205,9 +208,9 @@ class Client(_Common):
         slot of a query the server refused, its typed ServerError (returned, not raised,
         so one bad fragment does not lose the others).
         """
-        body = self._post("/v1/match/batch", self._batch_body(meshes, descriptors, local, kind, occupancy, mode,
-                                                              include_physics, extra))
-        return [messages.parse_batch_item(r) for r in body["results"]]
+        request, genera = self._batch_body(meshes, descriptors, local, kind, occupancy, mode, include_physics, extra)
+        body = self._post("/v1/match/batch", request)
+        return [messages.parse_batch_item(r, g) for r, g in zip(body["results"], genera)]
 
     def physics(self, entry_id: int) -> bytes:
         """The raw physics blob (bytes) of an entry, cached by its ETag."""
@@ -270,16 +273,17 @@ class AsyncClient(_Common):
                     descriptor: Descriptor | None = None, local: bool = True, kind: str = "improved_voxel",
                     occupancy: str = "surface", mode: str = "exact", include_physics: bool = True,
                     **extra: Any) -> MatchResult:
-        body = self._match_body(vertices, faces, descriptor, local, kind, occupancy, mode, include_physics, extra)
-        return messages.parse_match(await self._post("/v1/match", body))
+        body, genus = self._match_body(vertices, faces, descriptor, local, kind, occupancy, mode, include_physics,
+                                       extra)
+        return messages.parse_match(await self._post("/v1/match", body), genus)
 
     async def match_batch(self, meshes: Sequence[tuple[ArrayLike, ArrayLike]] | None = None, *,
                           descriptors: Sequence[Descriptor] | None = None, local: bool = True,
                           kind: str = "improved_voxel", occupancy: str = "surface", mode: str = "exact",
                           include_physics: bool = True, **extra: Any) -> list[MatchResult | ServerError]:
-        body = await self._post("/v1/match/batch", self._batch_body(meshes, descriptors, local, kind, occupancy,
-                                                                    mode, include_physics, extra))
-        return [messages.parse_batch_item(r) for r in body["results"]]
+        request, genera = self._batch_body(meshes, descriptors, local, kind, occupancy, mode, include_physics, extra)
+        body = await self._post("/v1/match/batch", request)
+        return [messages.parse_batch_item(r, g) for r, g in zip(body["results"], genera)]
 
     async def physics(self, entry_id: int) -> bytes:
         path, headers, cached = self._physics_request(entry_id)

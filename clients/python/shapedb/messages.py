@@ -89,14 +89,15 @@ def _blob(value: Any) -> bytes | None:
     return base64.b64decode(value)
 
 
-def parse_batch_item(obj: Any) -> MatchResult | ServerError:
-    """MatchResult, or the typed ServerError of a failed batch slot (not raised)."""
+def parse_batch_item(obj: Any, query_genus: int | None = None) -> MatchResult | ServerError:
+    """MatchResult (with the query's genus, when known), or the typed ServerError of a failed batch slot
+    (not raised)."""
     if isinstance(obj, dict) and "error" in obj and "entry_id" not in obj:
         try:
             raise_for_error(int(obj.get("status", 422)), obj)
         except ServerError as exc:
             return exc
-    return parse_match(obj)
+    return parse_match(obj, query_genus)
 
 
 def parse_query_mass(obj: Any) -> MassProperties | None:
@@ -107,8 +108,8 @@ def parse_query_mass(obj: Any) -> MassProperties | None:
                           decode_array(obj["inertia"], "query_mass.inertia", "<f8", (3, 3)))
 
 
-def parse_match(obj: Any) -> MatchResult:
-    """MatchResult from one response object."""
+def parse_match(obj: Any, query_genus: int | None = None) -> MatchResult:
+    """MatchResult from one response object; ``query_genus``: the query's genus, when the client knows it."""
     try:
         return MatchResult(
             entry_id=int(obj["entry_id"]),
@@ -124,6 +125,7 @@ def parse_match(obj: Any) -> MatchResult:
             physics_ref=obj.get("physics_ref"),
             search=dict(obj.get("search", {})),
             query_mass=parse_query_mass(obj.get("query_mass")),
+            query_genus=None if query_genus is None else int(query_genus),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise WireError(f"unexpected match response: {exc!r}") from None

@@ -93,7 +93,8 @@ class Physics:
         return self.density * self.volume
 
     def in_query_frame(self, T: ArrayLike, density: float | None = None, moments: ArrayLike | None = None,
-                       adapt: str = "affine", kind: str | None = None, distance: float | None = None) -> Physics:
+                       adapt: str = "affine", kind: str | None = None, distance: float | None = None,
+                       genus: int | None = None) -> Physics:
         """The same physics mapped onto the query, in the query's frame.
 
         Parameters
@@ -108,6 +109,8 @@ class Physics:
             similarity; see :mod:`shapedb.adapt`) or ``similarity`` (the paper's mapping)
         kind, distance : optional, the match's descriptor kind and distance; a match
             farther than ``shapedb.adapt.MAX_DISTANCE`` is not stretched
+        genus : int, optional, the query's genus (its descriptor's ``genus``); an entry of
+            another genus is not stretched (None: unknown, not checked)
 
         Returns
         -------
@@ -121,7 +124,7 @@ class Physics:
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
-        adapted = adapt_normalized(self, moments, adapt, kind, distance)
+        adapted = adapt_normalized(self, moments, adapt, kind, distance, genus)
         if adapted.adaptation is not None and adapted.adaptation.applied and self.radiation_moments is not None:
             fresh = None if self.surface_link is None else physics_moments(adapted, link=self.surface_link)
             adapted = replace(adapted, radiation_moments=fresh)

@@ -28,6 +28,9 @@ class MatchResult:
     query_mass : MassProperties or None, the query's own volume, centre and
         inertia at unit density in its frame (exact; ``query_mass.scaled(density)``
         gives mass and inertia at a density; None from an older service)
+    query_genus : int or None, the query's genus when the client computed or sent its
+        descriptor (None when the server described a mesh): the affine adaptation
+        does not stretch an entry of another genus
     """
 
     entry_id: int
@@ -43,6 +46,7 @@ class MatchResult:
     physics_ref: str | None = None
     search: dict[str, Any] = field(default_factory=dict)
     query_mass: MassProperties | None = None
+    query_genus: int | None = None
 
     @property
     def physics(self) -> Physics | None:
@@ -74,4 +78,4 @@ class MatchResult:
         if ph is None:
             raise ValueError("this result carries no physics; fetch it with Client.physics(entry_id)")
         return ph.in_query_frame(self.T, density, moments=self.query_moments, adapt=adapt, kind=self.kind,
-                                 distance=self.distance)
+                                 distance=self.distance, genus=self.query_genus)
