@@ -57,6 +57,7 @@ lint: $(VENV)/.installed
 
 test-python: $(VENV)/.installed $(VENV)/.scan $(VENV)/.cdescribe
 	bash docker/install-proxies.sh
+	bash tests/ui/install-browser.sh
 	$(PY) -m pytest -q
 
 # The service's compiled extension parses request bodies: its tests again,

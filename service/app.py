@@ -25,6 +25,7 @@ from service.handlers import LastResortMiddleware, install_handlers
 from service.loading import load_async, pointer_target, poll_pointer
 from service.metrics import Metrics, MetricsMiddleware
 from service.routers import BENCH_ROUTER, ROUTERS
+from service.routers.ui import mount_ui
 from service.settings import Settings
 from service.state import DatabaseState
 
@@ -34,9 +35,12 @@ log = logging.getLogger("shapedb.service")
 def add_routes(app: FastAPI, settings: Settings) -> None:
     """Include the resource routers, preceded by the benchmark's baselines when
     ``settings.bench_routes`` enables them (ahead of /v1/match, so that a baseline
-    is never routed at more cost than the query it is compared with)."""
+    is never routed at more cost than the query it is compared with); then the web
+    console's static files at ``/ui`` unless ``settings.ui`` is off."""
     for router in ((BENCH_ROUTER,) if settings.bench_routes else ()) + ROUTERS:
         app.include_router(router)
+    if settings.ui:
+        mount_ui(app)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

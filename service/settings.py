@@ -44,6 +44,8 @@ class Settings(BaseSettings):
         baselines, service/routers/bench.py); off: they do not exist (404).
     fast_path : answer msgpack descriptor queries with the compiled path
         (service/fastpath; same responses); false: always the Python path.
+    ui : serve the read-only web console (service/ui, docs/console.md) at ``/ui``; off: it does
+        not exist (404).
     """
 
     model_config = SettingsConfigDict(env_prefix="SHAPEDB_", extra="forbid", frozen=True)
@@ -65,6 +67,7 @@ class Settings(BaseSettings):
     poll_interval: float = Field(0.5, gt=0.0, le=60.0)
     bench_routes: bool = False
     fast_path: bool = True
+    ui: bool = True
 
     @field_validator("admin_token", mode="before")
     @classmethod
