@@ -12,19 +12,18 @@ from __future__ import annotations
 import base64
 import io
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 from PIL import Image
+from selenium.webdriver.common.by import By
+from selenium.webdriver.support import expected_conditions as EC
+from selenium.webdriver.support.ui import Select, WebDriverWait
 
 from tests.liveserver import REPO
-
-pytest.importorskip("selenium")
-from selenium.webdriver.common.by import By  # noqa: E402
-from selenium.webdriver.support import expected_conditions as EC  # noqa: E402
-from selenium.webdriver.support.ui import Select, WebDriverWait  # noqa: E402
 
 MESHES = REPO / "tests" / "fixtures" / "meshes"
 TYPES = {"obj": "model/obj", "stl": "model/stl", "ply": "model/x-ply", "glb": "model/gltf-binary"}
@@ -53,11 +52,20 @@ def text(browser, element_id: str) -> str:
     return browser.find_element(By.ID, element_id).text
 
 
+def pixels(browser, element_id: str) -> np.ndarray:
+    """(h, w, 3) int32: the element's screenshot."""
+    png = browser.find_element(By.ID, element_id).screenshot_as_png
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
+
+
 def drawn(browser, element_id: str) -> float:
     """The fraction of the element's screenshot pixels that are not the white background."""
-    png = browser.find_element(By.ID, element_id).screenshot_as_png
-    pixels = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
-    return float(np.mean(np.abs(pixels - 255).sum(axis=2) > 30))
+    return float(np.mean(np.abs(pixels(browser, element_id) - 255).sum(axis=2) > 30))
+
+
+def changed(a: np.ndarray, b: np.ndarray) -> float:
+    """The fraction of pixels that differ between two screenshots."""
+    return float(np.mean(np.abs(a - b).sum(axis=2) > 30))
 
 
 def mesh_file(kind: str) -> tuple[str, bytes]:
@@ -119,6 +127,7 @@ def test_entries_page_lists_the_api_page_and_filters_by_family(browser, live, ap
     shown = [a.text for a in browser.find_elements(By.CSS_SELECTOR, "#entries-table a.entry-link")]
     assert shown == [str(e["entry_id"]) for e in first["entries"]]
     assert text(browser, "entries-total") == str(first["total"])
+    browser.save_screenshot(str(shots / "entries.png"))
     family = list(api.get("/v1/info").json()["manifest"]["families"])[-1]
     Select(browser.find_element(By.ID, "family-filter")).select_by_value(family)
     want = api.get("/v1/entries", params={"limit": 25, "family": family}).json()
@@ -127,7 +136,6 @@ def test_entries_page_lists_the_api_page_and_filters_by_family(browser, live, ap
     rows = browser.find_elements(By.CSS_SELECTOR, "#entries-table tbody tr")
     assert [r.find_elements(By.TAG_NAME, "td")[0].text for r in rows] == [str(e["entry_id"]) for e in want["entries"]]
     assert {r.find_elements(By.TAG_NAME, "td")[2].text for r in rows} == {family}
-    browser.save_screenshot(str(shots / "entries.png"))
 
 
 def test_entry_view_draws_the_parts_and_animates_each_mode(browser, live, api, shots):
@@ -137,10 +145,22 @@ def test_entry_view_draws_the_parts_and_animates_each_mode(browser, live, api, s
     assert text(browser, "entry-id") == str(entry_id)
     assert drawn(browser, "entry-viewer") > 0.01
     for box in ("show-tets", "show-pieces", "show-primitives"):
+        before = pixels(browser, "entry-viewer")
         browser.find_element(By.ID, box).click()
+        time.sleep(0.2)
+        assert changed(before, pixels(browser, "entry-viewer")) > 0.002, box
+    rest = pixels(browser, "entry-viewer")
+    time.sleep(0.3)
+    assert changed(rest, pixels(browser, "entry-viewer")) == 0.0  # at rest, nothing moves
     buttons = browser.find_elements(By.CSS_SELECTOR, "#modes button.mode")
     assert len(buttons) == len(meta["frequencies_hz"])
     buttons[0].click()
+    first = pixels(browser, "entry-viewer")
+    moved = []
+    for _ in range(3):
+        time.sleep(0.25)
+        moved.append(changed(first, pixels(browser, "entry-viewer")))
+    assert max(moved) > 0.002  # the mode moves the drawing
     label = text(browser, "mode-label")
     assert label.startswith("mode 1: ")
     assert float(label.split()[2]) == pytest.approx(meta["frequencies_hz"][0], rel=1e-3)

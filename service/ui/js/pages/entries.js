@@ -23,7 +23,7 @@ export async function render(root, { params }) {
   const rows = page.entries.map((e) => [
     el("a", { href: `#/entries/${e.entry_id}`, class: "entry-link" }, String(e.entry_id)),
     e.name, e.family,
-    el("span", { class: "mono" }, Object.entries(e.params).map(([k, v]) => `${k}=${num(v, 3)}`).join(" ")),
+    el("span", { class: "mono" }, Object.entries(e.params).map(([k, v]) => `${k}=${Number.isInteger(v) ? v : num(v, 3)}`).join(" ")),
     el("span", { class: "mono" }, (e.frequencies_hz || []).slice(0, 4).map((f) => num(f, 4)).join(", ")),
     e.counts.tets, e.counts.surface_faces, e.counts.pieces,
   ]);
