@@ -1,4 +1,4 @@
-"""GET /v1/entries (a page of the entries, filtered by family), GET /v1/entries/{id} (metadata),
+"""GET /v1/entries (a page of the entries, filtered), GET /v1/entries/{id} (metadata),
 GET /v1/entries/{id}/physics (raw payload, ETag) and GET /v1/entries/{id}/sound (one hit, audio/wav)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from fastapi.responses import Response
 
 from service.codecs import MSGPACK, arrays_as_lists, encode_response, wants_msgpack
 from service.deps import DbDep, EntryId, SettingsDep
-from service.entry_list import DEFAULT_LIMIT, MAX_LIMIT, list_entries
+from service.entry_list import DEFAULT_LIMIT, MAX_LIMIT, EntryFilter, list_entries
 from service.openapi import errors, msgpack_too
 from service.schemas import ENTRY_LIST_ARRAYS, SUMMARY_LIST_ARRAYS, EntryListResponse, physics_ref
 from service.sound import entry_sound
@@ -36,11 +36,15 @@ def _etag_matches(header: str | None, etag: str) -> bool:
 def entries(db: DbDep, request: Request,
             family: Annotated[str | None, Query(min_length=1, max_length=128,
                                                 description="a family of the manifest")] = None,
+            min_tets: Annotated[int | None, Query(ge=0, le=2**63 - 1, description="fewest tets")] = None,
+            max_tets: Annotated[int | None, Query(ge=0, le=2**63 - 1, description="most tets")] = None,
+            min_hz: Annotated[float | None, Query(ge=0.0, le=1e12, description="lowest frequency, at least")] = None,
+            max_hz: Annotated[float | None, Query(ge=0.0, le=1e12, description="lowest frequency, at most")] = None,
             limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="entries per page")] = DEFAULT_LIMIT,
             offset: Annotated[int, Query(ge=0, le=2**63 - 1, description="entries skipped")] = 0,
             arrays: Literal["typed", "lists"] = "typed"):
-    """A page of the entries in id order, of one family or of all (docs/api.md, "GET /v1/entries")."""
-    tree = list_entries(db, family, limit, offset)
+    """A page of the entries in id order, all or those of a filter (docs/api.md, "GET /v1/entries")."""
+    tree = list_entries(db, EntryFilter(family, min_tets, max_tets, min_hz, max_hz), limit, offset)
     if arrays == "lists" and not wants_msgpack(request):
         tree["entries"] = [arrays_as_lists(e, SUMMARY_LIST_ARRAYS) for e in tree["entries"]]
     return encode_response(request, tree)

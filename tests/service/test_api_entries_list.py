@@ -1,6 +1,7 @@
 """GET /v1/entries on a real uvicorn server (the tiny database): the pages walk every entry in id
-order, once; a family filter keeps exactly that family's entries; each summary is the entry's
-meta record as the store reads it; bad parameters and an unknown family are typed 422s.
+order, once; a filter (family, tet counts, lowest frequency) keeps exactly the entries that pass
+it; each summary is the entry's meta record as the store reads it; bad parameters, an unknown
+family and an empty range are typed 422s.
 
 The reference is the database read with the store's own reader (ids and meta records), not the
 route's code.
@@ -93,6 +94,38 @@ def test_family_filter_keeps_exactly_that_family(served, http):
         assert {e["family"] for e in got} <= {family}
 
 
+def lowest_hz(meta) -> float:
+    return float(decode_array(meta["frequencies_hz"])[0])
+
+
+def test_tet_and_frequency_ranges_keep_exactly_the_entries_inside(served, http):
+    _, metas, manifest = served
+    tets = sorted(m["counts"]["tets"] for m in metas.values())
+    hz = sorted(lowest_hz(m) for m in metas.values())
+    t_lo, t_hi = tets[len(tets) // 4], tets[3 * len(tets) // 4]
+    f_lo, f_hi = hz[len(hz) // 5], hz[4 * len(hz) // 5]
+    family = next(iter(manifest["families"]))
+    cases = [({"min_tets": t_lo}, lambda m: m["counts"]["tets"] >= t_lo),
+             ({"max_tets": t_hi}, lambda m: m["counts"]["tets"] <= t_hi),
+             ({"min_tets": t_lo, "max_tets": t_lo}, lambda m: m["counts"]["tets"] == t_lo),
+             ({"min_hz": f_lo, "max_hz": f_hi}, lambda m: f_lo <= lowest_hz(m) <= f_hi),
+             ({"family": family, "min_tets": t_lo, "max_hz": f_hi},
+              lambda m: m["family"] == family and m["counts"]["tets"] >= t_lo and lowest_hz(m) <= f_hi)]
+    for params, keep in cases:
+        got, totals = walk(http, 9, **params)
+        want = sorted(i for i, m in metas.items() if keep(m))
+        assert 0 < len(want) < len(metas) or params.get("family"), params  # the case discriminates
+        assert [e["entry_id"] for e in got] == want, params
+        assert totals == {len(want)}, params
+
+
+@pytest.mark.parametrize("params", [{"min_tets": 10, "max_tets": 9}, {"min_hz": 2.0, "max_hz": 1.0}])
+def test_empty_range_is_invalid_request(http, params):
+    r = http.get("/v1/entries", params=params)
+    assert r.status_code == 422
+    assert r.json()["error"]["code"] == "invalid_request" and "exceeds" in r.json()["error"]["message"]
+
+
 def test_offset_past_the_end_is_an_empty_page(served, http):
     _, metas, _ = served
     page = http.get("/v1/entries", params={"offset": len(metas) + 10}).json()
@@ -100,7 +133,8 @@ def test_offset_past_the_end_is_an_empty_page(served, http):
 
 
 @pytest.mark.parametrize("params", [{"limit": 0}, {"limit": 1001}, {"offset": -1}, {"limit": "x"},
-                                    {"family": ""}, {"arrays": "csv"}])
+                                    {"family": ""}, {"arrays": "csv"}, {"min_tets": -1}, {"max_tets": "many"},
+                                    {"min_hz": "nan"}, {"max_hz": "inf"}, {"min_hz": -1.0}])
 def test_bad_parameters_are_invalid_request(http, params):
     r = http.get("/v1/entries", params=params)
     assert r.status_code == 422

@@ -107,6 +107,11 @@ def wait_result(browser) -> str:
     return result.text
 
 
+def shown_ids(browser) -> list[str]:
+    WebDriverWait(browser, WAIT).until(lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-ready"))
+    return [a.text for a in browser.find_elements(By.CSS_SELECTOR, "#entries-table a.entry-link")]
+
+
 def test_database_page_shows_info(browser, live, api, shots):
     open_page(browser, live, "database")
     info = api.get("/v1/info").json()
@@ -124,18 +129,32 @@ def test_database_page_shows_info(browser, live, api, shots):
 def test_entries_page_lists_the_api_page_and_filters_by_family(browser, live, api, shots):
     open_page(browser, live, "entries")
     first = api.get("/v1/entries", params={"limit": 25}).json()
-    shown = [a.text for a in browser.find_elements(By.CSS_SELECTOR, "#entries-table a.entry-link")]
-    assert shown == [str(e["entry_id"]) for e in first["entries"]]
+    assert shown_ids(browser) == [str(e["entry_id"]) for e in first["entries"]]
     assert text(browser, "entries-total") == str(first["total"])
     browser.save_screenshot(str(shots / "entries.png"))
     family = list(api.get("/v1/info").json()["manifest"]["families"])[-1]
     Select(browser.find_element(By.ID, "family-filter")).select_by_value(family)
     want = api.get("/v1/entries", params={"limit": 25, "family": family}).json()
     WebDriverWait(browser, WAIT).until(lambda d: text(d, "entries-total") == str(want["total"]))
-    WebDriverWait(browser, WAIT).until(lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-ready"))
     rows = browser.find_elements(By.CSS_SELECTOR, "#entries-table tbody tr")
-    assert [r.find_elements(By.TAG_NAME, "td")[0].text for r in rows] == [str(e["entry_id"]) for e in want["entries"]]
     assert {r.find_elements(By.TAG_NAME, "td")[2].text for r in rows} == {family}
+    assert shown_ids(browser) == [str(e["entry_id"]) for e in want["entries"]]
+    # every family, a range of tets and of lowest frequencies: the rows the API answers
+    tets = sorted(e["counts"]["tets"] for e in first["entries"])
+    listed = api.get("/v1/entries", params={"limit": 25, "arrays": "lists"}).json()["entries"]
+    hz = sorted(e["frequencies_hz"][0] for e in listed)
+    ranges = {"min_tets": tets[2], "max_tets": tets[-3], "min_hz": round(hz[1], 1), "max_hz": round(hz[-2], 1)}
+    Select(browser.find_element(By.ID, "family-filter")).select_by_value("")
+    WebDriverWait(browser, WAIT).until(lambda d: text(d, "entries-total") == str(first["total"]))
+    for name, value in ranges.items():
+        field = browser.find_element(By.ID, f"filter-{name}")
+        field.clear()
+        field.send_keys(str(value))
+    browser.find_element(By.ID, "filter-apply").click()
+    want = api.get("/v1/entries", params={"limit": 25, **ranges}).json()
+    assert 0 < want["total"] < first["total"]
+    WebDriverWait(browser, WAIT).until(lambda d: text(d, "entries-total") == str(want["total"]))
+    assert shown_ids(browser) == [str(e["entry_id"]) for e in want["entries"]]
 
 
 def test_entry_view_draws_the_parts_and_animates_each_mode(browser, live, api, shots):
