@@ -1,15 +1,17 @@
 """``GET /v1/entries``: the served database's entries in id order, a page at a time, all of them
-or those of a filter (a family, a range of tet counts, a range of lowest frequencies).
+or those of a filter (a family, a range of tet counts, a range of lowest frequencies, ranges of
+named parameters).
 
 The sorted entry ids of a loaded database are read at the first request; the columns the filters
-test (each entry's family, tet count and lowest frequency: one pass over the meta records, about
-40 us each, 25 ms for 642 entries) at the first filtered request. Both are kept for the
+test (each entry's family, tet count, lowest frequency and numeric parameters: one pass over the
+meta records, about 40 us each, 25 ms for 642 entries) at the first filtered request. Both are kept for the
 database's lifetime (``weakref.WeakKeyDictionary``, keyed by the
 :class:`~service.state.LoadedDatabase`), so a page then costs its ``limit`` meta reads.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import weakref
 from dataclasses import dataclass
@@ -24,10 +26,59 @@ from shapedb.wire import decode_array
 MAX_LIMIT = 1000
 #: Page size when the request gives none.
 DEFAULT_LIMIT = 50
+#: Most parameter ranges (``param=``) of one request, and the longest one.
+MAX_PARAM_FILTERS = 32
+MAX_PARAM_SPEC = 256
 
 _ids: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _columns: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _lock = threading.Lock()
+
+
+@dataclass(frozen=True)
+class ParamRange:
+    """An inclusive range of the parameter ``name`` (``params[name]`` of the meta record); ``None``: no bound."""
+
+    name: str
+    lo: float | None = None
+    hi: float | None = None
+
+
+def _bound(text: str, spec: str) -> float | None:
+    """A bound of a ``param=`` spec: empty is ``None``, else a finite number."""
+    if not text.strip():
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise InvalidRequest(f"param {spec!r}: bound {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InvalidRequest(f"param {spec!r}: bound {text!r} is not finite")
+    return value
+
+
+def parse_param(spec: str) -> ParamRange:
+    """``name:min:max`` (either bound may be empty) as a :class:`ParamRange`.
+
+    Raises
+    ------
+    InvalidRequest (422): not three fields, an empty name, a bound that is not a finite
+    number, a minimum above the maximum.
+    """
+    parts = spec.rsplit(":", 2)
+    if len(spec) > MAX_PARAM_SPEC or len(parts) != 3 or not parts[0]:
+        raise InvalidRequest(f"param {spec[:MAX_PARAM_SPEC]!r} is not name:min:max (either bound may be empty)")
+    got = ParamRange(parts[0], _bound(parts[1], spec), _bound(parts[2], spec))
+    if got.lo is not None and got.hi is not None and got.lo > got.hi:
+        raise InvalidRequest(f"param {spec!r}: the minimum ({got.lo}) exceeds the maximum ({got.hi})")
+    return got
+
+
+def parse_params(specs: list[str]) -> tuple[ParamRange, ...]:
+    """The ``param=`` specs of a request, each through :func:`parse_param`; at most :data:`MAX_PARAM_FILTERS`."""
+    if len(specs) > MAX_PARAM_FILTERS:
+        raise InvalidRequest(f"{len(specs)} param filters; at most {MAX_PARAM_FILTERS}")
+    return tuple(parse_param(s) for s in specs)
 
 
 @dataclass(frozen=True)
@@ -39,10 +90,12 @@ class EntryFilter:
     max_tets: int | None = None
     min_hz: float | None = None
     max_hz: float | None = None
+    params: tuple[ParamRange, ...] = ()
 
     @property
     def empty(self) -> bool:
-        return all(v is None for v in (self.family, self.min_tets, self.max_tets, self.min_hz, self.max_hz))
+        return not self.params and all(
+            v is None for v in (self.family, self.min_tets, self.max_tets, self.min_hz, self.max_hz))
 
 
 @dataclass(frozen=True)
@@ -53,6 +106,19 @@ class Columns:
     family: np.ndarray       # (N,) int32: index in ``families``
     tets: np.ndarray         # (N,) int64: ``counts.tets``
     lowest_hz: np.ndarray    # (N,) float64: the first stored frequency, NaN when there is none
+    params: dict[str, np.ndarray]  # name -> (N,) float64: ``params[name]``, NaN when the entry has no such number
+
+    def param_names(self, family: int | None) -> list[str]:
+        """The parameters (sorted) that some entry has, of the family of index ``family`` or of any."""
+        rows = slice(None) if family is None else self.family == family
+        return sorted(n for n, v in self.params.items() if not np.isnan(v[rows]).all())
+
+
+def _number(value) -> float:
+    """A parameter's value as a float; NaN for what is not a number (a bool, a string, a list)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    return math.nan
 
 
 def _sorted_ids(db: LoadedDatabase) -> np.ndarray:
@@ -73,6 +139,7 @@ def _columns_of(db: LoadedDatabase, ids: np.ndarray) -> Columns:
             family = np.empty(len(ids), dtype=np.int32)
             tets = np.empty(len(ids), dtype=np.int64)
             lowest = np.full(len(ids), np.nan)
+            params: dict[str, np.ndarray] = {}
             for i, entry_id in enumerate(ids.tolist()):
                 meta = db.reader.meta(entry_id)
                 family[i] = names.setdefault(str(meta.get("family")), len(names))
@@ -80,7 +147,12 @@ def _columns_of(db: LoadedDatabase, ids: np.ndarray) -> Columns:
                 if meta.get("frequencies_hz") is not None:
                     hz = decode_array(meta["frequencies_hz"], "frequencies_hz")
                     lowest[i] = hz[0] if hz.size else np.nan
-            got = _columns[db] = Columns(list(names), family, tets, lowest)
+                for name, value in (meta.get("params") or {}).items():
+                    column = params.get(str(name))
+                    if column is None:
+                        column = params[str(name)] = np.full(len(ids), np.nan)
+                    column[i] = _number(value)
+            got = _columns[db] = Columns(list(names), family, tets, lowest, params)
         return got
 
 
@@ -89,16 +161,25 @@ def _mask(f: EntryFilter, cols: Columns, known_families: list[str]) -> np.ndarra
 
     Raises
     ------
-    InvalidRequest (422): a family the manifest does not name; a range whose minimum exceeds its maximum.
+    InvalidRequest (422): a family the manifest does not name; a range whose minimum exceeds its
+    maximum; a parameter that no entry (of ``f.family`` when it is given) has.
     """
     if f.family is not None and f.family not in known_families:
         raise InvalidRequest(f"unknown family {f.family!r}; the database holds {', '.join(known_families)}")
     for name, lo, hi in (("tets", f.min_tets, f.max_tets), ("hz", f.min_hz, f.max_hz)):
         if lo is not None and hi is not None and lo > hi:
             raise InvalidRequest(f"min_{name} ({lo}) exceeds max_{name} ({hi})")
+    family = None if f.family is None else (cols.families.index(f.family) if f.family in cols.families else -1)
+    if f.params:
+        have = cols.param_names(family)
+        for p in f.params:
+            if p.name not in have:
+                raise InvalidRequest(f"unknown parameter {p.name!r}"
+                                     + (f" of family {f.family!r}" if f.family is not None else "")
+                                     + f"; the entries have {', '.join(have) or 'none'}")
     keep = np.ones(len(cols.family), dtype=bool)
-    if f.family is not None:
-        keep &= cols.family == (cols.families.index(f.family) if f.family in cols.families else -1)
+    if family is not None:
+        keep &= cols.family == family
     if f.min_tets is not None:
         keep &= cols.tets >= f.min_tets
     if f.max_tets is not None:
@@ -107,6 +188,13 @@ def _mask(f: EntryFilter, cols: Columns, known_families: list[str]) -> np.ndarra
         keep &= cols.lowest_hz >= f.min_hz  # NaN (no frequency) fails either bound
     if f.max_hz is not None:
         keep &= cols.lowest_hz <= f.max_hz
+    for p in f.params:
+        values = cols.params[p.name]
+        keep &= ~np.isnan(values)  # an entry without the parameter does not pass
+        if p.lo is not None:
+            keep &= values >= p.lo
+        if p.hi is not None:
+            keep &= values <= p.hi
     return keep
 
 
@@ -126,8 +214,8 @@ def list_entries(db: LoadedDatabase, f: EntryFilter, limit: int, offset: int) ->
 
     Raises
     ------
-    InvalidRequest (422) for a family the database's manifest does not name, or a range whose
-    minimum exceeds its maximum.
+    InvalidRequest (422) for a family the database's manifest does not name, a range whose
+    minimum exceeds its maximum, or a parameter that no entry (of the family, when one is given) has.
     """
     ids = _sorted_ids(db)
     if not f.empty:

@@ -10,7 +10,7 @@ from fastapi.responses import Response
 
 from service.codecs import MSGPACK, arrays_as_lists, encode_response, wants_msgpack
 from service.deps import DbDep, EntryId, SettingsDep
-from service.entry_list import DEFAULT_LIMIT, MAX_LIMIT, EntryFilter, list_entries
+from service.entry_list import DEFAULT_LIMIT, MAX_LIMIT, EntryFilter, list_entries, parse_params
 from service.openapi import errors, msgpack_too
 from service.schemas import ENTRY_LIST_ARRAYS, SUMMARY_LIST_ARRAYS, EntryListResponse, physics_ref
 from service.sound import entry_sound
@@ -40,11 +40,14 @@ def entries(db: DbDep, request: Request,
             max_tets: Annotated[int | None, Query(ge=0, le=2**63 - 1, description="most tets")] = None,
             min_hz: Annotated[float | None, Query(ge=0.0, le=1e12, description="lowest frequency, at least")] = None,
             max_hz: Annotated[float | None, Query(ge=0.0, le=1e12, description="lowest frequency, at most")] = None,
+            param: Annotated[list[str] | None, Query(description="name:min:max, an inclusive range of a "
+                                                     "parameter (either bound may be empty); repeatable")] = None,
             limit: Annotated[int, Query(ge=1, le=MAX_LIMIT, description="entries per page")] = DEFAULT_LIMIT,
             offset: Annotated[int, Query(ge=0, le=2**63 - 1, description="entries skipped")] = 0,
             arrays: Literal["typed", "lists"] = "typed"):
     """A page of the entries in id order, all or those of a filter (docs/api.md, "GET /v1/entries")."""
-    tree = list_entries(db, EntryFilter(family, min_tets, max_tets, min_hz, max_hz), limit, offset)
+    f = EntryFilter(family, min_tets, max_tets, min_hz, max_hz, parse_params(param or []))
+    tree = list_entries(db, f, limit, offset)
     if arrays == "lists" and not wants_msgpack(request):
         tree["entries"] = [arrays_as_lists(e, SUMMARY_LIST_ARRAYS) for e in tree["entries"]]
     return encode_response(request, tree)

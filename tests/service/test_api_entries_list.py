@@ -1,7 +1,8 @@
 """GET /v1/entries on a real uvicorn server (the tiny database): the pages walk every entry in id
-order, once; a filter (family, tet counts, lowest frequency) keeps exactly the entries that pass
-it; each summary is the entry's meta record as the store reads it; bad parameters, an unknown
-family and an empty range are typed 422s.
+order, once; a filter (family, tet counts, lowest frequency, ranges of named parameters) keeps
+exactly the entries that pass it; each summary is the entry's meta record as the store reads it;
+bad parameters, an unknown family, an empty range, a malformed parameter range and a parameter
+the family's entries lack are typed 422s.
 
 The reference is the database read with the store's own reader (ids and meta records), not the
 route's code.
@@ -39,7 +40,8 @@ def http(served):
 
 
 def walk(http, limit, **params):
-    """Every page of GET /v1/entries at ``limit`` per page: (the summaries, the totals seen)."""
+    """Every page of GET /v1/entries at ``limit`` per page: (the summaries, the totals seen). A
+    list value is a repeated query parameter (``param=[...]``)."""
     out, totals, offset = [], set(), 0
     while True:
         r = http.get("/v1/entries", params={"limit": limit, "offset": offset, "arrays": "lists", **params})
@@ -148,3 +150,93 @@ def test_unknown_family_is_invalid_request_naming_the_families(served, http):
     err = r.json()["error"]
     assert err["code"] == "invalid_request" and "no-such-family" in err["message"]
     assert all(f in err["message"] for f in manifest["families"])
+
+
+def in_range(meta, name, lo, hi) -> bool:
+    """The reference: the meta record has the number ``params[name]`` within [lo, hi] (None: no bound)."""
+    value = (meta.get("params") or {}).get(name)
+    return isinstance(value, (int, float)) and (lo is None or value >= lo) and (hi is None or value <= hi)
+
+
+def spec(name, lo, hi) -> str:
+    return f"{name}:{'' if lo is None else repr(lo)}:{'' if hi is None else repr(hi)}"
+
+
+def param_cases(metas, manifest):
+    """(filter, keep) pairs: for each parameter name of the entries, a two-sided, a lower-only and an
+    upper-only range around its median value, on all entries and on each family that has it; two
+    names at once; a parameter range with the tet and family filters."""
+    values: dict[str, list[float]] = {}
+    for m in metas.values():
+        for k, v in (m.get("params") or {}).items():
+            values.setdefault(k, []).append(v)
+    cases = []
+    for name, vs in sorted(values.items()):
+        vs = sorted(set(vs))
+        lo, hi = vs[len(vs) // 3], vs[(2 * len(vs)) // 3]
+        for a, b in ((lo, hi), (lo, None), (None, hi)):
+            cases.append(({"param": [spec(name, a, b)]}, lambda m, n=name, a=a, b=b: in_range(m, n, a, b)))
+            for family in manifest["families"]:
+                if any(m["family"] == family and name in (m.get("params") or {}) for m in metas.values()):
+                    cases.append(({"family": family, "param": [spec(name, a, b)]},
+                                  lambda m, f=family, n=name, a=a, b=b: m["family"] == f and in_range(m, n, a, b)))
+    b_mid, c_mid = sorted(values["b"])[len(values["b"]) // 2], sorted(values["c"])[len(values["c"]) // 2]
+    cases.append(({"param": [spec("b", None, b_mid), spec("c", c_mid, None)]},
+                  lambda m: in_range(m, "b", None, b_mid) and in_range(m, "c", c_mid, None)))
+    cases.append(({"param": [spec("b", 0.2, None), spec("b", None, 0.5)]}, lambda m: in_range(m, "b", 0.2, 0.5)))
+    tets = sorted(m["counts"]["tets"] for m in metas.values())
+    t_lo = tets[len(tets) // 4]
+    cases.append(({"family": "box", "min_tets": t_lo, "param": [spec("c", None, c_mid)]},
+                  lambda m: m["family"] == "box" and m["counts"]["tets"] >= t_lo and in_range(m, "c", None, c_mid)))
+    return cases
+
+
+def test_parameter_ranges_keep_exactly_the_entries_inside(served, http):
+    _, metas, manifest = served
+    cases = param_cases(metas, manifest)
+    discriminating = 0
+    for params, keep in cases:
+        got, totals = walk(http, 11, **params)
+        want = sorted(i for i, m in metas.items() if keep(m))
+        assert [e["entry_id"] for e in got] == want, params
+        assert totals == {len(want)}, params
+        assert all(keep(metas[e["entry_id"]]) for e in got), params
+        discriminating += 0 < len(want) < len(metas)
+    assert discriminating >= len(cases) - 2  # nearly every case keeps some entries and drops others
+
+
+def test_an_entry_without_the_parameter_does_not_pass(served, http):
+    _, metas, _ = served
+    got, _ = walk(http, 1000, param="c::")  # no bounds: the entries that have a number c
+    want = sorted(i for i, m in metas.items() if "c" in (m.get("params") or {}))
+    assert [e["entry_id"] for e in got] == want
+    assert 0 < len(want) < len(metas)
+
+
+@pytest.mark.parametrize("value", ["b", "b:1", "b:1:2:3x", ":0:1", "", "b:x:1", "b:0:y", "b:nan:", "b::inf",
+                                   "b:-inf:0", "b:1e999:", "b:0.5:0.2", "b" * 300 + ":0:1"])
+def test_malformed_parameter_range_is_invalid_request(http, value):
+    r = http.get("/v1/entries", params={"param": value})
+    assert r.status_code == 422, value
+    assert r.json()["error"]["code"] == "invalid_request", value
+    assert "param" in r.json()["error"]["message"], value
+
+
+def test_too_many_parameter_ranges_is_invalid_request(http):
+    r = http.get("/v1/entries", params={"param": ["b::"] * 33})
+    assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
+    assert http.get("/v1/entries", params={"param": ["b::"] * 32}).status_code == 200
+
+
+def test_unknown_parameter_is_invalid_request_naming_the_family_parameters(served, http):
+    _, metas, _ = served
+    box = sorted({k for m in metas.values() if m["family"] == "box" for k in m["params"]})
+    assert "h" not in box and any("h" in m["params"] for m in metas.values())
+    r = http.get("/v1/entries", params={"family": "box", "param": "h:0:1"})  # a parameter of other families
+    assert r.status_code == 422
+    err = r.json()["error"]
+    assert err["code"] == "invalid_request" and "'h'" in err["message"] and "box" in err["message"]
+    assert all(k in err["message"] for k in box)
+    r = http.get("/v1/entries", params={"param": "no_such_param:0:1"})  # no entry of any family has it
+    assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
+    assert "no_such_param" in r.json()["error"]["message"]
