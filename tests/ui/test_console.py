@@ -112,6 +112,20 @@ def shown_ids(browser) -> list[str]:
     return [a.text for a in browser.find_elements(By.CSS_SELECTOR, "#entries-table a.entry-link")]
 
 
+def rerender(browser, action):
+    """Run ``action`` (a change of the Entries page's filters) and wait until the page is drawn
+    again: the old table gone, the new page's data in."""
+    old = browser.find_element(By.ID, "entries-table")
+    action()
+    WebDriverWait(browser, WAIT).until(EC.staleness_of(old))
+    WebDriverWait(browser, WAIT).until(lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-ready"))
+
+
+def param_labels(browser) -> list[str]:
+    """The parameter names of the Entries page's range inputs, in order."""
+    return [label.text.split()[0] for label in browser.find_elements(By.CSS_SELECTOR, "#param-filters label")]
+
+
 def test_database_page_shows_info(browser, live, api, shots):
     open_page(browser, live, "database")
     info = api.get("/v1/info").json()
@@ -154,6 +168,41 @@ def test_entries_page_lists_the_api_page_and_filters_by_family(browser, live, ap
     want = api.get("/v1/entries", params={"limit": 25, **ranges}).json()
     assert 0 < want["total"] < first["total"]
     WebDriverWait(browser, WAIT).until(lambda d: text(d, "entries-total") == str(want["total"]))
+    assert shown_ids(browser) == [str(e["entry_id"]) for e in want["entries"]]
+
+
+def test_entries_page_filters_by_the_family_parameters(browser, live, api):
+    info = api.get("/v1/info").json()
+    family = next(f for f, v in info["manifest"]["families"].items() if len(v["params"]) >= 2)
+    of_family = api.get("/v1/entries", params={"family": family, "limit": 1000}).json()["entries"]
+    names = list(info["manifest"]["families"][family]["params"])
+    assert {k for e in of_family for k in e["params"]} == set(names)
+    open_page(browser, live, "entries")
+    assert browser.find_elements(By.CSS_SELECTOR, "#param-filters input") == []  # no family, no parameters
+    rerender(browser, lambda: Select(browser.find_element(By.ID, "family-filter")).select_by_value(family))
+    assert param_labels(browser) == names
+    # a two-sided range of the first parameter, an upper bound of the second
+    first = sorted({e["params"][names[0]] for e in of_family})
+    second = sorted({e["params"][names[1]] for e in of_family})
+    bounds = {f"param-{names[0]}-min": first[1], f"param-{names[0]}-max": first[-2],
+              f"param-{names[1]}-max": second[len(second) // 2]}
+    for field_id, value in bounds.items():
+        field = browser.find_element(By.ID, f"filter-{field_id}")
+        field.clear()
+        field.send_keys(repr(value))
+    rerender(browser, browser.find_element(By.ID, "filter-apply").click)
+    specs = [f"{names[0]}:{first[1]!r}:{first[-2]!r}", f"{names[1]}::{second[len(second) // 2]!r}"]
+    want = api.get("/v1/entries", params={"limit": 25, "family": family, "param": specs}).json()
+    assert 0 < want["total"] < len(of_family)
+    assert text(browser, "entries-total") == str(want["total"])
+    assert shown_ids(browser) == [str(e["entry_id"]) for e in want["entries"]]
+    assert browser.find_element(By.ID, f"filter-param-{names[0]}-min").get_attribute("value") == repr(first[1])
+    # another family: its own parameters, none of the old ranges
+    other = next(f for f, v in info["manifest"]["families"].items() if v["params"] != names)
+    rerender(browser, lambda: Select(browser.find_element(By.ID, "family-filter")).select_by_value(other))
+    want = api.get("/v1/entries", params={"limit": 25, "family": other}).json()
+    assert text(browser, "entries-total") == str(want["total"])
+    assert param_labels(browser) == list(info["manifest"]["families"][other]["params"])
     assert shown_ids(browser) == [str(e["entry_id"]) for e in want["entries"]]
 
 
