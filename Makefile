@@ -56,8 +56,7 @@ lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 
 test-python: $(VENV)/.installed $(VENV)/.scan $(VENV)/.cdescribe
-	bash docker/install-proxies.sh
-	bash tests/ui/install-browser.sh
+	bash tests/install-test-tools.sh
 	$(PY) -m pytest -q
 
 # The service's compiled extension parses request bodies: its tests again,

@@ -183,7 +183,7 @@ class Proxy:
     def __init__(self, kind: str, servers: list[str], prefix: Path):
         binary = proxy_binary(kind)
         if binary is None:
-            raise RuntimeError(f"{kind} is not installed (docker/install-proxies.sh installs it)")
+            raise RuntimeError(f"{kind} is not installed (tests/install-test-tools.sh installs it)")
         prefix.mkdir(parents=True, exist_ok=True)
         prefix.chmod(0o755)  # nginx's workers (user nobody when started as root) use its temporary dirs
         self.kind = kind

@@ -187,8 +187,8 @@ def test_wav_files_are_valid(tmp_path, physics, steel, rate, duration):
     np.testing.assert_allclose(pcm, np.rint(y * scale), atol=0)
     if shutil.which("sox") is None:
         if os.environ.get("CI") == "true":
-            pytest.fail("sox is not installed (apt-get install -y sox) and CI is true")
-        pytest.skip("sox is not installed (apt-get install -y sox): the WAV is not checked by sox")
+            pytest.fail("sox is not installed (bash tests/install-test-tools.sh sox) and CI is true")
+        pytest.skip("sox is not installed (bash tests/install-test-tools.sh sox): the WAV is not checked by sox")
     info = {flag: subprocess.run(["sox", "--i", flag, str(path)], capture_output=True, text=True, check=True)
             .stdout.strip() for flag in ("-r", "-c", "-b", "-s", "-D", "-e")}
     assert info["-r"] == str(rate) and info["-c"] == "1" and info["-b"] == "16"

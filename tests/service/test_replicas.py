@@ -5,7 +5,7 @@ Real processes (bench/bench_replicas.py's ``Fleet``): two ``shapedb serve`` repl
 (``--workers 1``, each with its own root, started by docker/replica-start.sh) behind nginx
 or HAProxy (the configuration rendered from docker/*.in by docker/render-proxy.py, run in
 the foreground in a temporary prefix). Without nginx or HAProxy these tests skip, saying
-so, except in CI (``CI=true``), where they fail: ``bash docker/install-proxies.sh``
+so, except in CI (``CI=true``), where they fail: ``bash tests/install-test-tools.sh nginx haproxy``
 installs both.
 
 Bounds, not timings: ``LOAD_SECONDS`` of load per proxy, the roll started after
@@ -50,7 +50,7 @@ def need(kind: str) -> str:
     """The proxy's binary; skip (fail in CI) when it is not installed."""
     found = proxy_binary(kind)
     if found is None:
-        msg = f"{kind} is not installed (bash docker/install-proxies.sh installs nginx and haproxy)"
+        msg = f"{kind} is not installed (bash tests/install-test-tools.sh nginx haproxy installs them)"
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail(msg + "; CI=true: it must run")
         pytest.skip(msg)

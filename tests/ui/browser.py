@@ -21,7 +21,7 @@ def require_browser() -> None:
     missing = [str(p) for p in (CHROMIUM, CHROMEDRIVER) if not p.exists()]
     if not missing:
         return
-    msg = f"no {', '.join(missing)}: run bash tests/ui/install-browser.sh (as root)"
+    msg = f"no {', '.join(missing)}: run bash tests/install-test-tools.sh chromium chromium-driver (as root)"
     if os.environ.get("CI", "").lower() == "true":
         pytest.fail(msg + "; CI=true: the browser tests must run")
     pytest.skip(msg)

@@ -16,7 +16,7 @@ def no_browser(monkeypatch, tmp_path):
 
 def test_missing_browser_skips_outside_ci(no_browser, monkeypatch):
     monkeypatch.delenv("CI", raising=False)
-    with pytest.raises(pytest.skip.Exception, match="install-browser.sh"):
+    with pytest.raises(pytest.skip.Exception, match="install-test-tools.sh"):
         browser.require_browser()
 
 
