@@ -415,7 +415,9 @@ def test_a_worker_killed_during_a_read_leaves_no_stale_slot(server, root, served
     assert victim not in table_pids(path), "the dead worker's slot was not cleared"
     got = settle(server, ref, lambda v: v["pid"] != victim and serving(served)(v) and reads_all(v, 200, None))
     assert victim not in got and server.proc.poll() is None
-    assert sum(v["info_body"]["readers"]["stale_cleared"] for v in got.values()) >= 1
+    cleared = {pid: v["info_body"]["readers"]["stale_cleared"] for pid, v in got.items()}
+    assert sum(cleared.values()) >= 1, (f"slot of {victim} cleared, but no worker counts it: {cleared}, "
+                                        f"workers before {sorted(before)}\n{server.output()[-4000:]}")
     recover(server, root)
 
 
