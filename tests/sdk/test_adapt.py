@@ -267,3 +267,19 @@ def test_corrupt_sensitivities_are_a_wire_error(case):
     tree["modes"]["sensitivities"] = {"dtype": "<f8", "shape": [3, 2, 2], "data": bytes(8 * 12)}
     with pytest.raises(WireError, match="sensitivities"):
         decode_physics(tree)
+
+
+def test_the_databases_genus_stands_for_the_surfaces(case):
+    """``db_genus`` (the index's genus of the entry) is used in place of the stored surface's: the
+    surface's own value gives the same answer, another value declines, an unknown (-1) one is computed."""
+    ph, _, _, desc = case
+    T = desc.frames[0].T
+    kw = dict(moments=desc.moments, kind="improved_voxel", distance=0.05, genus=desc.genus)
+    computed = ph.in_query_frame(T, **kw)
+    given = ph.in_query_frame(T, db_genus=entry_genus(ph), **kw)
+    assert computed.adaptation.applied and given.adaptation.applied
+    assert np.array_equal(given.frequencies_hz, computed.frequencies_hz)
+    assert np.array_equal(given.mode_shapes, computed.mode_shapes)
+    other = ph.in_query_frame(T, db_genus=desc.genus + 1, **kw)
+    assert other.adaptation.topology_mismatch and not other.adaptation.applied
+    assert ph.in_query_frame(T, db_genus=-1, **kw).adaptation.applied

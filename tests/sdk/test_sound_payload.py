@@ -3,6 +3,8 @@ their query-frame scaling against a recomputation in the query frame, and after 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -102,9 +104,23 @@ def test_moments_after_a_stretch_are_recomputed(entries):
         after = physics_moments(q, link=link_points(q.surface_vertices, q.tet_vertices, q.tets)[:2])
         np.testing.assert_allclose(after.square, fresh.square, rtol=0.05)
         similar = ph.in_query_frame(T, density=2500.0, adapt="similarity").radiation_moments
-        close_moments(q.radiation_moments, fresh, q, 1e-6)
-        assert not np.allclose(q.radiation_moments.square, similar.square, rtol=1e-3)  # the stretch matters
+        # The lookup does not compute them; with_radiation_moments does, through the stored link.
+        assert q.radiation_moments is None
+        computed = q.with_radiation_moments()
+        assert computed.radiation_moments is not None and computed.with_radiation_moments() is computed
+        close_moments(computed.radiation_moments, fresh, q, 1e-6)
+        assert not np.allclose(computed.radiation_moments.square, similar.square, rtol=1e-3)  # the stretch matters
     assert checked >= 3
+
+
+def test_with_radiation_moments_keeps_carried_moments_and_needs_a_link(entries):
+    """Carried moments are returned as they are (not recomputed); without moments or a link there is
+    nothing to compute them with (the query-frame recomputation itself: the test above, parametrized)."""
+    T = _similarity(0.5, [0.1, 0.2, -0.3, 0.9], [1.0, 2.0, 3.0])
+    mapped = entries[0].in_query_frame(T, density=2500.0, adapt="similarity")
+    assert mapped.with_radiation_moments() is mapped
+    bare = replace(mapped, radiation_moments=None, surface_link=None)
+    assert bare.with_radiation_moments().radiation_moments is None
 
 
 def test_sound_model_uses_the_stored_moments(entries):

@@ -201,7 +201,8 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
     if ph.sensitivities is None:
         raise ValueError("this payload has no stretch sensitivities")
     eig, mixing = stretched_spectrum(ph.eigenvalues, ph.sensitivities, s)
-    shapes = np.einsum("bj,bpc->jpc", mixing, ph.mode_shapes.astype(np.float64))
+    base = ph.mode_shapes.astype(np.float64)
+    shapes = (mixing.T @ base.reshape(len(base), -1)).reshape(base.shape)  # sum_b mixing[b, j] phi_b
     return replace(
         ph,
         surface_vertices=ph.surface_vertices * s,
@@ -228,7 +229,8 @@ def entry_genus(ph: Physics) -> int | None:
 
 
 def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str = "affine", kind: str | None = None,
-                     distance: float | None = None, genus: int | None = None) -> Physics:
+                     distance: float | None = None, genus: int | None = None,
+                     db_genus: int | None = None) -> Physics:
     """The entry mapped onto the query's shape in the normalized frame (before the similarity).
 
     Parameters
@@ -240,6 +242,9 @@ def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str =
     adapt : str, ``affine`` or ``similarity``
     kind, distance : the match's descriptor kind and distance, optional (the distance guard)
     genus : int, optional, the query's genus (its descriptor's); None: unknown, no topology guard
+    db_genus : int, optional, the entry's genus as the database holds it (its descriptor
+        record's ``genus``, the genus of the same stored surface: a service passes its index's);
+        None or negative: computed here by :func:`entry_genus` (about 0.5-0.8 ms for 1k triangles)
 
     Returns
     -------
@@ -256,7 +261,7 @@ def adapt_normalized(ph: Physics, moments: ArrayLike | None = None, adapt: str =
     too_far = distance is not None and kind in MAX_DISTANCE and float(distance) > MAX_DISTANCE[kind]
     mismatch = False
     if not (too_large or too_far) and genus is not None:
-        own = entry_genus(ph)
+        own = entry_genus(ph) if db_genus is None or int(db_genus) < 0 else int(db_genus)
         mismatch = own is not None and own != int(genus)
     if too_large or too_far or mismatch or np.all(a == 1.0):
         return replace(ph, adaptation=Adaptation(mode=adapt, residual_stretch=a, too_large=too_large,

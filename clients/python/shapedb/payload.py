@@ -60,7 +60,8 @@ class Physics:
     surface_link SurfaceLink or None, the surface vertices' tets (n,) int64 and barycentric weights
         (n, 4) float64 (valid in every frame: barycentric weights are affine-invariant)
     radiation_moments RadiationMoments or None, the modes' radiation moments in this physics' frame
-        and density (:func:`shapedb.radiation.physics_moments`)
+        and density (:func:`shapedb.radiation.physics_moments`); None after a stretch until
+        :meth:`with_radiation_moments`
     """
 
     entry_id: int
@@ -94,7 +95,7 @@ class Physics:
 
     def in_query_frame(self, T: ArrayLike, density: float | None = None, moments: ArrayLike | None = None,
                        adapt: str = "affine", kind: str | None = None, distance: float | None = None,
-                       genus: int | None = None) -> Physics:
+                       genus: int | None = None, db_genus: int | None = None) -> Physics:
         """The same physics mapped onto the query, in the query's frame.
 
         Parameters
@@ -111,6 +112,8 @@ class Physics:
             farther than ``shapedb.adapt.MAX_DISTANCE`` is not stretched
         genus : int, optional, the query's genus (its descriptor's ``genus``); an entry of
             another genus is not stretched (None: unknown, not checked)
+        db_genus : int, optional, the entry's own genus as the database's index holds it;
+            None: computed from the stored surface when ``genus`` is given
 
         Returns
         -------
@@ -118,17 +121,24 @@ class Physics:
         query's own, ``L^3`` (the normalized solid has volume 1 by definition);
         the inertia is the (stretched) entry's, rescaled to that volume, so mass
         and inertia are consistent. Its radiation moments are the stored ones
-        scaled (:meth:`shapedb.radiation.RadiationMoments.similarity`), or, when a
-        stretch was applied, recomputed on the stretched surface through the stored
-        surface link (the link holds after the stretch; the moments do not).
+        scaled (:meth:`shapedb.radiation.RadiationMoments.similarity`); when a
+        stretch was applied it carries none (they describe the unstretched entry),
+        and :meth:`with_radiation_moments` computes them on its surface through the
+        stored surface link (the link holds after the stretch), which the sound
+        functions do when they need them: the lookup does not pay for them.
         """
         if self.frame != "normalized":
             raise ValueError("in_query_frame applies to normalized physics")
-        adapted = adapt_normalized(self, moments, adapt, kind, distance, genus)
-        if adapted.adaptation is not None and adapted.adaptation.applied and self.radiation_moments is not None:
-            fresh = None if self.surface_link is None else physics_moments(adapted, link=self.surface_link)
-            adapted = replace(adapted, radiation_moments=fresh)
-        return adapted._similarity(T, density)
+        return adapt_normalized(self, moments, adapt, kind, distance, genus, db_genus)._similarity(T, density)
+
+    def with_radiation_moments(self) -> Physics:
+        """This physics with its modes' radiation moments: itself when it carries them (or has
+        no surface link to compute them with), else a copy with :func:`shapedb.radiation.physics_moments`
+        of its own surface, modes and frame through the stored link (a stretched answer of
+        :meth:`in_query_frame`: about 1-2 ms for a 1k-triangle surface and 16 modes)."""
+        if self.radiation_moments is not None or self.surface_link is None:
+            return self
+        return replace(self, radiation_moments=physics_moments(self, link=self.surface_link))
 
     def _similarity(self, T: ArrayLike, density: float | None) -> Physics:
         """Section 5 of the paper: normalized frame -> query frame by ``T^-1``."""
@@ -283,7 +293,8 @@ def encode_physics(ph: Physics, binary: bool = True) -> dict[str, Any]:
 
     Mode shapes are ``<f4`` in the normalized frame (the payload's format) and ``<f8`` in the
     query frame, where their scale ``(rho L^3)^-1/2`` can leave float32's range. ``modes.sound``
-    is written when the physics has both its surface link and its radiation moments.
+    is written when the physics has both its surface link and its radiation moments (a stretched
+    answer of :meth:`Physics.in_query_frame` has them after :meth:`Physics.with_radiation_moments`).
     """
     def a(x: Any, dt: Any = None) -> Any:
         return encode_array(np.asarray(x, dtype=dt) if dt else np.asarray(x), binary)

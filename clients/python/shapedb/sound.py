@@ -284,11 +284,13 @@ def one_hit(physics: Physics, material: DampedMaterial | str = "steel", duration
     Defaults: the point of :func:`default_impact` on ``surface`` ((vertices (n, 3), faces (m, 3)),
     the query's mesh; the entry's surface when None), struck with :data:`DEFAULT_IMPULSE` along its
     inward normal (toward the centre when ``point`` is given without ``impulse``); the listener
-    of :func:`default_listener`. ``physics`` must carry its radiation moments (payload format 3).
+    of :func:`default_listener`. ``physics`` must carry its radiation moments or its surface link
+    to compute them with (payload format 3; :meth:`shapedb.payload.Physics.with_radiation_moments`).
     """
+    physics = physics.with_radiation_moments()
     moments = physics.radiation_moments
     if moments is None:
-        raise SoundInputError("the physics carries no radiation moments (payload format 3)")
+        raise SoundInputError("the physics carries no radiation moments nor a surface link (payload format 3)")
     verts, faces = surface if surface is not None else (physics.surface_vertices, physics.surface_faces)
     inward = None
     if point is None:
