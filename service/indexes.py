@@ -41,10 +41,18 @@ class VariantIndex:
     occupancy: str
     index: object  # VoxelIndex | MomentIndex
     row_ids: np.ndarray  # (N,) int64: index row -> entry id
+    genus: np.ndarray | None = None  # (N,) int32: index row -> the entry's genus (-1 unknown), or None
 
     @property
     def nbytes(self) -> int:
-        return int(self.index.nbytes + self.row_ids.nbytes)
+        return int(self.index.nbytes + self.row_ids.nbytes + (0 if self.genus is None else self.genus.nbytes))
+
+    def genus_of(self, row: int) -> int | None:
+        """The genus of the entry at index row ``row`` (its descriptor record's), None when unknown."""
+        if self.genus is None:
+            return None
+        g = int(self.genus[row])
+        return None if g < 0 else g
 
 
 def _common_form(objs: list, dtype: str, length: int | None) -> list[bytes] | None:
@@ -280,7 +288,9 @@ def read_arrays(reader: DatabaseReader) -> tuple[np.ndarray, dict[str, VariantAr
 def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
     """Read every descriptor record once (:func:`read_arrays`) and build one index per variant.
 
-    Each variant's arrays are released once its index is built.
+    Each variant's arrays are released once its index is built. Each :class:`VariantIndex`
+    keeps the entries' genus by row (for the adaptation's topology guard), one array shared by
+    the variants that agree.
 
     Raises
     ------
@@ -292,9 +302,14 @@ def build_indexes(reader: DatabaseReader) -> dict[str, VariantIndex]:
     out = {}
     for v in list(arrays):
         kind, _, occ = v.partition("/")
+        arr = arrays.pop(v)
         try:
-            index = arrays.pop(v).build()
+            index = arr.build()
         except ValueError as exc:
             raise CorruptDatabaseError(f"{reader.path}: variant {v}: {exc}") from None
-        out[v] = VariantIndex(v, kind, occ, index, row_ids)
+        genus = None if arr.genus is None else arr.genus.astype(np.int32)  # GENUS_MAX is 2^31 - 1
+        del arr
+        shared = next((x.genus for x in out.values() if x.genus is not None and np.array_equal(x.genus, genus)), None)
+        genus = genus if shared is None else shared  # one surface, one genus: the variants share the array
+        out[v] = VariantIndex(v, kind, occ, index, row_ids, genus)
     return out

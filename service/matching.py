@@ -206,9 +206,10 @@ def run(db: LoadedDatabase, q: Query, settings: Settings, observe=None) -> dict:
         else:
             ph = stored_physics(blob, entry_id).in_query_frame(T, density=o.density, moments=d.moments,
                                                                adapt=o.adapt, kind=vi.kind,
-                                                               distance=best["distance"], genus=d.genus)
+                                                               distance=best["distance"], genus=d.genus,
+                                                               db_genus=vi.genus_of(res[0].entry_id))
             if o.include_physics:
-                physics = encode_physics(ph, binary=True)
+                physics = encode_physics(ph.with_radiation_moments(), binary=True)
             if want_link:
                 idx, w, inside = link_points(q.vertices, ph.tet_vertices, ph.tets)
                 link = {"tet_index": _arr(idx, np.int64), "weights": _arr(w, np.float64),

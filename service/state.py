@@ -157,13 +157,14 @@ class LoadedDatabase:
 
     @property
     def descriptor_ram_bytes(self) -> int:
-        """Bytes held in RAM by the indexes (shared row-id arrays counted once)."""
+        """Bytes held in RAM by the indexes (shared row-id and genus arrays counted once)."""
         seen, total = set(), 0
         for vi in self.indexes.values():
             total += vi.index.nbytes
-            if id(vi.row_ids) not in seen:
-                seen.add(id(vi.row_ids))
-                total += vi.row_ids.nbytes
+            for arr in (vi.row_ids, vi.genus):
+                if arr is not None and id(arr) not in seen:
+                    seen.add(id(arr))
+                    total += arr.nbytes
         return int(total)
 
     @property
