@@ -63,16 +63,17 @@ PAD = 4
 """Zero padding of the FFT (its length is PAD x the number of samples)."""
 
 
-def lookup_physics(q, index, row_ids, reader, grid, density):
-    """(entry id, descriptor distance, Physics in the query's frame) of the lookup of one query."""
+def lookup_physics(q, vi, reader, grid, density):
+    """(entry id, descriptor distance, Physics in the query's frame) of the lookup of one query
+    (``vi``: the service's improved-voxel VariantIndex)."""
     desc = describe(q.vertices, q.faces, "improved_voxel", grid, "surface")
-    res = index.search([(f.bits, f.centroids) for f in desc.frames], k=1, mode="exact", genus=desc.genus)
+    res = vi.index.search([(f.bits, f.centroids) for f in desc.frames], k=1, mode="exact", genus=desc.genus)
     hit = res[0]
-    entry = int(row_ids[hit.entry_id])
+    entry = int(vi.row_ids[hit.entry_id])
     T = desc.frames[hit.frame_index].T
     ph = decode_physics(reader.payload_bytes(entry)).in_query_frame(
         T, density=density, moments=desc.moments, kind="improved_voxel", distance=float(hit.distance),
-        genus=desc.genus)
+        genus=desc.genus, db_genus=vi.genus_of(hit.entry_id))
     return entry, float(hit.distance), ph
 
 
@@ -207,7 +208,7 @@ def main(argv=None):
         if not gt.converged:
             rows.append({"qid": q.qid, "set": q.set, "skipped": f"ground truth: {gt.reason}"})
             continue
-        lookup = lookup_physics(q, vi.index, vi.row_ids, reader, int(manifest.get("grid", 10)), material.density)
+        lookup = lookup_physics(q, vi, reader, int(manifest.get("grid", 10)), material.density)
         rows.append(evaluate_query(q, gt, lookup, material, built, args.seed + i))
     table = summary(rows)
     print(f"\n{args.material}, first {N_MODES} modes, |cents| of the sound's pitch against the ground truth "

@@ -4,7 +4,7 @@ In process, a lookup is what the service does for one mesh (``service.matching``
 the SDK descriptor of the query (improved voxel, surface occupancy, grid 10,
 all admissible frames), the exact :class:`service.index.VoxelIndex` search,
 and reading, decoding and adapting the winning entry's payload
-(:meth:`shapedb.payload.Physics.in_query_frame`, the SDK's default adaptation). Over HTTP it is one
+(:meth:`shapedb.payload.Physics.in_query_frame` with the service's guards). Over HTTP it is one
 ``Client.match`` round trip to ``shapedb serve`` on 127.0.0.1 with the
 payload inlined, plus its adaptation to the query frame.
 
@@ -16,7 +16,6 @@ and over synthetic databases made by replicating real descriptors with noise
 
 from __future__ import annotations
 
-import inspect
 import os
 import shutil
 import socket
@@ -28,7 +27,7 @@ import numpy as np
 
 from service.index import VoxelIndex
 from shapedb.geometry import describe
-from shapedb.payload import Physics, decode_physics
+from shapedb.payload import decode_physics
 
 PAPER_MS_PER_FRAGMENT = 4.0
 PAPER_ENTRIES = 4500
@@ -45,33 +44,35 @@ def _median_time(fn, repeats):
     return float(np.median(times)), out
 
 
-def lookup_in_process(vertices, faces, index, row_ids, reader, grid, repeats=3):
-    """Median seconds of the three lookup steps for one query mesh.
+def lookup_in_process(vertices, faces, vi, reader, grid, repeats=3):
+    """Median seconds of the three lookup steps for one query mesh, as ``service.matching.run`` takes them.
 
     Parameters
     ----------
     vertices : (n, 3) float64, faces : (m, 3) int64
-    index : VoxelIndex (improved voxel, surface, the database's grid)
-    row_ids : (N,) int64, index row -> entry id
+    vi : service.indexes.VariantIndex (improved voxel, surface, the database's grid)
     reader : DatabaseReader
     grid : int
     repeats : int
 
     Returns
     -------
-    dict: describe, search, payload, total (seconds), entry_id (int)
+    dict: describe, search, payload, total (seconds), entry_id (int), stretched (bool: the
+    adaptation applied a stretch)
     """
     t_desc, desc = _median_time(lambda: describe(vertices, faces, "improved_voxel", grid, "surface"), repeats)
     frames = [(f.bits, f.centroids) for f in desc.frames]
-    t_search, res = _median_time(lambda: index.search(frames, k=1, mode="exact"), repeats)
+    t_search, res = _median_time(lambda: vi.index.search(frames, k=1, mode="exact", genus=desc.genus), repeats)
     hit = res[0]
-    entry = int(row_ids[hit.entry_id])
+    entry = int(vi.row_ids[hit.entry_id])
     T = desc.frames[hit.frame_index].T
-    # The SDK's default adaptation (affine when it has one: it needs the query's moments).
-    kw = {"moments": desc.moments} if "moments" in inspect.signature(Physics.in_query_frame).parameters else {}
-    t_pay, _ = _median_time(lambda: decode_physics(reader.payload_bytes(entry)).in_query_frame(T, **kw), repeats)
+    # The service's frame=query answer: the affine adaptation with the match's guards (distance, the
+    # query's genus against the index's genus of the entry); radiation moments are not computed.
+    kw = dict(moments=desc.moments, kind=vi.kind, distance=float(hit.distance), genus=desc.genus,
+              db_genus=vi.genus_of(hit.entry_id))
+    t_pay, ph = _median_time(lambda: decode_physics(reader.payload_bytes(entry)).in_query_frame(T, **kw), repeats)
     return {"describe": t_desc, "search": t_search, "payload": t_pay, "total": t_desc + t_search + t_pay,
-            "entry_id": entry}
+            "entry_id": entry, "stretched": bool(ph.adaptation.applied)}
 
 
 # ------------------------------------------------------------------ HTTP

@@ -307,7 +307,7 @@ def run(args):
     svc = build_indexes(reader)["improved_voxel/surface"]
     repeats = 2 if args.quick else 3
     for q, rec in zip(queries, per_query):
-        rec["lookup"] = lookup_in_process(q.vertices, q.faces, svc.index, svc.row_ids, reader,
+        rec["lookup"] = lookup_in_process(q.vertices, q.faces, svc, reader,
                                           int(manifest.get("grid", 10)), repeats)
     c_describe = time_c_describe(queries, per_query, repeats)
     http = {"available": False, "reason": ""}
