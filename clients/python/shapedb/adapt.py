@@ -201,8 +201,9 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
     if ph.sensitivities is None:
         raise ValueError("this payload has no stretch sensitivities")
     eig, mixing = stretched_spectrum(ph.eigenvalues, ph.sensitivities, s)
-    base = ph.mode_shapes.astype(np.float64)
-    shapes = (mixing.T @ base.reshape(len(base), -1)).reshape(base.shape)  # sum_b mixing[b, j] phi_b
+    # einsum, not a BLAS product: OpenBLAS threads a product this size, and waking its threads on a
+    # loaded machine cost a 4k-tet entry 14 ms a call instead of 0.2 ms (bench/bench_adapt.py at load 3).
+    shapes = np.einsum("bj,bpc->jpc", mixing, ph.mode_shapes.astype(np.float64))
     return replace(
         ph,
         surface_vertices=ph.surface_vertices * s,
