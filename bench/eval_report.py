@@ -21,6 +21,7 @@ from bench.eval_stats import (
     SETS,
     answer_stats,
     finite,
+    lookup_by_stretch,
     mean,
     median,
     oracle_stats,
@@ -290,6 +291,17 @@ def _timing(results):
                  f"{_f(tm['c_speedup_median'])}x / {_f(tm['c_speedup_min'])}x | "
                  f"{_f(tm['http_median_s'] * 1e3)} ms | {_f(tm.get('http_speedup_median'))}x |")
     L.append("")
+    split = lookup_by_stretch(results)
+    if split:
+        L += ["The lookup by its adaptation, every set: a stretched answer also pays the stretch of its "
+              "positions, modes and primitives (its radiation moments are left to the sound functions).\n",
+              "| adaptation | queries | payload median | lookup with C describe, median | p90 |",
+              "|---|---|---|---|---|"]
+        for flag, name in ((True, "stretched"), (False, "similarity (stretch declined or not needed)")):
+            r = split[flag]
+            L.append(f"| {name} | {r['n']} | {_f(r['payload_median_s'] * 1e3)} ms | "
+                     f"{_f(r['c_lookup_median_s'] * 1e3)} ms | {_f(r['c_lookup_p90_s'] * 1e3)} ms |")
+        L.append("")
     st = timing_stats(results)["stages_median_s"]
     L.append("Online stages (median seconds, timed queries): " +
              ", ".join(f"{k} {_f(v)}" for k, v in st.items()) + ".\n")

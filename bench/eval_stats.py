@@ -114,6 +114,20 @@ def oracle_stats(results, set_name):
     return out
 
 
+def lookup_by_stretch(results):
+    """The in-process lookup split by whether its adaptation applied a stretch: dict ``stretched``
+    (bool) -> {n, payload_median_s, c_lookup_median_s, c_lookup_p90_s}, over the queries of every set
+    whose lookup record says (``bench/eval_timing.py``); empty for results without it."""
+    out = {}
+    for flag in (True, False):
+        qs = [q["lookup"] for q in results["queries"] if q["lookup"].get("stretched") is flag]
+        c = [x["c_total"] for x in qs if "c_total" in x]
+        out[flag] = {"n": len(qs), "payload_median_s": median([x["payload"] for x in qs]),
+                     "c_lookup_median_s": median(c),
+                     "c_lookup_p90_s": float(np.percentile(c, 90)) if c else float("nan")}
+    return out if any(v["n"] for v in out.values()) else {}
+
+
 def timing_stats(results, set_name=None):
     """Medians of online and lookup seconds and the speed-ups: dict.
 

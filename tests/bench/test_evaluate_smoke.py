@@ -90,7 +90,11 @@ def test_results_per_query(evaluation):
         assert set(q["variants"][default]["physics"]) == set(results["adapt_modes"])
         if "query_mass" in q:
             assert q["query_mass"]["inertia_tensor"] < OWN_INERTIA_REL_TOL
-        assert {"describe", "search", "payload", "total"} <= set(q["lookup"])
+        assert {"describe", "search", "payload", "total", "stretched"} <= set(q["lookup"])
+        answer = q["variants"][default]
+        if q["lookup"]["entry_id"] == answer["entry_id"] and "stretch" in answer["physics"]["affine"]:
+            # The timed lookup adapts with the evaluated answer's guards: the same stretch decision.
+            assert q["lookup"]["stretched"] == answer["physics"]["affine"]["stretch"]["applied"], q["qid"]
     assert data["scaling"] and all(r["exact_s"] > 0 for r in data["scaling"])
     assert data["iou_check"]["cases"] > 0
 
