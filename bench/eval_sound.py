@@ -125,6 +125,7 @@ def measured_pitches(samples, rate, expected, others):
 def evaluate_query(q, gt, lookup, material, built, seed):
     """Per-mode record of one query: dict (or None when the lookup's sound has fewer than 6 ringing modes)."""
     entry, dist, ph = lookup
+    ph = ph.with_radiation_moments()  # a stretched answer leaves them to be computed
     listener = default_listener(ph.radiation_moments)
     model = sound_model(ph, listener, material)
     omega_d = model.omega_d[:N_MODES]

@@ -277,6 +277,7 @@ def _break_impacts(tracker, bodies, fragments, offsets, props, client_id):
 
 def _write_sound(rep, path, tracker, bodies, physics, steps):
     """Render the impacts with each fragment's modes into ``path`` (WAV) and a spectrogram beside it."""
+    physics = [ph.with_radiation_moments() for ph in physics]  # a stretched answer leaves them to be computed
     models = {b: sound_model(ph, default_listener(ph.radiation_moments), SOUND_MATERIAL)
               for b, ph in zip(bodies, physics)}
     rep.sound_seconds = steps * DT + SOUND_TAIL

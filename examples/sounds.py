@@ -88,6 +88,7 @@ def match_shapes(url, meshes):
 def hit_sound(ph: Physics, vertices, faces, material: DampedMaterial, duration: float, rate: int):
     """(samples (n,) float64 Pa, model) of one default hit on a mesh with its matched physics."""
     point, inward = default_impact(vertices, faces, ph.center)
+    ph = ph.with_radiation_moments()  # a stretched answer leaves them to be computed
     model = sound_model(ph, default_listener(ph.radiation_moments), material)
     return synthesize(model, point[None], IMPULSE * inward[None], [0.0], duration, rate), model
 
