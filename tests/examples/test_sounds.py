@@ -65,20 +65,25 @@ def test_one_wav_per_shape_and_material(sounds_run):
 def test_spectral_peak_at_the_lowest_mode(sounds_run):
     """A local maximum within one bin of the lowest mode, or within its half-power half-width
     sigma / (2 pi) when that is wider (wood: about 6 bins; a steep neighbour's skirt can move the top
-    of so broad a line)."""
+    of so broad a line). Modes closer to the lowest than 3 bins are not resolved by a window of
+    len(x) / RATE seconds (a pair of bending modes split by the tets' asymmetry): the window then
+    spans the cluster."""
     from shapedb.materials import MATERIALS
 
     for shape in sounds_run["shapes"].values():
         for name, row in shape["materials"].items():
             x = read_wav(row["wav"])[0]
             mag = magnitude(x)
-            f0 = row["frequencies_hz"][0]
+            f = np.sort(np.asarray(row["frequencies_hz"], dtype=np.float64))
+            f0 = f[0]
             bin_hz = RATE / len(x)
             sigma = float(MATERIALS[name].decay_rate(2 * np.pi * f0))
             w = max(1, int(np.ceil(sigma / (2 * np.pi) / bin_hz)))
-            k = int(round(f0 / bin_hz))
-            i = k - w + int(np.argmax(mag[k - w:k + w + 1]))
-            assert mag[i] >= mag[i - 1] and mag[i] >= mag[i + 1], (f0, w, row["wav"])
+            cluster = f[f - f0 < 3 * bin_hz]
+            lo = int(round(f0 / bin_hz)) - w
+            hi = int(round(cluster[-1] / bin_hz)) + w
+            i = lo + int(np.argmax(mag[lo:hi + 1]))
+            assert mag[i] >= mag[i - 1] and mag[i] >= mag[i + 1], (f0, w, cluster, row["wav"])
             assert mag[i] >= 1e-3 * mag.max()  # and heard (within 60 dB of the loudest)
             if name in ("steel", "glass"):
                 assert w == 1  # lightly damped: within one bin
