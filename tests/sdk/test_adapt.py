@@ -14,7 +14,7 @@ import pytest
 
 from builder.pipeline import run_task
 from builder.shapes import Task, make_shape
-from shapedb.adapt import MAX_LOG_STRETCH, entry_genus, stretch_physics, stretch_primitive
+from shapedb.adapt import MAX_LOG_STRETCH, entry_genus, stretch_physics, stretch_primitive, stretch_primitives
 from shapedb.geometry import describe, prepare_solid
 from shapedb.payload import decode_physics
 from tests.conftest import rotation_from_quaternion
@@ -201,6 +201,40 @@ def test_stretched_primitives_bound_the_stretched_ones(a):
     # An axis-aligned box stays exactly the stretched box.
     q = stretch_primitive(prims[2], a)
     np.testing.assert_allclose(q["half_extents"], prims[2]["half_extents"] * a, rtol=1e-12)
+
+
+def test_primitives_stretched_together_equal_one_by_one():
+    """The stacked refit keeps the order of a mixed list and gives each primitive what it gets alone;
+    a box keeps its axes (the polar rotation of A R is R)."""
+    rng = np.random.default_rng(5)
+    a = np.array([1.2, 0.9, 1.0 / (1.2 * 0.9)])
+    prims = []
+    for i in range(12):
+        rot = rotation_from_quaternion(rng.normal(size=4))
+        kind = ("box", "capsule", "sphere")[i % 3]
+        p = {"type": kind, "center": rng.normal(size=3), "id": i}
+        if kind == "box":
+            p.update(rotation=rot, half_extents=rng.uniform(0.1, 0.5, 3))
+        elif kind == "capsule":
+            p.update(rotation=rot, radius=0.2, half_height=0.3)
+        else:
+            p.update(radius=0.4)
+        prims.append(p)
+    together = stretch_primitives(prims, a)
+    assert [q["id"] for q in together] == list(range(12))
+    for p, q in zip(prims, together):
+        alone = stretch_primitive(p, a)
+        assert set(alone) == set(q)
+        for key in alone:
+            np.testing.assert_array_equal(np.asarray(alone[key]), np.asarray(q[key]))
+        if p["type"] == "box":
+            np.testing.assert_array_equal(q["rotation"], p["rotation"])
+        if p["type"] == "capsule":
+            np.testing.assert_allclose(q["rotation"].T @ q["rotation"], np.eye(3), atol=1e-14)
+            assert np.linalg.det(q["rotation"]) > 0
+    assert stretch_primitives([], a) == []
+    with pytest.raises(ValueError, match="unknown primitive type"):
+        stretch_primitives([{"type": "cone", "center": np.zeros(3)}], a)
 
 
 def test_a_far_match_is_not_stretched(case):

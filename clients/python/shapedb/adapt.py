@@ -18,8 +18,9 @@ proportional to the query's (:func:`shapedb.stretch.volume_kept_stretch`):
   so they stay mass-orthonormal;
 * primitives are refitted as bounding primitives of the stretched ones (a
   stretched sphere is an ellipsoid: it becomes the sphere of radius
-  ``r max(a)``; a box becomes the box in the closest rotation of ``A R`` that
-  bounds the stretched box, exact when its axes are the principal axes; a
+  ``r max(a)``; a box keeps its axes ``R`` (the closest rotation to ``A R``:
+  ``A R = R (R^T A R)``, a polar decomposition) and becomes the box along them
+  that bounds the stretched box, exact when its axes are the principal axes; a
   capsule keeps its axis direction ``A R e_z``, its half height grows by
   ``|A R e_z|`` and its radius by ``max(a)``).
 
@@ -136,43 +137,61 @@ def residual_stretch(ph: Physics, moments: ArrayLike) -> np.ndarray | None:
     return volume_kept_stretch(entry, query)
 
 
-def _polar_rotation(m: np.ndarray) -> np.ndarray:
-    """The proper rotation closest to ``m`` ((3, 3) float64)."""
-    u, _, vt = np.linalg.svd(m)
-    r = u @ vt
-    if np.linalg.det(r) < 0.0:
-        u[:, -1] = -u[:, -1]
-        r = u @ vt
-    return r
+def _stack(prims: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    return np.asarray([p[key] for p in prims], dtype=np.float64).reshape((len(prims), *shape))
+
+
+def stretch_primitives(prims: list[dict], a: np.ndarray) -> list[dict]:
+    """Bounding primitives of ``prims`` stretched by ``diag(a)`` (see the module docstring), in order.
+
+    One stacked computation per kind (an entry holds up to 16 primitives: a loop of small
+    numpy calls per primitive cost more than the rest of the stretch)."""
+    a = np.asarray(a, dtype=np.float64)
+    grow = float(np.max(a))
+    out = [dict(p) for p in prims]
+    by_kind: dict[str, list[int]] = {}
+    for i, p in enumerate(prims):
+        kind = p.get("type")
+        if kind not in ("sphere", "box", "capsule"):
+            raise ValueError(f"unknown primitive type {kind!r}")
+        by_kind.setdefault(kind, []).append(i)
+    for kind, idx in by_kind.items():
+        group = [prims[i] for i in idx]
+        centers = _stack(group, "center", (3,)) * a
+        if kind == "sphere":
+            for j, i in enumerate(idx):
+                out[i]["radius"] = float(group[j]["radius"]) * grow
+        elif kind == "box":
+            # A R = R (R^T A R) with R^T A R symmetric positive definite: R is the polar rotation of
+            # A R, so the box keeps its axes and bounds the stretched box along them.
+            rot = _stack(group, "rotation", (3, 3))
+            along = np.matmul(np.swapaxes(rot, 1, 2), a[None, :, None] * rot)
+            half = np.sum(np.abs(along) * _stack(group, "half_extents", (3,))[:, None, :], axis=2)
+            for j, i in enumerate(idx):
+                out[i]["rotation"] = rot[j]
+                out[i]["half_extents"] = half[j]
+        else:
+            cols = a[None, :, None] * _stack(group, "rotation", (3, 3))
+            axis = cols[:, :, 2]
+            length = np.sqrt(np.sum(axis * axis, axis=1))
+            z = axis / length[:, None]
+            x = cols[:, :, 0] - np.sum(cols[:, :, 0] * z, axis=1)[:, None] * z
+            x /= np.sqrt(np.sum(x * x, axis=1))[:, None]
+            rot = np.empty((len(idx), 3, 3))
+            rot[:, :, 0], rot[:, :, 2] = x, z
+            rot[:, :, 1] = z[:, [1, 2, 0]] * x[:, [2, 0, 1]] - z[:, [2, 0, 1]] * x[:, [1, 2, 0]]  # z x x
+            for j, i in enumerate(idx):
+                out[i]["rotation"] = rot[j]
+                out[i]["half_height"] = float(group[j]["half_height"]) * float(length[j])
+                out[i]["radius"] = float(group[j]["radius"]) * grow
+        for j, i in enumerate(idx):
+            out[i]["center"] = centers[j]
+    return out
 
 
 def stretch_primitive(prim: dict, a: np.ndarray) -> dict:
-    """A bounding primitive of ``prim`` stretched by ``diag(a)`` (see the module docstring)."""
-    q = dict(prim)
-    q["center"] = np.asarray(prim["center"], dtype=np.float64) * a
-    grow = float(np.max(a))
-    kind = prim.get("type")
-    if kind == "sphere":
-        q["radius"] = float(prim["radius"]) * grow
-    elif kind == "box":
-        cols = a[:, None] * np.asarray(prim["rotation"], dtype=np.float64)
-        rot = _polar_rotation(cols)
-        edges = cols * np.asarray(prim["half_extents"], dtype=np.float64)[None, :]
-        q["rotation"] = rot
-        q["half_extents"] = np.sum(np.abs(rot.T @ edges), axis=1)
-    elif kind == "capsule":
-        cols = a[:, None] * np.asarray(prim["rotation"], dtype=np.float64)
-        axis = cols[:, 2]
-        length = float(np.linalg.norm(axis))
-        z = axis / length
-        x = cols[:, 0] - (cols[:, 0] @ z) * z
-        x /= np.linalg.norm(x)
-        q["rotation"] = np.stack([x, np.cross(z, x), z], axis=1)
-        q["half_height"] = float(prim["half_height"]) * length
-        q["radius"] = float(prim["radius"]) * grow
-    else:
-        raise ValueError(f"unknown primitive type {kind!r}")
-    return q
+    """A bounding primitive of ``prim`` stretched by ``diag(a)``: :func:`stretch_primitives` of one."""
+    return stretch_primitives([prim], a)[0]
 
 
 def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
@@ -215,7 +234,7 @@ def stretch_physics(ph: Physics, a: ArrayLike) -> Physics:
         frequencies_hz=np.sqrt(eig) / (2.0 * math.pi),
         mode_shapes=shapes,
         pieces=[(v * s, f) for v, f in ph.pieces],
-        primitives=[stretch_primitive(p, s) for p in ph.primitives],
+        primitives=stretch_primitives(ph.primitives, s),
         sensitivities=None,
         radiation_moments=None,
     )

@@ -10,6 +10,7 @@ after a stretch, recomputed through the stored surface link.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -166,18 +167,7 @@ class Physics:
         freq = self.frequencies_hz / L / np.sqrt(ratio)
         # Mass-normalized shapes: phi^T M phi = 1 with M scaling as rho L^3.
         shapes = (self.mode_shapes.astype(np.float64) @ R) / np.sqrt(ratio * L**3)
-        primitives = []
-        for prim in self.primitives:
-            q = dict(prim)
-            q["center"] = pos(np.asarray(prim["center"], dtype=np.float64))
-            for key in ("radius", "half_height"):
-                if key in q:
-                    q[key] = float(q[key]) * L
-            if "half_extents" in q:
-                q["half_extents"] = np.asarray(q["half_extents"], dtype=np.float64) * L
-            if "rotation" in q:
-                q["rotation"] = R.T @ np.asarray(q["rotation"], dtype=np.float64)
-            primitives.append(q)
+        primitives = _similar_primitives(self.primitives, R, L, pos)
         return replace(
             self,
             surface_vertices=pos(self.surface_vertices),
@@ -189,13 +179,48 @@ class Physics:
             frequencies_hz=freq,
             eigenvalues=(2 * np.pi * freq) ** 2,
             mode_shapes=shapes,
-            pieces=[(pos(v), f) for v, f in self.pieces],
+            pieces=_map_pieces(self.pieces, pos),
             primitives=primitives,
             sensitivities=None,  # they describe the entry along its normalized axes
             frame="query",
             density=rho,
             radiation_moments=rad,
         )
+
+
+def _map_pieces(pieces: list[tuple[np.ndarray, np.ndarray]],
+                fn: Callable[[np.ndarray], np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``[(fn(v), f) ...]`` with ``fn`` (a row-wise map of (n, 3) float64) applied once to all the
+    pieces' vertices stacked: an entry holds up to 16 pieces of a few dozen vertices."""
+    if not pieces:
+        return []
+    mapped = fn(np.concatenate([v for v, _ in pieces]))
+    out, start = [], 0
+    for v, f in pieces:
+        out.append((mapped[start:start + len(v)], f))
+        start += len(v)
+    return out
+
+
+def _similar_primitives(prims: list[dict], R: np.ndarray, L: float,
+                        pos: Callable[[np.ndarray], np.ndarray]) -> list[dict]:
+    """Primitives mapped by the similarity ``x -> pos(x)`` of rotation ``R.T`` and scale ``L``."""
+    if not prims:
+        return []
+    centers = pos(np.asarray([p["center"] for p in prims], dtype=np.float64).reshape(-1, 3))
+    out = []
+    for prim, c in zip(prims, centers):
+        q = dict(prim)
+        q["center"] = c
+        for key in ("radius", "half_height"):
+            if key in q:
+                q[key] = float(q[key]) * L
+        if "half_extents" in q:
+            q["half_extents"] = np.asarray(q["half_extents"], dtype=np.float64) * L
+        if "rotation" in q:
+            q["rotation"] = R.T @ np.asarray(q["rotation"], dtype=np.float64)
+        out.append(q)
+    return out
 
 
 def _arr(obj: Any, name: str, dtype: str | None = None, shape: tuple | None = None) -> np.ndarray:

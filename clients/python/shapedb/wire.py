@@ -121,7 +121,7 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
     """
     if isinstance(obj, list) and dtype is not None:
         return _from_lists(obj, name, dtype, shape, max_bytes)
-    if not isinstance(obj, dict) or set(obj) != {"dtype", "shape", "data"}:
+    if not isinstance(obj, dict) or len(obj) != 3 or "dtype" not in obj or "shape" not in obj or "data" not in obj:
         raise WireError(f"{name} must be an object with exactly dtype, shape and data"
                         + (" or nested lists of numbers" if dtype is not None else ""))
     code, shp, data = obj["dtype"], obj["shape"], obj["data"]
@@ -129,10 +129,9 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
         raise WireError(f"{name}: dtype must be one of {sorted(DTYPES)}, got {code!r}")
     if dtype is not None and code != dtype:
         raise WireError(f"{name}: dtype must be {dtype}, got {code}")
-    if (not isinstance(shp, list) or len(shp) > 4
-            or not all(isinstance(d, int) and not isinstance(d, bool) and 0 <= d < 2**40 for d in shp)):
+    if not isinstance(shp, list) or len(shp) > 4 or not _dims_ok(shp):
         raise WireError(f"{name}: shape must be a list of at most 4 non-negative integers, got {shp!r}")
-    if shape is not None and (len(shape) != len(shp) or any(e is not None and e != d for e, d in zip(shape, shp))):
+    if shape is not None and not _shape_matches(shape, shp):
         raise _shape_error(name, shape, shp)
     if isinstance(data, str):
         try:
@@ -141,13 +140,34 @@ def decode_array(obj, name="array", dtype=None, shape=None, max_bytes=MAX_ARRAY_
             raise WireError(f"{name}: data is not valid base64") from None
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise WireError(f"{name}: data must be bytes or base64 text")
-    itemsize = np.dtype(DTYPES[code]).itemsize
-    expected = math.prod(shp) * itemsize
+    expected = math.prod(shp) * _ITEMSIZE[code]
     if expected > max_bytes:
         raise WireError(f"{name}: shape {tuple(shp)} needs {expected} bytes, over the limit of {max_bytes}")
     if len(data) != expected:
         raise WireError(f"{name}: data has {len(data)} bytes, shape {tuple(shp)} of {code} needs {expected}")
-    return np.frombuffer(bytes(data), dtype=np.dtype(code)).reshape(shp).astype(DTYPES[code])
+    return np.frombuffer(bytes(data), dtype=_WIRE_DTYPE[code]).reshape(shp).astype(DTYPES[code])
+
+
+_WIRE_DTYPE = {code: np.dtype(code) for code in DTYPES}
+_ITEMSIZE = {code: dt.itemsize for code, dt in _WIRE_DTYPE.items()}
+
+
+def _shape_matches(shape: tuple, got: list) -> bool:
+    """``got`` has ``shape``'s rank and its sizes where ``shape`` gives one (None: any)."""
+    if len(shape) != len(got):
+        return False
+    for e, d in zip(shape, got):
+        if e is not None and e != d:
+            return False
+    return True
+
+
+def _dims_ok(shp: list) -> bool:
+    """Every dimension an int (not a bool) in [0, 2**40)."""
+    for d in shp:
+        if type(d) is not int or not 0 <= d < 2**40:
+            return False
+    return True
 
 
 def _shape_error(name, shape, got):
