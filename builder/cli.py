@@ -47,7 +47,7 @@ def descriptor_ram(reader):
 
 def inspect_summary(path):
     """A dict describing a database (manifest summary, counts, sizes)."""
-    from store import DatabaseReader, layout
+    from store import DatabaseReader, columns, layout
 
     reader = DatabaseReader(path, require_complete=False)
     try:
@@ -55,6 +55,7 @@ def inspect_summary(path):
         counts = {name.decode(): reader.count(name) for name in layout.ALL_DBS}
         disk = {name.decode(): reader.db_bytes(name) for name in layout.ALL_DBS}
         ram = descriptor_ram(reader)
+        stored_columns = columns.status(reader)
     finally:
         reader.close()
     report = m.get("report") or {}
@@ -64,7 +65,8 @@ def inspect_summary(path):
         "builder_version": m.get("builder_version"), "format_version": m.get("format_version"),
         "created": m.get("created"), "completed": m.get("completed"), "checksum": m.get("checksum"),
         "tasks": m.get("tasks"), "entries": m.get("entries"), "failures": m.get("failures"),
-        "counts": counts, "families": m.get("families"), "material": m.get("material"), "modes": m.get("modes"),
+        "counts": counts, "columns": stored_columns, "families": m.get("families"), "material": m.get("material"),
+        "modes": m.get("modes"),
         "tetra": m.get("tetra"), "collision": m.get("collision"), "variants": m.get("variants"),
         "grid": m.get("grid"),
         "bytes": {"data_mdb": os.path.getsize(os.path.join(path, "data.mdb")), "on_disk": disk,

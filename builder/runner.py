@@ -187,7 +187,11 @@ def build(preset, out, workers=None, dask_address=None, from_meshes=None, name=N
         raise
     try:
         if writer.was_complete:
-            if log:
+            if not writer.columns_current():
+                seconds = writer.write_columns()
+                if log:
+                    log(f"{writer.path} is already complete; wrote its descriptor columns ({seconds:.1f} s)")
+            elif log:
                 log(f"{writer.path} is already complete; nothing to do")
             entries, failures = writer.counts()
             record.update(state="built", done=entries + failures, failed=failures)

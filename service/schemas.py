@@ -221,6 +221,12 @@ class ReadersInfo(BaseModel):
     stale_cleared: int
 
 
+class IndexSource(BaseModel):
+    """Where the indexes were read from: the stored columns, or the records (and why not the columns)."""
+    source: str
+    why: str | None = None
+
+
 class InfoResponse(BaseModel):
     database: DatabaseRef
     path: str
@@ -230,6 +236,7 @@ class InfoResponse(BaseModel):
     descriptor_ram_bytes: int
     payload_disk_bytes: int
     load_seconds: float
+    index_source: IndexSource
     loaded_at: float
     swaps: int
     pid: int

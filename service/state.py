@@ -28,8 +28,9 @@ from dataclasses import dataclass, field
 
 from service import fastpath
 from service.errors import DatabaseRefused, DatabaseUnavailable, LoadConflict
-from service.indexes import VariantIndex, build_indexes
+from service.indexes import VariantIndex, indexes_of
 from store import DatabaseReader, layout
+from store.columns import read_arrays
 from store.errors import CorruptDatabaseError, DatabaseError, PayloadCorruptError
 from store.reader import FILES_OK, FileCheck
 
@@ -56,7 +57,12 @@ class LoadedDatabase:
                 problems = self.reader.verify()
                 if problems:
                     raise CorruptDatabaseError(f"{self.path} failed verification: " + "; ".join(problems[:5]))
-            self.indexes = build_indexes(self.reader)
+            row_ids, arrays, self.index_source = read_arrays(self.reader)
+            if self.index_source.unusable:
+                log.warning("database %s: its stored columns are not used (%s); the indexes are built from "
+                            "its records", self.path, self.index_source.why)
+            self.indexes = indexes_of(self.path, row_ids, arrays)
+            del arrays
             self.payload_disk_bytes = self.reader.db_bytes(layout.DB_PAYLOADS)
         except BaseException:
             self.reader.close()

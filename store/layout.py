@@ -23,6 +23,9 @@ DB_DESCRIPTORS = b"descriptors"
 DB_PAYLOADS = b"payloads"
 DB_FAILURES = b"failures"
 ALL_DBS = (DB_MANIFEST, DB_META, DB_DESCRIPTORS, DB_PAYLOADS, DB_FAILURES)
+DB_COLUMNS = b"columns"
+"""The descriptors in column form (store/columns.py), derived from ``descriptors`` at the build's end;
+optional: a database without it is read from its records."""
 CHECKSUMMED = (DB_META, DB_DESCRIPTORS, DB_PAYLOADS)
 MAX_DBS = 8
 #: Virtual map size; LMDB files are sparse, so this reserves address space, not disk.
@@ -69,6 +72,10 @@ def decode_id(key):
     if len(key) != 8:
         raise ValueError(f"an entry key has 8 bytes, got {len(key)}")
     return _ID.unpack(bytes(key))[0]
+
+
+DECODE_ERRORS = (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError)
+"""What msgpack raises for bytes that are not one well-formed record."""
 
 
 def pack(obj):

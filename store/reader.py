@@ -22,12 +22,12 @@ import hashlib
 import os
 import stat
 from collections.abc import Callable
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import lmdb
-import msgpack
 
-from store import layout
+from store import columns, layout
 from store.errors import (
     CorruptDatabaseError,
     DatabaseError,
@@ -37,14 +37,11 @@ from store.errors import (
     UnsupportedFormatError,
 )
 
-_DECODE_ERRORS = (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError)
-"""What msgpack raises for bytes that are not one well-formed record."""
-
 
 def _unpack(raw, what):
     try:
         return layout.unpack(raw)
-    except _DECODE_ERRORS as exc:
+    except layout.DECODE_ERRORS as exc:
         raise CorruptDatabaseError(f"{what} does not decode: {exc}") from None
 
 
@@ -144,6 +141,10 @@ class DatabaseReader:
             self.lock_id = _file_id(os.path.join(self.path, "lock.mdb"))
             self.clear_stale_readers()
             self._dbs = {name: self.env.open_db(name, create=False) for name in layout.ALL_DBS}
+            try:
+                self._columns_db = self.env.open_db(layout.DB_COLUMNS, create=False)
+            except lmdb.NotFoundError:  # optional (docs/database.md, "Columns")
+                self._columns_db = None
             self._manifest = self._read_manifest()
         except lmdb.ReadersFullError as exc:
             self.close()
@@ -284,7 +285,7 @@ class DatabaseReader:
         raw = txn.get(layout.encode_id(entry_id), db=self._dbs[layout.DB_META])
         try:
             meta = None if raw is None else layout.unpack(raw)
-        except _DECODE_ERRORS:
+        except layout.DECODE_ERRORS:
             raise PayloadCorruptError(entry_id, f"payload {entry_id}: its meta record does not decode") from None
         why = "has no meta record" if meta is None else layout.payload_mismatch(meta, view)
         if why is not None:
@@ -322,6 +323,17 @@ class DatabaseReader:
     def meta(self, entry_id):
         """The decoded metadata (dict) of an entry."""
         return _unpack(self._get(layout.DB_META, entry_id), f"meta {entry_id}")
+
+    @contextmanager
+    def columns(self):
+        """``key (bytes) -> memoryview | None``: lookups in the ``columns`` sub-database within one
+        read transaction, for the ``with`` block (the views are valid inside it only); None when
+        the database has no such sub-database (store/columns.py reads it)."""
+        if self._columns_db is None:
+            yield None
+            return
+        with self._begin(db=self._columns_db, buffers=True) as txn:
+            yield txn.get
 
     def iter_descriptors(self):
         """Yield (entry_id, descriptor record dict) in id order, reading no payload."""
@@ -361,7 +373,7 @@ class DatabaseReader:
                     keys[name].add(bytes(key))
                     try:
                         rec = layout.unpack(value)
-                    except _DECODE_ERRORS:
+                    except layout.DECODE_ERRORS:
                         problems.append(f"{name.decode()} record {layout.decode_id(key)} does not decode")
                         continue
                     if name == layout.DB_META and isinstance(rec, dict):
@@ -379,6 +391,8 @@ class DatabaseReader:
                 problems.append(f"content checksum {got} differs from the manifest's {m.get('checksum')}")
         else:
             problems.append("the manifest is not complete: the build has not finished")
+        if not problems:
+            problems.extend(columns.problems(self))
         return problems
 
 

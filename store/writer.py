@@ -7,11 +7,15 @@
 * The manifest is written with ``complete: false`` when the build starts and
   rewritten with ``complete: true``, the counts, the content checksum and the
   report when it ends.
+* At the end the descriptors are also written in column form (the ``columns``
+  sub-database, store/columns.py), keyed to the content checksum, so that a
+  reader builds its indexes from a few large values instead of every record.
 * Resuming: the manifest holds the build key (the builder's ``build_key``).
   Reopening with the same key skips the ids already present in ``meta`` or
   ``failures``; another key is refused with a message saying what to do.
-  Reopening a complete database leaves it untouched, and ``manifest`` is the
-  stored final one.
+  Reopening a complete database leaves its records untouched, and ``manifest``
+  is the stored final one (:meth:`DatabaseWriter.write_columns` adds the
+  columns to a complete database that lacks them).
 * A write the disk refuses (ENOSPC, EIO, ...) aborts its transaction, so the
   entries committed before it stay; it raises :class:`WriterError` naming the
   errno and the space left, and a rerun of the same build resumes.
@@ -21,11 +25,12 @@ from __future__ import annotations
 
 import errno
 import os
+import time
 from contextlib import contextmanager
 
 import lmdb
 
-from store import layout
+from store import columns, layout
 from store.errors import BuildMismatchError, WriterError
 
 FULL_DISK_BYTES = 1 << 20
@@ -111,6 +116,7 @@ class DatabaseWriter:
         try:
             with disk_write(self.path, "the sub-databases"):
                 self.dbs = {name: self.env.open_db(name, create=True) for name in layout.ALL_DBS}
+                self.columns_db = self.env.open_db(layout.DB_COLUMNS, create=True)
         except WriterError:
             self.env.close()
             raise
@@ -179,11 +185,18 @@ class DatabaseWriter:
         """Size of data.mdb on disk (bytes)."""
         return os.path.getsize(os.path.join(self.path, "data.mdb"))
 
-    def finish(self, report):
-        """Write the final manifest (complete, counts, checksum, report) and return it."""
+    def finish(self, report, columns=True):
+        """Write the columns (unless ``columns`` is False), then the final manifest (complete,
+        counts, checksum, report), and return the manifest.
+
+        Raises CorruptDatabaseError, naming the entry, when a descriptor record is malformed
+        (the columns cannot be derived; the manifest stays incomplete), WriterError on a refused write.
+        """
         entries, failures = self.counts()
         with self.env.begin() as txn:
             checksum = layout.content_checksum(txn, self.dbs)
+        if columns:
+            self._put_columns(checksum)
         manifest = dict(self.manifest, complete=True, completed=layout.utc_now(), entries=entries, failures=failures,
                         checksum=checksum, report=report)
         self._put_manifest(manifest)
@@ -191,6 +204,40 @@ class DatabaseWriter:
             self.env.sync(True)
         self.manifest = manifest
         return manifest
+
+    def columns_current(self):
+        """Whether the stored columns are those of the stored records (bool): a header derived
+        from the manifest's content checksum."""
+        with self.env.begin(db=self.columns_db) as txn:
+            raw = txn.get(columns.COLUMNS_HEADER)
+        try:
+            header = None if raw is None else layout.unpack(raw)
+        except layout.DECODE_ERRORS:
+            return False
+        return (isinstance(header, dict) and header.get("version") == columns.COLUMNS_VERSION
+                and bool(self.manifest.get("complete")) and header.get("of") == self.manifest.get("checksum"))
+
+    def write_columns(self):
+        """Write the columns of a complete database (one that was built before it had them);
+        returns the seconds it took. Raises WriterError on a refused write, CorruptDatabaseError
+        on a malformed record."""
+        if not self.manifest.get("complete"):
+            raise WriterError(f"{self.path}: the columns are written at the build's end; this build has not finished")
+        return self._put_columns(self.manifest["checksum"])
+
+    def _put_columns(self, checksum):
+        """Replace the ``columns`` sub-database by the column form of the descriptor records, derived
+        from the content of checksum ``checksum``, in one transaction; returns the seconds it took."""
+        t0 = time.perf_counter()
+        with self.env.begin() as txn:
+            n = txn.stat(self.dbs[layout.DB_DESCRIPTORS])["entries"]
+        ids, arrays = columns.arrays_from_records(self.path, self.manifest, n,
+                                                  self.iter_records(layout.DB_DESCRIPTORS))
+        with disk_write(self.path, "the columns"), self.env.begin(write=True, db=self.columns_db) as txn:
+            txn.drop(self.columns_db, delete=False)
+            for key, value in columns.column_records(ids, arrays, int(self.manifest["grid"]), checksum):
+                txn.put(key, value)
+        return time.perf_counter() - t0
 
     def close(self):
         self.env.close()

@@ -15,6 +15,7 @@ from numbers import Integral
 import numpy as np
 
 from shapedb.geometry.tolerances import GENUS_MAX
+from store.columns import GENUS_UNKNOWN, genus_values
 
 from . import bitops
 from .errors import IndexBuildError, IndexQueryError
@@ -374,8 +375,6 @@ def check_query_moments(query) -> np.ndarray:
     return q
 
 
-#: Genus of an entry or query whose topology is unknown.
-GENUS_UNKNOWN = -1
 
 
 def check_db_genus(genus, n: int) -> np.ndarray | None:
@@ -410,26 +409,7 @@ def record_genus(recs: list, variant: str) -> np.ndarray | None:
 
 def genus_array(values: list, variant: str) -> np.ndarray | None:
     """:func:`genus_values`, or None when every one is unknown (see :func:`record_genus`)."""
-    arr = genus_values(values, variant)
+    arr = genus_values(values, variant, IndexBuildError)
     return None if np.all(arr == GENUS_UNKNOWN) else arr
 
 
-def genus_values(values: list, variant: str) -> np.ndarray:
-    """The ``genus`` values of records of one variant (-1 where a record has none), checked: ``(N,) int64``.
-
-    Raises
-    ------
-    IndexBuildError
-        On a value that is not an integer in ``[-1, GENUS_MAX]``, naming it.
-    """
-    if all(type(g) is int for g in values):  # the common case: one vectorized range check
-        try:
-            arr = np.asarray(values, dtype=np.int64).reshape(-1)
-        except OverflowError:  # beyond int64: the loop below names it
-            arr = None
-        if arr is not None and (not arr.size or (arr.min() >= GENUS_UNKNOWN and arr.max() <= GENUS_MAX)):
-            return arr
-    for g in values:
-        if type(g) is not int or not GENUS_UNKNOWN <= g <= GENUS_MAX:
-            raise IndexBuildError(f"{variant}.genus must be an integer in [0, {GENUS_MAX}], got {g!r}")
-    return np.asarray(values, dtype=np.int64).reshape(-1)

@@ -11,7 +11,7 @@ from service.autobuild import build_progress
 from service.codecs import encode_response
 from service.deps import DbDep, SettingsDep, StateDep
 from service.openapi import errors, msgpack_too
-from service.schemas import DatabaseRef, FilesState, InfoResponse, ReadersInfo, VariantInfo
+from service.schemas import DatabaseRef, FilesState, IndexSource, InfoResponse, ReadersInfo, VariantInfo
 
 router = APIRouter(prefix="/v1", tags=["info"])
 
@@ -26,7 +26,9 @@ async def info(request: Request, db: DbDep, settings: SettingsDep, state: StateD
         entries=db.entries, grid=db.grid,
         variants={v: VariantInfo(entries=len(vi.row_ids), ram_bytes=vi.index.nbytes) for v, vi in db.indexes.items()},
         descriptor_ram_bytes=db.descriptor_ram_bytes, payload_disk_bytes=db.payload_disk_bytes,
-        load_seconds=db.load_seconds, loaded_at=db.loaded_at, swaps=state.swaps, pid=os.getpid(),
+        load_seconds=db.load_seconds,
+        index_source=IndexSource(source=db.index_source.source, why=db.index_source.why),
+        loaded_at=db.loaded_at, swaps=state.swaps, pid=os.getpid(),
         manifest=db.manifest,
         limits={"max_body_bytes": settings.max_body_bytes, "max_vertices": settings.max_vertices,
                 "max_faces": settings.max_faces, "max_batch": settings.max_batch, "max_k": settings.max_k,

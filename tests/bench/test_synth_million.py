@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from bench import synth_million
-from service.indexes import build_indexes, read_arrays
+from service.indexes import build_indexes
 from shapedb.wire import decode_array
 from store import DatabaseReader, layout
+from store.columns import read_arrays
 from store.verify import verify_database
 from tests.tinydb import tiny_db_path
 
@@ -51,7 +52,7 @@ def test_entries_are_distinct_replicas_of_their_sources(synth):
     reader = DatabaseReader(path)
     try:
         raws = [layout.pack(rec) for _, rec in reader.iter_descriptors()]
-        _, arrays = read_arrays(reader)
+        _, arrays, _ = read_arrays(reader)
     finally:
         reader.close()
     assert len(set(raws)) == N

@@ -40,6 +40,7 @@ def test_inspect_json(tiny):
     assert s["counts"]["meta"] == s["counts"]["descriptors"] == s["counts"]["payloads"] == s["entries"]
     assert set(s["families"]) == {f.name for f in FAMILIES}
     assert 0 < s["bytes"]["descriptors_ram_total"] < s["bytes"]["payloads_on_disk"]
+    assert s["columns"]["stored"] and s["columns"]["current"]  # written at the build's end
     assert s["report"]["timings"]["tetrahedralize"]["n"] == s["entries"]
 
 

@@ -1,4 +1,4 @@
-"""The block-wise loader (service/indexes.py) and the bytes the indexes hold.
+"""The block-wise loader (store/columns.py, service/indexes.py) and the bytes the indexes hold.
 
 References: each record decoded on its own by :func:`shapedb.wire.decode_array`
 (what the loader must equal, array for array), the numpy brute force
@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import service.indexes as indexes
+import store.columns as columns
 from service.index import BruteForceMoment, BruteForceVoxel, MomentIndex, VoxelIndex
 from service.index._scan import VoxelScan
 from service.index.distance import BOUND_SLACK, SQRT3
@@ -76,7 +77,9 @@ def random_records(rng, n: int, grid: int, gaps: bool = True):
     return [int(i) for i in ids], recs
 
 
-def write_db(path, grid: int, ids, recs, variants=VARIANTS) -> str:
+def write_db(path, grid: int, ids, recs, variants=VARIANTS, columns=False) -> str:
+    """A database of these descriptor records; ``columns``: with its stored columns (the records
+    must then be well formed: the writer derives the columns from them)."""
     manifest = {"format_version": layout.FORMAT_VERSION, "name": "t", "build_key": "t" * 64,
                 "created": layout.utc_now(), "grid": grid, "variants": list(variants)}
     w = DatabaseWriter(str(path), manifest)
@@ -85,7 +88,7 @@ def write_db(path, grid: int, ids, recs, variants=VARIANTS) -> str:
             blob = layout.pack({"id": i})
             meta = layout.pack({"id": i, **layout.payload_checksums(blob)})
             w.write(Entry(i, (meta, layout.pack(rec), blob)))
-        w.finish({})
+        w.finish({}, columns=columns)
     finally:
         w.close()
     return str(path)
@@ -131,20 +134,23 @@ SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[Healt
 
 @SETTINGS
 @given(seed=st.integers(0, 2 ** 32 - 1), n=st.integers(1, 40), grid=st.sampled_from([4, 5, 10]),
-       block=st.sampled_from([1, 3, 7, 8192]))
-def test_loader_equals_per_record_decoding_and_brute_force(tmp_path_factory, monkeypatch, seed, n, grid, block):
-    """Block by block (any block size), the loader gives each record's arrays as decode_array does, and
-    every loaded index answers as the brute force over those arrays, ties and the topology ranking included."""
+       block=st.sampled_from([1, 3, 7, 8192]), stored=st.booleans())
+def test_loader_equals_per_record_decoding_and_brute_force(tmp_path_factory, monkeypatch, seed, n, grid, block,
+                                                           stored):
+    """Block by block (any block size), from the records or from the stored columns, the loader gives
+    each record's arrays as decode_array does, and every loaded index answers as the brute force over
+    those arrays, ties and the topology ranking included."""
     rng = np.random.default_rng(seed)
     ids, recs = random_records(rng, n, grid)
-    path = write_db(tmp_path_factory.mktemp("db"), grid, ids, recs)
-    monkeypatch.setattr(indexes, "BLOCK", block)
+    monkeypatch.setattr(columns, "BLOCK", block)
+    path = write_db(tmp_path_factory.mktemp("db"), grid, ids, recs, columns=stored)
     reader = DatabaseReader(path)
     try:
-        row_ids, arrays = indexes.read_arrays(reader)
+        row_ids, arrays, read = columns.read_arrays(reader)
         loaded = indexes.build_indexes(reader)
     finally:
         reader.close()
+    assert read.source == ("columns" if stored else "records") and not read.unusable
     assert row_ids.tolist() == ids
     for v in VARIANTS:
         want = reference_arrays(recs, v, grid)
