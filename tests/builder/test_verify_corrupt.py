@@ -19,6 +19,24 @@ def small_db(tmp_path_factory):
     return out
 
 
+def _main_root_page(path):
+    """The page number of the main (sub-database directory) B-tree's root, from the newer LMDB meta
+    page (64-bit layout: page header 16 bytes; meta: magic, version, address, mapsize, then two
+    MDB_db of 48 bytes, free then main, whose md_root is their last 8 bytes; then last_pg, txnid)."""
+    import struct
+
+    best = None
+    with open(path, "rb") as fh:
+        for page in (0, 1):
+            fh.seek(page * 4096 + 16)
+            meta = fh.read(4 + 4 + 8 + 8 + 2 * 48 + 8 + 8)
+            main_root = struct.unpack_from("<Q", meta, 24 + 48 + 40)[0]
+            txnid = struct.unpack_from("<Q", meta, 24 + 96 + 8)[0]
+            if best is None or txnid > best[0]:
+                best = (txnid, main_root)
+    return best[1]
+
+
 def _damaged(src, dst, how):
     shutil.copytree(src, dst)
     path = os.path.join(dst, "data.mdb")
@@ -26,7 +44,7 @@ def _damaged(src, dst, how):
     if how.startswith("truncate"):
         os.truncate(path, {"truncate_half": size // 2, "truncate_tiny": 100, "truncate_empty": 0}[how])
         return
-    offset = {"flip_meta": 16, "flip_first_data_page": 2 * 4096 + 16, "flip_middle": size // 2,
+    offset = {"flip_meta": 16, "flip_main_root_page": _main_root_page(path) * 4096 + 16, "flip_middle": size // 2,
               "flip_end": size - 3 * 4096}[how]
     with open(path, "r+b") as fh:
         fh.seek(offset)
@@ -45,7 +63,7 @@ def test_sound_copy_passes(small_db, tmp_path):
     assert proc.returncode == 0, proc.stderr
 
 
-@pytest.mark.parametrize("how", ["flip_meta", "flip_first_data_page", "flip_middle", "flip_end",
+@pytest.mark.parametrize("how", ["flip_meta", "flip_main_root_page", "flip_middle", "flip_end",
                                  "truncate_half", "truncate_tiny", "truncate_empty"])
 def test_damage_is_reported(small_db, tmp_path, how):
     dst = str(tmp_path / how)
