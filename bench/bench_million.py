@@ -8,10 +8,13 @@ descriptor per variant of the database.
 
 Figures, each with a baseline measured in the same run:
 
-- load: ``service.state.LoadedDatabase`` (reader, ``build_indexes``, the
-  compiled match path), against one bare pass of
-  ``DatabaseReader.iter_descriptors`` (the store's msgpack decode of every
-  record, the floor of any load that reads the records);
+- load: ``service.state.LoadedDatabase`` (reader, the column arrays of
+  ``store.columns.read_arrays``, the indexes, the compiled match path), which
+  reads the stored columns when the database has them, against one bare pass
+  of ``DatabaseReader.iter_descriptors`` (the store's msgpack decode of every
+  record, the floor of any load that reads the records) and against the
+  conversion of the records into the same arrays
+  (``store.columns.arrays_from_records``, the load's path without columns);
 - RAM: each variant's index bytes per entry (``nbytes``, array by array),
   and the process's RSS delta (anonymous and file-backed: the LMDB map's
   pages are file-backed and reclaimable), against the descriptor records'
@@ -19,7 +22,7 @@ Figures, each with a baseline measured in the same run:
 - search: p50 / p99 per query of each variant's exact search (and paper mode
   for the voxel kinds) over all queries, against the numpy brute force
   (``service.index.BruteForceVoxel`` / ``BruteForceMoment`` over the same
-  arrays, read by ``service.indexes.read_arrays``) on the first
+  arrays, read by ``store.columns.read_arrays``) on the first
   ``--brute`` queries, whose hits must equal the index's (k = 1, the match route's default);
 - hot swap, in process: ``DatabaseState.swap`` of the loaded database over a
   loaded ``tiny`` (the load itself is the figure above); through a live
@@ -57,11 +60,12 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from bench.bench_http import Served  # noqa: E402
 from service.index import BruteForceMoment, BruteForceVoxel  # noqa: E402
-from service.indexes import read_arrays  # noqa: E402
+from service.indexes import index_of  # noqa: E402
 from service.state import DatabaseState, LoadedDatabase  # noqa: E402
 from shapedb.geometry import describe  # noqa: E402
 from shapedb.wire import decode_array, descriptor_to_wire  # noqa: E402
 from store import DatabaseReader, layout  # noqa: E402
+from store.columns import arrays_from_records, read_arrays  # noqa: E402
 
 TOKEN = "bench-million-admin-token-0123456789"
 #: Neighbours per search: the match route's default.
@@ -158,13 +162,14 @@ def brute_figures(reader: DatabaseReader, queries: dict, searched: dict, n_brute
     """Per variant: brute-force seconds per query on the first ``n_brute`` queries, and whether its
     hits (entry rows mapped to ids) equal the exact index's."""
     t0, c0 = time.perf_counter(), time.process_time()
-    row_ids, arrays = read_arrays(reader)
-    print(f"  of the load: read_arrays {time.perf_counter() - t0:.1f} s (CPU {time.process_time() - c0:.1f} s)")
+    row_ids, arrays, source = read_arrays(reader)
+    print(f"  of the load: read_arrays {time.perf_counter() - t0:.1f} s (CPU {time.process_time() - c0:.1f} s), "
+          f"from the {source.source}")
     out = {}
     for v in list(arrays):
         a = arrays.pop(v)
         t0 = time.perf_counter()
-        a.build()
+        index_of(a)
         print(f"  of the load: the {v} index from its arrays {time.perf_counter() - t0:.2f} s")
         gc.collect()
         if a.moments is not None:
@@ -285,8 +290,16 @@ def main(argv=None) -> int:
     t_load, c_load = time.perf_counter() - t0, time.process_time() - c0
     gc.collect()
     rss1 = proc_status()
-    print(f"load (LoadedDatabase): {t_load:.1f} s (CPU {c_load:.1f} s) = {t_load / t_iter:.2f} x the second decode "
-          f"pass; load {loadavg()}")
+    print(f"load (LoadedDatabase, from the {db.index_source.source}"
+          f"{'' if db.index_source.why is None else ': ' + db.index_source.why}): {t_load:.1f} s "
+          f"(CPU {c_load:.1f} s) = {t_load / t_iter:.2f} x the second decode pass; load {loadavg()}")
+    t0, c0 = time.perf_counter(), time.process_time()
+    _, rec_arrays = arrays_from_records(db.path, db.manifest, n, db.reader.iter_descriptors())
+    t_rec, c_rec = time.perf_counter() - t0, time.process_time() - c0
+    del rec_arrays
+    gc.collect()
+    print(f"baseline: the records converted into the same arrays (arrays_from_records) {t_rec:.1f} s "
+          f"(CPU {c_rec:.1f} s); the load is {t_load / t_rec:.2f} x that")
 
     # ------------------------------------------------------------- RAM
     total = db.descriptor_ram_bytes

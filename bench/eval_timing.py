@@ -44,7 +44,7 @@ def _median_time(fn, repeats):
     return float(np.median(times)), out
 
 
-def lookup_in_process(vertices, faces, vi, reader, grid, repeats=3):
+def lookup_in_process(vertices, faces, vi, reader, grid, repeats=3, adapt="affine"):
     """Median seconds of the three lookup steps for one query mesh, as ``service.matching.run`` takes them.
 
     Parameters
@@ -54,6 +54,7 @@ def lookup_in_process(vertices, faces, vi, reader, grid, repeats=3):
     reader : DatabaseReader
     grid : int
     repeats : int
+    adapt : str, the payload step's adaptation: ``affine`` (the service's default) or ``similarity``
 
     Returns
     -------
@@ -69,7 +70,7 @@ def lookup_in_process(vertices, faces, vi, reader, grid, repeats=3):
     # The service's frame=query answer: the affine adaptation with the match's guards (distance, the
     # query's genus against the index's genus of the entry); radiation moments are not computed.
     kw = dict(moments=desc.moments, kind=vi.kind, distance=float(hit.distance), genus=desc.genus,
-              db_genus=vi.genus_of(hit.entry_id))
+              db_genus=vi.genus_of(hit.entry_id), adapt=adapt)
     t_pay, ph = _median_time(lambda: decode_physics(reader.payload_bytes(entry)).in_query_frame(T, **kw), repeats)
     return {"describe": t_desc, "search": t_search, "payload": t_pay, "total": t_desc + t_search + t_pay,
             "entry_id": entry, "stretched": bool(ph.adaptation.applied)}

@@ -271,6 +271,8 @@ def generate(out: str, n: int, seed: int = 0, source_path: str | None = None, ba
     try:
         if writer.was_complete:
             log(f"{out}: already complete ({writer.manifest['entries']} entries)")
+            if not writer.columns_current():
+                log(f"  wrote its descriptor columns in {writer.write_columns():.1f} s")
             return writer.manifest
         done = writer.done_ids()
         log(f"{len(sources)} sources, payload {len(layout.pack(payload))} bytes; {len(done)} entries already there")
