@@ -359,6 +359,11 @@ class ColumnsAbsent(ColumnsUnusable):
     """The database has no stored columns (built before they existed, or not finished)."""
 
 
+class ColumnsStale(ColumnsUnusable):
+    """The stored columns are sound but not of this content or layout (derived from other records,
+    or of another columns version): they are not read, and nothing is wrong with the database."""
+
+
 def _read_array(get, spec: dict, chunk: int) -> tuple[str, np.ndarray]:
     try:
         name, dtype, shape, crcs = spec["name"], spec["dtype"], tuple(spec["shape"]), list(spec["crc32"])
@@ -404,10 +409,13 @@ def stored_arrays(path: str, manifest: dict, get) -> tuple[np.ndarray, dict[str,
         header = layout.unpack(raw)
     except layout.DECODE_ERRORS:
         raise ColumnsUnusable("the header does not decode") from None
-    if not isinstance(header, dict) or header.get("version") != COLUMNS_VERSION:
-        raise ColumnsUnusable("a header of another version")
+    if not isinstance(header, dict):
+        raise ColumnsUnusable("the header is not a map")
+    if header.get("version") != COLUMNS_VERSION:
+        raise ColumnsStale(f"they are of columns version {header.get('version')!r}, this reader reads "
+                           f"{COLUMNS_VERSION}")
     if header.get("of") != manifest.get("checksum") or not manifest.get("complete"):
-        raise ColumnsUnusable("they were derived from other content (the manifest's checksum differs)")
+        raise ColumnsStale("they were derived from other content (the manifest's checksum differs)")
     if header.get("grid") != grid or header.get("variants") != variants:
         raise ColumnsUnusable("another grid or other variants than the manifest's")
     chunk = header.get("chunk_bytes")
@@ -477,17 +485,20 @@ def read_arrays(reader) -> tuple[np.ndarray, dict[str, VariantArrays], ColumnsRe
 
 def problems(reader) -> list[str]:
     """What ``shapedb verify`` finds wrong with the stored columns of ``reader``'s database (list of
-    str; empty when they are sound and equal the records' arrays, or when there are none)."""
+    str): damage (a chunk missing or failing its CRC32, a garbled header, arrays that do not fit
+    together) or, for current ones, arrays that differ from the records'. Empty when they are sound
+    and equal the records' arrays, when there are none, and when they are stale (of other content
+    or another columns version: readers do not take them; a rerun of the build replaces them)."""
     m = reader.manifest
     with reader.columns() as get:
         if get is None:
             return []
         try:
             stored = stored_arrays(reader.path, m, get)
-        except ColumnsAbsent:
+        except (ColumnsAbsent, ColumnsStale):  # not read, nothing damaged
             return []
         except ColumnsUnusable as exc:
-            return [f"the stored columns are not usable: {exc}"]
+            return [f"the stored columns are damaged: {exc}"]
     try:
         ids, arrays = arrays_from_records(reader.path, m, reader.count(layout.DB_DESCRIPTORS),
                                           reader.iter_descriptors())

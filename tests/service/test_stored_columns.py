@@ -76,27 +76,48 @@ def test_no_columns_means_the_records_without_a_complaint(tmp_path):
     assert_same((got_ids, arrays), rec)
 
 
-@pytest.mark.parametrize("damage, why", [
-    (lambda txn: txn.put(b"ids#000000", b"\0" * len(txn.get(b"ids#000000"))), "does not match its crc32"),
-    (lambda txn: txn.delete(b"voxel/nodes/bits#000000"), "chunk 0 is missing"),
-    (lambda txn: txn.put(columns.COLUMNS_HEADER, b"\xc1garbage"), "does not decode"),
+@pytest.mark.parametrize("damage, why, damaged", [
+    (lambda txn: txn.put(b"ids#000000", b"\0" * len(txn.get(b"ids#000000"))), "does not match its crc32", True),
+    (lambda txn: txn.delete(b"voxel/nodes/bits#000000"), "chunk 0 is missing", True),
+    (lambda txn: txn.put(columns.COLUMNS_HEADER, b"\xc1garbage"), "does not decode", True),
     (lambda txn: txn.put(columns.COLUMNS_HEADER, layout.pack(
-        dict(layout.unpack(txn.get(columns.COLUMNS_HEADER)), of="sha256:" + "0" * 64))), "other content"),
+        dict(layout.unpack(txn.get(columns.COLUMNS_HEADER)), of="sha256:" + "0" * 64))), "other content", False),
     (lambda txn: txn.put(columns.COLUMNS_HEADER, layout.pack(
-        dict(layout.unpack(txn.get(columns.COLUMNS_HEADER)), version=99))), "another version"),
+        dict(layout.unpack(txn.get(columns.COLUMNS_HEADER)), version=99))), "columns version 99", False),
 ])
-def test_damaged_or_stale_columns_are_not_served(db, damage, why):
-    """The records answer (the same arrays), the read says why, verify names it, the service logs it."""
+def test_damaged_or_stale_columns_are_not_served(db, damage, why, damaged):
+    """The records answer (the same arrays), the read says why, the service shows it; verify names the
+    damaged ones (stale ones are not read, and nothing is wrong with the database)."""
     _edit(db, damage)
     (ids, arrays, read), rec, problems = _arrays(db)
     assert read.source == "records" and read.unusable and why in read.why
     assert_same((ids, arrays), rec)
-    assert any("stored columns are not usable" in p and why in p for p in problems), problems
+    if damaged:
+        assert len(problems) == 1 and "stored columns are damaged" in problems[0] and why in problems[0], problems
+    else:
+        assert problems == []
     loaded = LoadedDatabase(db, max_readers=8)
     try:
         assert loaded.index_source.source == "records" and why in loaded.index_source.why
     finally:
         loaded.retire()
+
+
+def test_columns_of_a_copy_with_other_records_are_stale(tmp_path):
+    """A database rewritten without some entries (a new content checksum: tests/service/support.py's
+    derive_db, how the service tests make other versions): its old columns are stale, verify passes,
+    the load reads the records."""
+    from pathlib import Path
+
+    from tests.service.support import derive_db
+
+    ids, recs = random_records(np.random.default_rng(11), 30, 4, gaps=False)
+    src = write_db(tmp_path / "src", 4, ids, recs, columns=True)
+    derive_db(Path(src), tmp_path / "copy", drop_ids=[ids[0], ids[5]])
+    (got_ids, arrays, read), rec, problems = _arrays(str(tmp_path / "copy"))
+    assert problems == [] and read.source == "records" and "other content" in read.why
+    assert got_ids.tolist() == [i for i in ids if i not in (ids[0], ids[5])]
+    assert_same((got_ids, arrays), rec)
 
 
 def test_columns_that_pass_their_crc_but_differ_from_the_records_fail_verify(db):
