@@ -33,6 +33,7 @@ from store import DatabaseReader, layout
 from store.columns import read_arrays
 from store.errors import CorruptDatabaseError, DatabaseError, PayloadCorruptError
 from store.reader import FILES_OK, FileCheck
+from store.verify import verify_database
 
 DRAIN_SECONDS = 10.0
 """Longest wait for the requests in flight on a database whose lock file a reload of the same
@@ -53,8 +54,8 @@ class LoadedDatabase:
             if expect_version is not None and m.get("checksum") != expect_version:
                 raise CorruptDatabaseError(
                     f"{self.path}: manifest checksum {m.get('checksum')} is not the expected {expect_version}")
-            if verify:
-                problems = self.reader.verify()
+            if verify:  # in a child process: its own environment reads ahead, and garbled pages cannot crash
+                problems = verify_database(self.path, precheck=False)  # this worker (store/verify.py)
                 if problems:
                     raise CorruptDatabaseError(f"{self.path} failed verification: " + "; ".join(problems[:5]))
             row_ids, arrays, self.index_source = read_arrays(self.reader)

@@ -95,6 +95,10 @@ class DatabaseReader:
         reader table's size is set by the first process that opens the
         database (LMDB), the others share it
     require_complete : bool, refuse a database whose manifest is not complete
+    readahead : bool, let the kernel read ahead of the pages faulted in: for one
+        pass over the whole file (``verify``: 4x faster on a cold page cache, 2.3 s
+        against 9.6 s for the 772 MiB ``paper``), not for serving, whose reads
+        are random (LMDB's ``MDB_NORDAHEAD`` then; one environment per file and process)
 
     Attributes
     ----------
@@ -108,7 +112,7 @@ class DatabaseReader:
     lock_id : (st_dev, st_ino) of the lock.mdb this reader holds
     """
 
-    def __init__(self, path, max_readers=126, require_complete=True):
+    def __init__(self, path, max_readers=126, require_complete=True, readahead=False):
         self.path = os.path.abspath(path)
         self.data_path = os.path.join(self.path, "data.mdb")
         try:
@@ -129,7 +133,7 @@ class DatabaseReader:
             raise DatabaseError(f"cannot open {self.data_path}: {exc.strerror}") from None
         try:
             self.env = lmdb.open(self.path, readonly=True, lock=True, max_dbs=layout.MAX_DBS,
-                                 max_readers=max_readers, readahead=False, subdir=True, create=False)
+                                 max_readers=max_readers, readahead=readahead, subdir=True, create=False)
         except lmdb.ReadersFullError as exc:  # py-lmdb's open runs a read transaction
             os.close(self._fd)
             raise DatabaseError(f"cannot open {self.path}: {_READERS_FULL}: {exc}") from None

@@ -45,7 +45,7 @@ def verify_in_process(path):
     if problem:
         return [problem]
     try:
-        reader = DatabaseReader(path, require_complete=False)
+        reader = DatabaseReader(path, require_complete=False, readahead=True)  # one pass over the file
     except CorruptDatabaseError as exc:
         return [f"the database is corrupt: {exc}"]
     except DatabaseError as exc:
@@ -63,10 +63,14 @@ def _child(path, conn):
     conn.close()
 
 
-def verify_database(path):
-    """Problems (list of str) of a database, checked in a child process; empty when sound."""
+def verify_database(path, precheck=True):
+    """Problems (list of str) of a database, checked in a child process; empty when sound.
+
+    ``precheck``: look for a truncated file here first (it opens an LMDB environment on the
+    path: a process that holds one on it already passes False; the child checks it too).
+    """
     path = os.path.abspath(path)
-    problem = truncation_problem(path)
+    problem = truncation_problem(path) if precheck else None
     if problem:
         return [problem]
     ctx = multiprocessing.get_context("spawn")
