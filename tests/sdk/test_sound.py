@@ -98,24 +98,32 @@ def test_spectral_peaks_lie_at_the_modal_frequencies(physics, steel):
 
 @pytest.mark.parametrize("name", ["steel", "wood"])
 def test_each_mode_decays_at_its_damping_rate(physics, name):
+    """The RMS over windows of whole periods of one mode's sound decays as exp(-sigma t), sigma =
+    alpha / 2 + beta omega^2 / 2 (a log-linear fit over the windows above 1e-4 of the first; a window's
+    RMS of a damped sinusoid is exp(-sigma t) times a constant). Not the analytic signal's envelope: a
+    mode whose sound starts with a jump gets a slowly falling Hilbert-transform tail that flattens it."""
     model = sound_model(physics, LISTENER, name)
     n = int(FS * 0.5)
+    t = np.arange(n) / FS
     for m in range(0, len(model.omega), 3):
         kick = np.zeros((1, len(model.omega)))
         kick[0, m] = 1.0
         y = render(model, [0.0], kick, n / FS, FS)
-        spec = np.fft.fft(y)
-        h = np.zeros(n)
-        h[0], h[1:(n + 1) // 2] = 1, 2
-        if n % 2 == 0:
-            h[n // 2] = 1
-        envelope = np.abs(np.fft.ifft(spec * h))  # analytic signal (Hilbert transform)
-        t = np.arange(n) / FS
-        inner = (t > 0.02) & (t < 0.4) & (envelope > 1e-3 * envelope.max())  # above the transform's floor
-        slope = np.polyfit(t[inner], np.log(envelope[inner]), 1)[0]
+        period = 2 * np.pi / model.omega_d[m]
+        width = max(1, int(np.ceil(0.01 / period))) * period  # whole periods, at least 10 ms
+        starts = np.arange(0.02, 0.45 - width, width)
+        centres, rms = [], []
+        for a in starts:
+            w = (t >= a) & (t < a + width)
+            centres.append(float(np.mean(t[w])))
+            rms.append(float(np.sqrt(np.mean(y[w] ** 2))))
+        rms = np.asarray(rms)
+        keep = rms > 1e-4 * rms[0]
+        assert keep.sum() >= 4, (m, keep.sum())
+        slope = np.polyfit(np.asarray(centres)[keep], np.log(rms[keep]), 1)[0]
         mat = material_by_name(name)
         expected = mat.alpha / 2 + mat.beta * model.omega[m] ** 2 / 2
-        assert -slope == pytest.approx(expected, rel=0.02, abs=0.05)
+        assert -slope == pytest.approx(expected, rel=0.02, abs=0.05), (m, model.omega[m] / (2 * np.pi))
 
 
 def test_render_equals_the_direct_reference(physics, steel):
