@@ -149,22 +149,24 @@ def test_hot_swap_under_concurrent_queries(server, root):
                     else:
                         results["failed"].append((r.status_code, r.content[:200]) if v is None else v)
 
-    threads = [threading.Thread(target=hammer) for _ in range(4)]
+    threads = [threading.Thread(target=hammer, daemon=True) for _ in range(4)]
     with server.client() as http:
         first = version(http)
         for t in threads:
             t.start()
-        time.sleep(0.5)
-        for target, want in (("second", root["second_version"]), ("tiny", first),
-                             (str(root["second"]), root["second_version"])):
-            r = load(http, target)
-            assert r.status_code == 200, r.text
-            assert r.json()["current"]["version"] == want
-            assert version(http) == want
+        try:  # a failed load must stop the threads too, or the session never ends
             time.sleep(0.5)
-        stop.set()
-        for t in threads:
-            t.join(30)
+            for target, want in (("second", root["second_version"]), ("tiny", first),
+                                 (str(root["second"]), root["second_version"])):
+                r = load(http, target)
+                assert r.status_code == 200, r.text
+                assert r.json()["current"]["version"] == want
+                assert version(http) == want
+                time.sleep(0.5)
+        finally:
+            stop.set()
+            for t in threads:
+                t.join(30)
         assert results["failed"] == []
         assert results["ok"] > 0 and results["versions"] == {first, root["second_version"]}
         assert version(http) == root["second_version"]
