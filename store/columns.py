@@ -24,6 +24,7 @@ of the manifest's content checksum, else the records (saying why).
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass
 
@@ -142,9 +143,7 @@ class _Column:
 
     def __init__(self, variant: str, grid: int, n: int) -> None:
         self.variant = variant
-        self.kind, _, self.occupancy = variant.partition("/")
-        if self.kind not in ("moment", "voxel", "improved_voxel"):
-            raise CorruptDatabaseError(f"unknown descriptor variant {variant!r}")
+        self.kind, _, self.occupancy = variant.partition("/")  # a kind of FIELDS (_check_manifest)
         self.grid = grid
         self.n = n
         self.n_bytes = (grid ** 3 + 7) // 8
@@ -364,17 +363,24 @@ class ColumnsStale(ColumnsUnusable):
     or of another columns version): they are not read, and nothing is wrong with the database."""
 
 
+_DTYPES = {"<i8", "<f8", "<f4", "|u1"}
+"""The dtypes a stored array may have (FIELDS' and the ids')."""
+
+
 def _read_array(get, spec: dict, chunk: int) -> tuple[str, np.ndarray]:
+    """One array of the header's ``spec``: its chunks checked (count, size, CRC32) and copied out."""
     try:
         name, dtype, shape, crcs = spec["name"], spec["dtype"], tuple(spec["shape"]), list(spec["crc32"])
+        if dtype not in _DTYPES or not all(type(d) is int and d >= 0 for d in shape):
+            raise ValueError(dtype, shape)
         dt = np.dtype(dtype)
-        nbytes = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+        nbytes = math.prod(shape) * dt.itemsize
     except (KeyError, TypeError, ValueError):
         raise ColumnsUnusable("a malformed array entry in the header") from None
+    if len(crcs) != max(1, -(-nbytes // chunk)):  # before the allocation: the header's CRCs bound its size
+        raise ColumnsUnusable(f"{name}: {len(crcs)} chunks for {nbytes} bytes")
     out = np.empty(shape, dtype=dt.newbyteorder("="))
     flat = memoryview(out).cast("B") if out.size else memoryview(bytearray(0))
-    if len(crcs) != max(1, -(-nbytes // chunk)):
-        raise ColumnsUnusable(f"{name}: {len(crcs)} chunks for {nbytes} bytes")
     for i, crc in enumerate(crcs):
         view = get(_chunk_key(name, i))
         start = i * chunk

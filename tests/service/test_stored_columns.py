@@ -163,3 +163,23 @@ def test_an_unfinished_build_has_no_columns_to_write(tmp_path):
             w.write_columns()
     finally:
         w.close()
+
+
+@pytest.mark.parametrize("spec", [
+    {"shape": [10 ** 12]},  # a size its CRCs do not cover: refused before any allocation
+    {"shape": [-3]},
+    {"dtype": "|O"},
+    {"dtype": ">f8"},
+    {"crc32": "x"},
+])
+def test_a_garbled_array_entry_is_refused_before_it_is_read(db, spec):
+    def edit(txn):
+        header = layout.unpack(txn.get(columns.COLUMNS_HEADER))
+        header["arrays"][0] = dict(header["arrays"][0], **spec)
+        txn.put(columns.COLUMNS_HEADER, layout.pack(header))
+
+    _edit(db, edit)
+    (ids, arrays, read), rec, problems = _arrays(db)
+    assert read.source == "records" and read.unusable
+    assert_same((ids, arrays), rec)
+    assert len(problems) == 1 and "damaged" in problems[0]
