@@ -350,6 +350,21 @@ def column_records(ids: np.ndarray, arrays: dict[str, VariantArrays], grid: int,
     yield COLUMNS_HEADER, layout.pack(header)
 
 
+def decode_header(raw) -> dict | None:
+    """The ``columns`` header record (bytes or a buffer) as a map, or None when absent or garbled."""
+    try:
+        header = None if raw is None else layout.unpack(raw)
+    except layout.DECODE_ERRORS:
+        return None
+    return header if isinstance(header, dict) else None
+
+
+def is_current(header: dict | None, manifest: dict) -> bool:
+    """Whether a header describes columns of this layout derived from the complete manifest's content."""
+    return (header is not None and header.get("version") == COLUMNS_VERSION and bool(manifest.get("complete"))
+            and header.get("of") == manifest.get("checksum"))
+
+
 class ColumnsUnusable(Exception):
     """Why the stored columns are not taken (:func:`stored_arrays`)."""
 
@@ -411,12 +426,9 @@ def stored_arrays(path: str, manifest: dict, get) -> tuple[np.ndarray, dict[str,
     raw = get(COLUMNS_HEADER)
     if raw is None:
         raise ColumnsAbsent("the database has no stored columns")
-    try:
-        header = layout.unpack(raw)
-    except layout.DECODE_ERRORS:
-        raise ColumnsUnusable("the header does not decode") from None
-    if not isinstance(header, dict):
-        raise ColumnsUnusable("the header is not a map")
+    header = decode_header(raw)
+    if header is None:
+        raise ColumnsUnusable("the header does not decode to a map")
     if header.get("version") != COLUMNS_VERSION:
         raise ColumnsStale(f"they are of columns version {header.get('version')!r}, this reader reads "
                            f"{COLUMNS_VERSION}")
@@ -526,11 +538,7 @@ def status(reader) -> dict:
     "arrays": int}`` (current: derived from the manifest's content checksum; CRCs are not checked here)."""
     with reader.columns() as get:
         raw = None if get is None else get(COLUMNS_HEADER)
-        try:
-            header = None if raw is None else layout.unpack(raw)
-        except layout.DECODE_ERRORS:
-            header = None
-    if not isinstance(header, dict):
+        header = decode_header(raw)
+    if header is None:
         return {"stored": raw is not None, "current": False, "arrays": 0}
-    current = header.get("version") == COLUMNS_VERSION and header.get("of") == reader.manifest.get("checksum")
-    return {"stored": True, "current": bool(current), "arrays": len(header.get("arrays") or [])}
+    return {"stored": True, "current": is_current(header, reader.manifest), "arrays": len(header.get("arrays") or [])}

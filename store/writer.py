@@ -209,13 +209,7 @@ class DatabaseWriter:
         """Whether the stored columns are those of the stored records (bool): a header derived
         from the manifest's content checksum."""
         with self.env.begin(db=self.columns_db) as txn:
-            raw = txn.get(columns.COLUMNS_HEADER)
-        try:
-            header = None if raw is None else layout.unpack(raw)
-        except layout.DECODE_ERRORS:
-            return False
-        return (isinstance(header, dict) and header.get("version") == columns.COLUMNS_VERSION
-                and bool(self.manifest.get("complete")) and header.get("of") == self.manifest.get("checksum"))
+            return columns.is_current(columns.decode_header(txn.get(columns.COLUMNS_HEADER)), self.manifest)
 
     def write_columns(self):
         """Write the columns of a complete database (one that was built before it had them);
